@@ -1,0 +1,315 @@
+"""The follower's forward camera: a vectorised column ray-caster.
+
+One ray per image column is cast against every vertical surface of the scene
+(walls, box faces, legs as camera-facing billboards, the leader's faces). Each
+column keeps up to ``LAYERS`` hits: the nearest, then the nearest farther one
+that rises above it in the image, and so on, so that a nearer, lower object
+hides the bottom of a taller one behind it. Pixels are then gathered from the
+texture atlas with a single ``cv2.remap``: surfaces by (position along the
+surface, height), the floor by its world (x, y), which for a level pinhole camera
+depends only on the row and the column's ray. No per-pixel Python loops.
+
+Image convention: a frame is uint8 (height, width); column 0 is the left edge;
+a bearing to the left of the optical axis is positive and shows left of centre.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from arena.config import CameraConfig, RobotConfig
+from arena.layout import Layout
+from arena.textures import (
+    FLOOR_PX_PER_M,
+    LEADER_PX_PER_M,
+    PX_PER_M,
+    SURFACE_ROWS,
+    Atlas,
+    box_texture,
+    build_atlas,
+    floor_texture,
+    leader_texture,
+    leg_texture,
+    trouser_texture,
+    wall_texture,
+)
+
+LAYERS = 3
+NEAR = 0.02  # metres: nearer hits are ignored
+LEG_TEX_WIDTH = 16
+
+
+@dataclass
+class Segments:
+    """Vertical surfaces as floor segments: start (N, 2), extent (N, 2) m, height (N,) m,
+    atlas column of their start (N,), and atlas columns per metre along them (N,)."""
+
+    start: np.ndarray
+    extent: np.ndarray
+    height: np.ndarray
+    u0: np.ndarray
+    u_scale: np.ndarray
+
+    @staticmethod
+    def concat(parts: list[Segments]) -> Segments:
+        return Segments(
+            *(np.concatenate([getattr(p, f) for p in parts]) for f in Segments.__dataclass_fields__)
+        )
+
+
+class Camera:
+    """Renders the follower's view of a layout.
+
+    ``render(pose, leader_pose, walker_legs, rng)`` returns a uint8 frame of
+    shape (camera.height, camera.width); ``pose`` is the camera's (x, y, heading).
+    """
+
+    def __init__(
+        self,
+        layout: Layout,
+        camera: CameraConfig,
+        robot: RobotConfig,
+        texture_rng: np.random.Generator,
+        noise_rng_seed: int,
+    ) -> None:
+        self.config = camera
+        self.robot = robot
+        self.layout = layout
+        w, h = camera.width, camera.height
+        f = camera.focal_px
+        self.focal = f
+        parts: dict[str, np.ndarray] = {}
+        walls = layout.wall_segments()
+        for i, (a, b) in enumerate(walls):
+            parts[f"wall{i}"] = wall_texture(
+                texture_rng, float(np.linalg.norm(b - a)), layout.wall_height
+            )
+        for i, box in enumerate(layout.boxes):
+            corners = box.corners()
+            for j in range(4):
+                length = float(np.linalg.norm(corners[(j + 1) % 4] - corners[j]))
+                parts[f"box{i}_{j}"] = box_texture(texture_rng, length, box.height)
+        parts["leg_table"] = leg_texture(60)
+        parts["leg_chair"] = leg_texture(35)
+        for i in range(len(layout.walkers)):
+            parts[f"walker{i}"] = trouser_texture(texture_rng)
+        parts["leader"] = leader_texture(robot.size, robot.body_height)
+        floor = floor_texture(texture_rng, layout.width, layout.depth)
+        self.atlas: Atlas = build_atlas(parts, floor)
+
+        static: list[Segments] = []
+        cols = self.atlas.surface_columns
+        static.append(
+            Segments(
+                walls[:, 0].copy(),
+                walls[:, 1] - walls[:, 0],
+                np.full(4, layout.wall_height),
+                np.array([cols[f"wall{i}"] for i in range(4)], dtype=float),
+                np.full(4, PX_PER_M),
+            )
+        )
+        for i, box in enumerate(layout.boxes):
+            c = box.corners()
+            static.append(
+                Segments(
+                    c,
+                    np.roll(c, -1, axis=0) - c,
+                    np.full(4, box.height),
+                    np.array([cols[f"box{i}_{j}"] for j in range(4)], dtype=float),
+                    np.full(4, PX_PER_M),
+                )
+            )
+        self._static = Segments.concat(static)
+        posts = layout.posts
+        self._post_centres = np.array([[p.x, p.y] for p in posts]).reshape(-1, 2)
+        self._post_radius = np.array([p.radius for p in posts], dtype=float)
+        self._post_height = np.array([p.height for p in posts], dtype=float)
+        self._post_u0 = np.array(
+            [cols["leg_table"] if p.height > 0.6 else cols["leg_chair"] for p in posts], dtype=float
+        )
+        self._walker_u0 = np.array(
+            [cols[f"walker{i}"] for i in range(len(layout.walkers))], dtype=float
+        )
+        self._walker_radius = np.array([wk.leg_radius for wk in layout.walkers], dtype=float)
+        self._walker_height = np.array([wk.leg_height for wk in layout.walkers], dtype=float)
+        # One buffer for static surfaces, billboards (posts, then walker legs) and the leader's
+        # four faces; ``scene`` only rewrites the rows that move.
+        n_legs = 2 * len(layout.walkers)
+        board_radius = np.concatenate([self._post_radius, np.repeat(self._walker_radius, 2)])
+        self._billboard_radius = board_radius
+        board_height = np.concatenate([self._post_height, np.repeat(self._walker_height, 2)])
+        board_u0 = np.concatenate([self._post_u0, np.repeat(self._walker_u0, 2)])
+        n_board = len(self._post_centres) + n_legs
+        half = robot.size / 2
+        self._leader_local = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
+        st = self._static
+        self._scene_buf = Segments(
+            np.concatenate([st.start, np.zeros((n_board + 4, 2))]),
+            np.concatenate([st.extent, np.zeros((n_board + 4, 2))]),
+            np.concatenate([st.height, board_height, np.full(4, robot.body_height)]),
+            np.concatenate([st.u0, board_u0, np.full(4, float(cols["leader"]))]),
+            np.concatenate(
+                [st.u_scale, LEG_TEX_WIDTH / (2 * board_radius), np.full(4, LEADER_PX_PER_M)]
+            ),
+        )
+
+        self._k = ((np.arange(w) + 0.5 - w / 2) / f).astype(
+            np.float64
+        )  # rightward slope per column
+        self._y = (np.arange(h) + 0.5 - h / 2).astype(np.float32)  # rows below the horizon are > 0
+        cam_h = camera.mount_height
+        lower = self._y > 0
+        depth = np.zeros(h, dtype=np.float32)
+        depth[lower] = cam_h * f / self._y[lower]
+        self._lower = slice(int(np.argmax(lower)), h)  # floor rows: a contiguous band
+        self._upper = slice(0, int(np.argmax(lower)))
+        self._floor_t = (depth[lower][:, None] * FLOOR_PX_PER_M * np.ones((1, w))).astype(
+            np.float32
+        )
+        self._floor_a = (depth[lower][:, None] * FLOOR_PX_PER_M * self._k[None, :]).astype(
+            np.float32
+        )
+        self._y_image = np.ascontiguousarray(np.repeat(self._y[:, None], w, axis=1))
+        self._map_x = np.empty((h, w), dtype=np.float32)
+        self._map_y = np.empty((h, w), dtype=np.float32)
+        self._surface_alpha = np.float32(SURFACE_ROWS - cam_h * PX_PER_M)
+        # Sensor noise: a seeded buffer of signed noise, read at a random offset each frame.
+        noise_rng = np.random.default_rng(noise_rng_seed)
+        n = noise_rng.normal(0.0, camera.noise_std, size=4 * w * h + 1)
+        n = np.clip(np.rint(n), -40, 40)
+        self._noise_pos = np.maximum(n, 0).astype(np.uint8)
+        self._noise_neg = np.maximum(-n, 0).astype(np.uint8)
+
+    def scene(
+        self, eye: np.ndarray, leader_pose: np.ndarray | None, walker_legs: np.ndarray
+    ) -> Segments:
+        """Every surface seen from ``eye``: static ones, billboards, and the leader."""
+        centres = np.concatenate([self._post_centres, walker_legs.reshape(-1, 2)])
+        to_c = centres - eye
+        dist = np.sqrt(np.einsum("ij,ij->i", to_c, to_c))[:, None]
+        right = np.empty_like(to_c)
+        right[:, 0] = to_c[:, 1]
+        right[:, 1] = -to_c[:, 0]
+        right *= self._billboard_radius[:, None] / np.maximum(dist, 1e-6)
+        n_static = len(self._static.start)
+        n_board = len(centres)
+        buf = self._scene_buf
+        buf.start[n_static : n_static + n_board] = centres - right
+        buf.extent[n_static : n_static + n_board] = 2 * right
+        if leader_pose is None:
+            n = n_static + n_board
+        else:
+            lx, ly, heading = leader_pose
+            c, s = math.cos(heading), math.sin(heading)
+            corners = self._leader_local @ np.array([[c, s], [-s, c]]) + np.array([lx, ly])
+            buf.start[n_static + n_board :] = corners
+            buf.extent[n_static + n_board :] = np.roll(corners, -1, axis=0) - corners
+            n = n_static + n_board + 4
+        return Segments(*(getattr(buf, name)[:n] for name in Segments.__dataclass_fields__))
+
+    def render(
+        self,
+        pose: np.ndarray,
+        leader_pose: np.ndarray | None,
+        walker_legs: np.ndarray,
+        rng: np.random.Generator | None,
+    ) -> np.ndarray:
+        """The camera frame, uint8 (height, width), seen from ``pose`` = (x, y, heading).
+
+        ``rng`` draws this frame's sensor noise; ``None`` renders without noise.
+        """
+        x, y, heading = (float(v) for v in pose)
+        eye = np.array([x, y])
+        seg = self.scene(eye, leader_pose, walker_legs)
+        cam = self.config
+        f = self.focal
+        fwd = np.array([math.cos(heading), math.sin(heading)])
+        right = np.array([math.sin(heading), -math.cos(heading)])
+
+        # Cull segments wholly behind the camera or wholly outside one side of the view.
+        q0 = seg.start - eye
+        q1 = q0 + seg.extent
+        d0, d1 = q0 @ fwd, q1 @ fwd
+        l0, l1 = q0 @ right, q1 @ right
+        kmax = float(self._k[-1]) * 1.05
+        keep = (np.maximum(d0, d1) > NEAR) & ~(
+            (l0 > kmax * d0) & (l1 > kmax * d1) & (d0 > 0) & (d1 > 0)
+        )
+        keep &= ~((l0 < -kmax * d0) & (l1 < -kmax * d1) & (d0 > 0) & (d1 > 0))
+        q = q0[keep]
+        ext = seg.extent[keep]
+        height = seg.height[keep]
+        u0 = seg.u0[keep]
+        u_scale = seg.u_scale[keep]
+        seg_len = np.linalg.norm(ext, axis=1)
+
+        dx = fwd[0] + self._k * right[0]  # (W,) un-normalised ray directions with unit depth
+        dy = fwd[1] + self._k * right[1]
+        denom = dx[None, :] * ext[:, 1:2] - dy[None, :] * ext[:, 0:1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (q[:, 0:1] * ext[:, 1:2] - q[:, 1:2] * ext[:, 0:1]) / denom  # depth along the axis
+            s = (q[:, 0:1] * dy[None, :] - q[:, 1:2] * dx[None, :]) / denom  # along the segment
+        hit = (s >= 0.0) & (s <= 1.0) & (t > NEAR)
+        t = np.where(hit, t, np.inf)
+        top = (cam.mount_height - height)[:, None] * f / t  # image y of each hit's top edge
+
+        map_x, map_y = self._map_x, self._map_y
+        map_x[self._upper] = self.atlas.ceiling[0]
+        map_y[self._upper] = self.atlas.ceiling[1]
+        c, s_ = math.cos(heading), math.sin(heading)
+        fx0, fy0 = self.atlas.floor_origin
+        lower_x, lower_y = map_x[self._lower], map_y[self._lower]
+        cv2.addWeighted(self._floor_t, c, self._floor_a, s_, fx0 + x * FLOOR_PX_PER_M, dst=lower_x)
+        cv2.addWeighted(self._floor_t, s_, self._floor_a, -c, fy0 + y * FLOOR_PX_PER_M, dst=lower_y)
+
+        if len(t):
+            columns = np.arange(t.shape[1])
+            layers = []
+            limit_t = np.zeros(t.shape[1])
+            limit_top = np.full(t.shape[1], np.inf)
+            for _ in range(LAYERS):  # noqa: B007
+                candidate = np.where((t > limit_t + 1e-6) & (top < limit_top - 0.5), t, np.inf)
+                idx = np.argmin(candidate, axis=0)
+                t_k = candidate[idx, columns]
+                found = np.isfinite(t_k)
+                if not found.any():
+                    break
+                top_k = np.where(found, top[idx, columns], np.inf)
+                bottom_k = np.where(
+                    found, cam.mount_height * f / np.where(found, t_k, 1.0), -np.inf
+                )
+                u_k = u0[idx] + s[idx, columns] * seg_len[idx] * u_scale[idx]
+                # a farther layer only shows above the nearer one
+                layers.append(
+                    (top_k, np.minimum(bottom_k, limit_top), u_k, np.where(found, t_k, 0.0))
+                )
+                limit_t = np.where(found, t_k, np.inf)
+                limit_top = np.where(found, top_k, -np.inf)
+            rows = self._y_image
+            height_px = rows.shape[0]
+            for top_k, bottom_k, u_k, t_k in reversed(layers):
+                lo = cv2.repeat(top_k.astype(np.float32)[None, :], height_px, 1)
+                hi = cv2.repeat(bottom_k.astype(np.float32)[None, :], height_px, 1)
+                mask = cv2.inRange(rows, lo, hi)
+                beta = cv2.repeat((t_k * (PX_PER_M / f)).astype(np.float32)[None, :], height_px, 1)
+                surface_y = cv2.add(cv2.multiply(rows, beta), float(self._surface_alpha))
+                cv2.copyTo(surface_y, mask, map_y)
+                cv2.copyTo(cv2.repeat(u_k.astype(np.float32)[None, :], height_px, 1), mask, map_x)
+
+        frame = cv2.remap(
+            self.atlas.image, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE
+        )
+        if cam.blur_sigma > 0:
+            frame = cv2.GaussianBlur(frame, (3, 3), cam.blur_sigma)
+        if rng is not None and cam.noise_std > 0:
+            size = frame.size
+            offset = int(rng.integers(0, len(self._noise_pos) - size))
+            frame = cv2.add(frame, self._noise_pos[offset : offset + size].reshape(frame.shape))
+            frame = cv2.subtract(
+                frame, self._noise_neg[offset : offset + size].reshape(frame.shape)
+            )
+        return frame

@@ -1,0 +1,89 @@
+"""A drifting differential-drive robot in a pymunk space.
+
+Driven as in pymunk's ``tank.py`` example: a kinematic control body carries the
+commanded velocity, and a pivot joint and a gear joint with bounded forces drag
+the dynamic body along, so that walls and obstacles stop it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+
+from arena.config import DriftConfig, RobotConfig
+
+ROBOT_CATEGORY = 0b01
+OBSTACLE_CATEGORY = 0b10
+
+
+class DiffDriveRobot:
+    """A square differential-drive robot.
+
+    Wheel speeds are in m/s. Drift: a per-episode right/left calibration
+    mismatch and a per-step slip noise on each wheel, both drawn from the
+    Generator handed to :meth:`reset_drift` and :meth:`set_wheel_speeds`.
+    """
+
+    def __init__(self, space: pymunk.Space, config: RobotConfig, name: str) -> None:
+        self.config = config
+        self.name = name
+        self.control_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        moment = pymunk.moment_for_box(config.mass, (config.size, config.size))
+        self.body = pymunk.Body(config.mass, moment)
+        corner = 0.02  # rounded corners: a sharp corner digs into boxes under torque
+        inner = config.size - 2 * corner
+        self.shape = pymunk.Poly.create_box(self.body, (inner, inner), corner)
+        self.shape.friction = 0.6
+        self.shape.elasticity = 0.0
+        self.shape.filter = pymunk.ShapeFilter(categories=ROBOT_CATEGORY)
+        pivot = pymunk.PivotJoint(self.control_body, self.body, (0, 0), (0, 0))
+        pivot.max_bias = 0.0
+        pivot.max_force = 5.0 * config.mass  # about 10 N of wheel traction
+        gear = pymunk.GearJoint(self.control_body, self.body, 0.0, 1.0)
+        gear.max_bias = 0.0  # a pure angular-velocity constraint: no angle correction
+        gear.max_force = 100.0 * moment
+        space.add(self.control_body, self.body, self.shape, pivot, gear)
+        self.calibration = 0.0
+        self._left = 0.0
+        self._right = 0.0
+
+    def place(self, x: float, y: float, heading: float) -> None:
+        """Put the robot at rest at (x, y) m with the given heading (rad)."""
+        for body in (self.body, self.control_body):
+            body.position = (x, y)
+            body.angle = heading
+            body.velocity = (0.0, 0.0)
+            body.angular_velocity = 0.0
+
+    def reset_drift(self, drift: DriftConfig, rng: np.random.Generator) -> None:
+        """Draw this episode's right/left wheel calibration mismatch."""
+        self.calibration = float(rng.normal(0.0, drift.calibration_std))
+
+    def set_wheel_speeds(
+        self, left: float, right: float, drift: DriftConfig, rng: np.random.Generator
+    ) -> None:
+        """Command the wheels (m/s) for the next control step, drift and slip included."""
+        if not (math.isfinite(left) and math.isfinite(right)):
+            raise ValueError(f"wheel speeds must be finite, got left={left!r}, right={right!r}")
+        slip = rng.normal(0.0, drift.slip_std, size=2)
+        self._left = left * (1.0 - self.calibration / 2) * (1.0 + slip[0])
+        self._right = right * (1.0 + self.calibration / 2) * (1.0 + slip[1])
+
+    def drive(self) -> None:
+        """Apply the commanded wheel speeds to the control body; call before each substep."""
+        v = (self._left + self._right) / 2.0
+        omega = (self._right - self._left) / self.config.wheel_base
+        angle = self.body.angle
+        self.control_body.velocity = (v * math.cos(angle), v * math.sin(angle))
+        self.control_body.angular_velocity = omega
+        # keep the control body's pose on the real one so that the joints only drag velocity
+        self.control_body.position = self.body.position
+        self.control_body.angle = angle
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(x, y, heading) in metres and radians."""
+        x, y = self.body.position
+        return np.array([x, y, self.body.angle])

@@ -1,0 +1,194 @@
+"""The arena: a seeded lab with a leader, a follower and the follower's camera."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from arena.actions import Action
+from arena.camera import Camera
+from arena.config import ArenaConfig
+from arena.ground_truth import GroundTruth, ground_truth_action, relative_bearing_distance
+from arena.layout import Layout, make_layout
+from arena.leader import make_leader
+from arena.topdown import render_top_down
+from arena.world import World
+
+# The named layouts keep the same textures whatever the episode seed.
+_NAMED_TEXTURE_SEED = 20140915
+
+
+class Arena:
+    """The simulated lab. All randomness comes from the Generator seeded in :meth:`reset`.
+
+    A control step lasts ``config.step_seconds``. The follower's actions:
+    AHEAD drives both wheels at the nominal speed; RIGHT and LEFT keep that
+    forward speed and add a wheel-speed difference that turns the robot by
+    ``config.turn_angle`` (the angle whose image shift at the centre is
+    ``delta_px``) during the step, so a turn is an arc, not a turn on the spot.
+    Both robots suffer the same kind of drift (calibration and slip).
+    """
+
+    def __init__(self, config: ArenaConfig | None = None, leader: str = "go_ahead") -> None:
+        self.config = config if config is not None else ArenaConfig()
+        self.leader_policy = make_leader(leader)
+        self.rng = np.random.default_rng()
+        self._layout_cache: Layout | None = None
+        self._camera_cache: Camera | None = None
+        self.world: World | None = None
+        self.camera: Camera | None = None
+        self.steps = 0
+
+    # -- episode -----------------------------------------------------------------------------
+    def reset(
+        self, seed: int | None = None, start_distance: float | None = None
+    ) -> tuple[np.ndarray, GroundTruth]:
+        """Start an episode: the follower behind the leader, aligned, at a free spot.
+
+        Returns the first frame and ground truth.
+        """
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        distance = self.config.start_distance if start_distance is None else float(start_distance)
+        if not (math.isfinite(distance) and 0.3 <= distance <= self.config.camera.max_range):
+            raise ValueError(
+                f"start_distance must be within [0.3, {self.config.camera.max_range}] m, "
+                f"got {start_distance!r}"
+            )
+        if self.config.layout is None:
+            layout = make_layout(None, self.rng)
+            camera = Camera(
+                layout,
+                self.config.camera,
+                self.config.robot,
+                self.rng,
+                int(self.rng.integers(2**31)),
+            )
+        else:
+            if self._layout_cache is None:
+                self._layout_cache = make_layout(self.config.layout, self.rng)
+                self._camera_cache = Camera(
+                    self._layout_cache,
+                    self.config.camera,
+                    self.config.robot,
+                    np.random.default_rng(_NAMED_TEXTURE_SEED),
+                    _NAMED_TEXTURE_SEED + 1,
+                )
+            layout, camera = self._layout_cache, self._camera_cache
+        self.layout = layout
+        self.camera = camera
+        self.world = World(layout, self.config, self.rng)
+        self._place_start(distance)
+        for robot in self.world.robots:
+            robot.reset_drift(self.config.drift, self.rng)
+        self.leader_policy.reset()
+        self.steps = 0
+        return self.observe()
+
+    def _place_start(self, distance: float, runway: float = 5.0, attempts: int = 300) -> None:
+        world = self.world
+        radius = self.config.robot.size * 0.75
+        best: tuple[float, float, float, float] | None = None
+        for _ in range(attempts):
+            x = float(self.rng.uniform(0.4, self.layout.width - 0.4))
+            y = float(self.rng.uniform(0.4, self.layout.depth - 0.4))
+            heading = float(self.rng.uniform(-math.pi, math.pi))
+            if not world.is_free(x, y, radius):
+                continue
+            free = world.clearance(x, y, heading, distance + runway, radius)
+            if best is None or free > best[0]:
+                best = (free, x, y, heading)
+            if free >= distance + runway:
+                break
+        if best is None or best[0] < distance + radius:
+            raise RuntimeError("no free start pose found in this layout")
+        _, x, y, heading = best
+        leader = np.array(
+            [x + distance * math.cos(heading), y + distance * math.sin(heading), heading]
+        )
+        self.place(np.array([x, y, heading]), leader)
+
+    def place(self, follower_pose: np.ndarray, leader_pose: np.ndarray) -> None:
+        """Put both robots at rest at the given (x, y, heading) poses (metres, radians)."""
+        self.world.follower.place(*map(float, follower_pose))
+        self.world.leader.place(*map(float, leader_pose))
+
+    def step(
+        self, action: Action | int, render: bool = True
+    ) -> tuple[np.ndarray | None, GroundTruth]:
+        """One control step: the follower takes ``action``, the leader its controller's.
+
+        Returns the new frame (``None`` when ``render`` is false) and ground truth.
+        """
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
+        try:
+            action = Action(int(action))
+        except (ValueError, TypeError):
+            raise ValueError(
+                f"action must be one of {[a.value for a in Action]}, got {action!r}"
+            ) from None
+        cfg = self.config
+        speed = cfg.robot.speed
+        omega = (
+            {Action.AHEAD: 0.0, Action.RIGHT: -1.0, Action.LEFT: 1.0}[action]
+            * cfg.turn_angle
+            / cfg.step_seconds
+        )
+        diff = omega * cfg.robot.wheel_base / 2
+        self.world.follower.set_wheel_speeds(speed - diff, speed + diff, cfg.drift, self.rng)
+        left, right = self.leader_policy.wheel_speeds(self.world, self.world.leader)
+        self.world.leader.set_wheel_speeds(left, right, cfg.drift, self.rng)
+        self.world.step()
+        self.steps += 1
+        return (self.render_frame() if render else None), self.ground_truth()
+
+    # -- sensing -----------------------------------------------------------------------------
+    def camera_pose(self) -> np.ndarray:
+        """The camera's (x, y, heading): the follower's front edge, looking along its heading."""
+        x, y, heading = self.world.follower.pose
+        ahead = self.config.robot.size / 2
+        return np.array([x + ahead * math.cos(heading), y + ahead * math.sin(heading), heading])
+
+    def walker_legs(self) -> np.ndarray:
+        if not self.world.walkers:
+            return np.zeros((0, 2))
+        return np.concatenate([w.leg_centres() for w in self.world.walkers])
+
+    def render_frame(self, noise: bool = True) -> np.ndarray:
+        """The follower's camera frame, uint8 (height, width)."""
+        return self.camera.render(
+            self.camera_pose(),
+            self.world.leader.pose,
+            self.walker_legs(),
+            self.rng if noise else None,
+        )
+
+    def ground_truth(self) -> GroundTruth:
+        cam = self.camera_pose()
+        leader = self.world.leader.pose
+        bearing, distance = relative_bearing_distance(cam, leader[:2])
+        visible = (
+            abs(bearing) <= self.config.camera.hfov / 2
+            and distance <= self.config.camera.max_range
+            and self.world.line_of_sight(cam[:2], leader[:2])
+        )
+        return GroundTruth(
+            bearing, distance, bool(visible), ground_truth_action(bearing, self.config.turn_angle)
+        )
+
+    def observe(self) -> tuple[np.ndarray, GroundTruth]:
+        return self.render_frame(), self.ground_truth()
+
+    def top_down(self) -> np.ndarray:
+        """A uint8 RGB (H, W, 3) top-down picture of the arena."""
+        return render_top_down(
+            self.layout,
+            self.world.leader.pose,
+            self.world.follower.pose,
+            self.walker_legs(),
+            self.config.robot.size,
+            self.config.camera.hfov,
+            self.config.camera.max_range,
+        )

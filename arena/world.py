@@ -1,0 +1,164 @@
+"""The pymunk world: a top-down space (no gravity) built from a :class:`Layout`."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+
+from arena.config import ArenaConfig
+from arena.layout import Layout
+from arena.robot import OBSTACLE_CATEGORY, ROBOT_CATEGORY, DiffDriveRobot
+
+WALL_RADIUS = 0.02
+# Walkers stop when a robot comes this close (m): people step around robots,
+# and a kinematic leg must never squeeze a robot through a wall.
+WALKER_CAUTION = 0.45
+
+OBSTACLES_ONLY = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
+EVERYTHING = pymunk.ShapeFilter()
+
+
+class WalkerBody:
+    """A person: a kinematic body with two legs walking back and forth."""
+
+    def __init__(self, space: pymunk.Space, walker, phase: float) -> None:
+        self.walker = walker
+        self.start = np.array(walker.start, dtype=float)
+        self.end = np.array(walker.end, dtype=float)
+        self.length = float(np.linalg.norm(self.end - self.start))
+        self.direction = (self.end - self.start) / max(self.length, 1e-9)
+        self.body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        offset = walker.stance / 2
+        self.legs = []
+        for side in (-1.0, 1.0):
+            leg = pymunk.Circle(self.body, walker.leg_radius, (0.0, side * offset))
+            leg.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
+            leg.friction = 0.6
+            self.legs.append(leg)
+        self.progress = phase * 2 * max(self.length, 1e-9)  # position along the out-and-back loop
+        self.body.angle = math.atan2(self.direction[1], self.direction[0])
+        self.body.position = tuple(self._position())
+        space.add(self.body, *self.legs)
+
+    def _position(self) -> np.ndarray:
+        loop = 2 * max(self.length, 1e-9)
+        p = self.progress % loop
+        along = p if p <= self.length else loop - p
+        return self.start + self.direction * along
+
+    def advance(self, dt: float, robots: list[DiffDriveRobot]) -> None:
+        """Walk for ``dt`` seconds. A person who finds a robot close ahead turns round;
+        one with robots close on both sides waits."""
+        if self.length < 1e-6:
+            self.body.velocity = (0.0, 0.0)
+            return
+        here = np.array(self.body.position)
+        heading = self._heading()
+        ahead = behind = False
+        for robot in robots:
+            offset = np.array(robot.body.position) - here
+            if math.hypot(*offset) < WALKER_CAUTION:
+                if offset @ heading >= 0:
+                    ahead = True
+                else:
+                    behind = True
+        if ahead and behind:
+            self.body.velocity = (0.0, 0.0)
+            return
+        if ahead:  # mirror the position on the out-and-back loop: same place, other way
+            loop = 2 * self.length
+            self.progress = (loop - self.progress % loop) % loop
+        old = self._position()
+        self.progress += self.walker.speed * dt
+        self.body.velocity = tuple((self._position() - old) / dt)
+
+    def _heading(self) -> np.ndarray:
+        p = self.progress % (2 * self.length)
+        return self.direction if p < self.length else -self.direction
+
+    def leg_centres(self) -> np.ndarray:
+        """World positions of the two legs, shape (2, 2)."""
+        return np.array([self.body.local_to_world(leg.offset) for leg in self.legs])
+
+
+class World:
+    """The lab's physics: walls, furniture, walkers, the leader and the follower."""
+
+    def __init__(self, layout: Layout, config: ArenaConfig, rng: np.random.Generator) -> None:
+        self.layout = layout
+        self.config = config
+        self.space = pymunk.Space()
+        self.space.gravity = (0.0, 0.0)
+        self.space.iterations = 15
+        self.space.collision_slop = 0.001
+        self.space.damping = 1.0
+        static = self.space.static_body
+        shapes: list[pymunk.Shape] = []
+        for a, b in layout.wall_segments():
+            shapes.append(pymunk.Segment(static, tuple(a), tuple(b), WALL_RADIUS))
+        for box in layout.boxes:
+            shapes.append(pymunk.Poly(static, [tuple(c) for c in box.corners()]))
+        for post in layout.posts:
+            shapes.append(pymunk.Circle(static, post.radius, (post.x, post.y)))
+        for shape in shapes:
+            shape.friction = 0.6
+            shape.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
+        self.space.add(*shapes)
+        self.walkers = [
+            WalkerBody(self.space, w, float(rng.uniform(0.0, 1.0))) for w in layout.walkers
+        ]
+        self.leader = DiffDriveRobot(self.space, config.robot, "leader")
+        self.follower = DiffDriveRobot(self.space, config.robot, "follower")
+        self.time = 0.0
+
+    @property
+    def robots(self) -> list[DiffDriveRobot]:
+        return [self.leader, self.follower]
+
+    def step(self) -> None:
+        """Advance one control step (``config.step_seconds``) in ``config.substeps`` substeps."""
+        dt = self.config.step_seconds / self.config.substeps
+        for walker in self.walkers:  # people decide once a step; they are slow
+            walker.advance(self.config.step_seconds, self.robots)
+        for _ in range(self.config.substeps):
+            for robot in self.robots:
+                robot.drive()
+            self.space.step(dt)
+        self.time += self.config.step_seconds
+
+    def clearance(self, x: float, y: float, heading: float, length: float, radius: float) -> float:
+        """Free distance (m, at most ``length``) from (x, y) along ``heading`` for a disc."""
+        end = (x + length * math.cos(heading), y + length * math.sin(heading))
+        hit = self.space.segment_query_first((x, y), end, radius, OBSTACLES_ONLY)
+        return length if hit is None else hit.alpha * length
+
+    def is_free(self, x: float, y: float, radius: float) -> bool:
+        """Whether a disc of ``radius`` at (x, y) touches no obstacle or wall."""
+        return not self.space.point_query((x, y), radius, OBSTACLES_ONLY)
+
+    def line_of_sight(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether the straight line from a to b crosses no obstacle, wall or walker."""
+        return self.space.segment_query_first(tuple(a), tuple(b), 0.0, OBSTACLES_ONLY) is None
+
+    def proximity(self, robot: DiffDriveRobot, angles: np.ndarray, reach: float) -> np.ndarray:
+        """Proximity readings in [0, 1] (1 = touching) along ``angles`` (rad, robot frame).
+
+        Rays start at the robot's front edge and see obstacles and the other robot.
+        """
+        x, y, heading = robot.pose
+        start_offset = robot.config.size / 2 + 0.01
+        readings = np.zeros(len(angles))
+        for i, angle in enumerate(angles):
+            direction = (math.cos(heading + angle), math.sin(heading + angle))
+            a = (x + start_offset * direction[0], y + start_offset * direction[1])
+            b = (a[0] + reach * direction[0], a[1] + reach * direction[1])
+            hits = self.space.segment_query(a, b, 0.0, EVERYTHING)
+            alphas = [h.alpha for h in hits if h.shape is not robot.shape]
+            if alphas:
+                readings[i] = 1.0 - min(alphas)
+        return readings
+
+
+__all__ = ["World", "ROBOT_CATEGORY", "OBSTACLE_CATEGORY", "OBSTACLES_ONLY", "EVERYTHING"]

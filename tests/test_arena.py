@@ -1,0 +1,280 @@
+"""Tests of the simulated lab (arena): physics, drift, camera, ground truth."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pymunk
+import pytest
+
+from arena import Action
+from arena.calibration import PAPER_MEAN, PAPER_STD, go_ahead_follow_steps
+from arena.config import ArenaConfig, CameraConfig, DriftConfig, RobotConfig
+from arena.ground_truth import FollowTracker, ground_truth_action
+from arena.layout import Box, Layout, make_layout
+from arena.robot import OBSTACLE_CATEGORY
+from arena.sim import Arena
+
+
+def fast_count(frame: np.ndarray, region: tuple[slice, slice] | None = None) -> int:
+    detector = cv2.FastFeatureDetector_create(threshold=20)
+    kps = detector.detect(frame)
+    if region is None:
+        return len(kps)
+    rows, cols = region
+    return sum(
+        rows.start <= kp.pt[1] < rows.stop and cols.start <= kp.pt[0] < cols.stop for kp in kps
+    )
+
+
+def test_frame_shape_and_dtype():
+    arena = Arena()
+    frame, gt = arena.reset(seed=0)
+    assert frame.shape == (240, 320)
+    assert frame.dtype == np.uint8
+    frame, gt = arena.step(Action.AHEAD)
+    assert frame.shape == (240, 320) and frame.dtype == np.uint8
+    assert 20 < frame.mean() < 235  # neither black nor blown out
+
+
+def test_same_seed_same_frames_and_poses():
+    def run(seed):
+        arena = Arena(ArenaConfig(layout=None), leader="braitenberg")
+        frames, poses = [], []
+        frame, _ = arena.reset(seed=seed)
+        frames.append(frame)
+        rng = np.random.default_rng(seed)
+        for _ in range(30):
+            frame, _ = arena.step(int(rng.integers(3)))
+            frames.append(frame)
+            poses.append(np.concatenate([arena.world.leader.pose, arena.world.follower.pose]))
+        return np.stack(frames), np.stack(poses)
+
+    f1, p1 = run(7)
+    f2, p2 = run(7)
+    f3, p3 = run(8)
+    np.testing.assert_array_equal(f1, f2)
+    np.testing.assert_array_equal(p1, p2)
+    assert not np.array_equal(p1, p3)
+
+
+def _empty_room_arena(**camera) -> Arena:
+    arena = Arena(ArenaConfig(layout="empty", camera=CameraConfig(noise_std=0.0, **camera)))
+    arena.reset(seed=0)
+    return arena
+
+
+def test_leader_at_one_metre_is_centred_and_rich_in_keypoints():
+    arena = _empty_room_arena()
+    # camera at (3, 3) looking along +x; the camera sits size/2 ahead of the body centre
+    half = arena.config.robot.size / 2
+    follower = np.array([3.0 - half, 3.0, 0.0])
+    arena.place(follower, np.array([4.0, 3.0, 0.0]))
+    with_leader = arena.render_frame(noise=False)
+    gt = arena.ground_truth()
+    assert gt.visible and abs(gt.bearing) < 1e-9 and gt.distance == pytest.approx(1.0)
+    assert gt.gt_action == Action.AHEAD
+    arena.place(follower, np.array([1.0, 1.0, 0.0]))  # leader behind the camera
+    empty = arena.render_frame(noise=False)
+    diff = np.abs(with_leader.astype(int) - empty.astype(int)) > 30
+    cols = np.flatnonzero(diff.any(axis=0))
+    centre = (cols.min() + cols.max()) / 2
+    assert abs(centre - 160) < 3  # centred horizontally
+    f = arena.config.camera.focal_px
+    assert cols.max() - cols.min() == pytest.approx(f * arena.config.robot.size / 0.9, rel=0.2)
+    region = (slice(60, 180), slice(110, 210))
+    assert fast_count(with_leader, region) > 3 * max(fast_count(empty, region), 1)
+
+
+def test_bearing_left_is_positive_and_appears_left():
+    arena = _empty_room_arena()
+    half = arena.config.robot.size / 2
+    arena.place(np.array([3.0 - half, 3.0, 0.0]), np.array([4.5, 3.4, 0.0]))
+    gt = arena.ground_truth()
+    assert gt.bearing == pytest.approx(math.atan2(0.4, 1.5))
+    assert gt.gt_action == Action.LEFT
+    frame = arena.render_frame(noise=False)
+    arena.place(np.array([3.0 - half, 3.0, 0.0]), np.array([1.0, 1.0, 0.0]))
+    diff = np.abs(frame.astype(int) - arena.render_frame(noise=False).astype(int)) > 30
+    cols = np.flatnonzero(diff.any(axis=0))
+    expected = 160 - arena.config.camera.focal_px * 0.4 / 1.5
+    assert abs((cols.min() + cols.max()) / 2 - expected) < 6
+
+
+def test_occlusion_hides_the_leader():
+    box = Box(4.0, 3.0, 0.3, 0.6, 0.0, 0.8)
+    layout = Layout("occluded", (box,), (), ())
+    arena = _empty_room_arena()
+    # swap in the occluding layout: rebuild world and camera on it
+    from arena.camera import Camera
+    from arena.world import World
+
+    arena.layout = layout
+    arena.world = World(layout, arena.config, np.random.default_rng(0))
+    arena.camera = Camera(
+        layout, arena.config.camera, arena.config.robot, np.random.default_rng(0), 1
+    )
+    half = arena.config.robot.size / 2
+    arena.place(np.array([3.0 - half, 3.0, 0.0]), np.array([5.0, 3.0, 0.0]))
+    gt = arena.ground_truth()
+    assert abs(gt.bearing) < 1e-9 and gt.distance < arena.config.camera.max_range
+    assert not gt.visible  # in the field of view and in range, but hidden
+    hidden = arena.render_frame(noise=False)
+    arena.place(np.array([3.0 - half, 3.0, 0.0]), np.array([1.0, 1.0, 0.0]))
+    no_leader = arena.render_frame(noise=False)
+    np.testing.assert_array_equal(hidden, no_leader)  # the box hides every pixel of it
+    # the leader beside the box is seen again
+    arena.place(np.array([3.0 - half, 3.0, 0.0]), np.array([5.0, 4.0, 0.0]))
+    assert arena.ground_truth().visible
+
+
+def test_out_of_view_and_out_of_range():
+    arena = _empty_room_arena()
+    half = arena.config.robot.size / 2
+    arena.place(np.array([1.0 - half, 3.0, 0.0]), np.array([1.5, 4.0, 0.0]))  # 63 degrees left
+    assert not arena.ground_truth().visible
+    arena.place(np.array([1.0 - half, 3.0, 0.0]), np.array([4.5, 3.0, 0.0]))  # 3.5 m ahead
+    assert not arena.ground_truth().visible
+
+
+def test_no_robot_passes_through_walls_or_obstacles():
+    arena = Arena(ArenaConfig(layout="lab"), leader="braitenberg")
+    obstacles = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
+    rng = np.random.default_rng(123)
+    steps = 0
+    episode = 0
+    half = arena.config.robot.size / 2
+    depths = [0.0]
+    while steps < 10_000:
+        arena.reset(seed=episode)
+        episode += 1
+        for _ in range(500):
+            arena.step(int(rng.integers(3)), render=False)
+            steps += 1
+            space = arena.world.space
+            for robot in arena.world.robots:
+                x, y, _ = robot.pose
+                assert half * 0.8 < x < arena.layout.width - half * 0.8, robot.name
+                assert half * 0.8 < y < arena.layout.depth - half * 0.8, robot.name
+                # the robot's centre never lies inside an obstacle ...
+                assert not space.point_query((x, y), 0.0, obstacles), (robot.name, steps)
+                # ... and its 20 cm body sinks into none by more than soft-contact depth
+                for info in space.shape_query(robot.shape):
+                    if info.shape.filter.categories & OBSTACLE_CATEGORY:
+                        depths += [-p.distance for p in info.contact_point_set.points]
+    assert max(depths) < 0.02, f"a robot penetrated an obstacle by {max(depths):.3f} m"
+    assert np.percentile(depths, 99) < 0.01
+
+
+def test_drift_statistic_matches_the_paper_loosely():
+    steps = go_ahead_follow_steps(80, seed=0)
+    assert abs(steps.mean() - PAPER_MEAN) < 0.2 * PAPER_MEAN
+    assert abs(steps.std() - PAPER_STD) < 0.45 * PAPER_STD
+
+
+def test_without_drift_goahead_keeps_following():
+    config = ArenaConfig(layout="empty", drift=DriftConfig(calibration_std=0.0, slip_std=0.0))
+    steps = go_ahead_follow_steps(5, seed=0, config=config)
+    assert (steps >= 120).all()  # no drift: the only limit is the 128-step recording
+
+
+def test_turn_rotates_by_the_delta_angle():
+    config = ArenaConfig(layout="empty", drift=DriftConfig(0.0, 0.0))
+    arena = Arena(config)
+    arena.reset(seed=0)
+    arena.place(np.array([4.0, 3.0, 0.0]), np.array([1.0, 1.0, 0.0]))
+    # the body's inertia carries the last substep's rotation into the next step,
+    # so a turn is measured once the following AHEAD step has settled
+    arena.step(Action.RIGHT, render=False)
+    arena.step(Action.AHEAD, render=False)
+    turned = arena.world.follower.pose[2]
+    assert turned == pytest.approx(-math.atan(64 / config.camera.focal_px), rel=0.02)
+    for action in (Action.LEFT, Action.LEFT, Action.AHEAD):
+        arena.step(action, render=False)
+    assert arena.world.follower.pose[2] == pytest.approx(-turned, rel=0.02)
+
+
+def test_braitenberg_turns_away_from_a_wall():
+    arena = Arena(ArenaConfig(layout="empty", drift=DriftConfig(0.0, 0.0)), leader="braitenberg")
+    arena.reset(seed=0)
+    # leader heading at the right wall, slightly to its left: it must turn left (CCW) away
+    arena.place(np.array([1.0, 1.0, 0.0]), np.array([7.3, 3.0, 0.4]))
+    for _ in range(10):
+        arena.step(Action.AHEAD, render=False)
+    assert arena.world.leader.pose[2] > 0.8
+
+
+def test_ground_truth_action_rule():
+    turn = math.radians(13)
+    assert ground_truth_action(0.0, turn) == Action.AHEAD
+    assert ground_truth_action(turn / 2 - 1e-6, turn) == Action.AHEAD
+    assert ground_truth_action(-0.2, turn) == Action.RIGHT
+    assert ground_truth_action(0.2, turn) == Action.LEFT
+
+
+def test_follow_tracker():
+    tracker = FollowTracker(3)
+    for visible in [True, True, False, True, False, False]:
+        assert not tracker.update(visible)
+    assert tracker.follow_steps == 3
+    assert tracker.update(False)
+    with pytest.raises(ValueError, match="lost_after"):
+        FollowTracker(0)
+
+
+def test_random_layouts_differ_by_seed_and_stay_in_the_room():
+    a = make_layout(None, np.random.default_rng(1))
+    b = make_layout(None, np.random.default_rng(2))
+    assert a != b
+    for layout in (a, b):
+        for box in layout.boxes:
+            corners = box.corners()
+            assert (corners > 0).all() and (corners[:, 0] < layout.width).all()
+            assert (corners[:, 1] < layout.depth).all()
+        assert layout.posts and layout.walkers
+
+
+def test_top_down_view():
+    arena = Arena()
+    arena.reset(seed=0)
+    img = arena.top_down()
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+    assert img.shape[0] > 300 and img.shape[1] > 400
+    # both robots' colours are drawn
+    assert (np.abs(img.astype(int) - (40, 160, 60)).sum(axis=2) < 30).any()
+    assert (np.abs(img.astype(int) - (200, 60, 50)).sum(axis=2) < 30).any()
+
+
+@pytest.mark.parametrize(
+    ("make", "field"),
+    [
+        (lambda: CameraConfig(hfov=0.0), "hfov"),
+        (lambda: CameraConfig(hfov=-1.0), "hfov"),
+        (lambda: ArenaConfig(step_seconds=0), "step_seconds"),
+        (lambda: ArenaConfig(layout="nowhere"), "layout"),
+        (lambda: RobotConfig(speed=float("nan")), "speed"),
+        (lambda: DriftConfig(slip_std=-0.1), "slip_std"),
+        (lambda: ArenaConfig(substeps=0), "substeps"),
+        (lambda: ArenaConfig().with_overrides({"bogus": 1}), "bogus"),
+        (lambda: ArenaConfig().with_overrides({"camera": {"fov": 1}}), "fov"),
+    ],
+)
+def test_invalid_configuration_names_the_field(make, field):
+    with pytest.raises(ValueError, match=field):
+        make()
+
+
+def test_nan_wheel_speed_is_refused():
+    arena = Arena()
+    arena.reset(seed=0)
+    with pytest.raises(ValueError, match="wheel speeds"):
+        arena.world.leader.set_wheel_speeds(float("nan"), 0.1, arena.config.drift, arena.rng)
+
+
+def test_invalid_action_is_refused():
+    arena = Arena()
+    arena.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        arena.step(3)
