@@ -85,9 +85,7 @@ class Camera:
         parts: dict[str, np.ndarray] = {}
         walls = layout.wall_segments()
         for i, (a, b) in enumerate(walls):
-            parts[f"wall{i}"] = wall_texture(
-                texture_rng, float(np.linalg.norm(b - a)), layout.wall_height
-            )
+            parts[f"wall{i}"] = wall_texture(texture_rng, float(np.linalg.norm(b - a)), layout.wall_height)
         for i, box in enumerate(layout.boxes):
             corners = box.corners()
             for j in range(4):
@@ -131,9 +129,7 @@ class Camera:
         self._post_u0 = np.array(
             [cols["leg_table"] if p.height > 0.6 else cols["leg_chair"] for p in posts], dtype=float
         )
-        self._walker_u0 = np.array(
-            [cols[f"walker{i}"] for i in range(len(layout.walkers))], dtype=float
-        )
+        self._walker_u0 = np.array([cols[f"walker{i}"] for i in range(len(layout.walkers))], dtype=float)
         self._walker_radius = np.array([wk.leg_radius for wk in layout.walkers], dtype=float)
         self._walker_height = np.array([wk.leg_height for wk in layout.walkers], dtype=float)
         # One buffer for static surfaces, billboards (posts, then walker legs) and the leader's
@@ -152,14 +148,10 @@ class Camera:
             np.concatenate([st.extent, np.zeros((n_board + 4, 2))]),
             np.concatenate([st.height, board_height, np.full(4, robot.body_height)]),
             np.concatenate([st.u0, board_u0, np.full(4, float(cols["leader"]))]),
-            np.concatenate(
-                [st.u_scale, LEG_TEX_WIDTH / (2 * board_radius), np.full(4, LEADER_PX_PER_M)]
-            ),
+            np.concatenate([st.u_scale, LEG_TEX_WIDTH / (2 * board_radius), np.full(4, LEADER_PX_PER_M)]),
         )
 
-        self._k = ((np.arange(w) + 0.5 - w / 2) / f).astype(
-            np.float64
-        )  # rightward slope per column
+        self._k = ((np.arange(w) + 0.5 - w / 2) / f).astype(np.float64)  # rightward slope per column
         self._y = (np.arange(h) + 0.5 - h / 2).astype(np.float32)  # rows below the horizon are > 0
         cam_h = camera.mount_height
         lower = self._y > 0
@@ -167,12 +159,8 @@ class Camera:
         depth[lower] = cam_h * f / self._y[lower]
         self._lower = slice(int(np.argmax(lower)), h)  # floor rows: a contiguous band
         self._upper = slice(0, int(np.argmax(lower)))
-        self._floor_t = (depth[lower][:, None] * FLOOR_PX_PER_M * np.ones((1, w))).astype(
-            np.float32
-        )
-        self._floor_a = (depth[lower][:, None] * FLOOR_PX_PER_M * self._k[None, :]).astype(
-            np.float32
-        )
+        self._floor_t = (depth[lower][:, None] * FLOOR_PX_PER_M * np.ones((1, w))).astype(np.float32)
+        self._floor_a = (depth[lower][:, None] * FLOOR_PX_PER_M * self._k[None, :]).astype(np.float32)
         self._y_image = np.ascontiguousarray(np.repeat(self._y[:, None], w, axis=1))
         self._map_x = np.empty((h, w), dtype=np.float32)
         self._map_y = np.empty((h, w), dtype=np.float32)
@@ -184,9 +172,7 @@ class Camera:
         self._noise_pos = np.maximum(n, 0).astype(np.uint8)
         self._noise_neg = np.maximum(-n, 0).astype(np.uint8)
 
-    def scene(
-        self, eye: np.ndarray, leader_pose: np.ndarray | None, walker_legs: np.ndarray
-    ) -> Segments:
+    def scene(self, eye: np.ndarray, leader_pose: np.ndarray | None, walker_legs: np.ndarray) -> Segments:
         """Every surface seen from ``eye``: static ones, billboards, and the leader."""
         centres = np.concatenate([self._post_centres, walker_legs.reshape(-1, 2)])
         to_c = centres - eye
@@ -236,9 +222,7 @@ class Camera:
         d0, d1 = q0 @ fwd, q1 @ fwd
         l0, l1 = q0 @ right, q1 @ right
         kmax = float(self._k[-1]) * 1.05
-        keep = (np.maximum(d0, d1) > NEAR) & ~(
-            (l0 > kmax * d0) & (l1 > kmax * d1) & (d0 > 0) & (d1 > 0)
-        )
+        keep = (np.maximum(d0, d1) > NEAR) & ~((l0 > kmax * d0) & (l1 > kmax * d1) & (d0 > 0) & (d1 > 0))
         keep &= ~((l0 < -kmax * d0) & (l1 < -kmax * d1) & (d0 > 0) & (d1 > 0))
         q = q0[keep]
         ext = seg.extent[keep]
@@ -279,14 +263,10 @@ class Camera:
                 if not found.any():
                     break
                 top_k = np.where(found, top[idx, columns], np.inf)
-                bottom_k = np.where(
-                    found, cam.mount_height * f / np.where(found, t_k, 1.0), -np.inf
-                )
+                bottom_k = np.where(found, cam.mount_height * f / np.where(found, t_k, 1.0), -np.inf)
                 u_k = u0[idx] + s[idx, columns] * seg_len[idx] * u_scale[idx]
                 # a farther layer only shows above the nearer one
-                layers.append(
-                    (top_k, np.minimum(bottom_k, limit_top), u_k, np.where(found, t_k, 0.0))
-                )
+                layers.append((top_k, np.minimum(bottom_k, limit_top), u_k, np.where(found, t_k, 0.0)))
                 limit_t = np.where(found, t_k, np.inf)
                 limit_top = np.where(found, top_k, -np.inf)
             rows = self._y_image
@@ -300,16 +280,12 @@ class Camera:
                 cv2.copyTo(surface_y, mask, map_y)
                 cv2.copyTo(cv2.repeat(u_k.astype(np.float32)[None, :], height_px, 1), mask, map_x)
 
-        frame = cv2.remap(
-            self.atlas.image, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE
-        )
+        frame = cv2.remap(self.atlas.image, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
         if cam.blur_sigma > 0:
             frame = cv2.GaussianBlur(frame, (3, 3), cam.blur_sigma)
         if rng is not None and cam.noise_std > 0:
             size = frame.size
             offset = int(rng.integers(0, len(self._noise_pos) - size))
             frame = cv2.add(frame, self._noise_pos[offset : offset + size].reshape(frame.shape))
-            frame = cv2.subtract(
-                frame, self._noise_neg[offset : offset + size].reshape(frame.shape)
-            )
+            frame = cv2.subtract(frame, self._noise_neg[offset : offset + size].reshape(frame.shape))
         return frame

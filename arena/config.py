@@ -11,9 +11,7 @@ def _check_positive(obj: object, *names: str) -> None:
     for name in names:
         value = getattr(obj, name)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(
-                f"{type(obj).__name__}.{name} must be a positive finite number, got {value!r}"
-            )
+            raise ValueError(f"{type(obj).__name__}.{name} must be a positive finite number, got {value!r}")
 
 
 def _check_non_negative(obj: object, *names: str) -> None:
@@ -121,8 +119,7 @@ class ArenaConfig:
 
         if self.layout is not None and self.layout not in LAYOUT_NAMES:
             raise ValueError(
-                f"ArenaConfig.layout must be one of {sorted(LAYOUT_NAMES)} or None, "
-                f"got {self.layout!r}"
+                f"ArenaConfig.layout must be one of {sorted(LAYOUT_NAMES)} or None, got {self.layout!r}"
             )
         _check_positive(self, "step_seconds", "delta_px", "start_distance")
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
@@ -162,9 +159,7 @@ class ArenaConfig:
                 sub_known = {f.name for f in fields(current)}
                 sub_unknown = sorted(set(value) - sub_known)
                 if sub_unknown:
-                    raise ValueError(
-                        f"unknown {name} configuration field(s): {', '.join(sub_unknown)}"
-                    )
+                    raise ValueError(f"unknown {name} configuration field(s): {', '.join(sub_unknown)}")
                 changes[name] = replace(current, **value)
             else:
                 changes[name] = value

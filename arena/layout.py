@@ -151,9 +151,7 @@ def _random_layout(rng: np.random.Generator) -> Layout:
             y = float(rng.uniform(0.4 + r, ROOM_DEPTH - 0.4 - r))
             if free(x, y, r):
                 taken.append((x, y, r))
-                boxes.append(
-                    Box(x, y, w, d, float(rng.uniform(-0.5, 0.5)), float(rng.uniform(0.3, 1.2)))
-                )
+                boxes.append(Box(x, y, w, d, float(rng.uniform(-0.5, 0.5)), float(rng.uniform(0.3, 1.2))))
                 break
     walkers: list[Walker] = []
     for _ in range(int(rng.integers(1, 4))):

@@ -104,9 +104,7 @@ class Arena:
         if best is None or best[0] < distance + radius:
             raise RuntimeError("no free start pose found in this layout")
         _, x, y, heading = best
-        leader = np.array(
-            [x + distance * math.cos(heading), y + distance * math.sin(heading), heading]
-        )
+        leader = np.array([x + distance * math.cos(heading), y + distance * math.sin(heading), heading])
         self.place(np.array([x, y, heading]), leader)
 
     def place(self, follower_pose: np.ndarray, leader_pose: np.ndarray) -> None:
@@ -114,9 +112,7 @@ class Arena:
         self.world.follower.place(*map(float, follower_pose))
         self.world.leader.place(*map(float, leader_pose))
 
-    def step(
-        self, action: Action | int, render: bool = True
-    ) -> tuple[np.ndarray | None, GroundTruth]:
+    def step(self, action: Action | int, render: bool = True) -> tuple[np.ndarray | None, GroundTruth]:
         """One control step: the follower takes ``action``, the leader its controller's.
 
         Returns the new frame (``None`` when ``render`` is false) and ground truth.
@@ -126,9 +122,7 @@ class Arena:
         try:
             action = Action(int(action))
         except (ValueError, TypeError):
-            raise ValueError(
-                f"action must be one of {[a.value for a in Action]}, got {action!r}"
-            ) from None
+            raise ValueError(f"action must be one of {[a.value for a in Action]}, got {action!r}") from None
         cfg = self.config
         speed = cfg.robot.speed
         omega = (

@@ -99,9 +99,7 @@ def wall_texture(rng: np.random.Generator, length_m: float, height_m: float) -> 
         elif kind == "door":
             width = 90
             _rect(img, x, floor_row - 205, x + width, floor_row, rng.uniform(90, 120))
-            _rect(
-                img, x + 6, floor_row - 199, x + width - 6, floor_row - 110, rng.uniform(110, 140)
-            )
+            _rect(img, x + 6, floor_row - 199, x + width - 6, floor_row - 110, rng.uniform(110, 140))
             _rect(img, x + width - 14, floor_row - 105, x + width - 6, floor_row - 100, 230)
         elif kind == "board":
             _rect(img, x, floor_row - 180, x + width + 60, floor_row - 90, 235)

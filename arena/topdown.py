@@ -79,9 +79,7 @@ def render_top_down(
         (x + view_range * math.cos(heading + a), y + view_range * math.sin(heading + a))
         for a in np.linspace(hfov / 2, -hfov / 2, 16)
     ]
-    cv2.fillPoly(
-        overlay, [np.array([_px(layout, *p) for p in arc], dtype=np.int32)], FOV, cv2.LINE_AA
-    )
+    cv2.fillPoly(overlay, [np.array([_px(layout, *p) for p in arc], dtype=np.int32)], FOV, cv2.LINE_AA)
     img = cv2.addWeighted(overlay, 0.25, img, 0.75, 0)
     cv2.rectangle(img, _px(layout, 0, layout.depth), _px(layout, layout.width, 0), WALL, 3)
     _robot(img, layout, leader_pose, robot_size, LEADER)

@@ -106,9 +106,7 @@ class World:
             shape.friction = 0.6
             shape.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
         self.space.add(*shapes)
-        self.walkers = [
-            WalkerBody(self.space, w, float(rng.uniform(0.0, 1.0))) for w in layout.walkers
-        ]
+        self.walkers = [WalkerBody(self.space, w, float(rng.uniform(0.0, 1.0))) for w in layout.walkers]
         self.leader = DiffDriveRobot(self.space, config.robot, "leader")
         self.follower = DiffDriveRobot(self.space, config.robot, "follower")
         self.time = 0.0

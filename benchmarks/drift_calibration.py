@@ -32,9 +32,7 @@ def main() -> None:
         f"episodes: {args.episodes} (seeds {args.seed}..{args.seed + args.episodes - 1}), "
         f"layout {config.layout!r}, lost after {args.lost_after} unseen steps, 128-step runs"
     )
-    print(
-        f"drift: calibration_std={config.drift.calibration_std}, slip_std={config.drift.slip_std}"
-    )
+    print(f"drift: calibration_std={config.drift.calibration_std}, slip_std={config.drift.slip_std}")
     print(f"{'':>10} {'mean':>7} {'std':>7} {'median':>7}")
     print(f"{'simulated':>10} {mean:7.1f} {std:7.1f} {np.median(steps):7.1f}")
     print(f"{'paper':>10} {PAPER_MEAN:7.1f} {PAPER_STD:7.1f} {'':>7}")

@@ -48,26 +48,16 @@ def main() -> None:
             arena.place(follower, leader)
             frame = arena.render_frame()
             gt = arena.ground_truth()
-            row.append(
-                _label(
-                    frame, f"{distance:.1f} m, bearing {bearing_deg:+d} deg, visible={gt.visible}"
-                )
-            )
+            row.append(_label(frame, f"{distance:.1f} m, bearing {bearing_deg:+d} deg, visible={gt.visible}"))
         tiles.append(np.hstack(row))
     cv2.imwrite(str(OUT / "camera_frames.png"), np.vstack(tiles))
 
     detector = cv2.FastFeatureDetector_create(threshold=20)
-    follower = np.array(
-        [eye[0] - half * math.cos(heading), eye[1] - half * math.sin(heading), heading]
-    )
-    arena.place(
-        follower, np.array([eye[0] + math.cos(heading), eye[1] + math.sin(heading), heading])
-    )
+    follower = np.array([eye[0] - half * math.cos(heading), eye[1] - half * math.sin(heading), heading])
+    arena.place(follower, np.array([eye[0] + math.cos(heading), eye[1] + math.sin(heading), heading]))
     frame = arena.render_frame()
     shown = cv2.drawKeypoints(frame, detector.detect(frame), None, color=(0, 0, 255))
-    cv2.imwrite(
-        str(OUT / "camera_fast_keypoints.png"), _label(shown, "FAST keypoints, leader at 1 m")
-    )
+    cv2.imwrite(str(OUT / "camera_fast_keypoints.png"), _label(shown, "FAST keypoints, leader at 1 m"))
 
 
 if __name__ == "__main__":

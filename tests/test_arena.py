@@ -24,9 +24,7 @@ def fast_count(frame: np.ndarray, region: tuple[slice, slice] | None = None) -> 
     if region is None:
         return len(kps)
     rows, cols = region
-    return sum(
-        rows.start <= kp.pt[1] < rows.stop and cols.start <= kp.pt[0] < cols.stop for kp in kps
-    )
+    return sum(rows.start <= kp.pt[1] < rows.stop and cols.start <= kp.pt[0] < cols.stop for kp in kps)
 
 
 def test_frame_shape_and_dtype():
@@ -113,9 +111,7 @@ def test_occlusion_hides_the_leader():
 
     arena.layout = layout
     arena.world = World(layout, arena.config, np.random.default_rng(0))
-    arena.camera = Camera(
-        layout, arena.config.camera, arena.config.robot, np.random.default_rng(0), 1
-    )
+    arena.camera = Camera(layout, arena.config.camera, arena.config.robot, np.random.default_rng(0), 1)
     half = arena.config.robot.size / 2
     arena.place(np.array([3.0 - half, 3.0, 0.0]), np.array([5.0, 3.0, 0.0]))
     gt = arena.ground_truth()
@@ -174,10 +170,23 @@ def test_drift_statistic_matches_the_paper_loosely():
     assert abs(steps.std() - PAPER_STD) < 0.45 * PAPER_STD
 
 
-def test_without_drift_goahead_keeps_following():
-    config = ArenaConfig(layout="empty", drift=DriftConfig(calibration_std=0.0, slip_std=0.0))
-    steps = go_ahead_follow_steps(5, seed=0, config=config)
-    assert (steps >= 120).all()  # no drift: the only limit is the 128-step recording
+def _straight_run(config: ArenaConfig, seed: int, steps: int = 90) -> int:
+    """Follow steps along the empty room's long axis, both robots on GoAhead."""
+    arena = Arena(config)
+    arena.reset(seed=seed)
+    arena.place(np.array([0.4, 3.0, 0.0]), np.array([1.2, 3.0, 0.0]))
+    tracker = FollowTracker(3)
+    while not tracker.lost and arena.steps < steps:
+        tracker.update(arena.step(Action.AHEAD, render=False)[1].visible)
+    return tracker.follow_steps
+
+
+def test_drift_is_what_loses_the_leader():
+    still = ArenaConfig(layout="empty", drift=DriftConfig(calibration_std=0.0, slip_std=0.0))
+    assert all(_straight_run(still, seed) == 90 for seed in range(3))
+    drifting = ArenaConfig(layout="empty")
+    runs = [_straight_run(drifting, seed) for seed in range(12)]
+    assert np.mean(runs) < 75 and min(runs) < 60
 
 
 def test_turn_rotates_by_the_delta_angle():

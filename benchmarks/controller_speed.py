@@ -1,0 +1,63 @@
+"""DivaController decisions per second beside feature extraction alone (one core).
+
+Frames come from the simulated lab; the model is a RankSVM trained on go-ahead
+logs. A decision is FAST counts at d = 4 plus three shifted-view values.
+Medians over repeats.
+
+    python benchmarks/controller_speed.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _data import go_ahead_frames  # noqa: E402
+
+from diva.controller import DivaController  # noqa: E402
+from diva.features import KeypointGrid  # noqa: E402
+from diva.logs import Trajectory, training_set  # noqa: E402
+from diva.model import ValueModel  # noqa: E402
+from diva.ranking import RankSVM  # noqa: E402
+
+
+def rate(fn, frames, repeats):
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for frame in frames:
+            fn(frame)
+        rates.append(len(frames) / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    recs = go_ahead_frames(11, 128)
+    features = KeypointGrid()
+    X, y, groups = training_set([Trajectory(r, np.zeros(len(r), int)) for r in recs], features)
+    model = ValueModel(features, RankSVM(C=1e-5).fit(X, y, groups))
+    frames = np.concatenate(recs)[::3]
+    controller = DivaController(model, mode="forward")
+    feat_rate = rate(features, frames, args.repeats)
+    dec_rate = rate(controller.act, frames, args.repeats)
+    print(f"{len(frames)} simulated frames, medians over {args.repeats} repeats, one thread")
+    print(f"{'features alone (FAST, d=4)':>30}: {feat_rate:8.0f} frames/s")
+    print(f"{'DivaController.act':>30}: {dec_rate:8.0f} decisions/s")
+    print(f"{'ratio decisions / features':>30}: {dec_rate / feat_rate:8.2f}")
+    print(f"target >= 1000 decisions/s: {dec_rate >= 1000}  (the paper's robot: 2 frames/s)")
+
+
+if __name__ == "__main__":
+    main()

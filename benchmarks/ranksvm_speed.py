@@ -1,0 +1,139 @@
+"""RankSVM fit time and peak memory against LinearSVC on materialised pairs.
+
+Data: K = 11 go-ahead trajectories from the simulated lab, FAST counts at
+d = 4 (4800 features). At T = 128 both solvers fit the same objective at the same
+C; LinearSVC gets the pair differences (sparse, every other pair flipped), we get
+the states. Peak memory is each fit's growth of the process's peak RSS, measured
+in a fresh child process. Then our fit time as T grows to 1024 (about 5.8 million
+pairs), where the pairs can no longer be materialised. Medians over repeats.
+
+    python benchmarks/ranksvm_speed.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import resource
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _data import go_ahead_features  # noqa: E402
+
+from diva.ranking import PairStructure, RankSVM, rank_objective  # noqa: E402
+
+
+def materialise(X, y, groups):
+    X = sp.csr_matrix(X, dtype=np.float64)
+    rows_i, rows_j = [], []
+    for g in np.unique(groups):
+        idx = np.flatnonzero(groups == g)
+        yy = y[idx]
+        i, j = np.nonzero(yy[:, None] > yy[None, :])
+        rows_i.append(idx[i])
+        rows_j.append(idx[j])
+    i, j = np.concatenate(rows_i), np.concatenate(rows_j)
+    sign = np.where(np.arange(len(i)) % 2 == 0, 1.0, -1.0)
+    Z = sp.diags(sign) @ (X[i] - X[j])
+    return Z.tocsr(), sign
+
+
+def _fit_child(kind, X, y, groups, C, tol, queue):
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    start = time.perf_counter()
+    if kind == "ranksvm":
+        model = RankSVM(C=C, tol=tol).fit(sp.csr_matrix(X), y, groups)
+        w = model.coef_
+    else:
+        from sklearn.exceptions import ConvergenceWarning
+        from sklearn.svm import LinearSVC
+
+        Z, labels = materialise(X, y, groups)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            w = LinearSVC(C=C, fit_intercept=False, tol=tol, max_iter=100_000).fit(Z, labels).coef_.ravel()
+    elapsed = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+    queue.put((elapsed, peak * 1024, w))
+
+
+def fit_in_child(kind, X, y, groups, C, tol):
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_fit_child, args=(kind, X, y, groups, C, tol, queue))
+    proc.start()
+    out = queue.get()
+    proc.join()
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--C", type=float, default=1e-5)
+    parser.add_argument("--max-steps", type=int, default=1024)
+    args = parser.parse_args()
+    K, T_max = 11, args.max_steps
+    t0 = time.perf_counter()
+    X_all, y_all, g_all = go_ahead_features(K, T_max, seed=0)
+    print(
+        f"data: {K} simulated go-ahead trajectories x {T_max} steps, {X_all.shape[1]} FAST counts "
+        f"(density {np.mean(X_all > 0):.3f}), recorded in {time.perf_counter() - t0:.0f} s"
+    )
+
+    def subset(T):
+        keep = -y_all < T
+        return X_all[keep], y_all[keep], g_all[keep]
+
+    X, y, groups = subset(128)
+    pairs = PairStructure(y, groups)
+    print(f"\nT = 128: {pairs.n_pairs} within-trajectory pairs, C = {args.C:g}, squared hinge")
+    results = {}
+    for kind, tol in (("linearsvc", 1e-6), ("ranksvm", 1e-6)):
+        runs = [fit_in_child(kind, X, y, groups, args.C, tol) for _ in range(args.repeats)]
+        w = runs[-1][2]
+        results[kind] = (
+            statistics.median(r[0] for r in runs),
+            statistics.median(r[1] for r in runs),
+            rank_objective(w, sp.csr_matrix(X, dtype=np.float64), pairs, args.C, "squared_hinge"),
+        )
+    (t_svc, m_svc, o_svc), (t_us, m_us, o_us) = results["linearsvc"], results["ranksvm"]
+    print(f"{'':>28} {'fit s':>8} {'peak MB':>9} {'objective':>14}")
+    print(f"{'LinearSVC on pairs':>28} {t_svc:8.3f} {m_svc / 1e6:9.1f} {o_svc:14.8f}")
+    print(f"{'RankSVM (primal, no pairs)':>28} {t_us:8.3f} {m_us / 1e6:9.1f} {o_us:14.8f}")
+    print(
+        f"{'ratio LinearSVC / RankSVM':>28} {t_svc / t_us:7.1f}x {m_svc / max(m_us, 1):8.1f}x "
+        f"{'objective rel. diff':>0} {(o_us - o_svc) / o_svc:+.1e}"
+    )
+    print(f"target >= 20x faster at equal objective: {t_svc / t_us >= 20 and o_us <= o_svc * (1 + 1e-4)}")
+
+    print(f"\nRankSVM fit time as T grows (K = {K}, C = {args.C:g}, median of {args.repeats})")
+    print(f"{'T':>6} {'pairs':>10} {'fit s':>8} {'iters':>6} {'vs T=128':>9}")
+    base = None
+    T = 128
+    while T <= T_max:
+        X, y, groups = subset(T)
+        Xs = sp.csr_matrix(X, dtype=np.float64)
+        times = []
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            model = RankSVM(C=args.C).fit(Xs, y, groups)
+            times.append(time.perf_counter() - start)
+        med = statistics.median(times)
+        base = base or med
+        print(f"{T:>6} {model.n_pairs_:>10} {med:8.2f} {model.n_iter_:>6} {med / base:8.1f}x")
+        last = med
+        T *= 2
+    print(f"target T = 1024 under 5 s: {T_max >= 1024 and last < 5}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,109 @@
+"""State features of the paper (§4.1): keypoint counts per d x d block.
+
+The paper counted SURF keypoints. SURF is patented and absent from the
+opencv-python-headless wheel, so :class:`KeypointGrid` offers FAST (the
+default), ORB and SIFT instead:
+
+* ``"fast"``: ``cv2.FastFeatureDetector`` with ``threshold`` (default 20) and
+  non-maximum suppression; corner keypoints, by far the cheapest;
+* ``"orb"``: ``cv2.ORB_create(nfeatures=1000)``: oriented FAST on an image pyramid;
+* ``"sift"``: ``cv2.SIFT_create()``: blob keypoints over scales (closest to SURF).
+
+Only keypoint locations are used (never descriptors), as in the paper.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+DETECTORS = ("fast", "orb", "sift")
+BLOCKS = (1, 2, 4, 16)
+FRAME_SHAPE = (240, 320)
+
+
+class KeypointGrid:
+    """Map a frame to its float32 grid of keypoint counts, one count per block.
+
+    frame: uint8 (240, 320). Returns float32 (240 / block, 320 / block); the
+    default block of 4 gives a 60 x 80 grid (4800 values flattened row-major).
+    """
+
+    def __init__(self, detector: str = "fast", block: int = 4, threshold: int = 20) -> None:
+        if detector not in DETECTORS:
+            raise ValueError(f"detector must be one of {DETECTORS}, got {detector!r}")
+        if block not in BLOCKS:
+            raise ValueError(f"block must be one of {BLOCKS}, got {block!r}")
+        if not (isinstance(threshold, (int, np.integer)) and 1 <= threshold <= 255):
+            raise ValueError(f"threshold must be an integer in [1, 255], got {threshold!r}")
+        self.detector = detector
+        self.block = int(block)
+        self.threshold = int(threshold)
+        self.grid_shape = (FRAME_SHAPE[0] // self.block, FRAME_SHAPE[1] // self.block)
+        self._impl = self._make_detector()
+
+    def _make_detector(self) -> Any:
+        if self.detector == "fast":
+            return cv2.FastFeatureDetector_create(threshold=self.threshold, nonmaxSuppression=True)
+        if self.detector == "orb":
+            return cv2.ORB_create(nfeatures=1000, fastThreshold=self.threshold)
+        return cv2.SIFT_create()
+
+    @property
+    def n_features(self) -> int:
+        return self.grid_shape[0] * self.grid_shape[1]
+
+    def params(self) -> dict[str, Any]:
+        """The settings a saved model needs to rebuild these features."""
+        return {"detector": self.detector, "block": self.block, "threshold": self.threshold}
+
+    def keypoints(self, frame: np.ndarray) -> np.ndarray:
+        """Keypoint positions, float (K, 2) as (column, row) in pixels."""
+        frame = check_frame(frame)
+        kps = self._impl.detect(frame, None)
+        if not kps:
+            return np.zeros((0, 2))
+        return np.array([kp.pt for kp in kps], dtype=np.float64)
+
+    def __call__(self, frame: np.ndarray) -> np.ndarray:
+        pts = self.keypoints(frame)
+        rows, cols = self.grid_shape
+        if len(pts) == 0:
+            return np.zeros(self.grid_shape, dtype=np.float32)
+        c = np.clip((pts[:, 0] // self.block).astype(np.intp), 0, cols - 1)
+        r = np.clip((pts[:, 1] // self.block).astype(np.intp), 0, rows - 1)
+        counts = np.bincount(r * cols + c, minlength=rows * cols)
+        return counts.astype(np.float32).reshape(self.grid_shape)
+
+    def transform(self, frames: np.ndarray) -> np.ndarray:
+        """Flat features of a stack of frames: (N, 240, 320) uint8 -> float32 (N, n_features)."""
+        frames = np.asarray(frames)
+        if frames.ndim == 2:
+            frames = frames[None]
+        out = np.empty((len(frames), self.n_features), dtype=np.float32)
+        for i, frame in enumerate(frames):
+            out[i] = self(frame).ravel()
+        return out
+
+    def __repr__(self) -> str:
+        return f"KeypointGrid(detector={self.detector!r}, block={self.block}, threshold={self.threshold})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, KeypointGrid) and self.params() == other.params()
+
+    def __hash__(self) -> int:
+        return hash(tuple(sorted(self.params().items())))
+
+
+def check_frame(frame: np.ndarray) -> np.ndarray:
+    """A camera frame as uint8 (240, 320); a trailing channel axis of 1 is dropped."""
+    frame = np.asarray(frame)
+    if frame.ndim == 3 and frame.shape[2] == 1:
+        frame = frame[:, :, 0]
+    if frame.shape != FRAME_SHAPE:
+        raise ValueError(f"frame must have shape {FRAME_SHAPE} (rows, columns), got {frame.shape}")
+    if frame.dtype != np.uint8:
+        raise ValueError(f"frame must be uint8, got {frame.dtype}")
+    return np.ascontiguousarray(frame)

@@ -1,0 +1,317 @@
+"""Trajectory logs: what a real robot can record, so learning never needs the simulator.
+
+One trajectory is a folder::
+
+    frames/000000.png ...   8-bit monochrome frames
+    steps.csv               t, action, time_s [, visible, bearing, distance, gt_action]
+    meta.json               format, version, source (sim or real), camera, seed, leader, notes
+
+:func:`write_trajectory` writes a temporary folder and renames it when complete.
+:func:`read_trajectory` also reads what real users have, as go-ahead trajectories:
+a plain folder of images (png, pgm, jpg; sorted by name) or a video file.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from arena.actions import Action
+from diva.features import FRAME_SHAPE
+
+FORMAT = "diva-trajectory"
+VERSION = 1
+STEP_COLUMNS = ("t", "action", "time_s")
+TRUTH_COLUMNS = ("visible", "bearing", "distance", "gt_action")
+IMAGE_SUFFIXES = (".png", ".pgm", ".jpg", ".jpeg")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+STEP_SECONDS = 0.5
+
+
+class LogError(ValueError):
+    """A log that cannot be read or written; the message names the file and the field."""
+
+
+@dataclass
+class Trajectory:
+    """frames: uint8 (T, 240, 320); actions: int (T,), the action taken at each step;
+    times: float (T,) seconds; truth: optional dict of (T,) arrays named as
+    TRUTH_COLUMNS; meta: free-form JSON-able metadata."""
+
+    frames: np.ndarray
+    actions: np.ndarray
+    times: np.ndarray | None = None
+    truth: dict[str, np.ndarray] | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.frames = np.asarray(self.frames)
+        if self.frames.ndim != 3 or len(self.frames) == 0:
+            raise LogError(f"frames must be a non-empty (T, 240, 320) stack, got shape {self.frames.shape}")
+        if self.frames.shape[1:] != FRAME_SHAPE or self.frames.dtype != np.uint8:
+            raise LogError(
+                f"frames must be uint8 of shape (T, 240, 320), got {self.frames.dtype} {self.frames.shape}"
+            )
+        n = len(self.frames)
+        self.actions = np.asarray(self.actions, dtype=np.int64)
+        if self.actions.shape != (n,):
+            raise LogError(f"actions must have shape ({n},), got {self.actions.shape}")
+        if not np.isin(self.actions, [a.value for a in Action]).all():
+            raise LogError("actions must be 0 (AHEAD), 1 (RIGHT) or 2 (LEFT)")
+        self.times = (
+            np.arange(n) * STEP_SECONDS if self.times is None else np.asarray(self.times, dtype=np.float64)
+        )
+        if self.times.shape != (n,):
+            raise LogError(f"times must have shape ({n},), got {self.times.shape}")
+        if self.truth is not None:
+            for key, values in self.truth.items():
+                if key not in TRUTH_COLUMNS:
+                    raise LogError(f"unknown ground-truth column {key!r}; known: {TRUTH_COLUMNS}")
+                if np.asarray(values).shape != (n,):
+                    raise LogError(f"ground-truth column {key!r} must have shape ({n},)")
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+# --------------------------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------------------------
+def write_trajectory(trajectory: Trajectory, path: str | os.PathLike, overwrite: bool = False) -> Path:
+    """Write ``trajectory`` as a log folder at ``path``, atomically.
+
+    Everything goes to a temporary folder beside ``path`` that is renamed when
+    complete, so an interrupted write never leaves a half trajectory that looks whole.
+    """
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise LogError(f"{path}: already exists (pass overwrite=True to replace it)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
+    try:
+        frames_dir = tmp / "frames"
+        frames_dir.mkdir()
+        for i, frame in enumerate(trajectory.frames):
+            if not cv2.imwrite(str(frames_dir / f"{i:06d}.png"), frame):
+                raise LogError(f"{frames_dir / f'{i:06d}.png'}: could not be written")
+        truth = trajectory.truth or {}
+        columns = list(STEP_COLUMNS) + [c for c in TRUTH_COLUMNS if c in truth]
+        with open(tmp / "steps.csv", "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(columns)
+            for i in range(len(trajectory)):
+                row = [i, int(trajectory.actions[i]), f"{trajectory.times[i]:.6g}"]
+                for c in columns[3:]:
+                    v = truth[c][i]
+                    row.append(
+                        int(bool(v)) if c == "visible" else int(v) if c == "gt_action" else f"{float(v):.9g}"
+                    )
+                writer.writerow(row)
+        meta = {
+            "format": FORMAT,
+            "version": VERSION,
+            "source": "real",
+            "camera": {"width": FRAME_SHAPE[1], "height": FRAME_SHAPE[0]},
+            **trajectory.meta,
+        }
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=2, default=_json_default))
+        if path.exists():
+            shutil.rmtree(path)
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"meta value of type {type(value).__name__} is not JSON-serialisable")
+
+
+# --------------------------------------------------------------------------------------------
+# reading
+# --------------------------------------------------------------------------------------------
+def read_trajectory(path: str | os.PathLike, strict: bool = False) -> Trajectory:
+    """Read a log folder, a plain folder of images, or a video file.
+
+    Images and videos are read as go-ahead trajectories (every action AHEAD, no
+    ground truth). Colour frames are converted to grey. Frames of another size
+    are resized to 320 x 240 with a warning, or refused when ``strict``.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise LogError(f"{path}: no such log folder or video file")
+    if path.is_file():
+        if path.suffix.lower() not in VIDEO_SUFFIXES:
+            raise LogError(f"{path}: not a log folder nor a video ({', '.join(VIDEO_SUFFIXES)})")
+        frames = _read_video(path, strict)
+        return Trajectory(
+            frames, np.zeros(len(frames), dtype=int), meta={"source": "real", "origin": str(path)}
+        )
+    if (path / "steps.csv").is_file() or (path / "meta.json").is_file():
+        return _read_log_folder(path, strict)
+    images = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not images:
+        raise LogError(
+            f"{path}: holds neither steps.csv and meta.json nor images ({', '.join(IMAGE_SUFFIXES)})"
+        )
+    frames = np.stack([_read_image(p, strict) for p in images])
+    return Trajectory(frames, np.zeros(len(frames), dtype=int), meta={"source": "real", "origin": str(path)})
+
+
+def _fit_frame(frame: np.ndarray, where: str, strict: bool) -> np.ndarray:
+    if frame.ndim == 3:
+        frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    if frame.dtype != np.uint8:
+        raise LogError(f"{where}: frames must be 8-bit, got {frame.dtype}")
+    if frame.shape != FRAME_SHAPE:
+        if strict:
+            raise LogError(f"{where}: frame is {frame.shape[1]}x{frame.shape[0]}, expected 320x240 (strict)")
+        warnings.warn(f"{where}: frame {frame.shape[1]}x{frame.shape[0]} resized to 320x240", stacklevel=3)
+        frame = cv2.resize(frame, (FRAME_SHAPE[1], FRAME_SHAPE[0]), interpolation=cv2.INTER_AREA)
+    return frame
+
+
+def _read_image(path: Path, strict: bool) -> np.ndarray:
+    frame = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if frame is None:
+        raise LogError(f"{path}: unreadable or corrupt image")
+    if frame.ndim == 3 and frame.shape[2] == 4:
+        frame = frame[:, :, :3]
+    return _fit_frame(frame, str(path), strict)
+
+
+def _read_video(path: Path, strict: bool) -> np.ndarray:
+    capture = cv2.VideoCapture(str(path))
+    frames = []
+    try:
+        while True:
+            ok, frame = capture.read()
+            if not ok:
+                break
+            frames.append(_fit_frame(frame, f"{path} frame {len(frames)}", strict))
+    finally:
+        capture.release()
+    if not frames:
+        raise LogError(f"{path}: unreadable or empty video")
+    return np.stack(frames)
+
+
+def _read_log_folder(path: Path, strict: bool) -> Trajectory:
+    meta_path, steps_path = path / "meta.json", path / "steps.csv"
+    for p in (meta_path, steps_path):
+        if not p.is_file():
+            raise LogError(f"{p}: missing from the log folder")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise LogError(f"{meta_path}: not valid JSON ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise LogError(f"{meta_path}: field 'format' must be {FORMAT!r}")
+    if meta.get("version") != VERSION:
+        raise LogError(f"{meta_path}: unsupported 'version' {meta.get('version')!r}")
+    with open(steps_path, newline="") as f:
+        reader = csv.DictReader(f)
+        header = reader.fieldnames or []
+        missing = [c for c in STEP_COLUMNS if c not in header]
+        if missing:
+            raise LogError(f"{steps_path}: missing column(s) {', '.join(missing)}")
+        rows = list(reader)
+    if not rows:
+        raise LogError(f"{steps_path}: no steps (an empty trajectory)")
+    truth_cols = [c for c in TRUTH_COLUMNS if c in header]
+    try:
+        t = np.array([int(r["t"]) for r in rows])
+        actions = np.array([int(r["action"]) for r in rows])
+        times = np.array([float(r["time_s"]) for r in rows])
+        truth = {}
+        for c in truth_cols:
+            cast = (lambda v: bool(int(v))) if c == "visible" else int if c == "gt_action" else float
+            truth[c] = np.array([cast(r[c]) for r in rows])
+    except (TypeError, ValueError) as exc:
+        raise LogError(f"{steps_path}: bad value ({exc})") from None
+    if not np.array_equal(t, np.arange(len(rows))):
+        raise LogError(f"{steps_path}: column 't' must count 0, 1, 2, ...")
+    frames_dir = path / "frames"
+    frames = np.stack([_read_image(frames_dir / f"{i:06d}.png", strict) for i in range(len(rows))])
+    try:
+        return Trajectory(frames, actions, times, truth or None, meta)
+    except LogError as exc:
+        raise LogError(f"{path}: {exc}") from None
+
+
+def read_trajectories(paths: list[str | os.PathLike], strict: bool = False) -> list[Trajectory]:
+    """Read several logs; a folder holding log folders stands for all of them (sorted)."""
+    out: list[Trajectory] = []
+    for p in map(Path, paths):
+        if p.is_dir() and not (p / "steps.csv").exists() and not (p / "meta.json").exists():
+            subs = sorted(d for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
+            if subs and all((d / "steps.csv").exists() for d in subs):
+                out += [read_trajectory(d, strict) for d in subs]
+                continue
+        out.append(read_trajectory(p, strict))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# learning data and the NOISY-DiVA lesion
+# --------------------------------------------------------------------------------------------
+def training_set(trajectories: list[Trajectory], features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """X (N, n_features) float32, y = -t (N,) and groups (N,) for value learning."""
+    if not trajectories:
+        raise LogError("no trajectories to learn from")
+    X, y, groups = [], [], []
+    for i, traj in enumerate(trajectories):
+        if len(traj) < 2:
+            raise LogError(f"trajectory {i} has {len(traj)} state(s): it gives no pair to rank")
+        X.append(features.transform(traj.frames))
+        y.append(-np.arange(len(traj), dtype=np.float64))
+        groups.append(np.full(len(traj), i))
+    return np.concatenate(X), np.concatenate(y), np.concatenate(groups)
+
+
+def prepend_irrelevant(trajectory: Trajectory, irrelevant: np.ndarray) -> Trajectory:
+    """NOISY-DiVA (§4.4): put irrelevant frames (walls, the experimenter's feet) first.
+
+    ``irrelevant``: uint8 (K, 240, 320), recorded before the follower really
+    starts to follow. They take the earliest, best ranks, so they are noise for
+    the learner. Actions are AHEAD; ground truth, where known, says not visible.
+    """
+    irrelevant = np.asarray(irrelevant)
+    if irrelevant.ndim != 3 or irrelevant.shape[1:] != FRAME_SHAPE or irrelevant.dtype != np.uint8:
+        raise LogError(
+            f"irrelevant frames must be uint8 (K, 240, 320), got {irrelevant.dtype} {irrelevant.shape}"
+        )
+    k = len(irrelevant)
+    truth = None
+    if trajectory.truth is not None:
+        pad = {
+            "visible": False,
+            "bearing": np.nan,
+            "distance": np.nan,
+            "gt_action": int(Action.AHEAD),
+        }
+        truth = {c: np.concatenate([np.full(k, pad[c]), v]) for c, v in trajectory.truth.items()}
+    times = np.concatenate([trajectory.times[0] + (np.arange(k) - k) * STEP_SECONDS, trajectory.times])
+    meta = {**trajectory.meta, "noisy_prefix": k}
+    return Trajectory(
+        np.concatenate([irrelevant, trajectory.frames]),
+        np.concatenate([np.zeros(k, dtype=int), trajectory.actions]),
+        times,
+        truth,
+        meta,
+    )

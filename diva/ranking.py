@@ -1,0 +1,405 @@
+"""Value learning from time order: RankSVM (DiVA) and ridge regression (REG-DiVA).
+
+Both are scikit-learn estimators whose ``fit(X, y, groups)`` takes one group
+per trajectory. A higher ``y`` is better, so DiVA passes ``y = -t``. Constraints
+(pairs) exist only inside a group: every pair with ``y_i > y_j`` in the same
+group asks for ``V(x_i) >= V(x_j) + 1`` (paper Eq. 2).
+
+Solvers (no pair is ever materialised; groups of equal length are batched):
+
+* ``loss="squared_hinge"`` (default): the primal objective
+  ``1/2 |w|^2 + C sum_pairs max(0, 1 - (s_i - s_j))^2`` is minimised by
+  Newton-CG (``scipy.optimize.minimize(method="trust-ncg")``) with the
+  generalised Hessian (Chapelle & Keerthi 2010). Loss, gradient and
+  Hessian-vector products use each group's T x T matrix of score differences:
+  O(nnz(X) + sum_g T_g^2) per evaluation.
+* ``loss="hinge"``: the paper's exact objective ``1/2 |w|^2 + C sum xi``, solved
+  by the 1-slack cutting-plane method of SVM-rank (Joachims 2006): each cut is
+  the most violated combination of pairs, found from the same T x T matrices,
+  and the small dual QP over the cuts is solved on the simplex by SMO.
+  It stops when the duality gap is below ``tol`` times the objective.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import minimize
+from scipy.stats import kendalltau
+from sklearn.base import BaseEstimator
+from sklearn.linear_model import Ridge
+from sklearn.utils.validation import check_array, check_is_fitted
+
+LOSSES = ("squared_hinge", "hinge")
+
+
+# --------------------------------------------------------------------------------------------
+# input checks and the pair structure
+# --------------------------------------------------------------------------------------------
+def _check_X(X, n_features: int | None = None):
+    X = check_array(X, accept_sparse="csr", dtype=np.float64, ensure_all_finite=True, input_name="X")
+    if n_features is not None and X.shape[1] != n_features:
+        raise ValueError(f"X has {X.shape[1]} features, but the estimator was fitted with {n_features}")
+    return X
+
+
+def _check_Xyg(X, y, groups):
+    X = _check_X(X)
+    y = check_array(y, ensure_2d=False, dtype=np.float64, input_name="y")
+    if y.ndim != 1 or len(y) != X.shape[0]:
+        raise ValueError(f"y must be 1-D with one value per row of X ({X.shape[0]}), got shape {y.shape}")
+    if groups is None:
+        raise ValueError("groups is required: one trajectory id per row of X (pairs never cross groups)")
+    groups = np.asarray(groups)
+    if groups.ndim != 1 or len(groups) != X.shape[0]:
+        raise ValueError(
+            f"groups must be 1-D with one id per row of X ({X.shape[0]}), got shape {groups.shape}"
+        )
+    return X, y, groups
+
+
+@dataclass
+class _Block:
+    """Groups of one length T, batched: indices (G, T) into X, preference (G, T, T) float."""
+
+    index: np.ndarray
+    prefer: np.ndarray  # prefer[g, i, j] = 1 where y_i > y_j inside group g
+
+
+class PairStructure:
+    """The within-group preference pairs of (y, groups), kept per group, never materialised."""
+
+    def __init__(self, y: np.ndarray, groups: np.ndarray, require_pairs: bool = True) -> None:
+        labels, inverse = np.unique(groups, return_inverse=True)
+        members = [np.flatnonzero(inverse == g) for g in range(len(labels))]
+        by_size: dict[int, list[np.ndarray]] = {}
+        for label, idx in zip(labels, members, strict=True):
+            if require_pairs and len(idx) < 2:
+                raise ValueError(f"group {label!r} has a single state: it gives no pair to rank")
+            by_size.setdefault(len(idx), []).append(idx)
+        self.blocks: list[_Block] = []
+        self.n_pairs = 0
+        for _size, idxs in sorted(by_size.items()):
+            index = np.stack(idxs)
+            yy = y[index]
+            prefer = (yy[:, :, None] > yy[:, None, :]).astype(np.float64)
+            self.n_pairs += int(prefer.sum())
+            self.blocks.append(_Block(index, prefer))
+        if require_pairs and self.n_pairs == 0:
+            raise ValueError("no group has two states with different y: there is nothing to rank")
+        self.n_groups = len(labels)
+        self.group_labels = labels
+
+    def margins(self, scores: np.ndarray):
+        """Yield (block, active, d) with d = 1 - (s_i - s_j) and active = prefer & (d > 0)."""
+        for block in self.blocks:
+            s = scores[block.index]
+            d = 1.0 - (s[:, :, None] - s[:, None, :])
+            active = block.prefer * (d > 0)
+            yield block, active, d
+
+
+def _scatter(n: int, block: _Block, values: np.ndarray, out: np.ndarray) -> None:
+    out[block.index.ravel()] += values.ravel()
+    del n
+
+
+# --------------------------------------------------------------------------------------------
+# the estimators
+# --------------------------------------------------------------------------------------------
+class _ValueEstimator(BaseEstimator):
+    """Shared parts: the value V, and ``score`` as within-group pairwise accuracy."""
+
+    def decision_function(self, X) -> np.ndarray:
+        """The value V of each row of X, shape (n_samples,)."""
+        check_is_fitted(self, "coef_")
+        X = _check_X(X, self.n_features_in_)
+        return np.asarray(X @ self.coef_).ravel() + getattr(self, "intercept_", 0.0)
+
+    def score(self, X, y, groups=None) -> float:
+        """Mean over groups of the share of within-group pairs (y_i > y_j) ranked V_i > V_j.
+
+        Ties in V count one half.
+        """
+        X, y, groups = _check_Xyg(X, y, groups)
+        return pairwise_accuracy(self.decision_function(X), y, groups)
+
+
+class RankSVM(_ValueEstimator):
+    """Linear RankSVM of paper Eq. (2), constraints only within groups.
+
+    Parameters
+    ----------
+    C : float, default 1e-5
+        Weight of the pair losses against ``1/2 |w|^2``.
+    loss : {"squared_hinge", "hinge"}, default "squared_hinge"
+    tol : float, default 1e-6
+        Squared hinge: gradient-norm tolerance, relative to the first gradient.
+        Hinge: duality-gap tolerance, relative to the objective.
+    max_iter : int, default 200
+        Newton iterations, or cutting planes.
+
+    Attributes
+    ----------
+    coef_ : ndarray (n_features,)   the weights w; V(x) = <w, x>
+    objective_ : float              the objective reached
+    n_iter_ : int
+    n_pairs_ : int                  the within-group constraints
+    n_features_in_ : int
+    """
+
+    def __init__(self, C: float = 1e-5, loss: str = "squared_hinge", tol: float = 1e-6, max_iter: int = 200):
+        self.C = C
+        self.loss = loss
+        self.tol = tol
+        self.max_iter = max_iter
+
+    def _validate_params(self) -> None:
+        if not (isinstance(self.C, (int, float)) and np.isfinite(self.C) and self.C > 0):
+            raise ValueError(f"C must be a positive finite number, got {self.C!r}")
+        if self.loss not in LOSSES:
+            raise ValueError(f"loss must be one of {LOSSES}, got {self.loss!r}")
+        if not (self.tol > 0):
+            raise ValueError(f"tol must be positive, got {self.tol!r}")
+        if not (isinstance(self.max_iter, (int, np.integer)) and self.max_iter >= 1):
+            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+
+    def fit(self, X, y, groups=None) -> RankSVM:
+        """Learn w from the within-group order of y. Returns self."""
+        self._validate_params()
+        X, y, groups = _check_Xyg(X, y, groups)
+        pairs = PairStructure(y, groups)
+        self.n_features_in_ = X.shape[1]
+        self.n_pairs_ = pairs.n_pairs
+        if self.loss == "squared_hinge":
+            w, obj, n_iter = _fit_squared_hinge(X, pairs, float(self.C), self.tol, self.max_iter)
+        else:
+            w, obj, n_iter = _fit_hinge(X, pairs, float(self.C), self.tol, self.max_iter)
+        self.coef_ = w
+        self.objective_ = obj
+        self.n_iter_ = n_iter
+        return self
+
+    def objective(self, X, y, groups) -> float:
+        """The objective of Eq. (2) (with this estimator's loss) at the fitted weights."""
+        check_is_fitted(self, "coef_")
+        X, y, groups = _check_Xyg(X, y, groups)
+        return rank_objective(self.coef_, X, PairStructure(y, groups), float(self.C), self.loss)
+
+
+class RegressionValue(_ValueEstimator):
+    """REG-DiVA (§4.4): ridge regression of V on y (DiVA passes y = -t).
+
+    ``groups`` is accepted for a uniform API and ignored by ``fit``: regression
+    compares values across trajectories, which is exactly its weakness.
+
+    Attributes: ``coef_`` (n_features,), ``intercept_``, ``n_features_in_``.
+    """
+
+    def __init__(self, alpha: float = 1.0):
+        self.alpha = alpha
+
+    def fit(self, X, y, groups=None) -> RegressionValue:
+        if not (isinstance(self.alpha, (int, float)) and np.isfinite(self.alpha) and self.alpha > 0):
+            raise ValueError(f"alpha must be a positive finite number, got {self.alpha!r}")
+        X, y, groups = _check_Xyg(X, y, np.zeros(len(y)) if groups is None else groups)
+        PairStructure(y, groups)  # same bad-input rules as RankSVM
+        ridge = Ridge(alpha=self.alpha, fit_intercept=True).fit(X, y)
+        self.coef_ = np.asarray(ridge.coef_, dtype=np.float64).ravel()
+        self.intercept_ = float(ridge.intercept_)
+        self.n_features_in_ = X.shape[1]
+        return self
+
+
+# --------------------------------------------------------------------------------------------
+# objective and solvers
+# --------------------------------------------------------------------------------------------
+def rank_objective(w: np.ndarray, X, pairs: PairStructure, C: float, loss: str) -> float:
+    """1/2 |w|^2 + C * sum over within-group pairs of the (squared) hinge of s_i - s_j."""
+    scores = np.asarray(X @ w).ravel()
+    total = 0.0
+    for _block, active, d in pairs.margins(scores):
+        total += float((active * (d * d if loss == "squared_hinge" else d)).sum())
+    return 0.5 * float(w @ w) + C * total
+
+
+def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int):
+    n = X.shape[0]
+    Xt = X.T.tocsr() if sp.issparse(X) else np.ascontiguousarray(X.T)
+    state: dict[str, object] = {}
+
+    def fun_grad(w):
+        scores = np.asarray(X @ w).ravel()
+        loss = 0.0
+        g_s = np.zeros(n)
+        actives = []
+        for block, active, d in pairs.margins(scores):
+            ad = active * d
+            loss += float((ad * d).sum())
+            _scatter(n, block, -2.0 * ad.sum(axis=2) + 2.0 * ad.sum(axis=1), g_s)
+            actives.append((block, active, active.sum(axis=2) + active.sum(axis=1)))
+        state["actives"] = actives
+        state["w"] = w.copy()
+        grad = w + C * np.asarray(Xt @ g_s).ravel()
+        return 0.5 * float(w @ w) + C * loss, grad
+
+    def hessp(w, v):
+        if "w" not in state or not np.array_equal(state["w"], w):
+            fun_grad(w)
+        u = np.asarray(X @ v).ravel()
+        lu = np.zeros(n)
+        for block, active, degree in state["actives"]:
+            ub = u[block.index]
+            val = degree * ub - np.einsum("gij,gj->gi", active, ub) - np.einsum("gji,gj->gi", active, ub)
+            _scatter(n, block, val, lu)
+        return v + 2.0 * C * np.asarray(Xt @ lu).ravel()
+
+    w0 = np.zeros(X.shape[1])
+    g0 = np.linalg.norm(fun_grad(w0)[1])
+    result = minimize(
+        fun_grad,
+        w0,
+        jac=True,
+        hessp=hessp,
+        method="trust-ncg",
+        options={"gtol": max(tol * g0, 1e-300), "maxiter": max_iter},
+    )
+    return result.x, float(result.fun), int(result.nit)
+
+
+def _fit_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int):
+    """1-slack cutting planes (Joachims 2006) with an SMO solver for the dual QP."""
+    n, dim = X.shape
+    Xt = X.T.tocsr() if sp.issparse(X) else np.ascontiguousarray(X.T)
+    cuts_g: list[np.ndarray] = [np.zeros(dim)]  # cut 0 is (0, 0): it carries the slack of sum(alpha) <= C
+    cuts_b: list[float] = [0.0]
+    alpha = np.array([C])
+    w = np.zeros(dim)
+    best = (np.inf, w)
+    n_cuts = 0
+    for n_cuts in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
+        scores = np.asarray(X @ w).ravel()
+        coeff = np.zeros(n)
+        violated = 0.0
+        hinge = 0.0
+        for block, active, d in pairs.margins(scores):
+            _scatter(n, block, active.sum(axis=2) - active.sum(axis=1), coeff)
+            violated += float(active.sum())
+            hinge += float((active * d).sum())
+        primal = 0.5 * float(w @ w) + C * hinge
+        if primal < best[0]:
+            best = (primal, w.copy())
+        cuts_g.append(np.asarray(Xt @ coeff).ravel())
+        cuts_b.append(violated)
+        G = np.array([[gi @ gj for gj in cuts_g] for gi in cuts_g])
+        b = np.array(cuts_b)
+        alpha = _simplex_qp(G, b, np.append(alpha, 0.0), C)
+        w = np.sum(alpha[:, None] * np.array(cuts_g), axis=0)
+        dual = float(alpha @ b - 0.5 * alpha @ G @ alpha)
+        if best[0] - dual <= tol * max(abs(best[0]), 1e-12):
+            break
+    # the last QP solution is usually the best primal point; re-check it
+    scores = np.asarray(X @ w).ravel()
+    final = 0.5 * float(w @ w) + C * sum(float((a * d).sum()) for _b, a, d in pairs.margins(scores))
+    if final < best[0]:
+        best = (final, w)
+    return best[1], float(best[0]), n_cuts
+
+
+def _simplex_qp(G: np.ndarray, b: np.ndarray, alpha: np.ndarray, C: float, max_iter: int = 200_000):
+    """max b.a - 1/2 a'Ga  over  a >= 0, sum(a) = C, by SMO on pairs of coordinates."""
+    alpha = alpha * (C / alpha.sum()) if alpha.sum() > 0 else np.full(len(b), C / len(b))
+    grad = b - G @ alpha
+    scale = max(float(np.abs(b).max()), 1.0)
+    diag = np.diag(G)
+    for _ in range(max_iter):
+        up = int(np.argmax(grad))
+        support = np.flatnonzero(alpha > 0)
+        down = int(support[np.argmin(grad[support])])
+        gap = grad[up] - grad[down]
+        if gap <= 1e-13 * scale or up == down:
+            break
+        curvature = diag[up] + diag[down] - 2 * G[up, down]
+        step = alpha[down] if curvature <= 0 else min(alpha[down], gap / curvature)
+        alpha[up] += step
+        alpha[down] -= step
+        grad -= step * (G[:, up] - G[:, down])
+    return alpha
+
+
+# --------------------------------------------------------------------------------------------
+# metrics and model selection without ground truth
+# --------------------------------------------------------------------------------------------
+def pairwise_accuracy(values: np.ndarray, y: np.ndarray, groups: np.ndarray) -> float:
+    """Mean over groups of the share of pairs y_i > y_j with values_i > values_j (ties 1/2)."""
+    values = np.asarray(values, dtype=np.float64)
+    accs = []
+    for label in np.unique(groups):
+        idx = np.flatnonzero(groups == label)
+        yy, vv = y[idx], values[idx]
+        prefer = yy[:, None] > yy[None, :]
+        if not prefer.any():
+            continue
+        diff = vv[:, None] - vv[None, :]
+        right = (diff > 0) + 0.5 * (diff == 0)
+        accs.append(float(right[prefer].mean()))
+    if not accs:
+        raise ValueError("no group has two states with different y")
+    return float(np.mean(accs))
+
+
+def kendall_tau_by_group(values: np.ndarray, y: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """Kendall's tau between values and y inside each group, one per group (sorted ids)."""
+    taus = []
+    for label in np.unique(groups):
+        idx = np.flatnonzero(groups == label)
+        taus.append(kendalltau(values[idx], y[idx]).statistic)
+    return np.asarray(taus, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The outcome of :func:`select_regularization`.
+
+    param: the parameter's name; best: its chosen value; values: the candidates;
+    mean_tau: mean held-out Kendall tau per candidate; taus: (candidates, groups).
+    """
+
+    param: str
+    best: float
+    values: tuple[float, ...]
+    mean_tau: tuple[float, ...]
+    taus: np.ndarray
+
+
+def select_regularization(estimator, X, y, groups, values, param: str | None = None) -> Selection:
+    """Choose C (RankSVM) or alpha (RegressionValue) by leave-one-trajectory-out Kendall tau.
+
+    For each candidate, each trajectory is held out in turn, the estimator is
+    fitted on the others and scored by Kendall's tau between its V and y on the
+    held-out one. The criterion needs no ground truth, so it works on real logs.
+    """
+    from sklearn.base import clone
+
+    if param is None:
+        param = "C" if isinstance(estimator, RankSVM) else "alpha"
+    X, y, groups = _check_Xyg(X, y, groups)
+    labels = np.unique(groups)
+    if len(labels) < 2:
+        raise ValueError("leave-one-trajectory-out selection needs at least two trajectories")
+    values = tuple(float(v) for v in values)
+    if not values:
+        raise ValueError("values must name at least one candidate")
+    taus = np.empty((len(values), len(labels)))
+    for i, value in enumerate(values):
+        for j, label in enumerate(labels):
+            train = groups != label
+            model = clone(estimator).set_params(**{param: value})
+            model.fit(X[train], y[train], groups[train])
+            held = ~train
+            taus[i, j] = kendalltau(model.decision_function(X[held]), y[held]).statistic
+    mean_tau = np.nanmean(taus, axis=1)
+    best = values[int(np.nanargmax(mean_tau))]
+    return Selection(param, best, values, tuple(float(t) for t in mean_tau), taus)

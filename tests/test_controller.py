@@ -1,0 +1,103 @@
+"""diva.controller: decisions from shifted views, with no hardware."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from arena.actions import Action
+from diva.controller import DivaController
+from diva.features import KeypointGrid
+from diva.model import ValueModel
+from diva.ranking import RankSVM
+from tests.test_features import textured_blob
+
+
+def centre_loving_model(block: int = 4) -> ValueModel:
+    """A value that rewards keypoints near the image centre (a Gaussian bump of weights)."""
+    features = KeypointGrid(block=block)
+    rows, cols = features.grid_shape
+    r, c = np.mgrid[0:rows, 0:cols]
+    bump = np.exp(-(((c - cols / 2) / (cols / 10)) ** 2) - ((r - rows / 2) / (rows / 4)) ** 2)
+    est = RankSVM()
+    est.coef_ = bump.ravel()
+    est.n_features_in_ = features.n_features
+    return ValueModel(features, est)
+
+
+@pytest.mark.parametrize("mode", ["forward", "delayed"])
+def test_blob_right_of_centre_answers_right(mode):
+    controller = DivaController(centre_loving_model(), mode=mode)
+    assert controller.act(textured_blob(160 + 64)) == Action.RIGHT
+    controller.reset()
+    assert controller.act(textured_blob(160 - 64)) == Action.LEFT
+    controller.reset()
+    assert controller.act(textured_blob(160)) == Action.AHEAD
+    v = controller.last_values
+    assert v.shape == (3,) and v[Action.AHEAD] > v[Action.RIGHT] and v[Action.AHEAD] > v[Action.LEFT]
+
+
+def test_delayed_mode_remembers_the_previous_action():
+    controller = DivaController(centre_loving_model(), mode="delayed")
+    assert controller.act(textured_blob(224)) == Action.RIGHT
+    assert controller.previous_action == Action.RIGHT
+    # now the blob is centred: the candidate for RIGHT is the unshifted view (l(R, R) = 0),
+    # so the paper's delayed controller keeps turning right
+    assert controller.candidate_shifts() == {Action.AHEAD: -64, Action.RIGHT: 0, Action.LEFT: -128}
+    assert controller.act(textured_blob(160)) == Action.RIGHT
+    controller.reset()
+    assert controller.previous_action == Action.AHEAD
+    assert controller.act(textured_blob(160)) == Action.AHEAD
+
+
+def test_forward_mode_predicts_from_the_current_view():
+    controller = DivaController(centre_loving_model(), mode="forward")
+    assert controller.act(textured_blob(224)) == Action.RIGHT
+    assert controller.candidate_shifts() == {Action.AHEAD: 0, Action.RIGHT: 64, Action.LEFT: -64}
+    assert controller.act(textured_blob(160)) == Action.AHEAD
+
+
+def test_modes_agree_after_ahead():
+    model = centre_loving_model()
+    frames = [textured_blob(c) for c in (160, 200, 120, 230)]
+    for frame in frames:
+        delayed = DivaController(model, mode="delayed")
+        forward = DivaController(model, mode="forward")
+        assert delayed.act(frame) == forward.act(frame)
+        np.testing.assert_array_equal(delayed.last_values, forward.last_values)
+
+
+def test_margin_holds_ahead_unless_the_turn_is_clearly_better():
+    model = centre_loving_model()
+    frame = textured_blob(160 + 40)  # right of centre: RIGHT is better, but not by much
+    plain = DivaController(model, mode="forward")
+    assert plain.act(frame) == Action.RIGHT
+    v = plain.last_values
+    gain = (v[Action.RIGHT] - v[Action.AHEAD]) / abs(v[Action.AHEAD])
+    assert gain > 0
+    assert DivaController(model, mode="forward", margin=gain * 1.01).act(frame) == Action.AHEAD
+    assert DivaController(model, mode="forward", margin=gain * 0.99).act(frame) == Action.RIGHT
+
+
+def test_candidates_equal_values_of_shifted_frames():
+    """Shifting the grid is the same as shifting the image, away from the seam."""
+    from diva.transition import shift
+
+    model = centre_loving_model()
+    frame = textured_blob(200)
+    controller = DivaController(model, mode="forward")
+    controller.act(frame)
+    direct = [model.values(shift(frame, s))[0] for s in (0, 64, -64)]
+    np.testing.assert_allclose(controller.last_values, direct, rtol=0.05)
+
+
+def test_bad_arguments():
+    model = centre_loving_model()
+    with pytest.raises(ValueError, match="mode"):
+        DivaController(model, mode="sideways")
+    with pytest.raises(ValueError, match="margin"):
+        DivaController(model, margin=-0.1)
+    with pytest.raises(ValueError, match="whole number"):
+        DivaController(centre_loving_model(block=16), delta_px=60)
+    with pytest.raises(ValueError, match="shape"):
+        DivaController(model).act(np.zeros((100, 100), dtype=np.uint8))

@@ -1,0 +1,98 @@
+"""diva.features: keypoint-count grids."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from diva.features import KeypointGrid
+
+
+def textured_blob(col: int, row: int = 120, size: int = 40) -> np.ndarray:
+    frame = np.full((240, 320), 128, dtype=np.uint8)
+    rng = np.random.default_rng(0)
+    for r in range(row - size // 2, row + size // 2 - 6, 12):
+        for c in range(col - size // 2, col + size // 2 - 6, 12):
+            frame[r : r + 6, c : c + 6] = rng.integers(200, 256)
+    # a lens blur and sensor noise, as real and simulated frames have (they break FAST's ties)
+    noisy = cv2.GaussianBlur(frame, (3, 3), 0.8) + rng.normal(0, 2, frame.shape)
+    return np.clip(noisy, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize(
+    ("block", "shape"), [(1, (240, 320)), (2, (120, 160)), (4, (60, 80)), (16, (15, 20))]
+)
+def test_grid_shapes(block, shape):
+    grid = KeypointGrid(block=block)(textured_blob(160))
+    assert grid.shape == shape and grid.dtype == np.float32
+
+
+@pytest.mark.parametrize("detector", ["fast", "orb", "sift"])
+def test_counts_sum_to_keypoints_and_sit_on_the_texture(detector):
+    features = KeypointGrid(detector=detector)
+    frame = textured_blob(240)
+    grid = features(frame)
+    pts = features.keypoints(frame)
+    assert grid.sum() == len(pts) > 0
+    rows, cols = np.nonzero(grid)
+    inside = (abs(cols * 4 - 240) <= 30) & (abs(rows * 4 - 120) <= 30)
+    assert grid[rows[inside], cols[inside]].sum() >= 0.9 * grid.sum()  # where the blob is
+
+
+def test_counting_matches_a_python_loop():
+    features = KeypointGrid(block=4)
+    frame = cv2.GaussianBlur(
+        np.random.default_rng(1).integers(0, 256, (240, 320)).astype(np.uint8), (5, 5), 1
+    )
+    expected = np.zeros((60, 80), dtype=np.float32)
+    for x, y in features.keypoints(frame):
+        expected[int(y) // 4, int(x) // 4] += 1
+    np.testing.assert_array_equal(features(frame), expected)
+
+
+def test_empty_frame_has_no_keypoints():
+    assert KeypointGrid()(np.zeros((240, 320), dtype=np.uint8)).sum() == 0
+
+
+def test_transform_stacks_flat_rows():
+    features = KeypointGrid()
+    frames = np.stack([textured_blob(100), textured_blob(200)])
+    X = features.transform(frames)
+    assert X.shape == (2, 4800) and X.dtype == np.float32
+    np.testing.assert_array_equal(X[1], features(frames[1]).ravel())
+
+
+def test_channel_axis_is_accepted():
+    frame = textured_blob(160)
+    np.testing.assert_array_equal(KeypointGrid()(frame[:, :, None]), KeypointGrid()(frame))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [({"detector": "surf"}, "detector"), ({"block": 3}, "block"), ({"threshold": 0}, "threshold")],
+)
+def test_bad_settings(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        KeypointGrid(**kwargs)
+
+
+def test_bad_frames():
+    with pytest.raises(ValueError, match="shape"):
+        KeypointGrid()(np.zeros((240, 321), dtype=np.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        KeypointGrid()(np.zeros((240, 320), dtype=np.float32))
+
+
+def test_core_imports_neither_pymunk_nor_the_env():
+    code = (
+        "import sys; import diva.features, diva.ranking, diva.transition, diva.model, "
+        "diva.controller, diva.logs, diva.wrappers; "
+        "bad = [m for m in ('pymunk', 'diva_gym', 'arena.sim', 'arena.world') if m in sys.modules]; "
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr

@@ -1,0 +1,175 @@
+"""diva.logs: the trajectory log format, real-user inputs, the NOISY lesion."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from diva.features import KeypointGrid
+from diva.logs import (
+    LogError,
+    Trajectory,
+    prepend_irrelevant,
+    read_trajectories,
+    read_trajectory,
+    training_set,
+    write_trajectory,
+)
+
+
+def small_trajectory(n: int = 5, truth: bool = True) -> Trajectory:
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (n, 240, 320)).astype(np.uint8)
+    t = {
+        "visible": np.array([True] * (n - 1) + [False]),
+        "bearing": np.linspace(0, 0.4, n),
+        "distance": np.linspace(0.8, 1.2, n),
+        "gt_action": np.array([0, 0, 2, 2, 1][:n] + [0] * max(0, n - 5)),
+    }
+    return Trajectory(
+        frames,
+        np.array([0, 1, 2, 0, 0][:n] + [0] * max(0, n - 5)),
+        truth=t if truth else None,
+        meta={"source": "sim", "seed": 3, "leader": "go_ahead"},
+    )
+
+
+def test_round_trip(tmp_path):
+    traj = small_trajectory()
+    path = write_trajectory(traj, tmp_path / "run0")
+    assert sorted(p.name for p in path.iterdir()) == ["frames", "meta.json", "steps.csv"]
+    assert len(list((path / "frames").glob("*.png"))) == 5
+    back = read_trajectory(path)
+    np.testing.assert_array_equal(back.frames, traj.frames)
+    np.testing.assert_array_equal(back.actions, traj.actions)
+    np.testing.assert_allclose(back.times, traj.times)
+    for key in traj.truth:
+        np.testing.assert_allclose(back.truth[key], traj.truth[key])
+    assert back.meta["seed"] == 3 and back.meta["format"] == "diva-trajectory"
+    header = (path / "steps.csv").read_text().splitlines()[0]
+    assert header == "t,action,time_s,visible,bearing,distance,gt_action"
+
+
+def test_write_is_atomic(tmp_path, monkeypatch):
+    traj = small_trajectory()
+    calls = {"n": 0}
+    real = cv2.imwrite
+
+    def failing(name, img):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt  # an interrupted recording
+        return real(name, img)
+
+    monkeypatch.setattr(cv2, "imwrite", failing)
+    with pytest.raises(KeyboardInterrupt):
+        write_trajectory(traj, tmp_path / "run0")
+    assert list(tmp_path.iterdir()) == []  # neither a half trajectory nor a temporary folder
+
+
+def test_refuses_to_overwrite(tmp_path):
+    write_trajectory(small_trajectory(), tmp_path / "run0")
+    with pytest.raises(LogError, match="already exists"):
+        write_trajectory(small_trajectory(), tmp_path / "run0")
+    write_trajectory(small_trajectory(3), tmp_path / "run0", overwrite=True)
+    assert len(read_trajectory(tmp_path / "run0")) == 3
+
+
+def test_plain_image_folder_is_a_go_ahead_trajectory(tmp_path):
+    rng = np.random.default_rng(1)
+    for name, ext in (("b", ".png"), ("a", ".pgm"), ("c", ".jpg")):
+        cv2.imwrite(str(tmp_path / f"{name}{ext}"), rng.integers(0, 256, (240, 320)).astype(np.uint8))
+    (tmp_path / "notes.txt").write_text("ignored")
+    traj = read_trajectory(tmp_path)
+    assert traj.frames.shape == (3, 240, 320) and (traj.actions == 0).all() and traj.truth is None
+    np.testing.assert_array_equal(traj.frames[0], cv2.imread(str(tmp_path / "a.pgm"), 0))  # sorted by name
+
+
+def test_other_sizes_are_resized_with_a_warning_or_refused(tmp_path):
+    colour = np.random.default_rng(2).integers(0, 256, (480, 640, 3)).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "000.png"), colour)
+    with pytest.warns(UserWarning, match="resized"):
+        traj = read_trajectory(tmp_path)
+    assert traj.frames.shape == (1, 240, 320)
+    with pytest.raises(LogError, match="strict"):
+        read_trajectory(tmp_path, strict=True)
+
+
+def test_video_file(tmp_path):
+    path = tmp_path / "drive.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 2, (320, 240))
+    for i in range(4):
+        writer.write(np.full((240, 320, 3), 40 * i, dtype=np.uint8))
+    writer.release()
+    traj = read_trajectory(path)
+    assert traj.frames.shape == (4, 240, 320) and (traj.actions == 0).all()
+    assert abs(int(traj.frames[3].mean()) - 120) < 5
+
+
+def test_corrupt_frame_and_missing_columns(tmp_path):
+    path = write_trajectory(small_trajectory(), tmp_path / "run0")
+    (path / "frames" / "000002.png").write_bytes(b"garbage")
+    with pytest.raises(LogError, match="000002.png"):
+        read_trajectory(path)
+    path = write_trajectory(small_trajectory(), tmp_path / "run1")
+    lines = (path / "steps.csv").read_text().splitlines()
+    (path / "steps.csv").write_text("\n".join(line.split(",", 1)[1] for line in lines))
+    with pytest.raises(LogError, match="missing column.*t"):
+        read_trajectory(path)
+    path = write_trajectory(small_trajectory(), tmp_path / "run2")
+    (path / "meta.json").write_text(json.dumps({"format": "other"}))
+    with pytest.raises(LogError, match="format"):
+        read_trajectory(path)
+    with pytest.raises(LogError, match="no such"):
+        read_trajectory(tmp_path / "nowhere")
+
+
+def test_empty_trajectory_is_refused(tmp_path):
+    with pytest.raises(LogError, match="non-empty"):
+        Trajectory(np.zeros((0, 240, 320), dtype=np.uint8), np.zeros(0))
+    path = write_trajectory(small_trajectory(), tmp_path / "run0")
+    (path / "steps.csv").write_text("t,action,time_s\n")
+    with pytest.raises(LogError, match="empty"):
+        read_trajectory(path)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(LogError, match="neither"):
+        read_trajectory(tmp_path / "empty")
+
+
+def test_mismatched_shapes_are_refused():
+    frames = np.zeros((3, 240, 320), dtype=np.uint8)
+    with pytest.raises(LogError, match="actions"):
+        Trajectory(frames, np.zeros(2))
+    with pytest.raises(LogError, match="uint8"):
+        Trajectory(np.zeros((3, 240, 320)), np.zeros(3))
+    with pytest.raises(LogError, match="visible"):
+        Trajectory(frames, np.zeros(3), truth={"visible": np.zeros(2)})
+
+
+def test_read_trajectories_expands_a_folder_of_logs(tmp_path):
+    for i in range(3):
+        write_trajectory(small_trajectory(), tmp_path / f"run{i}")
+    assert len(read_trajectories([tmp_path])) == 3
+
+
+def test_training_set_and_single_state_trajectories():
+    trajs = [small_trajectory(4), small_trajectory(5)]
+    X, y, groups = training_set(trajs, KeypointGrid(block=16))
+    assert X.shape == (9, 300) and list(y[:4]) == [0, -1, -2, -3] and list(groups) == [0] * 4 + [1] * 5
+    with pytest.raises(LogError, match="no pair"):
+        training_set([small_trajectory(1)], KeypointGrid(block=16))
+
+
+def test_prepend_irrelevant_frames():
+    traj = small_trajectory()
+    walls = np.full((3, 240, 320), 77, dtype=np.uint8)
+    noisy = prepend_irrelevant(traj, walls)
+    assert len(noisy) == 8 and (noisy.frames[:3] == 77).all()
+    np.testing.assert_array_equal(noisy.frames[3:], traj.frames)
+    assert not noisy.truth["visible"][:3].any() and noisy.meta["noisy_prefix"] == 3
+    assert (np.diff(noisy.times) > 0).all()
+    with pytest.raises(LogError, match="irrelevant"):
+        prepend_irrelevant(traj, np.zeros((2, 10, 10), dtype=np.uint8))

@@ -1,0 +1,209 @@
+"""diva.ranking: RankSVM, RegressionValue, model selection."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import sklearn
+from sklearn.base import clone
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.model_selection import GridSearchCV, GroupKFold
+from sklearn.svm import LinearSVC
+
+from diva.ranking import (
+    PairStructure,
+    RankSVM,
+    RegressionValue,
+    kendall_tau_by_group,
+    pairwise_accuracy,
+    rank_objective,
+    select_regularization,
+)
+
+
+def drifting_data(groups=4, steps=15, features=6, seed=0, noise=1.0):
+    """Trajectories whose features drift along t, as DiVA's do."""
+    rng = np.random.default_rng(seed)
+    direction = rng.normal(size=features)
+    t = np.tile(np.arange(steps), groups)
+    X = rng.normal(scale=noise, size=(groups * steps, features)) - 0.3 * t[:, None] * direction
+    return X, -t.astype(float), np.repeat(np.arange(groups), steps)
+
+
+def materialised_pairs(X, y, groups):
+    """Pair differences, every other one flipped with label -1 (the same loss terms)."""
+    diffs = []
+    for g in np.unique(groups):
+        idx = np.flatnonzero(groups == g)
+        for i in idx:
+            for j in idx:
+                if y[i] > y[j]:
+                    diffs.append(X[i] - X[j])
+    Z = np.array(diffs)
+    labels = np.ones(len(Z))
+    Z[1::2] *= -1
+    labels[1::2] = -1
+    return Z, labels
+
+
+@pytest.mark.parametrize("loss", ["squared_hinge", "hinge"])
+@pytest.mark.parametrize("C", [1e-3, 0.1])
+def test_matches_linearsvc_on_materialised_pairs(loss, C):
+    X, y, groups = drifting_data()
+    Z, labels = materialised_pairs(X, y, groups)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        svc = LinearSVC(C=C, loss=loss, fit_intercept=False, tol=1e-12, max_iter=1_000_000).fit(Z, labels)
+    ours = RankSVM(C=C, loss=loss, tol=1e-10, max_iter=500).fit(X, y, groups)
+    ref_w = svc.coef_.ravel()
+    pairs = PairStructure(y, groups)
+    ref_obj = rank_objective(ref_w, X, pairs, C, loss)
+    assert abs(ours.objective_ - ref_obj) <= 1e-4 * ref_obj
+    assert np.linalg.norm(ours.coef_ - ref_w) <= 1e-4 * np.linalg.norm(ref_w)
+    assert ours.objective(X, y, groups) == pytest.approx(ours.objective_, rel=1e-12)
+    assert ours.n_pairs_ == len(Z)
+
+
+def test_sparse_and_dense_agree():
+    X, y, groups = drifting_data(features=20)
+    X[np.abs(X) < 1.0] = 0
+    dense = RankSVM(C=0.01).fit(X, y, groups).coef_
+    sparse = RankSVM(C=0.01).fit(sp.csr_matrix(X), y, groups).coef_
+    np.testing.assert_allclose(dense, sparse, rtol=1e-8, atol=1e-12)
+
+
+def test_unequal_group_lengths_are_handled():
+    X, y, groups = drifting_data(groups=3, steps=12)
+    keep = ~((groups == 1) & (y < -7))  # group 1 is shorter
+    Z, labels = materialised_pairs(X[keep], y[keep], groups[keep])
+    ours = RankSVM(C=0.05, tol=1e-10).fit(X[keep], y[keep], groups[keep])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        ref = LinearSVC(C=0.05, fit_intercept=False, tol=1e-12, max_iter=1_000_000).fit(Z, labels)
+    np.testing.assert_allclose(ours.coef_, ref.coef_.ravel(), rtol=1e-4, atol=1e-8)
+
+
+def test_no_pair_crosses_trajectories():
+    X, y, groups = drifting_data()
+    shifted = X.copy()
+    shifted[groups == 2] += 50.0  # one trajectory is far brighter: only across-group pairs would notice
+    a = RankSVM(C=0.01, tol=1e-10).fit(X, y, groups).coef_
+    b = RankSVM(C=0.01, tol=1e-10).fit(shifted, y, groups).coef_
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-10)
+    # one big group would pair states across trajectories and change the answer
+    c = RankSVM(C=0.01).fit(shifted, y, np.zeros(len(y))).coef_
+    assert np.linalg.norm(c - a) > 1e-3 * np.linalg.norm(a)
+
+
+def test_learns_the_time_order():
+    X, y, groups = drifting_data(groups=6, steps=30, seed=3)
+    model = RankSVM(C=0.01).fit(X[groups < 5], y[groups < 5], groups[groups < 5])
+    held = groups == 5
+    assert model.score(X[held], y[held], groups[held]) > 0.9
+    assert kendall_tau_by_group(model.decision_function(X[held]), y[held], groups[held])[0] > 0.8
+
+
+def test_sklearn_conventions():
+    est = RankSVM(C=0.5, loss="hinge", tol=1e-3, max_iter=7)
+    assert est.get_params() == {"C": 0.5, "loss": "hinge", "tol": 1e-3, "max_iter": 7}
+    copy = clone(est)
+    assert copy.get_params() == est.get_params() and not hasattr(copy, "coef_")
+    X, y, groups = drifting_data()
+    assert est.fit(X, y, groups) is est
+    assert est.coef_.shape == (X.shape[1],) and est.n_features_in_ == X.shape[1]
+    reg = RegressionValue(alpha=2.0)
+    assert reg.fit(X, y, groups) is reg and reg.get_params() == {"alpha": 2.0}
+    assert reg.decision_function(X).shape == (len(X),)
+    with pytest.raises(sklearn.exceptions.NotFittedError):
+        RankSVM().decision_function(X)
+
+
+def test_gridsearch_with_groupkfold_and_metadata_routing():
+    X, y, groups = drifting_data(groups=6, steps=12)
+    seen = []
+
+    class Spy(RankSVM):
+        def fit(self, X, y, groups=None):
+            seen.append(("fit", np.unique(groups).tolist()))
+            return super().fit(X, y, groups)
+
+        def score(self, X, y, groups=None):
+            seen.append(("score", np.unique(groups).tolist()))
+            return super().score(X, y, groups)
+
+    with sklearn.config_context(enable_metadata_routing=True):
+        est = Spy().set_fit_request(groups=True).set_score_request(groups=True)
+        search = GridSearchCV(est, {"C": [1e-3, 1e-1]}, cv=GroupKFold(n_splits=3), refit=False)
+        search.fit(X, y, groups=groups)
+    assert len(search.cv_results_["mean_test_score"]) == 2
+    assert all(0.5 < s <= 1 for s in search.cv_results_["mean_test_score"])
+    fits = [g for kind, g in seen if kind == "fit"]
+    scores = [g for kind, g in seen if kind == "score"]
+    assert len(fits) == 6 and len(scores) >= 6
+    assert all(len(g) == 4 for g in fits) and all(len(g) == 2 for g in scores)
+
+
+def test_score_is_within_group_pairwise_accuracy():
+    y = np.array([0.0, -1, -2, 0, -1])
+    groups = np.array([0, 0, 0, 1, 1])
+    v = np.array([3.0, 2, 1, 0, 5])  # group 0 perfect, group 1 reversed
+    assert pairwise_accuracy(v, y, groups) == pytest.approx(0.5)
+    v2 = np.array([3.0, 3, 1, 1, 0])  # one tie in group 0: 2.5 / 3
+    assert pairwise_accuracy(v2, y, groups) == pytest.approx((2.5 / 3 + 1) / 2)
+
+
+def test_regression_value_is_ridge_on_minus_t():
+    X, y, groups = drifting_data()
+    reg = RegressionValue(alpha=1.0).fit(X, y, groups)
+    ref = sklearn.linear_model.Ridge(alpha=1.0).fit(X, y)
+    np.testing.assert_allclose(reg.decision_function(X), ref.predict(X))
+
+
+def test_select_regularization_prefers_the_better_value():
+    X, y, groups = drifting_data(groups=5, steps=20, noise=3.0, seed=4)
+    sel = select_regularization(RankSVM(), X, y, groups, [1e-6, 1e-2, 1e2])
+    assert sel.param == "C" and sel.best in sel.values
+    assert sel.taus.shape == (3, 5)
+    assert sel.mean_tau[sel.values.index(sel.best)] == max(sel.mean_tau)
+    sel_r = select_regularization(RegressionValue(), X, y, groups, [0.1, 10.0])
+    assert sel_r.param == "alpha"
+
+
+@pytest.mark.parametrize("Est", [RankSVM, RegressionValue])
+def test_bad_input(Est):
+    X, y, groups = drifting_data()
+    with pytest.raises(ValueError, match="single state"):
+        g = groups.copy()
+        g[0] = 99
+        Est().fit(X, y, g)
+    bad = X.copy()
+    bad[3, 2] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        Est().fit(bad, y, groups)
+    bad[3, 2] = np.inf
+    with pytest.raises(ValueError, match="infinity"):
+        Est().fit(bad, y, groups)
+    with pytest.raises(ValueError, match="y must be 1-D"):
+        Est().fit(X, y[:-1], groups)
+    with pytest.raises(ValueError, match="groups must be"):
+        Est().fit(X, y, groups[:-1])
+    with pytest.raises(ValueError):
+        Est().fit(np.zeros((0, 6)), np.zeros(0), np.zeros(0))
+    fitted = Est().fit(X, y, groups)
+    with pytest.raises(ValueError, match="features"):
+        fitted.decision_function(X[:, :-1])
+
+
+def test_groups_are_required_and_params_checked():
+    X, y, groups = drifting_data()
+    with pytest.raises(ValueError, match="groups is required"):
+        RankSVM().fit(X, y)
+    with pytest.raises(ValueError, match="loss"):
+        RankSVM(loss="logistic").fit(X, y, groups)
+    with pytest.raises(ValueError, match="C must"):
+        RankSVM(C=-1).fit(X, y, groups)
+    with pytest.raises(ValueError, match="alpha"):
+        RegressionValue(alpha=0).fit(X, y, groups)
