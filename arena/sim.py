@@ -42,13 +42,19 @@ class Arena:
 
     # -- episode -----------------------------------------------------------------------------
     def reset(
-        self, seed: int | None = None, start_distance: float | None = None
+        self,
+        seed: int | None = None,
+        start_distance: float | None = None,
+        rng: np.random.Generator | None = None,
     ) -> tuple[np.ndarray, GroundTruth]:
         """Start an episode: the follower behind the leader, aligned, at a free spot.
 
-        Returns the first frame and ground truth.
+        ``seed`` starts a fresh Generator; ``rng`` hands one over (the env passes
+        its ``np_random``). Returns the first frame and ground truth.
         """
-        if seed is not None:
+        if rng is not None:
+            self.rng = rng
+        elif seed is not None:
             self.rng = np.random.default_rng(seed)
         distance = self.config.start_distance if start_distance is None else float(start_distance)
         if not (math.isfinite(distance) and 0.3 <= distance <= self.config.camera.max_range):

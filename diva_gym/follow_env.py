@@ -1,0 +1,226 @@
+"""DiVAFollow-v0: follow a leader robot through a cluttered lab from camera images."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from arena.actions import Action
+from arena.calibration import DEFAULT_LOST_AFTER
+from arena.config import ArenaConfig, CameraConfig, DriftConfig, RobotConfig
+from arena.ground_truth import FollowTracker
+from arena.leader import LEADERS
+from arena.sim import Arena
+
+_OVERRIDES = {"camera": CameraConfig, "robot": RobotConfig, "drift": DriftConfig}
+_RESET_OPTIONS = ("start_distance",)
+
+
+class DiVAFollowEnv(gym.Env):
+    """
+    ## Description
+
+    The follower robot of DiVA (Meunier, Deguchi & Akrour) must keep a leader robot in
+    sight in a simulated 8 x 6 m lab full of tables, chairs, boxes and walking people.
+    It sees only its forward camera (320 x 240, 8-bit monochrome, 60 degrees field of
+    view). Both robots are differential drives with mechanical drift (a wheel
+    calibration mismatch per episode, slip noise on every step), so driving straight
+    ahead loses the leader sooner or later. The leader drives by Braitenberg obstacle
+    avoidance (it turns away from obstacles, sometimes abruptly) or straight ahead.
+    One step is 0.5 s of simulated time (the paper's 2 frames/s).
+
+    ## Action Space
+
+    `Discrete(3)`, the `arena.actions.Action` enum:
+
+    | Num | Action | Effect over the 0.5 s step                                   |
+    |-----|--------|--------------------------------------------------------------|
+    | 0   | AHEAD  | both wheels at the nominal 0.12 m/s                          |
+    | 1   | RIGHT  | an arc: forward at 0.12 m/s while turning 13.0 deg clockwise |
+    | 2   | LEFT   | the same arc, counter-clockwise                              |
+
+    13.0 deg = atan(64 / f) for the focal length f = 277 px: one turn shifts the view
+    by 64 px at its centre. An action outside the space raises a `ValueError`.
+
+    ## Observation Space
+
+    `Box(0, 255, (240, 320, 1), uint8)`: the follower's camera frame (rows, columns,
+    one channel), with lens blur and sensor noise. `diva.wrappers.KeypointFeatures`
+    turns it into DiVA's 4800 keypoint counts.
+
+    ## Rewards
+
+    1.0 for a step after which the leader is visible (inside the field of view,
+    within 3 m, and not hidden behind an obstacle), else 0.0.
+
+    ## Starting State
+
+    The follower is placed at a free spot of the layout, aligned behind the leader
+    at `start_distance` (0.8 m by default), both at rest, facing a free runway when
+    one can be found. Poses, drift and walkers are drawn from the env's `np_random`.
+
+    ## Episode End
+
+    * Termination: the track is lost, i.e. the leader has not been visible for
+      `lost_after` consecutive steps.
+    * Truncation: `max_episode_steps` (default 1000), by Gymnasium's `TimeLimit`.
+
+    `info` holds, on every step: `visible` (bool), `leader_bearing` (rad, left
+    positive), `leader_distance` (m, from the camera), `gt_action` (int: AHEAD within
+    half a turn step of the axis, else the turn toward the leader) and `follow_steps`
+    (steps so far with the leader visible: at the end, the paper's score).
+
+    ## Arguments
+
+    ```python
+    gymnasium.make("DiVAFollow-v0", render_mode=None, leader="braitenberg", layout="lab",
+                   lost_after=3, max_episode_steps=1000, camera=None, robot=None, drift=None,
+                   delta_px=64.0, start_distance=0.8)
+    ```
+
+    * `render_mode`: `None`, `"rgb_array"` (top-down view and camera frame side by side,
+      (H, W, 3) uint8) or `"human"` (the same in a pygame window).
+    * `leader`: `"braitenberg"` or `"go_ahead"`.
+    * `layout`: `"lab"` (a fixed lab), `"empty"`, or `None` for a layout drawn from the
+      reset seed.
+    * `lost_after`: consecutive unseen steps that mean the track is lost (default 3,
+      1.5 s; the drift calibration against the paper uses the same rule).
+    * `camera`, `robot`, `drift`: overrides of `arena.config.CameraConfig`,
+      `RobotConfig`, `DriftConfig`, as a dict of fields or a config instance.
+    * `delta_px`, `start_distance`: the turn size (px at the image centre) and the
+      default starting distance (m).
+
+    `reset(seed=..., options={"start_distance": 1.2})` sets the starting distance for
+    one episode. Unknown arguments or options, and invalid values, raise a
+    `ValueError` that names them.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 2}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        leader: str = "braitenberg",
+        layout: str | None = "lab",
+        lost_after: int = DEFAULT_LOST_AFTER,
+        camera: CameraConfig | dict | None = None,
+        robot: RobotConfig | dict | None = None,
+        drift: DriftConfig | dict | None = None,
+        delta_px: float = 64.0,
+        start_distance: float = 0.8,
+        **unknown: Any,
+    ) -> None:
+        if unknown:
+            raise ValueError(f"DiVAFollow-v0 got unknown argument(s): {', '.join(sorted(unknown))}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        if leader not in LEADERS:
+            raise ValueError(f"leader must be one of {sorted(LEADERS)}, got {leader!r}")
+        self.render_mode = render_mode
+        config = ArenaConfig(layout=layout, delta_px=delta_px, start_distance=start_distance)
+        for name, value in (("camera", camera), ("robot", robot), ("drift", drift)):
+            if value is None:
+                continue
+            if isinstance(value, dict):
+                config = config.with_overrides({name: value})
+            elif isinstance(value, _OVERRIDES[name]):
+                config = config.with_overrides(
+                    {name: {f.name: getattr(value, f.name) for f in fields(value)}}
+                )
+            else:
+                raise ValueError(f"{name} must be a dict or a {_OVERRIDES[name].__name__}, got {value!r}")
+        self.config = config
+        self.tracker = FollowTracker(lost_after)
+        self.arena = Arena(config, leader=leader)
+        cam = config.camera
+        self.observation_space = spaces.Box(0, 255, (cam.height, cam.width, 1), dtype=np.uint8)
+        self.action_space = spaces.Discrete(len(Action))
+        self._frame: np.ndarray | None = None
+        self._window = None
+        self._clock = None
+
+    def _info(self, truth) -> dict[str, Any]:
+        return {
+            "visible": bool(truth.visible),
+            "leader_bearing": float(truth.bearing),
+            "leader_distance": float(truth.distance),
+            "gt_action": int(truth.gt_action),
+            "follow_steps": int(self.tracker.follow_steps),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(_RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset option(s): {', '.join(unknown)}; known: {_RESET_OPTIONS}")
+        frame, truth = self.arena.reset(start_distance=options.get("start_distance"), rng=self.np_random)
+        self.tracker.reset()
+        self._frame = frame
+        if self.render_mode == "human":
+            self.render()
+        return frame[:, :, None], self._info(truth)
+
+    def step(self, action):
+        if self._frame is None:
+            raise RuntimeError("call reset() before step()")
+        if not self.action_space.contains(action):
+            raise ValueError(f"action {action!r} is not in {self.action_space} (AHEAD=0, RIGHT=1, LEFT=2)")
+        frame, truth = self.arena.step(int(action))
+        self._frame = frame
+        terminated = self.tracker.update(truth.visible)
+        reward = 1.0 if truth.visible else 0.0
+        if self.render_mode == "human":
+            self.render()
+        return frame[:, :, None], reward, terminated, False, self._info(truth)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode= to gymnasium.make")
+            return None
+        if self._frame is None:
+            raise RuntimeError("call reset() before render()")
+        picture = side_by_side(self.arena.top_down(), self._frame)
+        if self.render_mode == "rgb_array":
+            return picture
+        return self._show(picture)
+
+    def _show(self, picture: np.ndarray) -> None:
+        import pygame  # only for render_mode="human"
+
+        if self._window is None:
+            pygame.init()
+            pygame.display.set_caption("DiVAFollow-v0")
+            self._window = pygame.display.set_mode((picture.shape[1], picture.shape[0]))
+            self._clock = pygame.time.Clock()
+        surface = pygame.surfarray.make_surface(np.transpose(picture, (1, 0, 2)))
+        self._window.blit(surface, (0, 0))
+        pygame.event.pump()
+        pygame.display.flip()
+        self._clock.tick(self.metadata["render_fps"])
+
+    def close(self) -> None:
+        if self._window is not None:
+            import pygame
+
+            pygame.display.quit()
+            pygame.quit()
+            self._window = None
+
+
+def side_by_side(top_down: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """The top-down RGB view and the grey camera frame, scaled to the same height."""
+    import cv2
+
+    h = top_down.shape[0]
+    scale = h / frame.shape[0]
+    camera = cv2.resize(frame, (int(round(frame.shape[1] * scale)), h), interpolation=cv2.INTER_NEAREST)
+    camera = np.repeat(camera[:, :, None], 3, axis=2)
+    gap = np.full((h, 6, 3), 255, dtype=np.uint8)
+    return np.ascontiguousarray(np.concatenate([top_down, gap, camera], axis=1))

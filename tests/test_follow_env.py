@@ -1,0 +1,214 @@
+"""diva_gym: the DiVAFollow-v0 environment."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import diva_gym
+from arena.actions import Action
+from diva_gym.follow_env import DiVAFollowEnv
+
+INFO_KEYS = {"visible", "leader_bearing", "leader_distance", "gt_action", "follow_steps"}
+
+
+def test_registration_is_idempotent_and_works_from_a_fresh_interpreter():
+    diva_gym.register_envs()
+    diva_gym.register_envs()
+    assert "DiVAFollow-v0" in gym.registry
+    code = (
+        "import gymnasium as gym; env = gym.make('diva_gym:DiVAFollow-v0'); "
+        "obs, info = env.reset(seed=0); print(obs.shape, env.spec.max_episode_steps)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "(240, 320, 1) 1000"
+
+
+def test_spaces_and_time_limit():
+    env = gym.make("DiVAFollow-v0")
+    assert env.action_space == gym.spaces.Discrete(3)
+    assert env.observation_space == gym.spaces.Box(0, 255, (240, 320, 1), np.uint8)
+    assert env.spec.max_episode_steps == 1000
+    assert env.metadata["render_fps"] == 2  # one step is 0.5 s
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and set(info) == INFO_KEYS
+    assert gym.make("DiVAFollow-v0", max_episode_steps=7).spec.max_episode_steps == 7
+
+
+def test_gymnasium_checker_passes_without_warnings():
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(gym.make("DiVAFollow-v0").unwrapped)
+        check_env(gym.make("DiVAFollow-v0", render_mode="rgb_array").unwrapped)
+    assert [str(w.message) for w in caught] == []
+
+
+def test_sb3_checker_passes_without_warnings():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(gym.make("DiVAFollow-v0").unwrapped, warn=True)
+    assert [str(w.message) for w in caught] == []
+
+
+def test_reward_info_and_termination():
+    env = gym.make("DiVAFollow-v0", leader="go_ahead", layout="empty", lost_after=3)
+    obs, info = env.reset(seed=2)
+    assert info["visible"] and info["follow_steps"] == 0 and info["gt_action"] == Action.AHEAD
+    rewards, infos = [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        obs, reward, terminated, truncated, info = env.step(Action.LEFT)  # spin away from the leader
+        rewards.append(reward)
+        infos.append(info)
+    assert terminated and not truncated
+    assert rewards[-3:] == [0.0, 0.0, 0.0] and not any(i["visible"] for i in infos[-3:])
+    assert info["follow_steps"] == sum(rewards) == sum(i["visible"] for i in infos)
+    assert all(r == float(i["visible"]) for r, i in zip(rewards, infos, strict=True))
+    assert infos[-1]["gt_action"] == Action.RIGHT  # the leader is now to the right
+
+
+def test_truncation_at_the_time_limit():
+    env = gym.make("DiVAFollow-v0", max_episode_steps=5)
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, terminated, truncated, _ = env.step(Action.AHEAD)
+    assert truncated and not terminated
+
+
+def test_start_distance_option():
+    env = gym.make("DiVAFollow-v0")
+    _, info = env.reset(seed=0, options={"start_distance": 1.5})
+    camera_offset = env.unwrapped.config.robot.size / 2
+    assert info["leader_distance"] == pytest.approx(1.5 - camera_offset)
+
+
+def test_same_seed_same_episode_in_two_processes():
+    code = """
+import hashlib, json, gymnasium as gym, diva_gym
+env = gym.make("DiVAFollow-v0", layout=None)
+h = hashlib.sha256()
+obs, info = env.reset(seed=11)
+h.update(obs.tobytes()); h.update(json.dumps(info, sort_keys=True).encode())
+for t in range(40):
+    obs, r, term, trunc, info = env.step(t % 3)
+    h.update(obs.tobytes()); h.update(json.dumps([r, term, trunc, info], sort_keys=True).encode())
+    if term or trunc:
+        obs, info = env.reset()
+        h.update(obs.tobytes())
+print(h.hexdigest())
+"""
+    runs = [
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+        for _ in range(2)
+    ]
+    assert runs[0] == runs[1] and len(runs[0].strip()) == 64
+    other = code.replace("seed=11", "seed=12")
+    assert subprocess.run([sys.executable, "-c", other], capture_output=True, text=True).stdout != runs[0]
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_vector_envs(mode):
+    envs = gym.make_vec("DiVAFollow-v0", num_envs=2, vectorization_mode=mode)
+    try:
+        obs, info = envs.reset(seed=[1, 2])
+        assert obs.shape == (2, 240, 320, 1) and obs.dtype == np.uint8
+        for _ in range(3):
+            obs, rewards, term, trunc, info = envs.step(np.array([0, 1]))
+        assert rewards.shape == (2,) and set(INFO_KEYS) <= set(info)
+        assert not np.array_equal(obs[0], obs[1])
+    finally:
+        envs.close()
+
+
+def test_record_video_writes_a_file(tmp_path):
+    pytest.importorskip("moviepy")
+    env = gym.wrappers.RecordVideo(
+        gym.make("DiVAFollow-v0", render_mode="rgb_array", max_episode_steps=6),
+        video_folder=str(tmp_path / "videos"),
+        episode_trigger=lambda e: True,
+        disable_logger=True,
+    )
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, _ = env.step(Action.AHEAD)
+        done = term or trunc
+    env.close()
+    videos = list((tmp_path / "videos").glob("*.mp4"))
+    assert videos and videos[0].stat().st_size > 1000
+
+
+def test_rgb_array_render():
+    env = gym.make("DiVAFollow-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    picture = env.render()
+    assert picture.dtype == np.uint8 and picture.ndim == 3 and picture.shape[2] == 3
+    assert picture.shape[1] > picture.shape[0] * 2  # top-down and camera side by side
+
+
+def test_ppo_cnn_trains_on_resized_observations():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    env = gym.wrappers.ResizeObservation(gym.make("DiVAFollow-v0", max_episode_steps=200), (84, 84))
+    assert env.observation_space.shape == (84, 84, 1)
+    model = PPO("CnnPolicy", env, n_steps=128, batch_size=64, n_epochs=1, seed=0, verbose=0, device="cpu")
+    model.learn(total_timesteps=512)
+    assert model.num_timesteps >= 512
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(int(action))
+
+
+def test_bad_actions_are_refused_not_clipped():
+    env = gym.make("DiVAFollow-v0")
+    env.reset(seed=0)
+    for bad in (3, -1, 1.5, "left"):
+        with pytest.raises(ValueError, match="not in Discrete"):
+            env.step(bad)
+    env.step(np.int64(2))  # numpy integers are fine
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"bogus": 1}, "bogus"),
+        ({"leader": "teleport"}, "leader"),
+        ({"layout": "moon"}, "layout"),
+        ({"lost_after": 0}, "lost_after"),
+        ({"camera": {"fov": 1.0}}, "fov"),
+        ({"drift": {"slip_std": -1.0}}, "slip_std"),
+        ({"render_mode": "ascii"}, "render_mode"),
+    ],
+)
+def test_bad_arguments_name_themselves(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        DiVAFollowEnv(**kwargs)
+
+
+def test_bad_reset_options():
+    env = gym.make("DiVAFollow-v0")
+    with pytest.raises(ValueError, match="speed"):
+        env.reset(seed=0, options={"speed": 2})
+    with pytest.raises(ValueError, match="start_distance"):
+        env.reset(seed=0, options={"start_distance": -1.0})
+
+
+def test_overrides_reach_the_arena():
+    env = DiVAFollowEnv(camera={"noise_std": 0.0}, drift={"calibration_std": 0.0}, robot={"speed": 0.1})
+    assert env.config.camera.noise_std == 0.0 and env.config.drift.calibration_std == 0.0
+    assert env.config.robot.speed == 0.1
+    json.dumps(env.reset(seed=0)[1])  # info is plain JSON
+    hashlib.sha256(env.step(0)[0].tobytes())
