@@ -16,6 +16,11 @@ from diva.model import ValueModel
 from diva.transition import grid_columns, shift, shift_pixels
 
 MODES = ("delayed", "forward")
+# The shipped defaults: the best configuration measured by the paper experiment (diva evaluate;
+# README "Results"). The forward mode follows the Braitenberg leader far longer than the paper's
+# delayed mode; a 5 % hysteresis margin measured best among 0, 0.05 and 0.1.
+DEFAULT_MODE = "forward"
+DEFAULT_MARGIN = 0.05
 ACTIONS = (Action.AHEAD, Action.RIGHT, Action.LEFT)
 
 
@@ -27,12 +32,16 @@ class DivaController:
     mode="forward": the candidate is s_t shifted by l(AHEAD, a) = 0, +delta, -delta.
     The two agree whenever a_{t-1} = AHEAD.
     margin: hysteresis; a turn is chosen only when its value beats AHEAD's by
-    more than ``margin * |V(AHEAD)|``.
+    more than ``margin * |V(AHEAD) - b|``, where b is the model's intercept: an additive
+    constant carries no ranking information (RankSVM has none; ridge regression has a
+    large one), so the margin is relative to the intercept-free value <w, s>.
     After each decision ``last_values`` holds the three candidate values in
     Action order (AHEAD, RIGHT, LEFT).
     """
 
-    def __init__(self, model: ValueModel, delta_px: int = 64, mode: str = "delayed", margin: float = 0.0):
+    def __init__(
+        self, model: ValueModel, delta_px: int = 64, mode: str = DEFAULT_MODE, margin: float = DEFAULT_MARGIN
+    ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if not (np.isfinite(margin) and margin >= 0):
@@ -68,7 +77,7 @@ class DivaController:
         """The action for three candidate values, with the hysteresis margin."""
         ahead = values[Action.AHEAD]
         turn = Action.RIGHT if values[Action.RIGHT] >= values[Action.LEFT] else Action.LEFT
-        if values[turn] - ahead > self.margin * abs(ahead):
+        if values[turn] - ahead > self.margin * abs(ahead - self.model.intercept):
             return turn
         return Action.AHEAD
 

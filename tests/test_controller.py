@@ -101,3 +101,18 @@ def test_bad_arguments():
         DivaController(centre_loving_model(block=16), delta_px=60)
     with pytest.raises(ValueError, match="shape"):
         DivaController(model).act(np.zeros((100, 100), dtype=np.uint8))
+
+
+def test_margin_ignores_the_intercept():
+    """An additive constant in V changes no ranking, so it must not change a decision."""
+    base = centre_loving_model()
+    shifted_est = RankSVM()
+    shifted_est.coef_ = base.weights
+    shifted_est.n_features_in_ = base.features.n_features
+    shifted_est.intercept_ = -500.0
+    shifted = ValueModel(base.features, shifted_est)
+    for col in (160, 184, 200, 224, 100):
+        frame = textured_blob(col)
+        a = DivaController(base, mode="forward", margin=0.05).act(frame)
+        b = DivaController(shifted, mode="forward", margin=0.05).act(frame)
+        assert a == b, col

@@ -51,7 +51,6 @@ def run_episode(
             frames_out.append(env.render())
         if terminated or truncated:
             break
-    env.close()
     return EpisodeResult(seed, int(info["follow_steps"]), steps, bool(truncated and not terminated))
 
 

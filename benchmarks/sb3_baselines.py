@@ -1,0 +1,323 @@
+"""stable-baselines3 agents (PPO, A2C, DQN) against DiVA on DiVAFollow-v0.
+
+DiVA learns from 1,408 reward-free go-ahead frames. The SB3 agents get the env's
+follow reward (1 when the leader is visible) with the Braitenberg leader, under two
+observation pipelines:
+
+* ``image``: the camera resized to 84 x 84 (``ResizeObservation``), a 4-frame stack
+  (``VecFrameStack``), ``CnnPolicy``;
+* ``features``: DiVA's own 4800 FAST counts (``diva.wrappers.KeypointFeatures``),
+  ``MlpPolicy``, so that both sides see the same state.
+
+Every agent, SB3 or not, is evaluated by one code path: ``predict(obs, state,
+episode_start, deterministic=True)`` on a one-env VecEnv of its pipeline, over the same
+seeded episodes as DiVA's evaluation (seeds 10000.., at most 300 steps), reporting the
+follow duration with a 95 % bootstrap interval and the share over 60 steps. DiVA,
+NOISY-DiVA, REG-DiVA, GoAhead and Oracle go through ``SB3Adapter``.
+
+    python benchmarks/sb3_baselines.py --quick          # < 2 min: one small budget, one seed
+    python benchmarks/sb3_baselines.py                  # budgets 1408 14080 140800, seeds 0 1 2
+
+Models and large outputs go under benchmarks/results/models/ (ignored by git).
+Install first: pip install torch==2.13.0 && pip install -e '.[bench]'
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+BUDGETS = (1408, 14080, 140800)
+ALGOS = ("ppo", "a2c", "dqn")
+PIPELINES = ("image", "features")
+DQN_BUFFER = 20_000  # frames; the default 1e6 would need over 100 GB of images
+
+
+def make_venv(pipeline: str, seed: int, max_steps: int | None = None):
+    """A one-env SB3 VecEnv of DiVAFollow-v0 with the pipeline's observation wrappers."""
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
+
+    import diva_gym  # noqa: F401
+    from diva.wrappers import KeypointFeatures
+
+    def factory():
+        kwargs = {"leader": "braitenberg"}
+        if max_steps is not None:
+            kwargs["max_episode_steps"] = max_steps
+        env = gym.make("DiVAFollow-v0", **kwargs)
+        if pipeline == "image":
+            env = gym.wrappers.ResizeObservation(env, (84, 84))
+        elif pipeline == "features":
+            env = KeypointFeatures(env)
+        return Monitor(env)
+
+    venv = DummyVecEnv([factory])
+    venv.seed(seed)
+    if pipeline == "image":
+        venv = VecFrameStack(venv, n_stack=4)
+    return venv
+
+
+def make_agent(algo: str, pipeline: str, venv, seed: int, budget: int):
+    from stable_baselines3 import A2C, DQN, PPO
+
+    policy = "CnnPolicy" if pipeline == "image" else "MlpPolicy"
+    common = {"seed": seed, "verbose": 0, "device": "cpu"}
+    if algo == "ppo":
+        return PPO(policy, venv, n_steps=min(256, budget), batch_size=64, **common)
+    if algo == "a2c":
+        return A2C(policy, venv, **common)
+    return DQN(
+        policy,
+        venv,
+        buffer_size=min(DQN_BUFFER, budget),
+        learning_starts=min(200, budget // 4),
+        target_update_interval=500,
+        exploration_fraction=0.3,
+        **common,
+    )
+
+
+def evaluate_agent(agent, pipeline: str, episodes: int, seed: int, max_steps: int, adapter=None) -> dict:
+    """One path for every agent: seeded episodes, ``predict`` with deterministic actions."""
+    from diva.experiments.evaluation import EpisodeResult, summarise
+
+    venv = make_venv(pipeline, seed, max_steps)
+    results = []
+    for i in range(episodes):
+        venv.seed(seed + i)
+        obs = venv.reset()
+        infos = venv.reset_infos if hasattr(venv, "reset_infos") else venv.venv.reset_infos
+        if adapter is not None:
+            adapter.observe_info(infos[0])
+        state, start, steps = None, np.array([True]), 0
+        while True:
+            action, state = agent.predict(obs, state=state, episode_start=start, deterministic=True)
+            obs, _rewards, dones, infos = venv.step(np.asarray(action).reshape(1))
+            steps += 1
+            start = dones
+            if adapter is not None:
+                adapter.observe_info(infos[0])
+            if dones[0]:
+                info = infos[0]
+                results.append(
+                    EpisodeResult(
+                        seed + i,
+                        int(info["follow_steps"]),
+                        steps,
+                        bool(info.get("TimeLimit.truncated", False)),
+                    )
+                )
+                break
+    venv.close()
+    return summarise(results)
+
+
+def diva_agents(quick: bool):
+    """DiVA, NOISY-DiVA, REG-DiVA (trained on 11 x 128 go-ahead frames), GoAhead, Oracle."""
+    from diva.experiments.policies import PolicySpec, SB3Adapter
+    from diva.experiments.recording import irrelevant_views, record_go_ahead
+    from diva.experiments.training import add_noise, train
+
+    k, t = (4, 64) if quick else (11, 128)
+    start = time.perf_counter()
+    trajs = [record_go_ahead(i, t) for i in range(k)]
+    noisy = add_noise(trajs, irrelevant_views(10 * k, seed=777))
+    rows = []
+    for name, method, data in (
+        ("DiVA", "diva", trajs),
+        ("NOISY-DiVA", "diva", noisy),
+        ("REG-DiVA", "reg", trajs),
+    ):
+        trained = train(data, method)
+        rows.append((name, PolicySpec.from_model(name, trained.model), k * t))
+    train_time = time.perf_counter() - start
+    rows += [("GoAhead", PolicySpec("GoAhead", "go_ahead"), 0), ("Oracle", PolicySpec("Oracle", "oracle"), 0)]
+    for name, spec, data_steps in rows:
+        yield name, SB3Adapter(spec.build()), data_steps, (train_time / 3 if data_steps else 0.0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--quick", action="store_true", help="one small budget, one seed, few episodes (< 2 min)"
+    )
+    parser.add_argument("--budgets", type=int, nargs="+", default=list(BUDGETS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--algos", nargs="+", choices=ALGOS, default=list(ALGOS))
+    parser.add_argument("--pipelines", nargs="+", choices=PIPELINES, default=list(PIPELINES))
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--max-steps", type=int, default=300)
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--tag", default="", help="suffix of the result files")
+    args = parser.parse_args()
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch
+    except ImportError:
+        sys.exit(
+            "sb3_baselines: needs the bench extra: pip install torch==2.13.0 && pip install -e '.[bench]'"
+        )
+    torch.set_num_threads(1)
+    if args.quick:
+        args.budgets, args.seeds, args.episodes, args.max_steps = [256], [0], 3, 60
+    from diva.experiments.evaluation import EVAL_SEED
+
+    models_dir = args.out / "models"
+    models_dir.mkdir(parents=True, exist_ok=True)
+    rows = []
+    notes = []
+    if len(args.seeds) < 3:
+        notes.append(f"only {len(args.seeds)} seed(s) per SB3 configuration (asked: at least 3)")
+    for name, adapter, data_steps, train_time in diva_agents(args.quick):
+        s = evaluate_agent(adapter, "camera", args.episodes, EVAL_SEED, args.max_steps, adapter=adapter)
+        rows.append(
+            {
+                "method": name,
+                "observation": "camera (FAST counts)" if data_steps else "camera / ground truth",
+                "env_steps": data_steps,
+                "reward": False,
+                "seed": None,
+                **_brief(s),
+                "train_s": train_time,
+            }
+        )
+        print(_line(rows[-1]), flush=True)
+    for budget in args.budgets:
+        for algo in args.algos:
+            for pipeline in args.pipelines:
+                for seed in args.seeds:
+                    venv = make_venv(pipeline, seed)
+                    agent = make_agent(algo, pipeline, venv, seed, budget)
+                    start = time.perf_counter()
+                    agent.learn(total_timesteps=budget)
+                    train_s = time.perf_counter() - start
+                    agent.save(models_dir / f"{algo}_{pipeline}_{budget}_{seed}.zip")
+                    venv.close()
+                    s = evaluate_agent(agent, pipeline, args.episodes, EVAL_SEED, args.max_steps)
+                    rows.append(
+                        {
+                            "method": algo.upper(),
+                            "observation": pipeline,
+                            "env_steps": budget,
+                            "reward": True,
+                            "seed": seed,
+                            **_brief(s),
+                            "train_s": train_s,
+                        }
+                    )
+                    print(_line(rows[-1]), flush=True)
+    tag = args.tag or ("quick" if args.quick else "full")
+    report = {
+        "episodes": args.episodes,
+        "max_steps": args.max_steps,
+        "eval_seed": EVAL_SEED,
+        "notes": notes,
+        "rows": rows,
+    }
+    _atomic_write(args.out / f"sb3_baselines_{tag}.json", json.dumps(report, indent=2))
+    _atomic_write(args.out / f"sb3_baselines_{tag}.md", markdown_table(report))
+    plot(report, args.out / f"sb3_follow_vs_steps_{tag}.png")
+    for n in notes:
+        print("note:", n)
+    print(f"wrote {args.out / f'sb3_baselines_{tag}.md'} and the plot")
+
+
+def _brief(s: dict) -> dict:
+    return {
+        "mean": s["mean"],
+        "mean_ci": s["mean_ci"],
+        "share_over_60": s["share_over_60"],
+        "episodes": s["episodes"],
+    }
+
+
+def _line(r: dict) -> str:
+    lo, hi = r["mean_ci"]
+    return (
+        f"{r['method']:<11} {r['observation']:<22} steps {r['env_steps']:>7} reward {str(r['reward']):<5} "
+        f"seed {str(r['seed']):<4} follow {r['mean']:6.1f} [{lo:.1f}, {hi:.1f}] "
+        f">60 {100 * r['share_over_60']:3.0f}%  train {r['train_s']:.0f} s"
+    )
+
+
+def markdown_table(report: dict) -> str:
+    """Mean over seeds for the SB3 rows (each seed's interval is in the JSON)."""
+    lines = [
+        "| method | observation | env steps of data | reward | mean follow steps (95% CI) | % over 60 | "
+        "training time (s) | seeds |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    groups: dict[tuple, list[dict]] = {}
+    for r in report["rows"]:
+        groups.setdefault((r["method"], r["observation"], r["env_steps"], r["reward"]), []).append(r)
+    for (method, obs, steps, reward), rs in groups.items():
+        mean = np.mean([r["mean"] for r in rs])
+        lo = np.mean([r["mean_ci"][0] for r in rs])
+        hi = np.mean([r["mean_ci"][1] for r in rs])
+        over = 100 * np.mean([r["share_over_60"] for r in rs])
+        t = np.mean([r["train_s"] for r in rs])
+        seeds = len(rs) if rs[0]["seed"] is not None else "-"
+        lines.append(
+            f"| {method} | {obs} | {steps:,} | {'yes' if reward else 'no'} | {mean:.1f} "
+            f"({lo:.1f}-{hi:.1f}) | {over:.0f} | {t:.0f} | {seeds} |"
+        )
+    lines.append("")
+    lines.append(
+        f"{report['episodes']} seeded evaluation episodes per agent (seeds {report['eval_seed']}.., "
+        f"at most {report['max_steps']} steps); SB3 rows average the per-seed means and intervals."
+    )
+    lines += [f"Note: {n}." for n in report["notes"]]
+    return "\n".join(lines) + "\n"
+
+
+def plot(report: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    sb3 = [r for r in report["rows"] if r["reward"]]
+    for (algo, obs), marker in zip(
+        sorted({(r["method"], r["observation"]) for r in sb3}), "osd^v<>", strict=False
+    ):
+        rs = [r for r in sb3 if (r["method"], r["observation"]) == (algo, obs)]
+        budgets = sorted({r["env_steps"] for r in rs})
+        means = [np.mean([r["mean"] for r in rs if r["env_steps"] == b]) for b in budgets]
+        ax.plot(budgets, means, marker=marker, label=f"{algo} ({obs})")
+    colours = {"DiVA": "tab:blue", "GoAhead": "tab:gray", "Oracle": "tab:green"}
+    for r in report["rows"]:
+        if r["method"] in colours:
+            ax.axhline(
+                r["mean"], color=colours[r["method"]], ls="--", lw=1, label=f"{r['method']} (no reward)"
+            )
+    ax.set_xscale("log")
+    ax.set_xlabel("environment steps of training data")
+    ax.set_ylabel("mean follow steps")
+    ax.legend(fontsize=7)
+    ax.set_title("SB3 agents on DiVAFollow-v0 against DiVA")
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}")
+    fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+if __name__ == "__main__":
+    main()

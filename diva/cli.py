@@ -1,0 +1,333 @@
+"""The ``diva`` command: record, train, run, replay, evaluate, demo.
+
+An error prints one line (``diva: error: ...``) and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEMO_DIR = "diva-demo"
+
+
+class CommandError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit status 2), not the usage block."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+# --------------------------------------------------------------------------------------------
+# subcommands
+# --------------------------------------------------------------------------------------------
+def cmd_record(args) -> int:
+    from tqdm import tqdm
+
+    from diva.experiments.recording import record_logs
+
+    with tqdm(total=args.trajectories, desc="recording", unit="traj", disable=args.quiet) as bar:
+        paths = record_logs(args.out, args.trajectories, args.steps, args.seed, args.layout, bar.update)
+    print(f"wrote {len(paths)} go-ahead trajectories of {args.steps} steps to {args.out}")
+    return 0
+
+
+def _load_logs(paths: list[str]):
+    from diva.logs import read_trajectories
+
+    for p in paths:
+        if not Path(p).exists():
+            raise CommandError(f"{p}: no such logs folder or video")
+    return read_trajectories(paths)
+
+
+def cmd_train(args) -> int:
+    from diva.experiments.recording import irrelevant_views
+    from diva.experiments.training import add_noise, train
+    from diva.features import KeypointGrid
+    from diva.logs import read_trajectory
+
+    trajs = _load_logs(args.logs)
+    features = KeypointGrid(args.detector, args.block, args.threshold)
+    if args.noisy_frames:
+        irrelevant = read_trajectory(args.noisy_frames).frames
+        trajs = add_noise(trajs, irrelevant)
+    elif args.noisy:
+        trajs = add_noise(trajs, irrelevant_views(args.noisy * len(trajs), seed=args.seed))
+    value = args.C if args.method == "diva" else args.alpha
+    if value is None and len(trajs) < 2:
+        raise CommandError("choosing C by leave-one-trajectory-out needs two trajectories; pass --C/--alpha")
+    trained = train(trajs, args.method, features, value)
+    notes = {
+        "method": ("noisy-" if (args.noisy or args.noisy_frames) else "") + args.method,
+        "logs": [str(p) for p in args.logs],
+        "trajectories": len(trajs),
+    }
+    if trained.selection is not None:
+        notes["selection"] = {"values": trained.selection.values, "mean_tau": trained.selection.mean_tau}
+    path = trained.model.save(args.out, notes=notes)
+    how = "chosen by leave-one-trajectory-out Kendall tau" if trained.selection else "given"
+    print(
+        f"trained {args.method} on {len(trajs)} trajectories ({features!r}), {trained.param}="
+        f"{trained.value:g} ({how}); saved {path} and {path.with_suffix('.json')}"
+    )
+    return 0
+
+
+def _policy_spec(args):
+    from diva.experiments.policies import PolicySpec
+    from diva.model import ValueModel
+
+    if args.controller == "diva":
+        if not args.model:
+            raise CommandError("--controller diva needs --model PATH")
+        model = ValueModel.load(args.model)
+        return PolicySpec.from_model("DiVA", model, args.mode, args.margin)
+    if args.model:
+        raise CommandError(f"--model is only for --controller diva, not {args.controller}")
+    return PolicySpec(args.controller, args.controller, seed=args.seed)
+
+
+def cmd_run(args) -> int:
+    from tqdm import tqdm
+
+    from diva.experiments.evaluation import evaluate_policies, run_episode, summarise
+
+    spec = _policy_spec(args)
+    env_kwargs = {"leader": args.leader, "layout": args.layout}
+    with tqdm(total=args.episodes, desc=f"{spec.name} episodes", unit="ep", disable=args.quiet) as bar:
+        results = evaluate_policies(
+            [spec], args.episodes, args.seed, env_kwargs, args.max_steps, args.workers, bar.update
+        )[spec.name]
+    s = summarise(results)
+    lo, hi = s["mean_ci"]
+    print(
+        f"{spec.name}: {s['episodes']} episodes (seeds {args.seed}..{args.seed + args.episodes - 1}), "
+        f"follow steps mean {s['mean']:.1f} [95% CI {lo:.1f}, {hi:.1f}], median {s['median']:.1f}, "
+        f"{100 * s['share_over_60']:.0f}% over 60 steps"
+    )
+    print("follow steps:", " ".join(str(v) for v in s["follow_steps"]))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"controller": spec.name, **s}, indent=2))
+    if args.video:
+        frames: list[np.ndarray] = []
+        run_episode(spec, args.seed, env_kwargs, args.max_steps, frames_out=frames)
+        _write_video(Path(args.video), frames)
+        print(f"wrote {args.video} ({len(frames)} frames, episode seed {args.seed})")
+    return 0
+
+
+def _write_video(path: Path, frames: list[np.ndarray], fps: int = 4) -> None:
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames[0].shape[:2]
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    if not writer.isOpened():
+        raise CommandError(f"{path}: cannot open an MP4 writer")
+    for frame in frames:
+        writer.write(np.ascontiguousarray(frame[:, :, ::-1]))
+    writer.release()
+    tmp.replace(path)
+
+
+def cmd_replay(args) -> int:
+    from diva.experiments.training import replay
+    from diva.model import ValueModel
+
+    model = ValueModel.load(args.model)
+    trajs = _load_logs(args.logs)
+    out = open(args.out, "w", newline="") if args.out else sys.stdout  # noqa: SIM115
+    try:
+        writer = csv.writer(out)
+        writer.writerow(["trajectory", "t", "action", "v_ahead", "v_right", "v_left", "gt_action", "visible"])
+        agree = seen = 0
+        for i, traj in enumerate(trajs):
+            actions, values = replay(model, traj, args.mode, args.margin)
+            truth = traj.truth or {}
+            for t in range(len(traj)):
+                gt = int(truth["gt_action"][t]) if "gt_action" in truth else ""
+                vis = int(bool(truth["visible"][t])) if "visible" in truth else ""
+                writer.writerow([i, t, int(actions[t]), *(f"{v:.6g}" for v in values[t]), gt, vis])
+                if gt != "" and vis == 1:
+                    seen += 1
+                    agree += int(actions[t]) == gt
+    finally:
+        if args.out:
+            out.close()
+    if seen:
+        print(
+            f"policy agrees with the ground truth on {agree}/{seen} visible frames ({agree / seen:.2f})",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _experiment_config(args):
+    from diva.experiments.paper import ExperimentConfig
+
+    return ExperimentConfig(
+        trajectories=args.trajectories,
+        steps=args.steps,
+        episodes=args.episodes,
+        sweep_episodes=args.sweep_episodes,
+        max_steps=args.max_steps,
+        workers=args.workers,
+        noisy_frames=args.noisy,
+    )
+
+
+def cmd_evaluate(args) -> int:
+    from diva.experiments.paper import run_experiment, summary_table
+
+    if args.logs and not Path(args.logs).exists():
+        raise CommandError(f"{args.logs}: no such logs folder")
+    start = time.perf_counter()
+    results = run_experiment(args.out, _experiment_config(args), logs=args.logs, quiet=args.quiet)
+    print(summary_table(results))
+    print(
+        f"\nresults: {Path(args.out) / 'results.json'}; figures: {Path(args.out) / 'figures'} "
+        f"({time.perf_counter() - start:.0f} s)"
+    )
+    return 0
+
+
+def cmd_demo(args) -> int:
+    print(f"diva demo: record, train DiVA / NOISY-DiVA / REG-DiVA, evaluate, draw figures -> {args.out}/")
+    return cmd_evaluate(args)
+
+
+# --------------------------------------------------------------------------------------------
+# the parser
+# --------------------------------------------------------------------------------------------
+def _positive(kind):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        return value
+
+    return parse
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from diva.controller import DEFAULT_MARGIN, DEFAULT_MODE, MODES
+    from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED
+    from diva.features import BLOCKS, DETECTORS
+
+    parser = _Parser(prog="diva", description="Direct Value Learning for a robot follower.")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("record", help="record go-ahead trajectories in the simulator (both robots GoAhead)")
+    p.add_argument("--out", required=True, help="folder for the logs (traj_000, traj_001, ...)")
+    p.add_argument("--trajectories", type=_positive(int), default=11)
+    p.add_argument("--steps", type=_positive(int), default=128)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--layout", default="lab")
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("train", help="learn a value model from logs (sim or real)")
+    p.add_argument("logs", nargs="+", help="log folders, a folder of log folders, image folders or videos")
+    p.add_argument("--out", required=True, help="model path (.npz; a .json is written beside it)")
+    p.add_argument("--method", choices=("diva", "reg"), default="diva", help="RankSVM (diva) or ridge (reg)")
+    p.add_argument("--detector", choices=DETECTORS, default="fast")
+    p.add_argument("--block", type=int, choices=BLOCKS, default=4)
+    p.add_argument("--threshold", type=_positive(int), default=20, help="FAST/ORB threshold")
+    p.add_argument("--C", type=_positive(float), help="RankSVM C (default: chosen by leave-one-out tau)")
+    p.add_argument(
+        "--alpha", type=_positive(float), help="ridge alpha (default: chosen by leave-one-out tau)"
+    )
+    p.add_argument(
+        "--noisy",
+        type=_non_negative_int,
+        default=0,
+        help="NOISY lesion: prepend N simulated irrelevant views to each trajectory",
+    )
+    p.add_argument("--noisy-frames", help="NOISY lesion with your own irrelevant frames (an image folder)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("run", help="run a controller in DiVAFollow-v0 for seeded episodes")
+    p.add_argument("--controller", choices=("diva", "go_ahead", "random", "oracle"), default="diva")
+    p.add_argument("--model", help="a model from 'diva train' (for --controller diva)")
+    p.add_argument("--mode", choices=MODES, default=DEFAULT_MODE)
+    p.add_argument("--margin", type=float, default=DEFAULT_MARGIN)
+    p.add_argument("--episodes", type=_positive(int), default=20)
+    p.add_argument("--seed", type=int, default=EVAL_SEED, help="seed of the first episode")
+    p.add_argument("--max-steps", type=_positive(int), default=EVAL_MAX_STEPS)
+    p.add_argument("--leader", choices=("braitenberg", "go_ahead"), default="braitenberg")
+    p.add_argument("--layout", default="lab")
+    p.add_argument("--workers", type=_positive(int), default=2)
+    p.add_argument("--video", help="write an MP4 of the first episode (top-down and camera)")
+    p.add_argument("--json", help="write the follow durations as JSON")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("replay", help="run a controller offline over logs, frame by frame (CSV)")
+    p.add_argument("logs", nargs="+")
+    p.add_argument("--model", required=True)
+    p.add_argument("--mode", choices=MODES, default=DEFAULT_MODE)
+    p.add_argument("--margin", type=float, default=DEFAULT_MARGIN)
+    p.add_argument("--out", help="CSV file (default: standard output)")
+    p.set_defaults(func=cmd_replay)
+
+    for name, help_text, default_out in (
+        ("evaluate", "run the whole paper experiment: results.json and figures", "diva-results"),
+        ("demo", "the main job with every default: record, train, evaluate, figures, summary", DEMO_DIR),
+    ):
+        p = sub.add_parser(name, help=help_text)
+        p.add_argument("--out", default=default_out, help=f"output folder (default: {default_out})")
+        p.add_argument("--logs", help="reuse go-ahead logs instead of recording them")
+        p.add_argument("--trajectories", type=_positive(int), default=11)
+        p.add_argument("--steps", type=_positive(int), default=128)
+        p.add_argument("--episodes", type=_positive(int), default=100)
+        p.add_argument("--sweep-episodes", type=_non_negative_int, default=50)
+        p.add_argument("--max-steps", type=_positive(int), default=EVAL_MAX_STEPS)
+        p.add_argument("--noisy", type=_non_negative_int, default=10, help="irrelevant frames per trajectory")
+        p.add_argument("--workers", type=_positive(int), default=2)
+        p.set_defaults(func=cmd_demo if name == "demo" else cmd_evaluate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from diva.logs import LogError
+    from diva.model import ModelFileError
+
+    try:
+        return args.func(args)
+    except (CommandError, LogError, ModelFileError, ValueError, OSError, RuntimeError) as exc:
+        print(f"diva: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("diva: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,237 @@
+"""The diva command: every subcommand on a tiny configuration, and its errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from diva.cli import main
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "logs"
+    assert (
+        main(["-q", "record", "--out", str(out), "--trajectories", "3", "--steps", "12", "--seed", "5"]) == 0
+    )
+    return out
+
+
+@pytest.fixture(scope="module")
+def model(logs):
+    path = logs.parent / "model.npz"
+    assert main(["-q", "train", str(logs), "--out", str(path)]) == 0
+    return path
+
+
+def test_record_writes_logs(logs):
+    runs = sorted(p.name for p in logs.iterdir())
+    assert runs == ["traj_000", "traj_001", "traj_002"]
+    meta = json.loads((logs / "traj_001" / "meta.json").read_text())
+    assert meta["source"] == "sim" and meta["seed"] == 6 and meta["leader_policy"] == "go_ahead"
+    assert len(list((logs / "traj_000" / "frames").glob("*.png"))) == 12
+
+
+def test_train_selects_C_and_saves_a_model(model, capsys):
+    meta = json.loads(model.with_suffix(".json").read_text())
+    assert meta["estimator"]["class"] == "RankSVM"
+    assert meta["notes"]["selection"]["values"]  # C was chosen by leave-one-out tau
+    assert meta["estimator"]["params"]["C"] in meta["notes"]["selection"]["values"]
+
+
+def test_train_reg_noisy_and_given_C(logs, tmp_path, capsys):
+    assert (
+        main(["-q", "train", str(logs), "--out", str(tmp_path / "reg"), "--method", "reg", "--alpha", "10"])
+        == 0
+    )
+    assert json.loads((tmp_path / "reg.json").read_text())["estimator"]["params"]["alpha"] == 10
+    assert (
+        main(
+            [
+                "-q",
+                "train",
+                str(logs),
+                "--out",
+                str(tmp_path / "noisy"),
+                "--noisy",
+                "2",
+                "--C",
+                "1e-4",
+                "--block",
+                "16",
+            ]
+        )
+        == 0
+    )
+    meta = json.loads((tmp_path / "noisy.json").read_text())
+    assert meta["notes"]["method"] == "noisy-diva" and meta["features"]["block"] == 16
+    assert "C=0.0001 (given)" in capsys.readouterr().out
+
+
+def test_run_reports_follow_durations_and_writes_a_video(model, tmp_path, capsys):
+    video = tmp_path / "episode.mp4"
+    report = tmp_path / "run.json"
+    assert (
+        main(
+            [
+                "-q",
+                "run",
+                "--model",
+                str(model),
+                "--episodes",
+                "2",
+                "--max-steps",
+                "15",
+                "--workers",
+                "1",
+                "--video",
+                str(video),
+                "--json",
+                str(report),
+            ]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "DiVA: 2 episodes" in out and "follow steps" in out
+    data = json.loads(report.read_text())
+    assert len(data["follow_steps"]) == 2 and all(0 <= s <= 15 for s in data["follow_steps"])
+    capture = cv2.VideoCapture(str(video))
+    ok, frame = capture.read()
+    assert ok and frame.shape[1] > 2 * frame.shape[0]  # top-down and camera side by side
+    for controller in ("go_ahead", "random", "oracle"):
+        assert (
+            main(
+                [
+                    "-q",
+                    "run",
+                    "--controller",
+                    controller,
+                    "--episodes",
+                    "1",
+                    "--max-steps",
+                    "10",
+                    "--workers",
+                    "1",
+                ]
+            )
+            == 0
+        )
+
+
+def test_replay_gives_actions_values_and_ground_truth(logs, model, tmp_path, capsys):
+    out = tmp_path / "replay.csv"
+    assert main(["-q", "replay", str(logs / "traj_000"), "--model", str(model), "--out", str(out)]) == 0
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 12
+    assert set(rows[0]) == {
+        "trajectory",
+        "t",
+        "action",
+        "v_ahead",
+        "v_right",
+        "v_left",
+        "gt_action",
+        "visible",
+    }
+    assert all(r["action"] in {"0", "1", "2"} and r["gt_action"] in {"0", "1", "2"} for r in rows)
+    assert np.isfinite([float(r["v_right"]) for r in rows]).all()
+    assert "agrees with the ground truth" in capsys.readouterr().err
+
+
+def test_evaluate_writes_results_and_figures(logs, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert (
+        main(
+            [
+                "-q",
+                "evaluate",
+                "--out",
+                str(out),
+                "--logs",
+                str(logs),
+                "--episodes",
+                "2",
+                "--sweep-episodes",
+                "1",
+                "--max-steps",
+                "12",
+                "--noisy",
+                "1",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
+    results = json.loads((out / "results.json").read_text())
+    assert {"DiVA", "NOISY-DiVA", "REG-DiVA", "GoAhead", "Random", "Oracle"} <= set(results["evaluation"])
+    assert set(results["blocks"]) == {"1", "2", "4", "16"}
+    for fig in results["figures"].values():
+        assert (out / fig).stat().st_size > 5000
+    table = capsys.readouterr().out
+    assert "Oracle" in table and "Kendall tau" in table
+
+
+def test_demo_runs_everything_into_its_folder(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert (
+        main(
+            [
+                "-q",
+                "demo",
+                "--trajectories",
+                "2",
+                "--steps",
+                "8",
+                "--episodes",
+                "1",
+                "--sweep-episodes",
+                "0",
+                "--max-steps",
+                "8",
+                "--noisy",
+                "1",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
+    assert (tmp_path / "diva-demo" / "results.json").is_file()
+    assert len(list((tmp_path / "diva-demo" / "figures").glob("*.png"))) == 4
+    assert len(list((tmp_path / "diva-demo" / "logs").iterdir())) == 2
+
+
+def test_errors_are_one_line_and_exit_2(tmp_path, logs, capsys):
+    failing = [
+        ["train", str(tmp_path / "missing"), "--out", str(tmp_path / "m")],
+        ["run", "--controller", "diva"],
+        ["run", "--controller", "diva", "--model", str(tmp_path / "nope.npz")],
+        ["replay", str(logs), "--model", str(tmp_path / "nope.npz")],
+        ["evaluate", "--logs", str(tmp_path / "missing")],
+    ]
+    for argv in failing:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("diva: error:") and err.count("\n") == 1, (argv, err)
+    bad_arguments = [["run", "--episodes", "-2"], ["record"], ["frobnicate"], ["train", "x", "--block", "3"]]
+    for argv in bad_arguments:  # argparse's own errors: one line too, status 2
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert "error:" in err and err.count("\n") == 1 and "usage" not in err, (argv, err)
+
+
+def test_corrupt_model_is_refused(tmp_path, model, capsys):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"garbage")
+    (tmp_path / "bad.json").write_text(model.with_suffix(".json").read_text())
+    assert main(["run", "--model", str(bad), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.npz" in err and err.count("\n") == 1 and "Traceback" not in err
