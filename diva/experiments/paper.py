@@ -313,7 +313,8 @@ def summary_table(results: dict) -> str:
     w = results["weights"]["diva"]
     lines.append(
         f"DiVA |w| in the upper-central region: {100 * w['upper_central_share']:.0f}% of the mass on "
-        f"{100 * w['upper_central_area']:.0f}% of the image (density x{w['upper_central_density_ratio']:.1f}); "
+        f"{100 * w['upper_central_area']:.0f}% of the image "
+        f"(density x{w['upper_central_density_ratio']:.1f}); "
         f"lower third {100 * w['lower_third_share']:.0f}%"
     )
     lines.append(
