@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from arena.actions import Action
-from diva.controller import DivaController
+from diva.controller import DEFAULT_MARGIN, DEFAULT_MODE, DivaController
 from diva.features import KeypointGrid
 from diva.model import ValueModel
 from diva.ranking import RankSVM, RegressionValue
@@ -81,8 +81,8 @@ class PolicySpec:
     intercept: float = 0.0
     features: dict[str, Any] = field(default_factory=dict)
     estimator: str = "RankSVM"
-    mode: str = "forward"
-    margin: float = 0.0
+    mode: str = DEFAULT_MODE
+    margin: float = DEFAULT_MARGIN
     delta_px: int = 64
     seed: int = 0
 
