@@ -94,7 +94,12 @@ class PolicySpec:
 
     @classmethod
     def from_model(
-        cls, name: str, model: ValueModel, mode: str = "forward", margin: float = 0.0, delta_px: int = 64
+        cls,
+        name: str,
+        model: ValueModel,
+        mode: str = DEFAULT_MODE,
+        margin: float = DEFAULT_MARGIN,
+        delta_px: int = 64,
     ) -> PolicySpec:
         return cls(
             name,
