@@ -280,6 +280,7 @@ def _write_json(path: Path, data: dict) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     with os.fdopen(fd, "w") as f:
         json.dump(data, f, indent=2)
+    os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; results are for everyone to read
     os.replace(tmp, path)
 
 
