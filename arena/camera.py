@@ -269,16 +269,23 @@ class Camera:
                 layers.append((top_k, np.minimum(bottom_k, limit_top), u_k, np.where(found, t_k, 0.0)))
                 limit_t = np.where(found, t_k, np.inf)
                 limit_top = np.where(found, top_k, -np.inf)
-            rows = self._y_image
-            height_px = rows.shape[0]
             for top_k, bottom_k, u_k, t_k in reversed(layers):
-                lo = cv2.repeat(top_k.astype(np.float32)[None, :], height_px, 1)
-                hi = cv2.repeat(bottom_k.astype(np.float32)[None, :], height_px, 1)
-                mask = cv2.inRange(rows, lo, hi)
-                beta = cv2.repeat((t_k * (PX_PER_M / f)).astype(np.float32)[None, :], height_px, 1)
+                # only the band of rows this layer can cover; outside it the mask is empty
+                r0 = int(np.searchsorted(self._y, np.min(top_k)))
+                r1 = int(np.searchsorted(self._y, np.max(bottom_k), side="right"))
+                if r1 <= r0:
+                    continue
+                rows = self._y_image[r0:r1]
+                n = r1 - r0
+                mask = cv2.inRange(
+                    rows,
+                    cv2.repeat(top_k.astype(np.float32)[None, :], n, 1),
+                    cv2.repeat(bottom_k.astype(np.float32)[None, :], n, 1),
+                )
+                beta = cv2.repeat((t_k * (PX_PER_M / f)).astype(np.float32)[None, :], n, 1)
                 surface_y = cv2.add(cv2.multiply(rows, beta), float(self._surface_alpha))
-                cv2.copyTo(surface_y, mask, map_y)
-                cv2.copyTo(cv2.repeat(u_k.astype(np.float32)[None, :], height_px, 1), mask, map_x)
+                cv2.copyTo(surface_y, mask, map_y[r0:r1])
+                cv2.copyTo(cv2.repeat(u_k.astype(np.float32)[None, :], n, 1), mask, map_x[r0:r1])
 
         frame = cv2.remap(self.atlas.image, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
         if cam.blur_sigma > 0:

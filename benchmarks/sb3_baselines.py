@@ -159,7 +159,24 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=300)
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--tag", default="", help="suffix of the result files")
+    parser.add_argument(
+        "--no-reference",
+        action="store_true",
+        help="skip the DiVA / GoAhead / Oracle rows (when another run has them)",
+    )
+    parser.add_argument(
+        "--merge", type=Path, nargs="+", help="combine earlier runs' JSON files into one table"
+    )
     args = parser.parse_args()
+    if args.merge:
+        reports = [json.loads(p.read_text()) for p in args.merge]
+        merged = {
+            **reports[0],
+            "notes": sorted({n for r in reports for n in r["notes"]}),
+            "rows": [row for r in reports for row in r["rows"]],
+        }
+        write_report(merged, args.out, args.tag or "merged")
+        return
     try:
         import stable_baselines3  # noqa: F401
         import torch
@@ -177,8 +194,20 @@ def main() -> None:
     rows = []
     notes = []
     if len(args.seeds) < 3:
-        notes.append(f"only {len(args.seeds)} seed(s) per SB3 configuration (asked: at least 3)")
-    for name, adapter, data_steps, train_time in diva_agents(args.quick):
+        notes.append(
+            f"only {len(args.seeds)} seed(s) per SB3 configuration at budget(s) "
+            f"{', '.join(map(str, args.budgets))} (asked: at least 3)"
+        )
+    tag = args.tag or ("quick" if args.quick else "full")
+    report = {
+        "episodes": args.episodes,
+        "max_steps": args.max_steps,
+        "eval_seed": EVAL_SEED,
+        "notes": notes,
+        "rows": rows,
+    }
+    references = [] if args.no_reference else diva_agents(args.quick)
+    for name, adapter, data_steps, train_time in references:
         s = evaluate_agent(adapter, "camera", args.episodes, EVAL_SEED, args.max_steps, adapter=adapter)
         rows.append(
             {
@@ -192,6 +221,7 @@ def main() -> None:
             }
         )
         print(_line(rows[-1]), flush=True)
+        _save_rows(report, args.out, tag)
     for budget in args.budgets:
         for algo in args.algos:
             for pipeline in args.pipelines:
@@ -216,20 +246,22 @@ def main() -> None:
                         }
                     )
                     print(_line(rows[-1]), flush=True)
-    tag = args.tag or ("quick" if args.quick else "full")
-    report = {
-        "episodes": args.episodes,
-        "max_steps": args.max_steps,
-        "eval_seed": EVAL_SEED,
-        "notes": notes,
-        "rows": rows,
-    }
-    _atomic_write(args.out / f"sb3_baselines_{tag}.json", json.dumps(report, indent=2))
-    _atomic_write(args.out / f"sb3_baselines_{tag}.md", markdown_table(report))
-    plot(report, args.out / f"sb3_follow_vs_steps_{tag}.png")
+                    _save_rows(report, args.out, tag)  # a cut-short run keeps what it measured
+    write_report(report, args.out, tag)
     for n in notes:
         print("note:", n)
     print(f"wrote {args.out / f'sb3_baselines_{tag}.md'} and the plot")
+
+
+def _save_rows(report: dict, out: Path, tag: str) -> None:
+    _atomic_write(out / f"sb3_baselines_{tag}.json", json.dumps(report, indent=2))
+
+
+def write_report(report: dict, out: Path, tag: str) -> None:
+    """The JSON, the Markdown table and the plot of a run."""
+    _atomic_write(out / f"sb3_baselines_{tag}.json", json.dumps(report, indent=2))
+    _atomic_write(out / f"sb3_baselines_{tag}.md", markdown_table(report))
+    plot(report, out / f"sb3_follow_vs_steps_{tag}.png")
 
 
 def _brief(s: dict) -> dict:

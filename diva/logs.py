@@ -28,6 +28,7 @@ import numpy as np
 
 from arena.actions import Action
 from diva.features import FRAME_SHAPE
+from diva.fileio import read_format_json
 
 FORMAT = "diva-trajectory"
 VERSION = 1
@@ -216,14 +217,7 @@ def _read_log_folder(path: Path, strict: bool) -> Trajectory:
     for p in (meta_path, steps_path):
         if not p.is_file():
             raise LogError(f"{p}: missing from the log folder")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise LogError(f"{meta_path}: not valid JSON ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise LogError(f"{meta_path}: field 'format' must be {FORMAT!r}")
-    if meta.get("version") != VERSION:
-        raise LogError(f"{meta_path}: unsupported 'version' {meta.get('version')!r}")
+    meta = read_format_json(meta_path, FORMAT, VERSION, LogError)
     with open(steps_path, newline="") as f:
         reader = csv.DictReader(f)
         header = reader.fieldnames or []

@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from diva.features import KeypointGrid
+from diva.fileio import atomic_write, read_format_json
 from diva.ranking import RankSVM, RegressionValue
 
 FORMAT = "diva-value-model"
@@ -75,7 +75,7 @@ class ValueModel:
         meta_path = npz.with_suffix(".json")
         npz.parent.mkdir(parents=True, exist_ok=True)
         meta = self.metadata(notes)
-        _atomic_write(
+        atomic_write(
             npz,
             lambda f: np.savez(
                 f,
@@ -84,7 +84,7 @@ class ValueModel:
                 grid_shape=np.array(self.features.grid_shape),
             ),
         )
-        _atomic_write(meta_path, lambda f: f.write(json.dumps(meta, indent=2).encode()))
+        atomic_write(meta_path, lambda f: f.write(json.dumps(meta, indent=2).encode()))
         return npz
 
     @classmethod
@@ -99,14 +99,7 @@ class ValueModel:
         for p in (npz, meta_path):
             if not p.is_file():
                 raise ModelFileError(f"{p}: no such model file")
-        try:
-            meta = json.loads(meta_path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ModelFileError(f"{meta_path}: not valid JSON ({exc})") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise ModelFileError(f"{meta_path}: field 'format' must be {FORMAT!r}")
-        if meta.get("version") != VERSION:
-            raise ModelFileError(f"{meta_path}: unsupported 'version' {meta.get('version')!r}")
+        meta = read_format_json(meta_path, FORMAT, VERSION, ModelFileError)
         try:
             fmeta = meta["features"]
             stored = KeypointGrid(fmeta["detector"], fmeta["block"], fmeta["threshold"])
@@ -151,16 +144,3 @@ class ValueModel:
 
 def _jsonable(params: dict[str, Any]) -> dict[str, Any]:
     return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in params.items()}
-
-
-def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

@@ -8,9 +8,6 @@ modes and margins, and the block sizes -> results.json, figures, a summary table
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -25,6 +22,7 @@ from diva.experiments.policies import PolicySpec
 from diva.experiments.recording import irrelevant_views, record_logs
 from diva.experiments.training import add_noise, leave_one_out, train, weight_regions
 from diva.features import KeypointGrid
+from diva.fileio import write_json
 from diva.logs import read_trajectories
 
 
@@ -116,17 +114,14 @@ def run_experiment(
     t0 = time.perf_counter()
     features = KeypointGrid(detector=config.detector, block=4)
     noisy_trajs = add_noise(trajs, irrelevant) if irrelevant is not None else trajs
+    runs = (("diva", "diva", trajs), ("noisy", "diva", noisy_trajs), ("reg", "reg", trajs))
     trained = {}
     with _bar(3, "training DiVA, NOISY-DiVA, REG-DiVA", quiet) as bar:
-        for name, method, data in (
-            ("diva", "diva", trajs),
-            ("noisy", "diva", noisy_trajs),
-            ("reg", "reg", trajs),
-        ):
+        for name, method, data in runs:
             trained[name] = train(data, method, features)
             trained[name].model.save(
                 out / "models" / f"{name}.npz",
-                notes={"method": name, trajs[0].meta.get("source", "real"): True},
+                notes={"method": name, "source": trajs[0].meta.get("source", "real")},
             )
             bar.update(1)
     timings["train"] = time.perf_counter() - t0
@@ -135,11 +130,7 @@ def run_experiment(
     t0 = time.perf_counter()
     loo = {}
     with _bar(3, "leave-one-out analysis", quiet) as bar:
-        for name, method, data in (
-            ("diva", "diva", trajs),
-            ("noisy", "diva", noisy_trajs),
-            ("reg", "reg", trajs),
-        ):
+        for name, method, data in runs:
             loo[name] = leave_one_out(data, method, trained[name].value, features, eval_trajectories=trajs)
             bar.update(1)
     timings["leave_one_out"] = time.perf_counter() - t0
@@ -263,7 +254,7 @@ def run_experiment(
         "figures": {k: str(v.relative_to(out)) for k, v in fig_paths.items()},
         "timings_s": {**timings, "total": time.perf_counter() - started},
     }
-    _write_json(out / "results.json", results_json)
+    write_json(out / "results.json", results_json)
     return results_json
 
 
@@ -274,14 +265,6 @@ def _mean(values) -> float | None:
 
 def _brief(s: dict) -> dict:
     return {k: s[k] for k in ("mean", "mean_ci", "median", "median_ci", "share_over_60", "episodes")}
-
-
-def _write_json(path: Path, data: dict) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2)
-    os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; results are for everyone to read
-    os.replace(tmp, path)
 
 
 def summary_table(results: dict) -> str:

@@ -1,0 +1,46 @@
+"""Safe file helpers shared by logs, models and results: atomic writes, format-checked JSON."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+
+def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
+    """Call ``write`` on a temporary file beside ``path``, then rename it onto ``path``.
+
+    An interrupted write leaves ``path`` as it was and no temporary file behind.
+    """
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as indented JSON, atomically."""
+    atomic_write(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
+
+
+def read_format_json(path: Path, fmt: str, version: int, error: type[Exception]) -> dict:
+    """Read a JSON object whose 'format' and 'version' fields must match; else ``error``
+    with a message naming the file and the field."""
+    try:
+        meta = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        raise error(f"{path}: field 'format' must be {fmt!r}")
+    if meta.get("version") != version:
+        raise error(f"{path}: unsupported 'version' {meta.get('version')!r}")
+    return meta
