@@ -283,30 +283,36 @@ def _line(r: dict) -> str:
 
 
 def markdown_table(report: dict) -> str:
-    """Mean over seeds for the SB3 rows (each seed's interval is in the JSON)."""
+    """One row per method, observation and budget. A single run shows its 95 % bootstrap
+    interval; several seeds show the mean over seeds and each seed's mean (their own
+    intervals are in the JSON)."""
     lines = [
-        "| method | observation | env steps of data | reward | mean follow steps (95% CI) | % over 60 | "
+        "| method | observation | env steps of data | reward | mean follow steps | % over 60 | "
         "training time (s) | seeds |",
         "|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[tuple, list[dict]] = {}
     for r in report["rows"]:
         groups.setdefault((r["method"], r["observation"], r["env_steps"], r["reward"]), []).append(r)
-    for (method, obs, steps, reward), rs in groups.items():
+    for (method, obs, steps, reward), rs in sorted(groups.items(), key=lambda kv: (kv[0][3], kv[0][2])):
         mean = np.mean([r["mean"] for r in rs])
-        lo = np.mean([r["mean_ci"][0] for r in rs])
-        hi = np.mean([r["mean_ci"][1] for r in rs])
+        if len(rs) == 1:
+            lo, hi = rs[0]["mean_ci"]
+            spread = f"{mean:.1f} (95% CI {lo:.1f}-{hi:.1f})"
+        else:
+            per_seed = " / ".join(f"{r['mean']:.1f}" for r in rs)
+            spread = f"{mean:.1f} (seeds: {per_seed})"
         over = 100 * np.mean([r["share_over_60"] for r in rs])
         t = np.mean([r["train_s"] for r in rs])
         seeds = len(rs) if rs[0]["seed"] is not None else "-"
+        answer = "yes" if reward else "no"
         lines.append(
-            f"| {method} | {obs} | {steps:,} | {'yes' if reward else 'no'} | {mean:.1f} "
-            f"({lo:.1f}-{hi:.1f}) | {over:.0f} | {t:.0f} | {seeds} |"
+            f"| {method} | {obs} | {steps:,} | {answer} | {spread} | {over:.0f} | {t:.0f} | {seeds} |"
         )
     lines.append("")
     lines.append(
         f"{report['episodes']} seeded evaluation episodes per agent (seeds {report['eval_seed']}.., "
-        f"at most {report['max_steps']} steps); SB3 rows average the per-seed means and intervals."
+        f"at most {report['max_steps']} steps). DiVA's training time includes recording its 1,408 frames."
     )
     lines += [f"Note: {n}." for n in report["notes"]]
     return "\n".join(lines) + "\n"

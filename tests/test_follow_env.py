@@ -212,3 +212,18 @@ def test_overrides_reach_the_arena():
     assert env.config.robot.speed == 0.1
     json.dumps(env.reset(seed=0)[1])  # info is plain JSON
     hashlib.sha256(env.step(0)[0].tobytes())
+
+
+def test_human_render_mode_with_a_dummy_display(monkeypatch):
+    pygame = pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
+    env = gym.make("DiVAFollow-v0", render_mode="human")
+    env.unwrapped.metadata = {**env.unwrapped.metadata, "render_fps": 1000}  # do not sleep in tests
+    env.reset(seed=0)
+    env.step(Action.AHEAD)
+    surface = pygame.display.get_surface()
+    assert surface is not None and surface.get_size()[0] > 2 * surface.get_size()[1]
+    assert env.render() is None
+    env.close()
+    assert pygame.display.get_surface() is None
