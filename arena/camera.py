@@ -255,7 +255,7 @@ class Camera:
             layers = []
             limit_t = np.zeros(t.shape[1])
             limit_top = np.full(t.shape[1], np.inf)
-            for _ in range(LAYERS):  # noqa: B007
+            for _ in range(LAYERS):
                 candidate = np.where((t > limit_t + 1e-6) & (top < limit_top - 0.5), t, np.inf)
                 idx = np.argmin(candidate, axis=0)
                 t_k = candidate[idx, columns]

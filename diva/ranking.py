@@ -101,9 +101,9 @@ class PairStructure:
             yield block, active, d
 
 
-def _scatter(n: int, block: _Block, values: np.ndarray, out: np.ndarray) -> None:
+def _scatter(block: _Block, values: np.ndarray, out: np.ndarray) -> None:
+    """Add per-state values of a block (G, T) into ``out`` (n_samples,); indices are unique."""
     out[block.index.ravel()] += values.ravel()
-    del n
 
 
 # --------------------------------------------------------------------------------------------
@@ -238,7 +238,7 @@ def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: 
         for block, active, d in pairs.margins(scores):
             ad = active * d
             loss += float((ad * d).sum())
-            _scatter(n, block, -2.0 * ad.sum(axis=2) + 2.0 * ad.sum(axis=1), g_s)
+            _scatter(block, -2.0 * ad.sum(axis=2) + 2.0 * ad.sum(axis=1), g_s)
             actives.append((block, active, active.sum(axis=2) + active.sum(axis=1)))
         state["actives"] = actives
         state["w"] = w.copy()
@@ -253,7 +253,7 @@ def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: 
         for block, active, degree in state["actives"]:
             ub = u[block.index]
             val = degree * ub - np.einsum("gij,gj->gi", active, ub) - np.einsum("gji,gj->gi", active, ub)
-            _scatter(n, block, val, lu)
+            _scatter(block, val, lu)
         return v + 2.0 * C * np.asarray(Xt @ lu).ravel()
 
     w0 = np.zeros(X.shape[1])
@@ -285,7 +285,7 @@ def _fit_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int):
         violated = 0.0
         hinge = 0.0
         for block, active, d in pairs.margins(scores):
-            _scatter(n, block, active.sum(axis=2) - active.sum(axis=1), coeff)
+            _scatter(block, active.sum(axis=2) - active.sum(axis=1), coeff)
             violated += float(active.sum())
             hinge += float((active * d).sum())
         primal = 0.5 * float(w @ w) + C * hinge
