@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -345,16 +344,16 @@ def plot(report: dict, path: Path) -> None:
     ax.legend(fontsize=7)
     ax.set_title("SB3 agents on DiVAFollow-v0 against DiVA")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}")
-    fig.savefig(tmp, dpi=110, format="png")
+    from diva.fileio import atomic_write
+
+    atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    from diva.fileio import atomic_write
+
+    atomic_write(path, lambda f: f.write(text.encode()))
 
 
 if __name__ == "__main__":
