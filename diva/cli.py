@@ -314,6 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    warnings.formatwarning = lambda message, *args, **kwargs: f"diva: warning: {message}\n"
     parser = build_parser()
     args = parser.parse_args(argv)
     from diva.logs import LogError

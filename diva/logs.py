@@ -170,11 +170,24 @@ def read_trajectory(path: str | os.PathLike, strict: bool = False) -> Trajectory
         raise LogError(
             f"{path}: holds neither steps.csv and meta.json nor images ({', '.join(IMAGE_SUFFIXES)})"
         )
-    frames = np.stack([_read_image(p, strict) for p in images])
+    frames = _stack([_read_image(p, strict) for p in images], path)
     return Trajectory(frames, np.zeros(len(frames), dtype=int), meta={"source": "real", "origin": str(path)})
 
 
-def _fit_frame(frame: np.ndarray, where: str, strict: bool) -> np.ndarray:
+def _warn_resized(where: Path, resized: list[str]) -> None:
+    """One warning per source for the frames resized to 320 x 240 (``resized``: their sizes)."""
+    if resized:
+        sizes = ", ".join(sorted(set(resized)))
+        warnings.warn(f"{where}: {len(resized)} frame(s) of size {sizes} resized to 320x240", stacklevel=4)
+
+
+def _stack(read: list[tuple[np.ndarray, str | None]], where: Path) -> np.ndarray:
+    _warn_resized(where, [size for _, size in read if size])
+    return np.stack([frame for frame, _ in read])
+
+
+def _fit_frame(frame: np.ndarray, where: str, strict: bool) -> tuple[np.ndarray, str | None]:
+    """The frame as grey 320 x 240, and its original size when it had to be resized."""
     if frame.ndim == 3:
         frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
     if frame.dtype != np.uint8:
@@ -182,12 +195,12 @@ def _fit_frame(frame: np.ndarray, where: str, strict: bool) -> np.ndarray:
     if frame.shape != FRAME_SHAPE:
         if strict:
             raise LogError(f"{where}: frame is {frame.shape[1]}x{frame.shape[0]}, expected 320x240 (strict)")
-        warnings.warn(f"{where}: frame {frame.shape[1]}x{frame.shape[0]} resized to 320x240", stacklevel=3)
-        frame = cv2.resize(frame, (FRAME_SHAPE[1], FRAME_SHAPE[0]), interpolation=cv2.INTER_AREA)
-    return frame
+        size = f"{frame.shape[1]}x{frame.shape[0]}"
+        return cv2.resize(frame, (FRAME_SHAPE[1], FRAME_SHAPE[0]), interpolation=cv2.INTER_AREA), size
+    return frame, None
 
 
-def _read_image(path: Path, strict: bool) -> np.ndarray:
+def _read_image(path: Path, strict: bool) -> tuple[np.ndarray, str | None]:
     frame = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if frame is None:
         raise LogError(f"{path}: unreadable or corrupt image")
@@ -197,6 +210,7 @@ def _read_image(path: Path, strict: bool) -> np.ndarray:
 
 
 def _read_video(path: Path, strict: bool) -> np.ndarray:
+    """Every frame of a video, grey 320 x 240."""
     capture = cv2.VideoCapture(str(path))
     frames = []
     try:
@@ -209,7 +223,7 @@ def _read_video(path: Path, strict: bool) -> np.ndarray:
         capture.release()
     if not frames:
         raise LogError(f"{path}: unreadable or empty video")
-    return np.stack(frames)
+    return _stack(frames, path)
 
 
 def _read_log_folder(path: Path, strict: bool) -> Trajectory:
@@ -241,7 +255,7 @@ def _read_log_folder(path: Path, strict: bool) -> Trajectory:
     if not np.array_equal(t, np.arange(len(rows))):
         raise LogError(f"{steps_path}: column 't' must count 0, 1, 2, ...")
     frames_dir = path / "frames"
-    frames = np.stack([_read_image(frames_dir / f"{i:06d}.png", strict) for i in range(len(rows))])
+    frames = _stack([_read_image(frames_dir / f"{i:06d}.png", strict) for i in range(len(rows))], path)
     try:
         return Trajectory(frames, actions, times, truth or None, meta)
     except LogError as exc:
