@@ -169,11 +169,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.merge:
         reports = [json.loads(p.read_text()) for p in args.merge]
-        merged = {
-            **reports[0],
-            "notes": sorted({n for r in reports for n in r["notes"]}),
-            "rows": [row for r in reports for row in r["rows"]],
-        }
+        merged = {**reports[0], "rows": [row for r in reports for row in r["rows"]]}
+        merged["notes"] = coverage_notes(merged["rows"])
         write_report(merged, args.out, args.tag or "merged")
         return
     try:
@@ -250,6 +247,26 @@ def main() -> None:
     for n in notes:
         print("note:", n)
     print(f"wrote {args.out / f'sb3_baselines_{tag}.md'} and the plot")
+
+
+def coverage_notes(rows: list[dict]) -> list[str]:
+    """What the rows cover, against the full plan (every algorithm and pipeline, 3 seeds)."""
+    notes = []
+    sb3 = [r for r in rows if r["reward"]]
+    for budget in sorted({r["env_steps"] for r in sb3} | set(BUDGETS)):
+        for algo in ALGOS:
+            for pipeline in PIPELINES:
+                seeds = {
+                    r["seed"]
+                    for r in sb3
+                    if (r["method"], r["observation"], r["env_steps"]) == (algo.upper(), pipeline, budget)
+                }
+                if len(seeds) < 3:
+                    notes.append(
+                        f"{algo.upper()} {pipeline} at {budget:,} steps: "
+                        f"{len(seeds) or 'no'} seed(s) (asked: at least 3)"
+                    )
+    return notes
 
 
 def _save_rows(report: dict, out: Path, tag: str) -> None:
