@@ -64,15 +64,25 @@ def _run(args):
 
 def evaluate_policies(
     specs: list[PolicySpec],
-    episodes: int,
+    episodes: int | list[int],
     seed: int = EVAL_SEED,
     env_kwargs: dict | None = None,
     max_steps: int = EVAL_MAX_STEPS,
     workers: int = 2,
     progress=None,
 ) -> dict[str, list[EpisodeResult]]:
-    """Every policy on the same seeded episodes; results by policy name, in seed order."""
-    tasks = [(spec, seed + i, env_kwargs, max_steps) for spec in specs for i in range(episodes)]
+    """Every policy on the same seeded episodes; results by policy name, in seed order.
+
+    ``episodes`` is one count for all, or one per spec (seeds always start at ``seed``).
+    """
+    counts = [episodes] * len(specs) if isinstance(episodes, int) else list(episodes)
+    if len(counts) != len(specs):
+        raise ValueError(f"episodes: {len(counts)} counts for {len(specs)} policies")
+    tasks = [
+        (spec, seed + i, env_kwargs, max_steps)
+        for spec, n in zip(specs, counts, strict=True)
+        for i in range(n)
+    ]
     if workers <= 1:
         results = []
         for task in tasks:

@@ -159,27 +159,18 @@ def run_experiment(
         PolicySpec.from_model(f"DiVA d={b}", sweep_models[b].model, DEFAULT_MODE, DEFAULT_MARGIN)
         for b in sweep_models
     ]
-    total = config.episodes * len(specs) + config.sweep_episodes * len(block_specs)
-    with _bar(total, "evaluation episodes", quiet) as bar:
+    if not config.sweep_episodes:
+        block_specs = []
+    counts = [config.episodes] * len(specs) + [config.sweep_episodes] * len(block_specs)
+    with _bar(sum(counts), "evaluation episodes", quiet) as bar:
         results = evaluate_policies(
-            specs,
-            config.episodes,
+            specs + block_specs,
+            counts,
             config.eval_seed,
             max_steps=config.max_steps,
             workers=config.workers,
             progress=bar.update,
         )
-        if block_specs and config.sweep_episodes:
-            results.update(
-                evaluate_policies(
-                    block_specs,
-                    config.sweep_episodes,
-                    config.eval_seed,
-                    max_steps=config.max_steps,
-                    workers=config.workers,
-                    progress=bar.update,
-                )
-            )
     summary = {name: summarise(res) for name, res in results.items()}
     for name, (mode, margin) in variant_names.items():
         if (mode, margin) == (DEFAULT_MODE, DEFAULT_MARGIN):
