@@ -224,6 +224,16 @@ def _positive(kind):
     return parse
 
 
+def _layout(text: str) -> str | None:
+    from arena.layout import LAYOUT_NAMES
+
+    if text == "random":
+        return None
+    if text not in LAYOUT_NAMES:
+        raise argparse.ArgumentTypeError(f"unknown layout {text!r}; known: {sorted(LAYOUT_NAMES)} or random")
+    return text
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -248,7 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectories", type=_positive(int), default=11)
     p.add_argument("--steps", type=_positive(int), default=128)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--layout", default="lab")
+    p.add_argument(
+        "--layout", type=_layout, default="lab", help="lab, empty, or random (drawn from the seed)"
+    )
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("train", help="learn a value model from logs (sim or real)")
@@ -281,7 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="seed of the first episode")
     p.add_argument("--max-steps", type=_positive(int), default=EVAL_MAX_STEPS)
     p.add_argument("--leader", choices=("braitenberg", "go_ahead"), default="braitenberg")
-    p.add_argument("--layout", default="lab")
+    p.add_argument(
+        "--layout", type=_layout, default="lab", help="lab, empty, or random (drawn from the seed)"
+    )
     p.add_argument("--workers", type=_positive(int), default=2)
     p.add_argument("--video", help="write an MP4 of the first episode (top-down and camera)")
     p.add_argument("--json", help="write the follow durations as JSON")

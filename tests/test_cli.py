@@ -103,6 +103,25 @@ def test_run_reports_follow_durations_and_writes_a_video(model, tmp_path, capsys
     capture = cv2.VideoCapture(str(video))
     ok, frame = capture.read()
     assert ok and frame.shape[1] > 2 * frame.shape[0]  # top-down and camera side by side
+    assert (
+        main(
+            [
+                "-q",
+                "run",
+                "--controller",
+                "go_ahead",
+                "--episodes",
+                "1",
+                "--max-steps",
+                "5",
+                "--workers",
+                "1",
+                "--layout",
+                "random",
+            ]
+        )
+        == 0
+    )
     for controller in ("go_ahead", "random", "oracle"):
         assert (
             main(
@@ -219,7 +238,13 @@ def test_errors_are_one_line_and_exit_2(tmp_path, logs, capsys):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert err.startswith("diva: error:") and err.count("\n") == 1, (argv, err)
-    bad_arguments = [["run", "--episodes", "-2"], ["record"], ["frobnicate"], ["train", "x", "--block", "3"]]
+    bad_arguments = [
+        ["run", "--episodes", "-2"],
+        ["record"],
+        ["frobnicate"],
+        ["train", "x", "--block", "3"],
+        ["run", "--layout", "moon"],
+    ]
     for argv in bad_arguments:  # argparse's own errors: one line too, status 2
         with pytest.raises(SystemExit) as exit_info:
             main(argv)
