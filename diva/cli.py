@@ -338,6 +338,11 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return args.func(args)
+    except BrokenPipeError:  # the reader went away (e.g. "| head"): stop quietly, as Unix tools do
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except (CommandError, LogError, ModelFileError, ValueError, OSError, RuntimeError) as exc:
         print(f"diva: error: {exc}", file=sys.stderr)
         return 2
