@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 
 from arena.actions import Action
-from diva.features import check_frame
 from diva.model import ValueModel
 from diva.transition import grid_columns, shift, shift_pixels
 
@@ -83,7 +82,7 @@ class DivaController:
 
     def act(self, frame: np.ndarray) -> Action:
         """Choose the action for this frame (uint8 (240, 320), or (240, 320, 1))."""
-        grid = self.model.features(check_frame(frame))
+        grid = self.model.features(frame)  # validates the frame (shape, dtype)
         self.last_values = self.values_of(grid)
         action = self.decide(self.last_values)
         self.previous_action = action
