@@ -1,13 +1,13 @@
-"""The follower's forward camera: a vectorised column ray-caster.
+"""The follower's forward camera: a column ray-caster.
 
 One ray per image column is cast against every vertical surface of the scene
-(walls, box faces, legs as camera-facing billboards, the leader's faces). Each
-column keeps up to ``LAYERS`` hits: the nearest, then the nearest farther one
-that rises above it in the image, and so on, so that a nearer, lower object
-hides the bottom of a taller one behind it. Pixels are then gathered from the
-texture atlas with a single ``cv2.remap``: surfaces by (position along the
-surface, height), the floor by its world (x, y), which for a level pinhole camera
-depends only on the row and the column's ray. No per-pixel Python loops.
+(walls, box faces, legs as camera-facing billboards, the leader's faces) by the
+compiled kernel in :mod:`arena.raycast`, which keeps up to three hits a column
+so that a nearer, lower object hides the bottom of a taller one behind it.
+Pixels are then gathered from the texture atlas with a single ``cv2.remap``:
+surfaces by (position along the surface, height), the floor by its world
+(x, y), which for a level pinhole camera depends only on the row and the
+column's ray. No per-pixel Python loops.
 
 Image convention: a frame is uint8 (height, width); column 0 is the left edge;
 a bearing to the left of the optical axis is positive and shows left of centre.
@@ -23,6 +23,7 @@ import numpy as np
 
 from arena.config import CameraConfig, RobotConfig
 from arena.layout import Layout
+from arena.raycast import cast_columns
 from arena.textures import (
     FLOOR_PX_PER_M,
     LEADER_PX_PER_M,
@@ -38,8 +39,6 @@ from arena.textures import (
     wall_texture,
 )
 
-LAYERS = 3
-NEAR = 0.02  # metres: nearer hits are ignored
 LEG_TEX_WIDTH = 16
 
 
@@ -159,11 +158,15 @@ class Camera:
         depth[lower] = cam_h * f / self._y[lower]
         self._lower = slice(int(np.argmax(lower)), h)  # floor rows: a contiguous band
         self._upper = slice(0, int(np.argmax(lower)))
-        self._floor_t = (depth[lower][:, None] * FLOOR_PX_PER_M * np.ones((1, w))).astype(np.float32)
-        self._floor_a = (depth[lower][:, None] * FLOOR_PX_PER_M * self._k[None, :]).astype(np.float32)
-        self._y_image = np.ascontiguousarray(np.repeat(self._y[:, None], w, axis=1))
-        self._map_x = np.empty((h, w), dtype=np.float32)
-        self._map_y = np.empty((h, w), dtype=np.float32)
+        # Texture coordinates are kept column-major, (W, H), so that the ray-caster writes each
+        # column's rows contiguously; the atlas is transposed to match.
+        self._atlas_columns = np.ascontiguousarray(self.atlas.image.T)
+        floor_t = depth[lower][:, None] * FLOOR_PX_PER_M * np.ones((1, w))
+        floor_a = depth[lower][:, None] * FLOOR_PX_PER_M * self._k[None, :]
+        self._floor_t = np.ascontiguousarray(floor_t.astype(np.float32).T)
+        self._floor_a = np.ascontiguousarray(floor_a.astype(np.float32).T)
+        self._map_u = np.empty((w, h), dtype=np.float32)
+        self._map_v = np.empty((w, h), dtype=np.float32)
         self._surface_alpha = np.float32(SURFACE_ROWS - cam_h * PX_PER_M)
         # Sensor noise: a seeded buffer of signed noise, read at a random offset each frame.
         noise_rng = np.random.default_rng(noise_rng_seed)
@@ -209,85 +212,37 @@ class Camera:
         ``rng`` draws this frame's sensor noise; ``None`` renders without noise.
         """
         x, y, heading = (float(v) for v in pose)
-        eye = np.array([x, y])
-        seg = self.scene(eye, leader_pose, walker_legs)
+        seg = self.scene(np.array([x, y]), leader_pose, walker_legs)
         cam = self.config
-        f = self.focal
-        fwd = np.array([math.cos(heading), math.sin(heading)])
-        right = np.array([math.sin(heading), -math.cos(heading)])
-
-        # Cull segments wholly behind the camera or wholly outside one side of the view.
-        q0 = seg.start - eye
-        q1 = q0 + seg.extent
-        d0, d1 = q0 @ fwd, q1 @ fwd
-        l0, l1 = q0 @ right, q1 @ right
-        kmax = float(self._k[-1]) * 1.05
-        keep = (np.maximum(d0, d1) > NEAR) & ~((l0 > kmax * d0) & (l1 > kmax * d1) & (d0 > 0) & (d1 > 0))
-        keep &= ~((l0 < -kmax * d0) & (l1 < -kmax * d1) & (d0 > 0) & (d1 > 0))
-        q = q0[keep]
-        ext = seg.extent[keep]
-        height = seg.height[keep]
-        u0 = seg.u0[keep]
-        u_scale = seg.u_scale[keep]
-        seg_len = np.linalg.norm(ext, axis=1)
-
-        dx = fwd[0] + self._k * right[0]  # (W,) un-normalised ray directions with unit depth
-        dy = fwd[1] + self._k * right[1]
-        denom = dx[None, :] * ext[:, 1:2] - dy[None, :] * ext[:, 0:1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (q[:, 0:1] * ext[:, 1:2] - q[:, 1:2] * ext[:, 0:1]) / denom  # depth along the axis
-            s = (q[:, 0:1] * dy[None, :] - q[:, 1:2] * dx[None, :]) / denom  # along the segment
-        hit = (s >= 0.0) & (s <= 1.0) & (t > NEAR)
-        t = np.where(hit, t, np.inf)
-        top = (cam.mount_height - height)[:, None] * f / t  # image y of each hit's top edge
-
-        map_x, map_y = self._map_x, self._map_y
-        map_x[self._upper] = self.atlas.ceiling[0]
-        map_y[self._upper] = self.atlas.ceiling[1]
-        c, s_ = math.cos(heading), math.sin(heading)
+        map_u, map_v = self._map_u, self._map_v
+        map_u[:, self._upper] = self.atlas.ceiling[0]
+        map_v[:, self._upper] = self.atlas.ceiling[1]
+        c, s = math.cos(heading), math.sin(heading)
         fx0, fy0 = self.atlas.floor_origin
-        lower_x, lower_y = map_x[self._lower], map_y[self._lower]
-        cv2.addWeighted(self._floor_t, c, self._floor_a, s_, fx0 + x * FLOOR_PX_PER_M, dst=lower_x)
-        cv2.addWeighted(self._floor_t, s_, self._floor_a, -c, fy0 + y * FLOOR_PX_PER_M, dst=lower_y)
-
-        if len(t):
-            columns = np.arange(t.shape[1])
-            layers = []
-            limit_t = np.zeros(t.shape[1])
-            limit_top = np.full(t.shape[1], np.inf)
-            for _ in range(LAYERS):
-                candidate = np.where((t > limit_t + 1e-6) & (top < limit_top - 0.5), t, np.inf)
-                idx = np.argmin(candidate, axis=0)
-                t_k = candidate[idx, columns]
-                found = np.isfinite(t_k)
-                if not found.any():
-                    break
-                top_k = np.where(found, top[idx, columns], np.inf)
-                bottom_k = np.where(found, cam.mount_height * f / np.where(found, t_k, 1.0), -np.inf)
-                u_k = u0[idx] + s[idx, columns] * seg_len[idx] * u_scale[idx]
-                # a farther layer only shows above the nearer one
-                layers.append((top_k, np.minimum(bottom_k, limit_top), u_k, np.where(found, t_k, 0.0)))
-                limit_t = np.where(found, t_k, np.inf)
-                limit_top = np.where(found, top_k, -np.inf)
-            for top_k, bottom_k, u_k, t_k in reversed(layers):
-                # only the band of rows this layer can cover; outside it the mask is empty
-                r0 = int(np.searchsorted(self._y, np.min(top_k)))
-                r1 = int(np.searchsorted(self._y, np.max(bottom_k), side="right"))
-                if r1 <= r0:
-                    continue
-                rows = self._y_image[r0:r1]
-                n = r1 - r0
-                mask = cv2.inRange(
-                    rows,
-                    cv2.repeat(top_k.astype(np.float32)[None, :], n, 1),
-                    cv2.repeat(bottom_k.astype(np.float32)[None, :], n, 1),
-                )
-                beta = cv2.repeat((t_k * (PX_PER_M / f)).astype(np.float32)[None, :], n, 1)
-                surface_y = cv2.add(cv2.multiply(rows, beta), float(self._surface_alpha))
-                cv2.copyTo(surface_y, mask, map_y[r0:r1])
-                cv2.copyTo(cv2.repeat(u_k.astype(np.float32)[None, :], n, 1), mask, map_x[r0:r1])
-
-        frame = cv2.remap(self.atlas.image, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        lower_u, lower_v = map_u[:, self._lower], map_v[:, self._lower]
+        cv2.addWeighted(self._floor_t, c, self._floor_a, s, fx0 + x * FLOOR_PX_PER_M, dst=lower_u)
+        cv2.addWeighted(self._floor_t, s, self._floor_a, -c, fy0 + y * FLOOR_PX_PER_M, dst=lower_v)
+        cast_columns(
+            seg.start,
+            seg.extent,
+            seg.height,
+            seg.u0,
+            seg.u_scale,
+            np.array([x, y, heading]),
+            self._k,
+            self._y,
+            cam.mount_height,
+            self.focal,
+            PX_PER_M / self.focal,
+            self._surface_alpha,
+            map_u,
+            map_v,
+        )
+        # the transposed atlas, sampled at (row, column), gives the frame column by column
+        columns = cv2.remap(
+            self._atlas_columns, map_v, map_u, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE
+        )
+        frame = cv2.transpose(columns)
         if cam.blur_sigma > 0:
             frame = cv2.GaussianBlur(frame, (3, 3), cam.blur_sigma)
         if rng is not None and cam.noise_std > 0:

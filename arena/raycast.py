@@ -1,0 +1,203 @@
+"""The camera's compiled inner loop: one ray per image column against every surface.
+
+``cast_columns`` takes the scene's vertical surfaces as floor segments and
+writes, for every image pixel that shows a surface, the texture-atlas
+coordinates to sample (``map_u``, ``map_v``, stored column by column). Pixels it does not touch keep
+what the caller put there (ceiling and floor coordinates), so one
+``cv2.remap`` then draws the whole frame.
+
+Each column keeps up to ``layers`` hits: the nearest, then the nearest farther
+one whose top rises above it in the image, and so on, so that a nearer, lower
+object hides the bottom of a taller one behind it. The arithmetic follows the
+earlier NumPy formulation operation for operation (float64 geometry, float32
+texture coordinates), so frames are bit-identical to it.
+
+Compiled with numba because a vectorised NumPy version spends most of its time
+in the overhead of some sixty small array calls per frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+NEAR = 0.02  # metres: nearer hits are ignored
+LAYERS = 3
+_DEPTH_EPS = 1e-6  # metres: a farther layer must be at least this much farther
+_TOP_EPS = 0.5  # pixels: ... and rise at least this much above the nearer one
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def cast_columns(
+    start: np.ndarray,
+    extent: np.ndarray,
+    height: np.ndarray,
+    u0: np.ndarray,
+    u_scale: np.ndarray,
+    pose: np.ndarray,
+    slopes: np.ndarray,
+    rows_y: np.ndarray,
+    mount_height: float,
+    focal: float,
+    surface_rows_per_depth: float,
+    surface_alpha: np.float32,
+    map_u: np.ndarray,
+    map_v: np.ndarray,
+) -> int:
+    """Write the atlas coordinates of every surface pixel into ``map_u``/``map_v``.
+
+    Shapes and units:
+      start, extent: (N, 2) m, each surface's floor segment as start and start-to-end vector;
+      height: (N,) m; u0: (N,) atlas column of the segment's start; u_scale: (N,) atlas
+      columns per metre along it;
+      pose: (3,) the camera's x (m), y (m) and heading (rad);
+      slopes: (W,) each column's rightward ray slope (x - cx) / f, ascending;
+      rows_y: (H,) float32, each row's image y below the horizon (px), ascending;
+      mount_height: m; focal: px; surface_rows_per_depth: atlas rows per image row per metre
+      of depth; surface_alpha: atlas row of the horizon at depth 0;
+      map_u, map_v: (W, H) float32, each pixel's atlas column and row, column-major so
+      that a column's rows are contiguous; written in place.
+
+    Returns the number of segments that survived culling.
+    """
+    n_seg = start.shape[0]
+    width = slopes.shape[0]
+    eye_x, eye_y, heading = pose[0], pose[1], pose[2]
+    fwd_x, fwd_y = math.cos(heading), math.sin(heading)
+    right_x, right_y = math.sin(heading), -math.cos(heading)
+    kmax = slopes[width - 1] * 1.05
+
+    # Cull segments wholly behind the camera or wholly outside one side of the view.
+    kept = np.empty(n_seg, dtype=np.int64)
+    n_kept = 0
+    for i in range(n_seg):
+        qx, qy = start[i, 0] - eye_x, start[i, 1] - eye_y
+        px, py = qx + extent[i, 0], qy + extent[i, 1]
+        d0 = qx * fwd_x + qy * fwd_y
+        d1 = px * fwd_x + py * fwd_y
+        l0 = qx * right_x + qy * right_y
+        l1 = px * right_x + py * right_y
+        ahead = d0 > 0 and d1 > 0
+        if max(d0, d1) <= NEAR:
+            continue
+        if ahead and l0 > kmax * d0 and l1 > kmax * d1:
+            continue
+        if ahead and l0 < -kmax * d0 and l1 < -kmax * d1:
+            continue
+        kept[n_kept] = i
+        n_kept += 1
+
+    # Every ray-segment hit, segment by segment; a segment only needs the columns between
+    # the slopes of its end points (the whole width when it reaches behind the camera).
+    cx = 0.5 * (width - 1)
+    per_slope = (width - 1) / (slopes[width - 1] - slopes[0])  # columns per unit of slope
+    hit_count = np.zeros(width, dtype=np.int64)
+    hit_seg = np.empty((width, max(n_kept, 1)), dtype=np.int64)
+    hit_t = np.empty((width, max(n_kept, 1)))
+    hit_s = np.empty((width, max(n_kept, 1)))
+    for j in range(n_kept):
+        i = kept[j]
+        ex, ey = extent[i, 0], extent[i, 1]
+        qx, qy = start[i, 0] - eye_x, start[i, 1] - eye_y
+        px, py = qx + ex, qy + ey
+        d0 = qx * fwd_x + qy * fwd_y
+        d1 = px * fwd_x + py * fwd_y
+        c_lo, c_hi = 0, width - 1
+        if d0 > NEAR and d1 > NEAR:
+            k0 = (qx * right_x + qy * right_y) / d0
+            k1 = (px * right_x + py * right_y) / d1
+            c_lo = max(c_lo, int(math.floor(cx + min(k0, k1) * per_slope)) - 2)
+            c_hi = min(c_hi, int(math.ceil(cx + max(k0, k1) * per_slope)) + 2)
+        num_t = qx * ey - qy * ex
+        for c in range(c_lo, c_hi + 1):
+            dx = fwd_x + slopes[c] * right_x  # un-normalised ray direction with unit depth
+            dy = fwd_y + slopes[c] * right_y
+            denom = dx * ey - dy * ex
+            t = num_t / denom  # depth along the optical axis
+            s = (qx * dy - qy * dx) / denom  # position along the segment, 0..1
+            if s >= 0.0 and s <= 1.0 and t > NEAR:
+                n = hit_count[c]
+                hit_seg[c, n] = j
+                hit_t[c, n] = t
+                hit_s[c, n] = s
+                hit_count[c] = n + 1
+
+    # Per column and layer: depth, top and bottom image rows, atlas column.
+    layer_t = np.zeros((LAYERS, width))
+    layer_top = np.full((LAYERS, width), np.inf)
+    layer_bottom = np.full((LAYERS, width), -np.inf)
+    layer_u = np.zeros((LAYERS, width))
+    seg_len = np.empty(n_kept)
+    for j in range(n_kept):
+        i = kept[j]
+        seg_len[j] = math.sqrt(extent[i, 0] * extent[i, 0] + extent[i, 1] * extent[i, 1])
+    top_col = np.empty(max(n_kept, 1))
+    for c in range(width):
+        n_hits = hit_count[c]
+        for h in range(n_hits):
+            # image y of the hit's top edge
+            top_col[h] = (mount_height - height[kept[hit_seg[c, h]]]) * focal / hit_t[c, h]
+        limit_t = 0.0
+        limit_top = np.inf
+        for layer in range(LAYERS):
+            best = np.inf
+            best_h = -1
+            for h in range(n_hits):
+                t = hit_t[c, h]
+                if t > limit_t + _DEPTH_EPS and top_col[h] < limit_top - _TOP_EPS and t < best:
+                    best = t
+                    best_h = h
+            if best_h < 0:
+                break
+            j = hit_seg[c, best_h]
+            i = kept[j]
+            layer_t[layer, c] = best
+            layer_top[layer, c] = top_col[best_h]
+            # a farther layer only shows above the nearer one
+            layer_bottom[layer, c] = min(mount_height * focal / best, limit_top)
+            layer_u[layer, c] = u0[i] + hit_s[c, best_h] * seg_len[j] * u_scale[i]
+            limit_t = best
+            limit_top = top_col[best_h]
+
+    # Paint each column's layers far to near, each only over the band of rows it can cover.
+    n_rows = rows_y.shape[0]
+    for layer in range(LAYERS - 1, -1, -1):
+        min_top = np.inf
+        max_bottom = -np.inf
+        for c in range(width):
+            min_top = min(min_top, layer_top[layer, c])
+            max_bottom = max(max_bottom, layer_bottom[layer, c])
+        r0 = 0
+        while r0 < n_rows and rows_y[r0] < min_top:
+            r0 += 1
+        r1 = r0
+        while r1 < n_rows and rows_y[r1] <= max_bottom:
+            r1 += 1
+        for c in range(width):
+            lo = np.float32(layer_top[layer, c])
+            hi = np.float32(layer_bottom[layer, c])
+            if not lo <= hi:
+                continue
+            # rows_y rises by one pixel per row: start near lo and hi, then settle exactly
+            r = min(max(int(lo - rows_y[0]), r0), r1)
+            while r > r0 and rows_y[r - 1] >= lo:
+                r -= 1
+            while r < r1 and rows_y[r] < lo:
+                r += 1
+            end = min(max(int(hi - rows_y[0]), r), r1)
+            while end > r and rows_y[end - 1] > hi:
+                end -= 1
+            while end < r1 and rows_y[end] <= hi:
+                end += 1
+            beta = np.float32(layer_t[layer, c] * surface_rows_per_depth)
+            u = np.float32(layer_u[layer, c])
+            # 1-D views indexed from 0 spare numba's negative-index check, so the loop vectorises
+            column_v = map_v[c, r:end]
+            column_u = map_u[c, r:end]
+            column_y = rows_y[r:end]
+            for k in range(end - r):
+                column_v[k] = column_y[k] * beta + surface_alpha
+                column_u[k] = u
+    return n_kept

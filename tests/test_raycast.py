@@ -1,0 +1,45 @@
+"""The compiled ray-caster against the whole-array NumPy formulation it replaced."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from arena.config import ArenaConfig
+from arena.sim import Arena
+from tests.numpy_raycast import numpy_render
+
+
+@pytest.mark.parametrize("layout", ["lab", None])
+def test_compiled_frames_equal_the_numpy_formulation(layout):
+    arena = Arena(ArenaConfig(layout=layout), leader="braitenberg")
+    arena.reset(seed=11)
+    actions = np.random.default_rng(2).integers(0, 3, 80)
+    compared = leader_seen = 0
+    for action in actions:
+        arena.step(int(action), render=False)
+        pose, leader, legs = arena.camera_pose(), arena.world.leader.pose, arena.walker_legs()
+        compiled = arena.camera.render(pose, leader, legs, None)
+        np.testing.assert_array_equal(compiled, numpy_render(arena.camera, pose, leader, legs))
+        compared += 1
+        leader_seen += arena.ground_truth().visible
+    assert compared == 80 and leader_seen > 0
+
+
+def test_compiled_frames_equal_the_numpy_formulation_from_random_poses():
+    arena = Arena(ArenaConfig(layout="lab"))
+    arena.reset(seed=0)
+    rng = np.random.default_rng(4)
+    legs = arena.walker_legs()
+    for _ in range(40):
+        x, y = rng.uniform([0.2, 0.2], [arena.layout.width - 0.2, arena.layout.depth - 0.2])
+        pose = np.array([x, y, rng.uniform(-np.pi, np.pi)])
+        # the leader close ahead, off to a side, or absent
+        offset = rng.uniform(0.2, 1.5)
+        leader = pose + np.array([offset * np.cos(pose[2]), offset * np.sin(pose[2]), 0.3])
+        leader[1] += rng.uniform(-0.3, 0.3)
+        for leader_pose in (leader, None):
+            np.testing.assert_array_equal(
+                arena.camera.render(pose, leader_pose, legs, None),
+                numpy_render(arena.camera, pose, leader_pose, legs),
+            )
