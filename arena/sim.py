@@ -95,11 +95,17 @@ class Arena:
     def _place_start(self, distance: float, runway: float = 5.0, attempts: int = 300) -> None:
         world = self.world
         radius = self.config.robot.size * 0.75
+        # Candidate poses (x, y, heading), drawn in one call: the same numbers, in the same
+        # order, as one scalar draw per coordinate, at a fraction of the call overhead.
+        # Only the draws of the attempts actually made are consumed from the stream.
+        state = self.rng.bit_generator.state
+        low = (0.4, 0.4, -math.pi)
+        high = (self.layout.width - 0.4, self.layout.depth - 0.4, math.pi)
+        candidates = self.rng.uniform(low, high, size=(attempts, 3)).tolist()
         best: tuple[float, float, float, float] | None = None
-        for _ in range(attempts):
-            x = float(self.rng.uniform(0.4, self.layout.width - 0.4))
-            y = float(self.rng.uniform(0.4, self.layout.depth - 0.4))
-            heading = float(self.rng.uniform(-math.pi, math.pi))
+        made = 0
+        for x, y, heading in candidates:
+            made += 1
             if not world.is_free(x, y, radius):
                 continue
             free = world.clearance(x, y, heading, distance + runway, radius)
@@ -107,6 +113,8 @@ class Arena:
                 best = (free, x, y, heading)
             if free >= distance + runway:
                 break
+        self.rng.bit_generator.state = state
+        self.rng.random(3 * made)
         if best is None or best[0] < distance + radius:
             raise RuntimeError("no free start pose found in this layout")
         _, x, y, heading = best

@@ -64,6 +64,32 @@ def _empty_room_arena(**camera) -> Arena:
     return arena
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
+def test_start_pose_draws_match_one_scalar_draw_per_coordinate(seed):
+    """The start search draws its candidates in one call; the poses and the stream after
+    it must be those of the plain loop with three scalar draws per attempt."""
+    arena = Arena(ArenaConfig(layout="lab"))
+    arena.reset(seed=seed)
+    rng = np.random.default_rng(100 + seed)
+    arena.rng = np.random.default_rng(100 + seed)
+    arena._place_start(0.8)
+    world, radius, wanted = arena.world, arena.config.robot.size * 0.75, 0.8 + 5.0
+    best = None
+    for _ in range(300):
+        x = float(rng.uniform(0.4, arena.layout.width - 0.4))
+        y = float(rng.uniform(0.4, arena.layout.depth - 0.4))
+        heading = float(rng.uniform(-math.pi, math.pi))
+        if not world.is_free(x, y, radius):
+            continue
+        free = world.clearance(x, y, heading, wanted, radius)
+        if best is None or free > best[0]:
+            best = (free, x, y, heading)
+        if free >= wanted:
+            break
+    np.testing.assert_array_equal(arena.world.follower.pose, np.array(best[1:]))
+    assert arena.rng.random() == rng.random()
+
+
 def test_leader_at_one_metre_is_centred_and_rich_in_keypoints():
     arena = _empty_room_arena()
     # camera at (3, 3) looking along +x; the camera sits size/2 ahead of the body centre
