@@ -264,7 +264,8 @@ def coverage_notes(rows: list[dict]) -> list[str]:
                 if len(seeds) < 3:
                     notes.append(
                         f"{algo.upper()} {pipeline} at {budget:,} steps: "
-                        f"{len(seeds) or 'no'} seed(s) (asked: at least 3)"
+                        f"{len(seeds) or 'no'} seed(s) (asked: at least 3; "
+                        "the others were not run, for this machine's time)"
                     )
     return notes
 
