@@ -53,7 +53,7 @@ def cast_columns(
       height: (N,) m; u0: (N,) atlas column of the segment's start; u_scale: (N,) atlas
       columns per metre along it;
       pose: (3,) the camera's x (m), y (m) and heading (rad);
-      slopes: (W,) each column's rightward ray slope (x - cx) / f, ascending;
+      slopes: (W,) each column's rightward ray slope (x - cx) / f, evenly spaced, ascending;
       rows_y: (H,) float32, each row's image y below the horizon (px), ascending;
       mount_height: m; focal: px; surface_rows_per_depth: atlas rows per image row per metre
       of depth; surface_alpha: atlas row of the horizon at depth 0;
