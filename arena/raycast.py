@@ -29,7 +29,16 @@ _DEPTH_EPS = 1e-6  # metres: a farther layer must be at least this much farther
 _TOP_EPS = 0.5  # pixels: ... and rise at least this much above the nearer one
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _compile(func):
+    """numba's nopython JIT, cached on disk wherever numba finds a writable cache folder."""
+    options = {"nogil": True, "error_model": "numpy"}  # numpy: x / 0 gives inf, as in NumPy
+    try:
+        return numba.njit(cache=True, **options)(func)
+    except RuntimeError:  # no writable cache folder (read-only install and home): compile per process
+        return numba.njit(**options)(func)
+
+
+@_compile
 def cast_columns(
     start: np.ndarray,
     extent: np.ndarray,

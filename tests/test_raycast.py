@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -43,3 +48,16 @@ def test_compiled_frames_equal_the_numpy_formulation_from_random_poses():
                 arena.camera.render(pose, leader_pose, legs, None),
                 numpy_render(arena.camera, pose, leader_pose, legs),
             )
+
+
+def test_renders_where_numba_finds_no_writable_cache_folder():
+    """A read-only install with a read-only home: the kernel compiles without its disk cache."""
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, NUMBA_CACHE_LOCATOR_CLASSES="tests.no_numba_cache.NoCacheFolder")
+    env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")])
+    code = "from arena.sim import Arena; frame, _ = Arena().reset(seed=0); print(frame.shape, frame.dtype)"
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "(240, 320) uint8"
