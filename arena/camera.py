@@ -211,8 +211,9 @@ class Camera:
 
         ``rng`` draws this frame's sensor noise; ``None`` renders without noise.
         """
-        x, y, heading = (float(v) for v in pose)
-        seg = self.scene(np.array([x, y]), leader_pose, walker_legs)
+        pose = np.asarray(pose, dtype=np.float64)
+        x, y, heading = pose.tolist()
+        seg = self.scene(pose[:2], leader_pose, walker_legs)
         cam = self.config
         map_u, map_v = self._map_u, self._map_v
         map_u[:, self._upper] = self.atlas.ceiling[0]
@@ -228,7 +229,7 @@ class Camera:
             seg.height,
             seg.u0,
             seg.u_scale,
-            np.array([x, y, heading]),
+            pose,
             self._k,
             self._y,
             cam.mount_height,

@@ -2,11 +2,11 @@
 
 ``cast_columns`` takes the scene's vertical surfaces as floor segments and
 writes, for every image pixel that shows a surface, the texture-atlas
-coordinates to sample (``map_u``, ``map_v``, stored column by column). Pixels it does not touch keep
-what the caller put there (ceiling and floor coordinates), so one
-``cv2.remap`` then draws the whole frame.
+coordinates to sample (``map_u``, ``map_v``, stored column by column). Pixels
+it does not touch keep what the caller put there (ceiling and floor
+coordinates), so one ``cv2.remap`` then draws the whole frame.
 
-Each column keeps up to ``layers`` hits: the nearest, then the nearest farther
+Each column keeps up to ``LAYERS`` hits: the nearest, then the nearest farther
 one whose top rises above it in the image, and so on, so that a nearer, lower
 object hides the bottom of a taller one behind it. The arithmetic follows the
 earlier NumPy formulation operation for operation (float64 geometry, float32
@@ -78,12 +78,21 @@ def cast_columns(
     right_x, right_y = math.sin(heading), -math.cos(heading)
     kmax = slopes[width - 1] * 1.05
 
-    # Cull segments wholly behind the camera or wholly outside one side of the view.
-    kept = np.empty(n_seg, dtype=np.int64)
+    # Every ray-segment hit, segment by segment. A segment wholly behind the camera or
+    # wholly outside one side of the view is culled; the others only need the columns
+    # between the slopes of their end points (the whole width when one is behind).
+    cx = 0.5 * (width - 1)
+    per_slope = (width - 1) / (slopes[width - 1] - slopes[0])  # columns per unit of slope
+    hit_count = np.zeros(width, dtype=np.int64)
+    hit_seg = np.empty((width, max(n_seg, 1)), dtype=np.int64)
+    hit_t = np.empty((width, max(n_seg, 1)))
+    hit_s = np.empty((width, max(n_seg, 1)))
+    seg_len = np.empty(n_seg)  # m
     n_kept = 0
     for i in range(n_seg):
+        ex, ey = extent[i, 0], extent[i, 1]
         qx, qy = start[i, 0] - eye_x, start[i, 1] - eye_y
-        px, py = qx + extent[i, 0], qy + extent[i, 1]
+        px, py = qx + ex, qy + ey
         d0 = qx * fwd_x + qy * fwd_y
         d1 = px * fwd_x + py * fwd_y
         l0 = qx * right_x + qy * right_y
@@ -95,28 +104,11 @@ def cast_columns(
             continue
         if ahead and l0 < -kmax * d0 and l1 < -kmax * d1:
             continue
-        kept[n_kept] = i
         n_kept += 1
-
-    # Every ray-segment hit, segment by segment; a segment only needs the columns between
-    # the slopes of its end points (the whole width when it reaches behind the camera).
-    cx = 0.5 * (width - 1)
-    per_slope = (width - 1) / (slopes[width - 1] - slopes[0])  # columns per unit of slope
-    hit_count = np.zeros(width, dtype=np.int64)
-    hit_seg = np.empty((width, max(n_kept, 1)), dtype=np.int64)
-    hit_t = np.empty((width, max(n_kept, 1)))
-    hit_s = np.empty((width, max(n_kept, 1)))
-    for j in range(n_kept):
-        i = kept[j]
-        ex, ey = extent[i, 0], extent[i, 1]
-        qx, qy = start[i, 0] - eye_x, start[i, 1] - eye_y
-        px, py = qx + ex, qy + ey
-        d0 = qx * fwd_x + qy * fwd_y
-        d1 = px * fwd_x + py * fwd_y
+        seg_len[i] = math.sqrt(ex * ex + ey * ey)
         c_lo, c_hi = 0, width - 1
         if d0 > NEAR and d1 > NEAR:
-            k0 = (qx * right_x + qy * right_y) / d0
-            k1 = (px * right_x + py * right_y) / d1
+            k0, k1 = l0 / d0, l1 / d1
             c_lo = max(c_lo, int(math.floor(cx + min(k0, k1) * per_slope)) - 2)
             c_hi = min(c_hi, int(math.ceil(cx + max(k0, k1) * per_slope)) + 2)
         num_t = qx * ey - qy * ex
@@ -128,7 +120,7 @@ def cast_columns(
             s = (qx * dy - qy * dx) / denom  # position along the segment, 0..1
             if s >= 0.0 and s <= 1.0 and t > NEAR:
                 n = hit_count[c]
-                hit_seg[c, n] = j
+                hit_seg[c, n] = i
                 hit_t[c, n] = t
                 hit_s[c, n] = s
                 hit_count[c] = n + 1
@@ -138,16 +130,12 @@ def cast_columns(
     layer_top = np.full((LAYERS, width), np.inf)
     layer_bottom = np.full((LAYERS, width), -np.inf)
     layer_u = np.zeros((LAYERS, width))
-    seg_len = np.empty(n_kept)
-    for j in range(n_kept):
-        i = kept[j]
-        seg_len[j] = math.sqrt(extent[i, 0] * extent[i, 0] + extent[i, 1] * extent[i, 1])
-    top_col = np.empty(max(n_kept, 1))
+    top_col = np.empty(max(n_seg, 1))
     for c in range(width):
         n_hits = hit_count[c]
         for h in range(n_hits):
             # image y of the hit's top edge
-            top_col[h] = (mount_height - height[kept[hit_seg[c, h]]]) * focal / hit_t[c, h]
+            top_col[h] = (mount_height - height[hit_seg[c, h]]) * focal / hit_t[c, h]
         limit_t = 0.0
         limit_top = np.inf
         for layer in range(LAYERS):
@@ -160,13 +148,12 @@ def cast_columns(
                     best_h = h
             if best_h < 0:
                 break
-            j = hit_seg[c, best_h]
-            i = kept[j]
+            i = hit_seg[c, best_h]
             layer_t[layer, c] = best
             layer_top[layer, c] = top_col[best_h]
             # a farther layer only shows above the nearer one
             layer_bottom[layer, c] = min(mount_height * focal / best, limit_top)
-            layer_u[layer, c] = u0[i] + hit_s[c, best_h] * seg_len[j] * u_scale[i]
+            layer_u[layer, c] = u0[i] + hit_s[c, best_h] * seg_len[i] * u_scale[i]
             limit_t = best
             limit_top = top_col[best_h]
 
