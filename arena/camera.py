@@ -4,10 +4,10 @@ One ray per image column is cast against every vertical surface of the scene
 (walls, box faces, legs as camera-facing billboards, the leader's faces) by the
 compiled kernel in :mod:`arena.raycast`, which keeps up to three hits a column
 so that a nearer, lower object hides the bottom of a taller one behind it.
-Pixels are then gathered from the texture atlas with a single ``cv2.remap``:
-surfaces by (position along the surface, height), the floor by its world
-(x, y), which for a level pinhole camera depends only on the row and the
-column's ray. No per-pixel Python loops.
+Pixels are then gathered from the texture atlas, blurred and given sensor noise
+in one compiled pass (:mod:`arena.imaging`): surfaces by (position along the
+surface, height), the floor by its world (x, y), which for a level pinhole
+camera depends only on the row and the column's ray. No per-pixel Python loops.
 
 Image convention: a frame is uint8 (height, width); column 0 is the left edge;
 a bearing to the left of the optical axis is positive and shows left of centre.
@@ -18,10 +18,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from arena.config import CameraConfig, RobotConfig
+from arena.imaging import develop, floor_and_ceiling, gaussian_taps
 from arena.layout import Layout
 from arena.raycast import cast_columns
 from arena.textures import (
@@ -159,15 +159,17 @@ class Camera:
         self._lower = slice(int(np.argmax(lower)), h)  # floor rows: a contiguous band
         self._upper = slice(0, int(np.argmax(lower)))
         # Texture coordinates are kept column-major, (W, H), so that the ray-caster writes each
-        # column's rows contiguously; the atlas is transposed to match.
-        self._atlas_columns = np.ascontiguousarray(self.atlas.image.T)
+        # column's rows contiguously.
         floor_t = depth[lower][:, None] * FLOOR_PX_PER_M * np.ones((1, w))
         floor_a = depth[lower][:, None] * FLOOR_PX_PER_M * self._k[None, :]
         self._floor_t = np.ascontiguousarray(floor_t.astype(np.float32).T)
         self._floor_a = np.ascontiguousarray(floor_a.astype(np.float32).T)
+        self._atlas_columns = np.ascontiguousarray(self.atlas.image.T)
         self._map_u = np.empty((w, h), dtype=np.float32)
         self._map_v = np.empty((w, h), dtype=np.float32)
         self._surface_alpha = np.float32(SURFACE_ROWS - cam_h * PX_PER_M)
+        self._blur_taps = gaussian_taps(camera.blur_sigma) if camera.blur_sigma > 0 else np.zeros(0, np.int64)
+        self._no_noise = np.zeros(0, dtype=np.uint8)
         # Sensor noise: a seeded buffer of signed noise, read at a random offset each frame.
         noise_rng = np.random.default_rng(noise_rng_seed)
         n = noise_rng.normal(0.0, camera.noise_std, size=4 * w * h + 1)
@@ -216,13 +218,18 @@ class Camera:
         seg = self.scene(pose[:2], leader_pose, walker_legs)
         cam = self.config
         map_u, map_v = self._map_u, self._map_v
-        map_u[:, self._upper] = self.atlas.ceiling[0]
-        map_v[:, self._upper] = self.atlas.ceiling[1]
-        c, s = math.cos(heading), math.sin(heading)
         fx0, fy0 = self.atlas.floor_origin
-        lower_u, lower_v = map_u[:, self._lower], map_v[:, self._lower]
-        cv2.addWeighted(self._floor_t, c, self._floor_a, s, fx0 + x * FLOOR_PX_PER_M, dst=lower_u)
-        cv2.addWeighted(self._floor_t, s, self._floor_a, -c, fy0 + y * FLOOR_PX_PER_M, dst=lower_v)
+        floor_and_ceiling(
+            self._floor_t,
+            self._floor_a,
+            math.cos(heading),
+            math.sin(heading),
+            fx0 + x * FLOOR_PX_PER_M,
+            fy0 + y * FLOOR_PX_PER_M,
+            *self.atlas.ceiling,
+            map_u,
+            map_v,
+        )
         cast_columns(
             seg.start,
             seg.extent,
@@ -239,16 +246,11 @@ class Camera:
             map_u,
             map_v,
         )
-        # the transposed atlas, sampled at (row, column), gives the frame column by column
-        columns = cv2.remap(
-            self._atlas_columns, map_v, map_u, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE
-        )
-        frame = cv2.transpose(columns)
-        if cam.blur_sigma > 0:
-            frame = cv2.GaussianBlur(frame, (3, 3), cam.blur_sigma)
+        frame = np.empty((cam.height, cam.width), dtype=np.uint8)
+        noise_pos = noise_neg = self._no_noise
+        offset = 0
         if rng is not None and cam.noise_std > 0:
-            size = frame.size
-            offset = int(rng.integers(0, len(self._noise_pos) - size))
-            frame = cv2.add(frame, self._noise_pos[offset : offset + size].reshape(frame.shape))
-            frame = cv2.subtract(frame, self._noise_neg[offset : offset + size].reshape(frame.shape))
+            noise_pos, noise_neg = self._noise_pos, self._noise_neg
+            offset = int(rng.integers(0, len(noise_pos) - frame.size))
+        develop(self._atlas_columns, map_u, map_v, self._blur_taps, noise_pos, noise_neg, offset, frame)
         return frame

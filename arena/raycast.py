@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from arena.jit import compile_kernel
 
 NEAR = 0.02  # metres: nearer hits are ignored
 LAYERS = 3
@@ -29,16 +30,7 @@ _DEPTH_EPS = 1e-6  # metres: a farther layer must be at least this much farther
 _TOP_EPS = 0.5  # pixels: ... and rise at least this much above the nearer one
 
 
-def _compile(func):
-    """numba's nopython JIT, cached on disk wherever numba finds a writable cache folder."""
-    options = {"nogil": True, "error_model": "numpy"}  # numpy: x / 0 gives inf, as in NumPy
-    try:
-        return numba.njit(cache=True, **options)(func)
-    except RuntimeError:  # no writable cache folder (read-only install and home): compile per process
-        return numba.njit(**options)(func)
-
-
-@_compile
+@compile_kernel
 def cast_columns(
     start: np.ndarray,
     extent: np.ndarray,

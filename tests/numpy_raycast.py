@@ -1,8 +1,9 @@
 """The camera's ray-caster written with whole-array NumPy operations: a test oracle.
 
-This is the formulation the compiled kernel (``arena.raycast.cast_columns``)
-replaced. It is slow (some sixty array calls a frame) but easy to check by eye;
-the tests require the two to give bit-identical frames.
+This is the formulation the compiled kernels (``arena.raycast.cast_columns`` and
+``arena.imaging``) replaced, with OpenCV's remap, blur and saturating arithmetic.
+It is slow (some sixty array calls a frame) but easy to check by eye; the tests
+require the two to give bit-identical frames.
 """
 
 from __future__ import annotations
@@ -18,9 +19,13 @@ from arena.textures import FLOOR_PX_PER_M, PX_PER_M
 
 
 def numpy_render(
-    camera: Camera, pose: np.ndarray, leader_pose: np.ndarray | None, walker_legs: np.ndarray
+    camera: Camera,
+    pose: np.ndarray,
+    leader_pose: np.ndarray | None,
+    walker_legs: np.ndarray,
+    rng: np.random.Generator | None = None,
 ) -> np.ndarray:
-    """The noise-free frame, uint8 (height, width), as ``camera.render(..., rng=None)`` draws it."""
+    """The frame, uint8 (height, width), as ``camera.render(..., rng)`` draws it."""
     x, y, heading = (float(v) for v in pose)
     eye = np.array([x, y])
     seg = camera.scene(eye, leader_pose, walker_legs)
@@ -102,4 +107,9 @@ def numpy_render(
     frame = cv2.remap(camera.atlas.image, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
     if cam.blur_sigma > 0:
         frame = cv2.GaussianBlur(frame, (3, 3), cam.blur_sigma)
+    if rng is not None and cam.noise_std > 0:
+        size = frame.size
+        offset = int(rng.integers(0, len(camera._noise_pos) - size))
+        frame = cv2.add(frame, camera._noise_pos[offset : offset + size].reshape(frame.shape))
+        frame = cv2.subtract(frame, camera._noise_neg[offset : offset + size].reshape(frame.shape))
     return frame

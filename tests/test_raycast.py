@@ -1,4 +1,4 @@
-"""The compiled ray-caster against the whole-array NumPy formulation it replaced."""
+"""The compiled camera against the whole-array NumPy and OpenCV formulation it replaced."""
 
 from __future__ import annotations
 
@@ -21,11 +21,17 @@ def test_compiled_frames_equal_the_numpy_formulation(layout):
     arena.reset(seed=11)
     actions = np.random.default_rng(2).integers(0, 3, 80)
     compared = leader_seen = 0
-    for action in actions:
+    for i, action in enumerate(actions):
         arena.step(int(action), render=False)
         pose, leader, legs = arena.camera_pose(), arena.world.leader.pose, arena.walker_legs()
-        compiled = arena.camera.render(pose, leader, legs, None)
-        np.testing.assert_array_equal(compiled, numpy_render(arena.camera, pose, leader, legs))
+        noise = None if i % 2 else i  # every other frame with sensor noise, from twin Generators
+        compiled = arena.camera.render(
+            pose, leader, legs, None if noise is None else np.random.default_rng(noise)
+        )
+        oracle = numpy_render(
+            arena.camera, pose, leader, legs, None if noise is None else np.random.default_rng(noise)
+        )
+        np.testing.assert_array_equal(compiled, oracle)
         compared += 1
         leader_seen += arena.ground_truth().visible
     assert compared == 80 and leader_seen > 0
