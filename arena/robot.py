@@ -44,7 +44,8 @@ class DiffDriveRobot:
         gear = pymunk.GearJoint(self.control_body, self.body, 0.0, 1.0)
         gear.max_bias = 0.0  # a pure angular-velocity constraint: no angle correction
         gear.max_force = 100.0 * moment
-        space.add(self.control_body, self.body, self.shape, pivot, gear)
+        self.parts = (self.control_body, self.body, self.shape, pivot, gear)
+        space.add(*self.parts)
         self.calibration = 0.0
         self._left = 0.0
         self._right = 0.0

@@ -82,9 +82,12 @@ class Arena:
                     _NAMED_TEXTURE_SEED + 1,
                 )
             layout, camera = self._layout_cache, self._camera_cache
+        if self.world is not None and self.world.layout is layout and self.world.can_restart:
+            self.world.restart(self.rng)  # a named layout: the same static scene each episode
+        else:
+            self.world = World(layout, self.config, self.rng)
         self.layout = layout
         self.camera = camera
-        self.world = World(layout, self.config, self.rng)
         self._place_start(distance)
         for robot in self.world.robots:
             robot.reset_drift(self.config.drift, self.rng)

@@ -19,6 +19,17 @@ WALKER_CAUTION = 0.45
 OBSTACLES_ONLY = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
 EVERYTHING = pymunk.ShapeFilter()
 
+try:  # Chipmunk's own setters, as pymunk's pickling uses them to make exact copies of a space
+    from pymunk._chipmunk import lib as _chipmunk
+
+    _CLOCK_SETTERS = (
+        _chipmunk.cpSpaceSetShapeIDCounter,
+        _chipmunk.cpSpaceSetTimestamp,
+        _chipmunk.cpSpaceSetCurrentTimeStep,
+    )
+except (ImportError, AttributeError):  # another pymunk: worlds are then built afresh each episode
+    _CLOCK_SETTERS = None
+
 
 class WalkerBody:
     """A person: a kinematic body with two legs walking back and forth."""
@@ -106,10 +117,42 @@ class World:
             shape.friction = 0.6
             shape.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
         self.space.add(*shapes)
-        self.walkers = [WalkerBody(self.space, w, float(rng.uniform(0.0, 1.0))) for w in layout.walkers]
-        self.leader = DiffDriveRobot(self.space, config.robot, "leader")
-        self.follower = DiffDriveRobot(self.space, config.robot, "follower")
+        self._static_shape_count = len(shapes)
+        self._add_moving_parts(rng)
+
+    def _add_moving_parts(self, rng: np.random.Generator) -> None:
+        self.walkers = [WalkerBody(self.space, w, float(rng.uniform(0.0, 1.0))) for w in self.layout.walkers]
+        self.leader = DiffDriveRobot(self.space, self.config.robot, "leader")
+        self.follower = DiffDriveRobot(self.space, self.config.robot, "follower")
         self.time = 0.0
+
+    @property
+    def can_restart(self) -> bool:
+        """Whether :meth:`restart` is available with this pymunk."""
+        return _CLOCK_SETTERS is not None
+
+    def restart(self, rng: np.random.Generator) -> None:
+        """Start again from what ``World(self.layout, self.config, rng)`` would be, in a fraction
+        of its time: the static shapes stay, walkers and robots are made anew.
+
+        Chipmunk's solver depends on more than the bodies' states: on the ids it gave the
+        shapes, its step counter, the previous step's length, cached contacts and the joints'
+        accumulated impulses. Removing every moving part clears the contacts; new joints start
+        with no impulse; the counters are put back where a fresh space has them. The tests
+        check that episodes are then identical, step by step, to those of fresh worlds.
+        """
+        if _CLOCK_SETTERS is None:
+            raise RuntimeError("World.restart needs pymunk's Chipmunk setters; build a new World instead")
+        space = self.space
+        for walker in self.walkers:
+            space.remove(walker.body, *walker.legs)
+        for robot in self.robots:
+            space.remove(*robot.parts)
+        set_shape_ids, set_timestamp, set_time_step = _CLOCK_SETTERS
+        set_shape_ids(space._space, self._static_shape_count)
+        set_timestamp(space._space, 0)
+        set_time_step(space._space, 0.0)
+        self._add_moving_parts(rng)
 
     @property
     def robots(self) -> list[DiffDriveRobot]:

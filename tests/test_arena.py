@@ -64,6 +64,40 @@ def _empty_room_arena(**camera) -> Arena:
     return arena
 
 
+@pytest.mark.parametrize("layout", ["lab", "empty"])
+def test_restarted_world_steps_exactly_as_a_fresh_one(layout):
+    """A named layout reuses its pymunk space from one episode to the next; every pose and
+    velocity, contacts included, must be those of a world built afresh for each episode."""
+    reused = Arena(ArenaConfig(layout=layout), leader="braitenberg")
+    fresh = Arena(ArenaConfig(layout=layout), leader="braitenberg")
+    rng = np.random.default_rng(7)
+    reused.reset(seed=0)
+    space = reused.world.space
+    steps = steps_in_contact = 0
+    for _ in range(30):
+        seed, length = int(rng.integers(2**31)), int(rng.integers(1, 120))
+        fresh.world = None  # forces World(...)
+        reused.reset(seed=seed)
+        fresh.reset(seed=seed)
+        assert reused.world.space is space
+        for action in rng.integers(0, 3, length):
+            reused.step(int(action), render=False)
+            fresh.step(int(action), render=False)
+            for a, b in zip(reused.world.robots, fresh.world.robots, strict=True):
+                assert (*a.body.position, a.body.angle) == (*b.body.position, b.body.angle)
+                assert (*a.body.velocity, a.body.angular_velocity) == (
+                    *b.body.velocity,
+                    b.body.angular_velocity,
+                )
+            touching = []
+            for robot in reused.world.robots:
+                robot.body.each_arbiter(touching.append)
+            steps += 1
+            steps_in_contact += bool(touching)
+        assert reused.rng.random() == fresh.rng.random()
+    assert steps > 1000 and steps_in_contact > 100
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
 def test_start_pose_draws_match_one_scalar_draw_per_coordinate(seed):
     """The start search draws its candidates in one call; the poses and the stream after
