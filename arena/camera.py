@@ -4,8 +4,8 @@ One ray per image column is cast against every vertical surface of the scene
 (walls, box faces, legs as camera-facing billboards, the leader's faces) by the
 compiled kernel in :mod:`arena.raycast`, which keeps up to three hits a column
 so that a nearer, lower object hides the bottom of a taller one behind it.
-Pixels are then gathered from the texture atlas, blurred and given sensor noise
-in one compiled pass (:mod:`arena.imaging`): surfaces by (position along the
+Pixels are then gathered from the texture atlas and blurred in one compiled pass
+(:mod:`arena.imaging`): surfaces by (position along the
 surface, height), the floor by its world (x, y), which for a level pinhole
 camera depends only on the row and the column's ray. No per-pixel Python loops.
 
@@ -18,12 +18,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from arena.config import CameraConfig, RobotConfig
-from arena.imaging import develop, floor_and_ceiling, gaussian_taps
+from arena.imaging import floor_and_ceiling, gaussian_taps, sample_and_blur
 from arena.layout import Layout
-from arena.raycast import cast_columns
+from arena.raycast import cast_columns, face_billboards
 from arena.textures import (
     FLOOR_PX_PER_M,
     LEADER_PX_PER_M,
@@ -149,6 +150,10 @@ class Camera:
             np.concatenate([st.u0, board_u0, np.full(4, float(cols["leader"]))]),
             np.concatenate([st.u_scale, LEG_TEX_WIDTH / (2 * board_radius), np.full(4, LEADER_PX_PER_M)]),
         )
+        n_seen = len(st.start) + n_board
+        self._scene_without_leader = Segments(
+            *(getattr(self._scene_buf, name)[:n_seen] for name in Segments.__dataclass_fields__)
+        )
 
         self._k = ((np.arange(w) + 0.5 - w / 2) / f).astype(np.float64)  # rightward slope per column
         self._y = (np.arange(h) + 0.5 - h / 2).astype(np.float32)  # rows below the horizon are > 0
@@ -168,8 +173,8 @@ class Camera:
         self._map_u = np.empty((w, h), dtype=np.float32)
         self._map_v = np.empty((w, h), dtype=np.float32)
         self._surface_alpha = np.float32(SURFACE_ROWS - cam_h * PX_PER_M)
-        self._blur_taps = gaussian_taps(camera.blur_sigma) if camera.blur_sigma > 0 else np.zeros(0, np.int64)
-        self._no_noise = np.zeros(0, dtype=np.uint8)
+        self._blur_taps = gaussian_taps(camera.blur_sigma)
+        self._columns = np.empty((w, h), dtype=np.uint8)  # the frame, column-major
         # Sensor noise: a seeded buffer of signed noise, read at a random offset each frame.
         noise_rng = np.random.default_rng(noise_rng_seed)
         n = noise_rng.normal(0.0, camera.noise_std, size=4 * w * h + 1)
@@ -178,29 +183,30 @@ class Camera:
         self._noise_neg = np.maximum(-n, 0).astype(np.uint8)
 
     def scene(self, eye: np.ndarray, leader_pose: np.ndarray | None, walker_legs: np.ndarray) -> Segments:
-        """Every surface seen from ``eye``: static ones, billboards, and the leader."""
-        centres = np.concatenate([self._post_centres, walker_legs.reshape(-1, 2)])
-        to_c = centres - eye
-        dist = np.sqrt(np.einsum("ij,ij->i", to_c, to_c))[:, None]
-        right = np.empty_like(to_c)
-        right[:, 0] = to_c[:, 1]
-        right[:, 1] = -to_c[:, 0]
-        right *= self._billboard_radius[:, None] / np.maximum(dist, 1e-6)
-        n_static = len(self._static.start)
-        n_board = len(centres)
+        """Every surface seen from ``eye``: static ones, billboards, and the leader.
+
+        The segments are views of one buffer, rewritten by the next call.
+        """
+        n_static, n_board = len(self._static.start), len(self._billboard_radius)
+        boards = slice(n_static, n_static + n_board)
         buf = self._scene_buf
-        buf.start[n_static : n_static + n_board] = centres - right
-        buf.extent[n_static : n_static + n_board] = 2 * right
+        face_billboards(
+            self._post_centres,
+            walker_legs.reshape(-1, 2),
+            self._billboard_radius,
+            float(eye[0]),
+            float(eye[1]),
+            buf.start[boards],
+            buf.extent[boards],
+        )
         if leader_pose is None:
-            n = n_static + n_board
-        else:
-            lx, ly, heading = leader_pose
-            c, s = math.cos(heading), math.sin(heading)
-            corners = self._leader_local @ np.array([[c, s], [-s, c]]) + np.array([lx, ly])
-            buf.start[n_static + n_board :] = corners
-            buf.extent[n_static + n_board :] = np.roll(corners, -1, axis=0) - corners
-            n = n_static + n_board + 4
-        return Segments(*(getattr(buf, name)[:n] for name in Segments.__dataclass_fields__))
+            return self._scene_without_leader
+        lx, ly, heading = leader_pose
+        c, s = math.cos(heading), math.sin(heading)
+        corners = self._leader_local @ np.array([[c, s], [-s, c]]) + np.array([lx, ly])
+        buf.start[n_static + n_board :] = corners
+        buf.extent[n_static + n_board :] = corners[[1, 2, 3, 0]] - corners
+        return buf
 
     def render(
         self,
@@ -246,11 +252,11 @@ class Camera:
             map_u,
             map_v,
         )
-        frame = np.empty((cam.height, cam.width), dtype=np.uint8)
-        noise_pos = noise_neg = self._no_noise
-        offset = 0
+        sample_and_blur(self._atlas_columns, map_u, map_v, self._blur_taps, self._columns)
+        frame = cv2.transpose(self._columns)
         if rng is not None and cam.noise_std > 0:
-            noise_pos, noise_neg = self._noise_pos, self._noise_neg
-            offset = int(rng.integers(0, len(noise_pos) - frame.size))
-        develop(self._atlas_columns, map_u, map_v, self._blur_taps, noise_pos, noise_neg, offset, frame)
+            size = frame.size
+            offset = int(rng.integers(0, len(self._noise_pos) - size))
+            cv2.add(frame, self._noise_pos[offset : offset + size].reshape(frame.shape), dst=frame)
+            cv2.subtract(frame, self._noise_neg[offset : offset + size].reshape(frame.shape), dst=frame)
         return frame

@@ -1,9 +1,10 @@
-"""The camera's image formation, compiled: from texture coordinates to the final frame.
+"""The camera's image formation, compiled: from texture coordinates to the blurred frame.
 
-:func:`develop` takes the ray-caster's per-pixel texture coordinates and makes
-the frame in one pass over its pixels: it samples the texture atlas, applies
-the lens's 3 x 3 Gaussian blur and adds the sensor noise. :func:`floor_and_ceiling`
-writes the coordinates of the pixels that show no surface.
+:func:`floor_and_ceiling` writes the texture coordinates of the pixels that show
+no surface; the ray-caster (:mod:`arena.raycast`) writes the others; then
+:func:`sample_and_blur` samples the texture atlas and applies the lens's 3 x 3
+Gaussian blur in one pass. (The camera leaves transposing the frame and adding
+the sensor noise to OpenCV, which does both faster.)
 
 Each step reproduces, bit for bit, the OpenCV call it replaced (the tests
 compare them on real and synthetic frames), so that recorded results stand:
@@ -14,11 +15,9 @@ compare them on real and synthetic frames), so that recorded results stand:
   rounded half to even and clamped to the atlas;
 * ``cv2.GaussianBlur`` of a uint8 image with a 3 x 3 kernel: OpenCV's bit-exact
   fixed-point filter, taps in 1/256, one rounding at the end, borders reflected
-  without repeating the edge (``BORDER_REFLECT_101``);
-* ``cv2.add`` and ``cv2.subtract`` on uint8: saturating.
+  without repeating the edge (``BORDER_REFLECT_101``).
 
-Doing it in one compiled pass saves the calls' overhead and the traffic of
-three intermediate images, about half the time of a frame.
+Compiled passes save the calls' overhead and the traffic of intermediate images.
 """
 
 from __future__ import annotations
@@ -90,74 +89,59 @@ def floor_and_ceiling(
 
 
 @compile_kernel
-def develop(
+def sample_and_blur(
     atlas_columns: np.ndarray,
     map_u: np.ndarray,
     map_v: np.ndarray,
     blur_taps: np.ndarray,
-    noise_pos: np.ndarray,
-    noise_neg: np.ndarray,
-    noise_offset: int,
-    frame: np.ndarray,
+    columns: np.ndarray,
 ) -> None:
-    """Sample, blur and add noise: the frame ``frame`` (H, W) uint8, written in place.
+    """Sample the atlas and blur: the frame, column by column, into ``columns`` (W, H) uint8.
 
     atlas_columns: (columns, rows) uint8, the texture atlas transposed, so that a column of
     a surface reads contiguous memory; map_u, map_v: (W, H) float32, each pixel's atlas
     column and row, column-major; blur_taps: (3,) int64, the 1-D kernel in 1/256
-    (symmetric, summing to 256), or empty for no blur; noise_pos, noise_neg: uint8
-    buffers of signed noise, read from ``noise_offset`` in row-major pixel order, or
-    empty for no noise.
+    (symmetric, summing to 256; (0, 256, 0) for no blur).
     """
     width, height = map_u.shape
     n_columns, n_rows = atlas_columns.shape
     last_column, last_row = np.float32(n_columns - 1), np.float32(n_rows - 1)
     texels = atlas_columns.reshape(-1)
     stride = np.uint32(n_rows)
-    sampled = np.empty((width, height), dtype=np.uint8)
+    side, centre = np.int32(blur_taps[0]), np.int32(blur_taps[1])
+    # The blur in exact integers, so the order of its two passes does not matter: first
+    # along each column as it is sampled, then across columns.
     index = np.empty(height, dtype=np.uint32)
+    sampled = np.empty(height, dtype=np.int32)
+    along = np.empty((width, height), dtype=np.int32)
     for c in range(width):
-        column_u, column_v, out = map_u[c], map_v[c], sampled[c]
+        column_u, column_v, out = map_u[c], map_v[c], along[c]
         for r in range(height):  # vectorised
             index[r] = _texel(column_u[r], last_column) * stride + _texel(column_v[r], last_row)
         for r in range(height):  # a gather
-            out[r] = texels[index[r]]
-
-    if blur_taps.shape[0] == 3:
-        side, centre = np.int32(blur_taps[0]), np.int32(blur_taps[1])
-        # Exact integers, so the order of the two passes does not matter: first along a
-        # column's contiguous rows, then across columns.
-        along = np.empty((width, height), dtype=np.int32)
-        for c in range(width):
-            column, out = sampled[c], along[c]
-            above, here, below = column[: height - 2], column[1 : height - 1], column[2:]
-            inner = out[1 : height - 1]
-            for k in range(height - 2):
-                inner[k] = side * (np.int32(above[k]) + np.int32(below[k])) + centre * np.int32(here[k])
-            out[0] = 2 * side * np.int32(column[1]) + centre * np.int32(column[0])
-            out[height - 1] = 2 * side * np.int32(column[height - 2]) + centre * np.int32(column[height - 1])
-        blurred = np.empty((width, height), dtype=np.uint8)
-        for c in range(width):
+            sampled[r] = texels[index[r]]
+        if height == 1:
+            out[0] = (2 * side + centre) * sampled[0]
+            continue
+        above, here, below, inner = (
+            sampled[: height - 2],
+            sampled[1 : height - 1],
+            sampled[2:],
+            out[1 : height - 1],
+        )
+        for k in range(height - 2):
+            inner[k] = side * (above[k] + below[k]) + centre * here[k]
+        out[0] = 2 * side * sampled[1] + centre * sampled[0]
+        out[height - 1] = 2 * side * sampled[height - 2] + centre * sampled[height - 1]
+    for c in range(width):
+        if width == 1:
+            left = right = along[0]
+        else:
             left = along[1] if c == 0 else along[c - 1]
             right = along[width - 2] if c == width - 1 else along[c + 1]
-            middle, out = along[c], blurred[c]
-            for r in range(height):
-                out[r] = min((side * (left[r] + right[r]) + centre * middle[r] + 32768) >> 16, 255)
-        sampled = blurred
-    # column-major to the frame's row-major
-    for r in range(height):
-        row = frame[r]
-        for c in range(width):
-            row[c] = sampled[c, r]
-
-    if noise_pos.shape[0] > 0:
-        flat = frame.reshape(-1)
-        size = flat.shape[0]
-        plus = noise_pos[noise_offset : noise_offset + size]
-        minus = noise_neg[noise_offset : noise_offset + size]
-        for i in range(size):
-            value = min(np.int32(flat[i]) + np.int32(plus[i]), 255) - np.int32(minus[i])
-            flat[i] = max(value, 0)
+        middle, out = along[c], columns[c]
+        for r in range(height):
+            out[r] = min((side * (left[r] + right[r]) + centre * middle[r] + 32768) >> 16, 255)
 
 
 def gaussian_taps(sigma: float) -> np.ndarray:
@@ -165,9 +149,12 @@ def gaussian_taps(sigma: float) -> np.ndarray:
 
     As ``cv2.GaussianBlur`` builds it for uint8 images: the double-precision
     kernel, its side taps rounded half to even to 1/256, the centre taking the rest.
+    ``sigma`` = 0 gives (0, 256, 0), no blur.
     """
+    if sigma == 0:
+        return np.array([0, 256, 0], dtype=np.int64)
     if not sigma > 0:
-        raise ValueError(f"sigma must be > 0, got {sigma!r}")
+        raise ValueError(f"sigma must be >= 0, got {sigma!r}")
     side = math.exp(-0.125 / (sigma * sigma) * 4.0)
     norm = 1.0 / (2.0 * side + 1.0)
     side_fixed = round(side * norm * 256.0)  # Python rounds half to even, as cvRound does

@@ -189,3 +189,34 @@ def cast_columns(
                 column_v[k] = column_y[k] * beta + surface_alpha
                 column_u[k] = u
     return n_kept
+
+
+@compile_kernel
+def face_billboards(
+    fixed: np.ndarray,
+    moving: np.ndarray,
+    radius: np.ndarray,
+    eye_x: float,
+    eye_y: float,
+    start: np.ndarray,
+    extent: np.ndarray,
+) -> None:
+    """Thin round legs as billboards: floor segments across each leg, facing the eye.
+
+    fixed: (N, 2) m, then moving: (M, 2) m, the legs' centres; radius: (N + M,) m;
+    eye_x, eye_y: m; start, extent: (N + M, 2) m, each billboard's start and
+    start-to-end vector (from the leg's left edge to its right as the eye sees it), written.
+    """
+    n_fixed = fixed.shape[0]
+    for i in range(n_fixed + moving.shape[0]):
+        if i < n_fixed:
+            x, y = fixed[i, 0], fixed[i, 1]
+        else:
+            x, y = moving[i - n_fixed, 0], moving[i - n_fixed, 1]
+        to_x, to_y = x - eye_x, y - eye_y
+        scale = radius[i] / max(math.sqrt(to_x * to_x + to_y * to_y), 1e-6)
+        right_x, right_y = to_y * scale, -to_x * scale
+        start[i, 0] = x - right_x
+        start[i, 1] = y - right_y
+        extent[i, 0] = 2 * right_x
+        extent[i, 1] = 2 * right_y

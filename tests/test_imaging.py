@@ -8,10 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from arena.imaging import develop, floor_and_ceiling, gaussian_taps
+from arena.imaging import floor_and_ceiling, gaussian_taps, sample_and_blur
 
-NO_NOISE = np.zeros(0, dtype=np.uint8)
-NO_BLUR = np.zeros(0, dtype=np.int64)
+NO_BLUR = np.array([0, 256, 0], dtype=np.int64)
 
 
 def identity_maps(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
@@ -22,29 +21,23 @@ def identity_maps(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("sigma", [0.05, 0.3, 0.7, 0.8, 0.85, 1.0, 1.7, 3.0, 6.0])
-@pytest.mark.parametrize("shape", [(240, 320), (7, 5), (2, 2)])
+@pytest.mark.parametrize("shape", [(240, 320), (7, 5), (2, 2), (1, 4), (3, 1)])
 def test_blur_equals_opencv_gaussian_blur(sigma, shape):
     rng = np.random.default_rng(int(sigma * 100) + shape[0])
     image = rng.integers(0, 256, shape, dtype=np.uint8)
     image[: shape[0] // 2] = np.where(image[: shape[0] // 2] > 128, 255, 0)  # hard edges and saturation
-    out = np.empty_like(image)
-    develop(
-        np.ascontiguousarray(image.T),
-        *identity_maps(*shape),
-        gaussian_taps(sigma),
-        NO_NOISE,
-        NO_NOISE,
-        0,
-        out,
-    )
-    np.testing.assert_array_equal(out, cv2.GaussianBlur(image, (3, 3), sigma))
+    columns = np.empty(image.T.shape, dtype=np.uint8)
+    sample_and_blur(np.ascontiguousarray(image.T), *identity_maps(*shape), gaussian_taps(sigma), columns)
+    np.testing.assert_array_equal(columns.T, cv2.GaussianBlur(image, (3, 3), sigma))
 
 
-def test_gaussian_taps_sum_to_one_and_reject_non_positive_sigma():
+def test_gaussian_taps_sum_to_one_and_reject_negative_sigma():
     taps = gaussian_taps(0.8)
     assert taps.sum() == 256 and taps[0] == taps[2] < taps[1]
-    with pytest.raises(ValueError, match="sigma"):
-        gaussian_taps(0.0)
+    assert gaussian_taps(0.0).tolist() == [0, 256, 0]  # no blur
+    for bad in (-0.5, float("nan")):
+        with pytest.raises(ValueError, match="sigma"):
+            gaussian_taps(bad)
 
 
 def test_sampling_equals_opencv_remap_nearest_replicate():
@@ -61,28 +54,13 @@ def test_sampling_equals_opencv_remap_nearest_replicate():
     )
     for target in (map_u, map_v):
         target.flat[rng.integers(0, target.size, 3000)] = rng.choice(special, 3000)
-    out = np.empty((height, width), dtype=np.uint8)
-    develop(np.ascontiguousarray(atlas.T), map_u, map_v, NO_BLUR, NO_NOISE, NO_NOISE, 0, out)
+    columns = np.empty((width, height), dtype=np.uint8)
+    sample_and_blur(np.ascontiguousarray(atlas.T), map_u, map_v, NO_BLUR, columns)
     # map_u, map_v are (W, H): OpenCV reads them as the x (column) and y (row) of a (H, W) image
     expected = cv2.remap(
         atlas, map_u.T.copy(), map_v.T.copy(), cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE
     )
-    np.testing.assert_array_equal(out, expected)
-
-
-def test_noise_equals_saturating_opencv_add_and_subtract():
-    rng = np.random.default_rng(3)
-    image = rng.integers(0, 256, (24, 32), dtype=np.uint8)
-    noise = np.clip(np.rint(rng.normal(0, 30, 4 * image.size)), -40, 40)
-    plus, minus = np.maximum(noise, 0).astype(np.uint8), np.maximum(-noise, 0).astype(np.uint8)
-    offset = 57
-    out = np.empty_like(image)
-    develop(np.ascontiguousarray(image.T), *identity_maps(*image.shape), NO_BLUR, plus, minus, offset, out)
-    window = slice(offset, offset + image.size)
-    expected = cv2.subtract(
-        cv2.add(image, plus[window].reshape(image.shape)), minus[window].reshape(image.shape)
-    )
-    np.testing.assert_array_equal(out, expected)
+    np.testing.assert_array_equal(columns.T, expected)
 
 
 def test_floor_and_ceiling_equal_opencv_add_weighted():
