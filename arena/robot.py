@@ -26,7 +26,9 @@ class DiffDriveRobot:
     Generator handed to :meth:`reset_drift` and :meth:`set_wheel_speeds`.
     """
 
-    def __init__(self, space: pymunk.Space, config: RobotConfig, name: str) -> None:
+    def __init__(self, space: pymunk.Space, config: RobotConfig, name: str, *, group: int) -> None:
+        if not (isinstance(group, int) and group >= 1):
+            raise ValueError(f"group must be an integer >= 1, one per robot, got {group!r}")
         self.config = config
         self.name = name
         self.control_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
@@ -37,7 +39,10 @@ class DiffDriveRobot:
         self.shape = pymunk.Poly.create_box(self.body, (inner, inner), corner)
         self.shape.friction = 0.6
         self.shape.elasticity = 0.0
-        self.shape.filter = pymunk.ShapeFilter(categories=ROBOT_CATEGORY)
+        # A collision group of its own changes nothing of what it collides with;
+        # it lets the robot's own sensors look past its body.
+        self.shape.filter = pymunk.ShapeFilter(group=group, categories=ROBOT_CATEGORY)
+        self.sensor_filter = pymunk.ShapeFilter(group=group)
         pivot = pymunk.PivotJoint(self.control_body, self.body, (0, 0), (0, 0))
         pivot.max_bias = 0.0
         pivot.max_force = 5.0 * config.mass  # about 10 N of wheel traction
@@ -73,15 +78,17 @@ class DiffDriveRobot:
         self._right = right * (1.0 + self.calibration / 2) * (1.0 + slip[1])
 
     def drive(self) -> None:
-        """Apply the commanded wheel speeds to the control body; call before each substep."""
+        """Apply the commanded wheel speeds to the control body; call before each substep.
+
+        Only velocities matter: both joints anchor at the bodies' centres and have no
+        position correction (``max_bias = 0``), so the control body's own pose never
+        enters the solver.
+        """
         v = (self._left + self._right) / 2.0
         omega = (self._right - self._left) / self.config.wheel_base
         angle = self.body.angle
         self.control_body.velocity = (v * math.cos(angle), v * math.sin(angle))
         self.control_body.angular_velocity = omega
-        # keep the control body's pose on the real one so that the joints only drag velocity
-        self.control_body.position = self.body.position
-        self.control_body.angle = angle
 
     @property
     def pose(self) -> np.ndarray:

@@ -153,12 +153,12 @@ class Arena:
         self.world.leader.set_wheel_speeds(left, right, cfg.drift, self.rng)
         self.world.step()
         self.steps += 1
-        return (self.render_frame() if render else None), self.ground_truth()
+        return self._sense(render)
 
     # -- sensing -----------------------------------------------------------------------------
     def camera_pose(self) -> np.ndarray:
         """The camera's (x, y, heading): the follower's front edge, looking along its heading."""
-        x, y, heading = self.world.follower.pose
+        x, y, heading = self.world.follower.pose.tolist()
         ahead = self.config.robot.size / 2
         return np.array([x + ahead * math.cos(heading), y + ahead * math.sin(heading), heading])
 
@@ -169,16 +169,23 @@ class Arena:
 
     def render_frame(self, noise: bool = True) -> np.ndarray:
         """The follower's camera frame, uint8 (height, width)."""
-        return self.camera.render(
-            self.camera_pose(),
-            self.world.leader.pose,
-            self.walker_legs(),
-            self.rng if noise else None,
-        )
+        return self._render(self.camera_pose(), self.world.leader.pose, noise)
 
     def ground_truth(self) -> GroundTruth:
-        cam = self.camera_pose()
-        leader = self.world.leader.pose
+        return self._truth(self.camera_pose(), self.world.leader.pose)
+
+    def observe(self) -> tuple[np.ndarray, GroundTruth]:
+        return self._sense(True)
+
+    def _sense(self, render: bool) -> tuple[np.ndarray | None, GroundTruth]:
+        """The frame (when ``render``) and the ground truth, from one reading of the poses."""
+        camera, leader = self.camera_pose(), self.world.leader.pose
+        return (self._render(camera, leader, True) if render else None), self._truth(camera, leader)
+
+    def _render(self, camera_pose: np.ndarray, leader_pose: np.ndarray, noise: bool) -> np.ndarray:
+        return self.camera.render(camera_pose, leader_pose, self.walker_legs(), self.rng if noise else None)
+
+    def _truth(self, cam: np.ndarray, leader: np.ndarray) -> GroundTruth:
         bearing, distance = relative_bearing_distance(cam, leader[:2])
         visible = (
             abs(bearing) <= self.config.camera.hfov / 2
@@ -188,9 +195,6 @@ class Arena:
         return GroundTruth(
             bearing, distance, bool(visible), ground_truth_action(bearing, self.config.turn_angle)
         )
-
-    def observe(self) -> tuple[np.ndarray, GroundTruth]:
-        return self.render_frame(), self.ground_truth()
 
     def top_down(self) -> np.ndarray:
         """A uint8 RGB (H, W, 3) top-down picture of the arena."""

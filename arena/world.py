@@ -17,7 +17,6 @@ WALL_RADIUS = 0.02
 WALKER_CAUTION = 0.45
 
 OBSTACLES_ONLY = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
-EVERYTHING = pymunk.ShapeFilter()
 
 try:  # Chipmunk's own setters, as pymunk's pickling uses them to make exact copies of a space
     from pymunk._chipmunk import lib as _chipmunk
@@ -40,6 +39,7 @@ class WalkerBody:
         self.end = np.array(walker.end, dtype=float)
         self.length = float(np.linalg.norm(self.end - self.start))
         self.direction = (self.end - self.start) / max(self.length, 1e-9)
+        self._start, self._direction = tuple(self.start.tolist()), tuple(self.direction.tolist())
         self.body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         offset = walker.stance / 2
         self.legs = []
@@ -50,14 +50,15 @@ class WalkerBody:
             self.legs.append(leg)
         self.progress = phase * 2 * max(self.length, 1e-9)  # position along the out-and-back loop
         self.body.angle = math.atan2(self.direction[1], self.direction[0])
-        self.body.position = tuple(self._position())
+        self.body.position = self._position()
         space.add(self.body, *self.legs)
 
-    def _position(self) -> np.ndarray:
+    def _position(self) -> tuple[float, float]:
         loop = 2 * max(self.length, 1e-9)
         p = self.progress % loop
         along = p if p <= self.length else loop - p
-        return self.start + self.direction * along
+        (x0, y0), (dx, dy) = self._start, self._direction
+        return x0 + dx * along, y0 + dy * along
 
     def advance(self, dt: float, robots: list[DiffDriveRobot]) -> None:
         """Walk for ``dt`` seconds. A person who finds a robot close ahead turns round;
@@ -65,13 +66,13 @@ class WalkerBody:
         if self.length < 1e-6:
             self.body.velocity = (0.0, 0.0)
             return
-        here = np.array(self.body.position)
-        heading = self._heading()
+        hx, hy = self.body.position
         ahead = behind = False
         for robot in robots:
-            offset = np.array(robot.body.position) - here
-            if math.hypot(*offset) < WALKER_CAUTION:
-                if offset @ heading >= 0:
+            rx, ry = robot.body.position
+            if math.hypot(rx - hx, ry - hy) < WALKER_CAUTION:
+                offset = np.array([rx, ry]) - np.array([hx, hy])
+                if offset @ self._heading() >= 0:
                     ahead = True
                 else:
                     behind = True
@@ -81,9 +82,10 @@ class WalkerBody:
         if ahead:  # mirror the position on the out-and-back loop: same place, other way
             loop = 2 * self.length
             self.progress = (loop - self.progress % loop) % loop
-        old = self._position()
+        old_x, old_y = self._position()
         self.progress += self.walker.speed * dt
-        self.body.velocity = tuple((self._position() - old) / dt)
+        x, y = self._position()
+        self.body.velocity = ((x - old_x) / dt, (y - old_y) / dt)
 
     def _heading(self) -> np.ndarray:
         p = self.progress % (2 * self.length)
@@ -122,8 +124,8 @@ class World:
 
     def _add_moving_parts(self, rng: np.random.Generator) -> None:
         self.walkers = [WalkerBody(self.space, w, float(rng.uniform(0.0, 1.0))) for w in self.layout.walkers]
-        self.leader = DiffDriveRobot(self.space, self.config.robot, "leader")
-        self.follower = DiffDriveRobot(self.space, self.config.robot, "follower")
+        self.leader = DiffDriveRobot(self.space, self.config.robot, "leader", group=1)
+        self.follower = DiffDriveRobot(self.space, self.config.robot, "follower", group=2)
         self.time = 0.0
 
     @property
@@ -186,20 +188,20 @@ class World:
     def proximity(self, robot: DiffDriveRobot, angles: np.ndarray, reach: float) -> np.ndarray:
         """Proximity readings in [0, 1] (1 = touching) along ``angles`` (rad, robot frame).
 
-        Rays start at the robot's front edge and see obstacles and the other robot.
+        Rays start at the robot's front edge and see obstacles and the other robot, not
+        the robot itself (its shape has a collision group of its own).
         """
-        x, y, heading = robot.pose
+        x, y, heading = robot.pose.tolist()
         start_offset = robot.config.size / 2 + 0.01
         readings = np.zeros(len(angles))
-        for i, angle in enumerate(angles):
+        for i, angle in enumerate(angles.tolist()):
             direction = (math.cos(heading + angle), math.sin(heading + angle))
             a = (x + start_offset * direction[0], y + start_offset * direction[1])
             b = (a[0] + reach * direction[0], a[1] + reach * direction[1])
-            hits = self.space.segment_query(a, b, 0.0, EVERYTHING)
-            alphas = [h.alpha for h in hits if h.shape is not robot.shape]
-            if alphas:
-                readings[i] = 1.0 - min(alphas)
+            hit = self.space.segment_query_first(a, b, 0.0, robot.sensor_filter)
+            if hit is not None:
+                readings[i] = 1.0 - hit.alpha
         return readings
 
 
-__all__ = ["World", "ROBOT_CATEGORY", "OBSTACLE_CATEGORY", "OBSTACLES_ONLY", "EVERYTHING"]
+__all__ = ["World", "ROBOT_CATEGORY", "OBSTACLE_CATEGORY", "OBSTACLES_ONLY"]

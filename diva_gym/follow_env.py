@@ -170,7 +170,8 @@ class DiVAFollowEnv(gym.Env):
     def step(self, action):
         if self._frame is None:
             raise RuntimeError("call reset() before step()")
-        if not self.action_space.contains(action):
+        plain = type(action) in (int, np.int64)  # the common case, checked without the space's overhead
+        if not (0 <= action < self.action_space.n if plain else self.action_space.contains(action)):
             raise ValueError(f"action {action!r} is not in {self.action_space} (AHEAD=0, RIGHT=1, LEFT=2)")
         frame, truth = self.arena.step(int(action))
         self._frame = frame

@@ -175,10 +175,11 @@ def test_ppo_cnn_trains_on_resized_observations():
 def test_bad_actions_are_refused_not_clipped():
     env = gym.make("DiVAFollow-v0")
     env.reset(seed=0)
-    for bad in (3, -1, 1.5, "left"):
+    for bad in (3, -1, 1.5, "left", np.int64(3), np.int64(-1), np.int32(7), np.array(4)):
         with pytest.raises(ValueError, match="not in Discrete"):
             env.step(bad)
-    env.step(np.int64(2))  # numpy integers are fine
+    for good in (np.int64(2), np.int32(1), np.array(0), True):  # numpy integers are fine, as in Discrete
+        env.step(good)
 
 
 @pytest.mark.parametrize(
