@@ -96,8 +96,11 @@ class Arena:
         return self.observe()
 
     def _place_start(self, distance: float, runway: float = 5.0, attempts: int = 300) -> None:
+        """Put the robots at the first free candidate pose with ``distance + runway`` metres of
+        free path ahead, or else at the candidate with the longest free path."""
         world = self.world
         radius = self.config.robot.size * 0.75
+        wanted = distance + runway
         # Candidate poses (x, y, heading), drawn in one call: the same numbers, in the same
         # order, as one scalar draw per coordinate, at a fraction of the call overhead.
         # Only the draws of the attempts actually made are consumed from the stream.
@@ -105,24 +108,38 @@ class Arena:
         low = (0.4, 0.4, -math.pi)
         high = (self.layout.width - 0.4, self.layout.depth - 0.4, math.pi)
         candidates = self.rng.uniform(low, high, size=(attempts, 3)).tolist()
-        best: tuple[float, float, float, float] | None = None
-        made = 0
-        for x, y, heading in candidates:
-            made += 1
-            if not world.is_free(x, y, radius):
+        chosen, made = None, attempts
+        for i, (x, y, heading) in enumerate(candidates):
+            # A pose whose ray meets the room's walls sooner cannot have the runway: skip
+            # the physics queries, which decide nothing here.
+            if self._distance_to_walls(x, y, heading) < wanted:
                 continue
-            free = world.clearance(x, y, heading, distance + runway, radius)
-            if best is None or free > best[0]:
-                best = (free, x, y, heading)
-            if free >= distance + runway:
+            if world.is_free(x, y, radius) and world.clearance(x, y, heading, wanted, radius) >= wanted:
+                chosen, made = (x, y, heading), i + 1
                 break
+        if chosen is None:  # no runway anywhere: the longest free path, the first on ties
+            best = None
+            for x, y, heading in candidates:
+                if world.is_free(x, y, radius):
+                    free = world.clearance(x, y, heading, wanted, radius)
+                    if best is None or free > best[0]:
+                        best = (free, x, y, heading)
+            if best is None or best[0] < distance + radius:
+                raise RuntimeError("no free start pose found in this layout")
+            chosen = best[1:]
         self.rng.bit_generator.state = state
         self.rng.random(3 * made)
-        if best is None or best[0] < distance + radius:
-            raise RuntimeError("no free start pose found in this layout")
-        _, x, y, heading = best
+        x, y, heading = chosen
         leader = np.array([x + distance * math.cos(heading), y + distance * math.sin(heading), heading])
         self.place(np.array([x, y, heading]), leader)
+
+    def _distance_to_walls(self, x: float, y: float, heading: float) -> float:
+        """Metres from (x, y) along ``heading`` to the room's walls; the free path of any disc
+        from there is shorter."""
+        c, s = math.cos(heading), math.sin(heading)
+        along_x = (self.layout.width - x) / c if c > 0 else (-x / c if c < 0 else math.inf)
+        along_y = (self.layout.depth - y) / s if s > 0 else (-y / s if s < 0 else math.inf)
+        return min(along_x, along_y)
 
     def place(self, follower_pose: np.ndarray, leader_pose: np.ndarray) -> None:
         """Put both robots at rest at the given (x, y, heading) poses (metres, radians)."""

@@ -98,16 +98,19 @@ def test_restarted_world_steps_exactly_as_a_fresh_one(layout):
     assert steps > 1000 and steps_in_contact > 100
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
-def test_start_pose_draws_match_one_scalar_draw_per_coordinate(seed):
-    """The start search draws its candidates in one call; the poses and the stream after
-    it must be those of the plain loop with three scalar draws per attempt."""
-    arena = Arena(ArenaConfig(layout="lab"))
+@pytest.mark.parametrize("layout", ["lab", None])
+@pytest.mark.parametrize(("seed", "runway"), [(0, 5.0), (1, 5.0), (2, 5.0), (3, 5.0), (4, 20.0), (5, 20.0)])
+def test_start_pose_draws_match_one_scalar_draw_per_coordinate(layout, seed, runway):
+    """The start search draws its candidates in one call and skips the physics queries of
+    poses too close to the walls; the poses and the stream after it must be those of the
+    plain loop with three scalar draws per attempt. A 20 m runway exists nowhere, so the
+    search falls back to the longest free path."""
+    arena = Arena(ArenaConfig(layout=layout))
     arena.reset(seed=seed)
     rng = np.random.default_rng(100 + seed)
     arena.rng = np.random.default_rng(100 + seed)
-    arena._place_start(0.8)
-    world, radius, wanted = arena.world, arena.config.robot.size * 0.75, 0.8 + 5.0
+    arena._place_start(0.8, runway=runway)
+    world, radius, wanted = arena.world, arena.config.robot.size * 0.75, 0.8 + runway
     best = None
     for _ in range(300):
         x = float(rng.uniform(0.4, arena.layout.width - 0.4))
