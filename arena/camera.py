@@ -170,8 +170,7 @@ class Camera:
         self._floor_t = np.ascontiguousarray(floor_t.astype(np.float32).T)
         self._floor_a = np.ascontiguousarray(floor_a.astype(np.float32).T)
         self._atlas_columns = np.ascontiguousarray(self.atlas.image.T)
-        self._map_u = np.empty((w, h), dtype=np.float32)
-        self._map_v = np.empty((w, h), dtype=np.float32)
+        self._texels = np.empty((w, h), dtype=np.uint32)  # each pixel's atlas texel, column-major
         self._surface_alpha = np.float32(SURFACE_ROWS - cam_h * PX_PER_M)
         self._blur_taps = gaussian_taps(camera.blur_sigma)
         self._columns = np.empty((w, h), dtype=np.uint8)  # the frame, column-major
@@ -223,7 +222,7 @@ class Camera:
         x, y, heading = pose.tolist()
         seg = self.scene(pose[:2], leader_pose, walker_legs)
         cam = self.config
-        map_u, map_v = self._map_u, self._map_v
+        n_columns, n_rows = self._atlas_columns.shape
         fx0, fy0 = self.atlas.floor_origin
         floor_and_ceiling(
             self._floor_t,
@@ -233,8 +232,9 @@ class Camera:
             fx0 + x * FLOOR_PX_PER_M,
             fy0 + y * FLOOR_PX_PER_M,
             *self.atlas.ceiling,
-            map_u,
-            map_v,
+            n_columns,
+            n_rows,
+            self._texels,
         )
         cast_columns(
             seg.start,
@@ -249,10 +249,11 @@ class Camera:
             self.focal,
             PX_PER_M / self.focal,
             self._surface_alpha,
-            map_u,
-            map_v,
+            n_columns,
+            n_rows,
+            self._texels,
         )
-        sample_and_blur(self._atlas_columns, map_u, map_v, self._blur_taps, self._columns)
+        sample_and_blur(self._atlas_columns, self._texels, self._blur_taps, self._columns)
         frame = cv2.transpose(self._columns)
         if rng is not None and cam.noise_std > 0:
             size = frame.size

@@ -32,7 +32,7 @@ _ROUNDING = np.float32(1.5 * 2**23)  # x + this - this rounds a float32 |x| < 2*
 
 
 @compile_kernel
-def _texel(coordinate: np.float32, last: np.float32) -> np.uint32:
+def texel(coordinate: np.float32, last: np.float32) -> np.uint32:
     """The atlas index that ``cv2.remap`` (nearest, replicated border) reads for a coordinate:
     rounded half to even and clamped to [0, last]; NaN reads the last texel, as OpenCV's does.
 
@@ -49,6 +49,13 @@ def _texel(coordinate: np.float32, last: np.float32) -> np.uint32:
 
 
 @compile_kernel
+def texel_index(u: np.float32, v: np.float32, n_columns: int, n_rows: int) -> np.uint32:
+    """The flat index, into the column-major (transposed) atlas of ``n_columns`` x ``n_rows``,
+    of the texel that ``cv2.remap`` reads at atlas column ``u`` and row ``v``."""
+    return texel(u, np.float32(n_columns - 1)) * np.uint32(n_rows) + texel(v, np.float32(n_rows - 1))
+
+
+@compile_kernel
 def floor_and_ceiling(
     floor_t: np.ndarray,
     floor_a: np.ndarray,
@@ -58,68 +65,59 @@ def floor_and_ceiling(
     floor_v0: float,
     ceiling_u: float,
     ceiling_v: float,
-    map_u: np.ndarray,
-    map_v: np.ndarray,
+    n_columns: int,
+    n_rows: int,
+    texels: np.ndarray,
 ) -> None:
-    """Write the ceiling's and the floor's atlas coordinates into ``map_u``/``map_v``.
+    """Write the texels of the ceiling and the floor into ``texels``.
 
     floor_t, floor_a: (W, H_floor) float32, each floor pixel's depth and lateral offset
     in atlas pixels for a camera at the origin facing +x; the floor rows are the last
     H_floor of the image. cos_heading, sin_heading: the camera's heading; floor_u0,
     floor_v0: the camera's position in atlas coordinates; ceiling_u, ceiling_v: the
-    atlas pixel of the ceiling. map_u, map_v: (W, H) float32, column-major, written.
+    atlas pixel of the ceiling; n_columns, n_rows: the atlas's size. texels: (W, H) uint32,
+    column-major, each pixel's :func:`texel_index`, written.
     """
-    width, height = map_u.shape
+    width, height = texels.shape
     first_floor_row = height - floor_t.shape[1]
     cu, su = np.float32(cos_heading), np.float32(sin_heading)
     nc = np.float32(-cos_heading)
     gu, gv = np.float32(floor_u0), np.float32(floor_v0)
-    cu_ceiling, cv_ceiling = np.float32(ceiling_u), np.float32(ceiling_v)
+    ceiling = texel_index(np.float32(ceiling_u), np.float32(ceiling_v), n_columns, n_rows)
     for c in range(width):
-        column_u = map_u[c]
-        column_v = map_v[c]
+        column = texels[c]
         for r in range(first_floor_row):
-            column_u[r] = cu_ceiling
-            column_v[r] = cv_ceiling
-        depth = floor_t[c]
-        lateral = floor_a[c]
+            column[r] = ceiling
+        depth, lateral, floor = floor_t[c], floor_a[c], column[first_floor_row:]
         for k in range(floor_t.shape[1]):
-            column_u[first_floor_row + k] = fma32(depth[k], cu, fma32(lateral[k], su, gu))
-            column_v[first_floor_row + k] = fma32(depth[k], su, fma32(lateral[k], nc, gv))
+            u = fma32(depth[k], cu, fma32(lateral[k], su, gu))
+            v = fma32(depth[k], su, fma32(lateral[k], nc, gv))
+            floor[k] = texel_index(u, v, n_columns, n_rows)
 
 
 @compile_kernel
 def sample_and_blur(
-    atlas_columns: np.ndarray,
-    map_u: np.ndarray,
-    map_v: np.ndarray,
-    blur_taps: np.ndarray,
-    columns: np.ndarray,
+    atlas_columns: np.ndarray, texels: np.ndarray, blur_taps: np.ndarray, columns: np.ndarray
 ) -> None:
     """Sample the atlas and blur: the frame, column by column, into ``columns`` (W, H) uint8.
 
     atlas_columns: (columns, rows) uint8, the texture atlas transposed, so that a column of
-    a surface reads contiguous memory; map_u, map_v: (W, H) float32, each pixel's atlas
-    column and row, column-major; blur_taps: (3,) int64, the 1-D kernel in 1/256
-    (symmetric, summing to 256; (0, 256, 0) for no blur).
+    a surface reads contiguous memory; texels: (W, H) uint32, each pixel's
+    :func:`texel_index`; blur_taps: (3,) int64, the 1-D kernel in 1/256 (symmetric,
+    summing to 256; (0, 256, 0) for no blur).
     """
-    width, height = map_u.shape
-    n_columns, n_rows = atlas_columns.shape
-    last_column, last_row = np.float32(n_columns - 1), np.float32(n_rows - 1)
-    texels = atlas_columns.reshape(-1)
-    stride = np.uint32(n_rows)
+    width, height = texels.shape
+    flat = atlas_columns.reshape(-1)
     side, centre = np.int32(blur_taps[0]), np.int32(blur_taps[1])
     # The blur in exact integers, so the order of its two passes does not matter: first
-    # along each column as it is sampled, then across columns.
-    index = np.empty(height, dtype=np.uint32)
+    # along each column as it is sampled, then across columns. A pass-one sum is at
+    # most 255 * 256, so it fits 16 bits.
     sampled = np.empty(height, dtype=np.int32)
-    along = np.empty((width, height), dtype=np.int32)
+    along = np.empty((width, height), dtype=np.uint16)
     for c in range(width):
-        column_u, column_v, out = map_u[c], map_v[c], along[c]
-        for r in range(height):  # vectorised
-            index[r] = _texel(column_u[r], last_column) * stride + _texel(column_v[r], last_row)
+        column, out = texels[c], along[c]
         for r in range(height):  # a gather
-            sampled[r] = texels[index[r]]
+            sampled[r] = flat[column[r]]
         if height == 1:
             out[0] = (2 * side + centre) * sampled[0]
             continue
@@ -141,7 +139,8 @@ def sample_and_blur(
             right = along[width - 2] if c == width - 1 else along[c + 1]
         middle, out = along[c], columns[c]
         for r in range(height):
-            out[r] = min((side * (left[r] + right[r]) + centre * middle[r] + 32768) >> 16, 255)
+            total = side * (np.int32(left[r]) + np.int32(right[r])) + centre * np.int32(middle[r])
+            out[r] = min((total + 32768) >> 16, 255)
 
 
 def gaussian_taps(sigma: float) -> np.ndarray:

@@ -1,10 +1,10 @@
 """The camera's compiled inner loop: one ray per image column against every surface.
 
 ``cast_columns`` takes the scene's vertical surfaces as floor segments and
-writes, for every image pixel that shows a surface, the texture-atlas
-coordinates to sample (``map_u``, ``map_v``, stored column by column). Pixels
-it does not touch keep what the caller put there (ceiling and floor
-coordinates), so one ``cv2.remap`` then draws the whole frame.
+writes, for every image pixel that shows a surface, the texel of the texture
+atlas to sample (stored column by column). Pixels it does not touch keep what
+the caller put there (ceiling and floor texels), so one gather then draws the
+whole frame (:func:`arena.imaging.sample_and_blur`).
 
 Each column keeps up to ``LAYERS`` hits: the nearest, then the nearest farther
 one whose top rises above it in the image, and so on, so that a nearer, lower
@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from arena.imaging import texel_index
 from arena.jit import compile_kernel
 
 NEAR = 0.02  # metres: nearer hits are ignored
@@ -44,10 +45,11 @@ def cast_columns(
     focal: float,
     surface_rows_per_depth: float,
     surface_alpha: np.float32,
-    map_u: np.ndarray,
-    map_v: np.ndarray,
+    atlas_columns: int,
+    atlas_rows: int,
+    texels: np.ndarray,
 ) -> int:
-    """Write the atlas coordinates of every surface pixel into ``map_u``/``map_v``.
+    """Write the texel of every surface pixel into ``texels``.
 
     Shapes and units:
       start, extent: (N, 2) m, each surface's floor segment as start and start-to-end vector;
@@ -58,8 +60,10 @@ def cast_columns(
       rows_y: (H,) float32, each row's image y below the horizon (px), ascending;
       mount_height: m; focal: px; surface_rows_per_depth: atlas rows per image row per metre
       of depth; surface_alpha: atlas row of the horizon at depth 0;
-      map_u, map_v: (W, H) float32, each pixel's atlas column and row, column-major so
-      that a column's rows are contiguous; written in place.
+      atlas_columns, atlas_rows: the atlas's size;
+      texels: (W, H) uint32, each pixel's :func:`arena.imaging.texel_index` (of its atlas
+      column and row, both float32), column-major so that a column's rows are contiguous;
+      written in place.
 
     Returns the number of segments that survived culling.
     """
@@ -182,12 +186,10 @@ def cast_columns(
             beta = np.float32(layer_t[layer, c] * surface_rows_per_depth)
             u = np.float32(layer_u[layer, c])
             # 1-D views indexed from 0 spare numba's negative-index check, so the loop vectorises
-            column_v = map_v[c, r:end]
-            column_u = map_u[c, r:end]
+            column = texels[c, r:end]
             column_y = rows_y[r:end]
             for k in range(end - r):
-                column_v[k] = column_y[k] * beta + surface_alpha
-                column_u[k] = u
+                column[k] = texel_index(u, column_y[k] * beta + surface_alpha, atlas_columns, atlas_rows)
     return n_kept
 
 
