@@ -101,25 +101,24 @@ class Arena:
         world = self.world
         radius = self.config.robot.size * 0.75
         wanted = distance + runway
-        # Candidate poses (x, y, heading), drawn in one call: the same numbers, in the same
-        # order, as one scalar draw per coordinate, at a fraction of the call overhead.
-        # Only the draws of the attempts actually made are consumed from the stream.
         state = self.rng.bit_generator.state
-        low = (0.4, 0.4, -math.pi)
-        high = (self.layout.width - 0.4, self.layout.depth - 0.4, math.pi)
-        candidates = self.rng.uniform(low, high, size=(attempts, 3)).tolist()
+        drawn: list[list[float]] = []
         chosen, made = None, attempts
-        for i, (x, y, heading) in enumerate(candidates):
-            # A pose whose ray meets the room's walls sooner cannot have the runway: skip
-            # the physics queries, which decide nothing here.
-            if self._distance_to_walls(x, y, heading) < wanted:
-                continue
-            if world.is_free(x, y, radius) and world.clearance(x, y, heading, wanted, radius) >= wanted:
-                chosen, made = (x, y, heading), i + 1
+        for block in self._candidate_blocks(attempts):
+            first = len(drawn)
+            drawn.extend(block.tolist())
+            # A pose whose ray meets the room's walls sooner cannot have the runway (the free
+            # path of a disc is shorter): only the others are worth pymunk's queries.
+            for i in np.flatnonzero(self._distance_to_walls(block) >= wanted).tolist():
+                x, y, heading = drawn[first + i]
+                if world.is_free(x, y, radius) and world.clearance(x, y, heading, wanted, radius) >= wanted:
+                    chosen, made = (x, y, heading), first + i + 1
+                    break
+            if chosen is not None:
                 break
         if chosen is None:  # no runway anywhere: the longest free path, the first on ties
             best = None
-            for x, y, heading in candidates:
+            for x, y, heading in drawn:
                 if world.is_free(x, y, radius):
                     free = world.clearance(x, y, heading, wanted, radius)
                     if best is None or free > best[0]:
@@ -127,19 +126,30 @@ class Arena:
             if best is None or best[0] < distance + radius:
                 raise RuntimeError("no free start pose found in this layout")
             chosen = best[1:]
+        # Only the draws of the attempts actually made are consumed from the stream.
         self.rng.bit_generator.state = state
         self.rng.random(3 * made)
         x, y, heading = chosen
         leader = np.array([x + distance * math.cos(heading), y + distance * math.sin(heading), heading])
         self.place(np.array([x, y, heading]), leader)
 
-    def _distance_to_walls(self, x: float, y: float, heading: float) -> float:
-        """Metres from (x, y) along ``heading`` to the room's walls; the free path of any disc
-        from there is shorter."""
-        c, s = math.cos(heading), math.sin(heading)
-        along_x = (self.layout.width - x) / c if c > 0 else (-x / c if c < 0 else math.inf)
-        along_y = (self.layout.depth - y) / s if s > 0 else (-y / s if s < 0 else math.inf)
-        return min(along_x, along_y)
+    def _candidate_blocks(self, attempts: int, block: int = 32):
+        """Candidate start poses (x, y, heading), (n, 3) arrays of up to ``block`` rows, drawn
+        as needed: the same numbers, in the same order, as one scalar draw per coordinate."""
+        low = (0.4, 0.4, -math.pi)
+        high = (self.layout.width - 0.4, self.layout.depth - 0.4, math.pi)
+        for first in range(0, attempts, block):
+            yield self.rng.uniform(low, high, size=(min(block, attempts - first), 3))
+
+    def _distance_to_walls(self, poses: np.ndarray) -> np.ndarray:
+        """Metres from each pose (x, y, heading), shape (n, 3), inside the room, along its
+        heading to the room's walls, shape (n,)."""
+        x, y, heading = poses.T
+        c, s = np.cos(heading), np.sin(heading)
+        gap_x = np.where(c > 0, self.layout.width - x, x)  # to the wall ahead, across x
+        gap_y = np.where(s > 0, self.layout.depth - y, y)
+        with np.errstate(divide="ignore"):  # along an axis: no wall across the other one
+            return np.minimum(gap_x / np.abs(c), gap_y / np.abs(s))
 
     def place(self, follower_pose: np.ndarray, leader_pose: np.ndarray) -> None:
         """Put both robots at rest at the given (x, y, heading) poses (metres, radians)."""
