@@ -24,7 +24,7 @@ import numpy as np
 from arena.config import CameraConfig, RobotConfig
 from arena.imaging import floor_and_ceiling, gaussian_taps, sample_and_blur
 from arena.layout import Layout
-from arena.raycast import cast_columns, face_billboards
+from arena.raycast import cast_columns, moving_surfaces
 from arena.textures import (
     FLOOR_PX_PER_M,
     LEADER_PX_PER_M,
@@ -151,6 +151,7 @@ class Camera:
             np.concatenate([st.u_scale, LEG_TEX_WIDTH / (2 * board_radius), np.full(4, LEADER_PX_PER_M)]),
         )
         n_seen = len(st.start) + n_board
+        self._no_leader = np.zeros(0)
         self._scene_without_leader = Segments(
             *(getattr(self._scene_buf, name)[:n_seen] for name in Segments.__dataclass_fields__)
         )
@@ -186,26 +187,24 @@ class Camera:
 
         The segments are views of one buffer, rewritten by the next call.
         """
-        n_static, n_board = len(self._static.start), len(self._billboard_radius)
-        boards = slice(n_static, n_static + n_board)
-        buf = self._scene_buf
-        face_billboards(
+        if leader_pose is None:
+            leader = self._no_leader
+        else:
+            lx, ly, heading = (float(v) for v in leader_pose)
+            leader = np.array([lx, ly, math.cos(heading), math.sin(heading)])
+        moving = slice(len(self._static.start), None)
+        moving_surfaces(
             self._post_centres,
             walker_legs.reshape(-1, 2),
             self._billboard_radius,
             float(eye[0]),
             float(eye[1]),
-            buf.start[boards],
-            buf.extent[boards],
+            self._leader_local,
+            leader,
+            self._scene_buf.start[moving],
+            self._scene_buf.extent[moving],
         )
-        if leader_pose is None:
-            return self._scene_without_leader
-        lx, ly, heading = leader_pose
-        c, s = math.cos(heading), math.sin(heading)
-        corners = self._leader_local @ np.array([[c, s], [-s, c]]) + np.array([lx, ly])
-        buf.start[n_static + n_board :] = corners
-        buf.extent[n_static + n_board :] = corners[[1, 2, 3, 0]] - corners
-        return buf
+        return self._scene_without_leader if leader_pose is None else self._scene_buf
 
     def render(
         self,

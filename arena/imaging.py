@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from arena.jit import compile_kernel, fma32
+from arena.jit import compile_kernel, fma
 
 _ROUNDING = np.float32(1.5 * 2**23)  # x + this - this rounds a float32 |x| < 2**22 half to even
 
@@ -90,8 +90,8 @@ def floor_and_ceiling(
             column[r] = ceiling
         depth, lateral, floor = floor_t[c], floor_a[c], column[first_floor_row:]
         for k in range(floor_t.shape[1]):
-            u = fma32(depth[k], cu, fma32(lateral[k], su, gu))
-            v = fma32(depth[k], su, fma32(lateral[k], nc, gv))
+            u = fma(depth[k], cu, fma(lateral[k], su, gu))
+            v = fma(depth[k], su, fma(lateral[k], nc, gv))
             floor[k] = texel_index(u, v, n_columns, n_rows)
 
 

@@ -17,9 +17,12 @@ def compile_kernel(func):
 
 
 @intrinsic
-def fma32(typingctx, a, b, c):
-    """``a * b + c`` in float32 with a single rounding (LLVM's ``fma``), on every CPU."""
-    signature = types.float32(types.float32, types.float32, types.float32)
+def fma(typingctx, a, b, c):
+    """``a * b + c`` with a single rounding (LLVM's ``fma``), on every CPU; all three of one
+    float type (float32 or float64)."""
+    if not (isinstance(a, types.Float) and a == b == c):
+        return None
+    signature = a(a, b, c)
 
     def codegen(context, builder, sig, args):
         return builder.fma(*args)

@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from arena.imaging import texel_index
-from arena.jit import compile_kernel
+from arena.jit import compile_kernel, fma
 
 NEAR = 0.02  # metres: nearer hits are ignored
 LAYERS = 3
@@ -194,23 +194,29 @@ def cast_columns(
 
 
 @compile_kernel
-def face_billboards(
+def moving_surfaces(
     fixed: np.ndarray,
     moving: np.ndarray,
     radius: np.ndarray,
     eye_x: float,
     eye_y: float,
+    leader_local: np.ndarray,
+    leader_pose: np.ndarray,
     start: np.ndarray,
     extent: np.ndarray,
 ) -> None:
-    """Thin round legs as billboards: floor segments across each leg, facing the eye.
+    """The surfaces that move with the eye or in the scene, as floor segments.
 
-    fixed: (N, 2) m, then moving: (M, 2) m, the legs' centres; radius: (N + M,) m;
-    eye_x, eye_y: m; start, extent: (N + M, 2) m, each billboard's start and
-    start-to-end vector (from the leg's left edge to its right as the eye sees it), written.
+    Thin round legs are billboards: segments across each leg, facing the eye. fixed:
+    (N, 2) m, then moving: (M, 2) m, the legs' centres; radius: (N + M,) m; eye_x,
+    eye_y: m. The leader's four faces follow: leader_local, (4, 2) m, its corners in its
+    own frame; leader_pose, (x m, y m, cos heading, sin heading), or empty for no leader.
+    start, extent: (N + M + 4, 2) m, each segment's start and start-to-end vector (a leg's
+    from its left edge to its right as the eye sees it), written.
     """
     n_fixed = fixed.shape[0]
-    for i in range(n_fixed + moving.shape[0]):
+    n_legs = n_fixed + moving.shape[0]
+    for i in range(n_legs):
         if i < n_fixed:
             x, y = fixed[i, 0], fixed[i, 1]
         else:
@@ -222,3 +228,16 @@ def face_billboards(
         start[i, 1] = y - right_y
         extent[i, 0] = 2 * right_x
         extent[i, 1] = 2 * right_y
+    if leader_pose.shape[0] == 0:
+        return
+    lx, ly, c, s = leader_pose[0], leader_pose[1], leader_pose[2], leader_pose[3]
+    # corners = leader_local @ [[c, s], [-s, c]] + (lx, ly), rounded as NumPy's matmul
+    # (BLAS: one fused multiply-add per element) rounds it
+    for k in range(4):
+        a, b = leader_local[k, 0], leader_local[k, 1]
+        start[n_legs + k, 0] = fma(b, -s, a * c) + lx
+        start[n_legs + k, 1] = fma(b, c, a * s) + ly
+    for k in range(4):
+        following = n_legs + (k + 1) % 4
+        extent[n_legs + k, 0] = start[following, 0] - start[n_legs + k, 0]
+        extent[n_legs + k, 1] = start[following, 1] - start[n_legs + k, 1]

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arena.config import ArenaConfig
+from arena.config import ArenaConfig, RobotConfig
 from arena.sim import Arena
 from tests.numpy_raycast import numpy_render
 
@@ -67,3 +67,29 @@ def test_renders_where_numba_finds_no_writable_cache_folder():
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "(240, 320) uint8"
+
+
+@pytest.mark.parametrize("size", [0.25, 0.34])
+def test_leader_faces_are_its_corners_seen_from_anywhere(size):
+    """The compiled scene puts the leader's faces where NumPy's rotation of its corners does:
+    exactly for the default robot (its half size is a power of two), and to the last bit
+    of rounding for others."""
+    arena = Arena(ArenaConfig(layout="lab", robot=RobotConfig(size=size)))
+    arena.reset(seed=0)
+    camera, rng = arena.camera, np.random.default_rng(5)
+    half = size / 2
+    local = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
+    for _ in range(200):
+        eye = rng.uniform(0, 6, 2)
+        lx, ly, heading = rng.uniform(0, 6), rng.uniform(0, 6), rng.uniform(-np.pi, np.pi)
+        c, s = np.cos(heading), np.sin(heading)
+        corners = local @ np.array([[c, s], [-s, c]]) + np.array([lx, ly])
+        seg = camera.scene(eye, np.array([lx, ly, heading]), arena.walker_legs())
+        faces = slice(len(seg.start) - 4, None)
+        if size == 0.25:
+            np.testing.assert_array_equal(seg.start[faces], corners)
+        else:
+            np.testing.assert_allclose(seg.start[faces], corners, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(seg.extent[faces], seg.start[faces][[1, 2, 3, 0]] - seg.start[faces])
+    without = camera.scene(eye, None, arena.walker_legs())
+    assert len(without.start) == len(seg.start) - 4
