@@ -192,7 +192,7 @@ class Arena:
     def walker_legs(self) -> np.ndarray:
         if not self.world.walkers:
             return np.zeros((0, 2))
-        return np.concatenate([w.leg_centres() for w in self.world.walkers])
+        return np.array([leg for walker in self.world.walkers for leg in walker.leg_centres()])
 
     def render_frame(self, noise: bool = True) -> np.ndarray:
         """The follower's camera frame, uint8 (height, width)."""

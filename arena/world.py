@@ -48,9 +48,16 @@ class WalkerBody:
             leg.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
             leg.friction = 0.6
             self.legs.append(leg)
-        self.progress = phase * 2 * max(self.length, 1e-9)  # position along the out-and-back loop
         self.body.angle = math.atan2(self.direction[1], self.direction[0])
+        self._cos, self._minus_sin = math.cos(self.body.angle), -math.sin(self.body.angle)
+        self._leg_sides = (-offset, offset)
+        self.add_to(space, phase)
+
+    def add_to(self, space: pymunk.Space, phase: float) -> None:
+        """Add the walker to ``space`` at ``phase`` (0..1) of its out-and-back loop, at rest."""
+        self.progress = phase * 2 * max(self.length, 1e-9)  # position along the out-and-back loop
         self.body.position = self._position()
+        self.body.velocity = (0.0, 0.0)
         space.add(self.body, *self.legs)
 
     def _position(self) -> tuple[float, float]:
@@ -91,9 +98,15 @@ class WalkerBody:
         p = self.progress % (2 * self.length)
         return self.direction if p < self.length else -self.direction
 
-    def leg_centres(self) -> np.ndarray:
-        """World positions of the two legs, shape (2, 2)."""
-        return np.array([self.body.local_to_world(leg.offset) for leg in self.legs])
+    def leg_centres(self) -> list[tuple[float, float]]:
+        """World positions (m) of the two legs.
+
+        Chipmunk's ``local_to_world`` for a body that never turns, written out: a walker's
+        angle is set once, so its rotation is too, and the legs sit at (0, +-stance/2).
+        The arithmetic is Chipmunk's, so the result is the same to the last bit (tested).
+        """
+        x, y = self.body.position
+        return [(x + self._minus_sin * side, y + self._cos * side) for side in self._leg_sides]
 
 
 class World:
@@ -135,13 +148,16 @@ class World:
 
     def restart(self, rng: np.random.Generator) -> None:
         """Start again from what ``World(self.layout, self.config, rng)`` would be, in a fraction
-        of its time: the static shapes stay, walkers and robots are made anew.
+        of its time: the static shapes and the walkers stay, the robots are made anew.
 
         Chipmunk's solver depends on more than the bodies' states: on the ids it gave the
         shapes, its step counter, the previous step's length, cached contacts and the joints'
-        accumulated impulses. Removing every moving part clears the contacts; new joints start
-        with no impulse; the counters are put back where a fresh space has them. The tests
-        check that episodes are then identical, step by step, to those of fresh worlds.
+        accumulated impulses, and the bias velocities the contact solver leaves on a dynamic
+        body. Removing every moving part clears the contacts; the robots are made anew (new
+        bodies and joints start with none of that); the walkers, kinematic, are put back at
+        rest; the counters are put back where a fresh space has them.
+        The tests check that episodes are then identical, step by step, to those of fresh
+        worlds.
         """
         if _CLOCK_SETTERS is None:
             raise RuntimeError("World.restart needs pymunk's Chipmunk setters; build a new World instead")
@@ -154,7 +170,11 @@ class World:
         set_shape_ids(space._space, self._static_shape_count)
         set_timestamp(space._space, 0)
         set_time_step(space._space, 0.0)
-        self._add_moving_parts(rng)
+        for walker in self.walkers:  # in the order, and with the draws, of a fresh world
+            walker.add_to(space, float(rng.uniform(0.0, 1.0)))
+        self.leader = DiffDriveRobot(space, self.config.robot, "leader", group=1)
+        self.follower = DiffDriveRobot(space, self.config.robot, "follower", group=2)
+        self.time = 0.0
 
     @property
     def robots(self) -> list[DiffDriveRobot]:

@@ -98,6 +98,21 @@ def test_restarted_world_steps_exactly_as_a_fresh_one(layout):
     assert steps > 1000 and steps_in_contact > 100
 
 
+def test_walker_legs_are_where_pymunk_puts_them():
+    """leg_centres writes Chipmunk's local_to_world out; it must agree to the last bit."""
+    compared = 0
+    for seed in range(6):
+        arena = Arena(ArenaConfig(layout=None if seed else "lab"), leader="braitenberg")
+        arena.reset(seed=seed)
+        for _ in range(60):
+            arena.step(1, render=False)
+            for walker in arena.world.walkers:
+                pymunk_legs = [tuple(walker.body.local_to_world(leg.offset)) for leg in walker.legs]
+                assert walker.leg_centres() == pymunk_legs
+                compared += 1
+    assert compared > 300
+
+
 @pytest.mark.parametrize("layout", ["lab", None])
 @pytest.mark.parametrize(("seed", "runway"), [(0, 5.0), (1, 5.0), (2, 5.0), (3, 5.0), (4, 20.0), (5, 20.0)])
 def test_start_pose_draws_match_one_scalar_draw_per_coordinate(layout, seed, runway):
