@@ -39,6 +39,14 @@ class Arena:
         self.world: World | None = None
         self.camera: Camera | None = None
         self.steps = 0
+        cfg = self.config
+        # Each action's wheel-speed difference (m/s) from the nominal speed: a turn of
+        # cfg.turn_angle over the step. Derived once; the config is frozen.
+        self._wheel_offset = {
+            int(action): (sign * cfg.turn_angle / cfg.step_seconds) * cfg.robot.wheel_base / 2
+            for action, sign in ((Action.AHEAD, 0.0), (Action.RIGHT, -1.0), (Action.LEFT, 1.0))
+        }
+        self._half_fov, self._turn_angle = cfg.camera.hfov / 2, cfg.turn_angle
 
     # -- episode -----------------------------------------------------------------------------
     def reset(
@@ -164,17 +172,11 @@ class Arena:
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         try:
-            action = Action(int(action))
-        except (ValueError, TypeError):
+            diff = self._wheel_offset[int(action)]
+        except (KeyError, ValueError, TypeError):
             raise ValueError(f"action must be one of {[a.value for a in Action]}, got {action!r}") from None
         cfg = self.config
         speed = cfg.robot.speed
-        omega = (
-            {Action.AHEAD: 0.0, Action.RIGHT: -1.0, Action.LEFT: 1.0}[action]
-            * cfg.turn_angle
-            / cfg.step_seconds
-        )
-        diff = omega * cfg.robot.wheel_base / 2
         self.world.follower.set_wheel_speeds(speed - diff, speed + diff, cfg.drift, self.rng)
         left, right = self.leader_policy.wheel_speeds(self.world, self.world.leader)
         self.world.leader.set_wheel_speeds(left, right, cfg.drift, self.rng)
@@ -215,13 +217,11 @@ class Arena:
     def _truth(self, cam: np.ndarray, leader: np.ndarray) -> GroundTruth:
         bearing, distance = relative_bearing_distance(cam, leader[:2])
         visible = (
-            abs(bearing) <= self.config.camera.hfov / 2
+            abs(bearing) <= self._half_fov
             and distance <= self.config.camera.max_range
             and self.world.line_of_sight(cam[:2], leader[:2])
         )
-        return GroundTruth(
-            bearing, distance, bool(visible), ground_truth_action(bearing, self.config.turn_angle)
-        )
+        return GroundTruth(bearing, distance, bool(visible), ground_truth_action(bearing, self._turn_angle))
 
     def top_down(self) -> np.ndarray:
         """A uint8 RGB (H, W, 3) top-down picture of the arena."""
