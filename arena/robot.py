@@ -17,6 +17,11 @@ from arena.config import DriftConfig, RobotConfig
 ROBOT_CATEGORY = 0b01
 OBSTACLE_CATEGORY = 0b10
 
+# pymunk routes every attribute assignment through a Python-level __setattr__ (a typing
+# helper); the hot paths call the properties' setters directly, which is what it ends in.
+SET_VELOCITY = pymunk.Body.velocity.fset
+SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
+
 
 class DiffDriveRobot:
     """A square differential-drive robot.
@@ -87,8 +92,8 @@ class DiffDriveRobot:
         v = (self._left + self._right) / 2.0
         omega = (self._right - self._left) / self.config.wheel_base
         angle = self.body.angle
-        self.control_body.velocity = (v * math.cos(angle), v * math.sin(angle))
-        self.control_body.angular_velocity = omega
+        SET_VELOCITY(self.control_body, (v * math.cos(angle), v * math.sin(angle)))
+        SET_ANGULAR_VELOCITY(self.control_body, omega)
 
     @property
     def pose(self) -> np.ndarray:

@@ -9,7 +9,7 @@ import pymunk
 
 from arena.config import ArenaConfig
 from arena.layout import Layout
-from arena.robot import OBSTACLE_CATEGORY, ROBOT_CATEGORY, DiffDriveRobot
+from arena.robot import OBSTACLE_CATEGORY, ROBOT_CATEGORY, SET_VELOCITY, DiffDriveRobot
 
 WALL_RADIUS = 0.02
 # Walkers stop when a robot comes this close (m): people step around robots,
@@ -92,7 +92,7 @@ class WalkerBody:
         old_x, old_y = self._position()
         self.progress += self.walker.speed * dt
         x, y = self._position()
-        self.body.velocity = ((x - old_x) / dt, (y - old_y) / dt)
+        SET_VELOCITY(self.body, ((x - old_x) / dt, (y - old_y) / dt))
 
     def _heading(self) -> np.ndarray:
         p = self.progress % (2 * self.length)
