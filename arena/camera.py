@@ -22,9 +22,9 @@ import cv2
 import numpy as np
 
 from arena.config import CameraConfig, RobotConfig
-from arena.imaging import floor_and_ceiling, gaussian_taps, sample_and_blur
+from arena.imaging import gaussian_taps
 from arena.layout import Layout
-from arena.raycast import cast_columns, moving_surfaces
+from arena.raycast import moving_surfaces, render_columns
 from arena.textures import (
     FLOOR_PX_PER_M,
     LEADER_PX_PER_M,
@@ -171,7 +171,6 @@ class Camera:
         self._floor_t = np.ascontiguousarray(floor_t.astype(np.float32).T)
         self._floor_a = np.ascontiguousarray(floor_a.astype(np.float32).T)
         self._atlas_columns = np.ascontiguousarray(self.atlas.image.T)
-        self._texels = np.empty((w, h), dtype=np.uint32)  # each pixel's atlas texel, column-major
         self._surface_alpha = np.float32(SURFACE_ROWS - cam_h * PX_PER_M)
         self._blur_taps = gaussian_taps(camera.blur_sigma)
         self._columns = np.empty((w, h), dtype=np.uint8)  # the frame, column-major
@@ -221,21 +220,9 @@ class Camera:
         x, y, heading = pose.tolist()
         seg = self.scene(pose[:2], leader_pose, walker_legs)
         cam = self.config
-        n_columns, n_rows = self._atlas_columns.shape
         fx0, fy0 = self.atlas.floor_origin
-        floor_and_ceiling(
-            self._floor_t,
-            self._floor_a,
-            math.cos(heading),
-            math.sin(heading),
-            fx0 + x * FLOOR_PX_PER_M,
-            fy0 + y * FLOOR_PX_PER_M,
-            *self.atlas.ceiling,
-            n_columns,
-            n_rows,
-            self._texels,
-        )
-        cast_columns(
+        ceiling_u, ceiling_v = self.atlas.ceiling
+        render_columns(
             seg.start,
             seg.extent,
             seg.height,
@@ -248,11 +235,18 @@ class Camera:
             self.focal,
             PX_PER_M / self.focal,
             self._surface_alpha,
-            n_columns,
-            n_rows,
-            self._texels,
+            self._floor_t,
+            self._floor_a,
+            math.cos(heading),
+            math.sin(heading),
+            fx0 + x * FLOOR_PX_PER_M,
+            fy0 + y * FLOOR_PX_PER_M,
+            ceiling_u,
+            ceiling_v,
+            self._atlas_columns,
+            self._blur_taps,
+            self._columns,
         )
-        sample_and_blur(self._atlas_columns, self._texels, self._blur_taps, self._columns)
         frame = cv2.transpose(self._columns)
         if rng is not None and cam.noise_std > 0:
             size = frame.size

@@ -1,10 +1,11 @@
 """The camera's image formation, compiled: from texture coordinates to the blurred frame.
 
-:func:`floor_and_ceiling` writes the texture coordinates of the pixels that show
+:func:`floor_and_ceiling_column` writes the texels of a column's pixels that show
 no surface; the ray-caster (:mod:`arena.raycast`) writes the others; then
-:func:`sample_and_blur` samples the texture atlas and applies the lens's 3 x 3
-Gaussian blur in one pass. (The camera leaves transposing the frame and adding
-the sensor noise to OpenCV, which does both faster.)
+:func:`sample_and_blur_column` samples the texture atlas and blurs along the
+column, and :func:`blur_across_columns` finishes the lens's 3 x 3 Gaussian blur.
+(The camera leaves transposing the frame and adding the sensor noise to OpenCV,
+which does both faster.)
 
 Each step reproduces, bit for bit, the OpenCV call it replaced (the tests
 compare them on real and synthetic frames), so that recorded results stand:
@@ -56,6 +57,33 @@ def texel_index(u: np.float32, v: np.float32, n_columns: int, n_rows: int) -> np
 
 
 @compile_kernel
+def floor_and_ceiling_column(
+    depth: np.ndarray,
+    lateral: np.ndarray,
+    cos_heading: np.float32,
+    sin_heading: np.float32,
+    floor_u0: np.float32,
+    floor_v0: np.float32,
+    ceiling: np.uint32,
+    n_columns: int,
+    n_rows: int,
+    texels: np.ndarray,
+) -> None:
+    """One column of :func:`floor_and_ceiling`: depth, lateral (H_floor,) float32; the
+    heading's cosine and sine and the camera's atlas position, float32; the ceiling's
+    texel; texels (H,) uint32, written."""
+    first_floor_row = texels.shape[0] - depth.shape[0]
+    for r in range(first_floor_row):
+        texels[r] = ceiling
+    floor = texels[first_floor_row:]
+    minus_cos = -cos_heading
+    for k in range(depth.shape[0]):
+        u = fma(depth[k], cos_heading, fma(lateral[k], sin_heading, floor_u0))
+        v = fma(depth[k], sin_heading, fma(lateral[k], minus_cos, floor_v0))
+        floor[k] = texel_index(u, v, n_columns, n_rows)
+
+
+@compile_kernel
 def floor_and_ceiling(
     floor_t: np.ndarray,
     floor_a: np.ndarray,
@@ -69,7 +97,8 @@ def floor_and_ceiling(
     n_rows: int,
     texels: np.ndarray,
 ) -> None:
-    """Write the texels of the ceiling and the floor into ``texels``.
+    """Write the texels of the ceiling and the floor into ``texels``: the whole frame at
+    once, as the tests compare it with OpenCV (the camera works column by column).
 
     floor_t, floor_a: (W, H_floor) float32, each floor pixel's depth and lateral offset
     in atlas pixels for a camera at the origin facing +x; the floor rows are the last
@@ -78,59 +107,50 @@ def floor_and_ceiling(
     atlas pixel of the ceiling; n_columns, n_rows: the atlas's size. texels: (W, H) uint32,
     column-major, each pixel's :func:`texel_index`, written.
     """
-    width, height = texels.shape
-    first_floor_row = height - floor_t.shape[1]
-    cu, su = np.float32(cos_heading), np.float32(sin_heading)
-    nc = np.float32(-cos_heading)
-    gu, gv = np.float32(floor_u0), np.float32(floor_v0)
     ceiling = texel_index(np.float32(ceiling_u), np.float32(ceiling_v), n_columns, n_rows)
-    for c in range(width):
-        column = texels[c]
-        for r in range(first_floor_row):
-            column[r] = ceiling
-        depth, lateral, floor = floor_t[c], floor_a[c], column[first_floor_row:]
-        for k in range(floor_t.shape[1]):
-            u = fma(depth[k], cu, fma(lateral[k], su, gu))
-            v = fma(depth[k], su, fma(lateral[k], nc, gv))
-            floor[k] = texel_index(u, v, n_columns, n_rows)
+    cu, su = np.float32(cos_heading), np.float32(sin_heading)
+    gu, gv = np.float32(floor_u0), np.float32(floor_v0)
+    for c in range(texels.shape[0]):
+        floor_and_ceiling_column(
+            floor_t[c], floor_a[c], cu, su, gu, gv, ceiling, n_columns, n_rows, texels[c]
+        )
 
 
 @compile_kernel
-def sample_and_blur(
-    atlas_columns: np.ndarray, texels: np.ndarray, blur_taps: np.ndarray, columns: np.ndarray
+def sample_and_blur_column(
+    flat_atlas: np.ndarray,
+    texels: np.ndarray,
+    side: np.int32,
+    centre: np.int32,
+    sampled: np.ndarray,
+    along: np.ndarray,
 ) -> None:
-    """Sample the atlas and blur: the frame, column by column, into ``columns`` (W, H) uint8.
+    """Gather one column's texels from the flattened column-major atlas and blur them along
+    the column: texels (H,) uint32; sampled (H,) int32 scratch; along (H,) uint16, the
+    first-pass sums (at most 255 * 256), written."""
+    height = texels.shape[0]
+    for r in range(height):  # a gather
+        sampled[r] = flat_atlas[texels[r]]
+    if height == 1:
+        along[0] = (2 * side + centre) * sampled[0]
+        return
+    above, here, below, inner = (
+        sampled[: height - 2],
+        sampled[1 : height - 1],
+        sampled[2:],
+        along[1 : height - 1],
+    )
+    for k in range(height - 2):
+        inner[k] = side * (above[k] + below[k]) + centre * here[k]
+    along[0] = 2 * side * sampled[1] + centre * sampled[0]
+    along[height - 1] = 2 * side * sampled[height - 2] + centre * sampled[height - 1]
 
-    atlas_columns: (columns, rows) uint8, the texture atlas transposed, so that a column of
-    a surface reads contiguous memory; texels: (W, H) uint32, each pixel's
-    :func:`texel_index`; blur_taps: (3,) int64, the 1-D kernel in 1/256 (symmetric,
-    summing to 256; (0, 256, 0) for no blur).
-    """
-    width, height = texels.shape
-    flat = atlas_columns.reshape(-1)
-    side, centre = np.int32(blur_taps[0]), np.int32(blur_taps[1])
-    # The blur in exact integers, so the order of its two passes does not matter: first
-    # along each column as it is sampled, then across columns. A pass-one sum is at
-    # most 255 * 256, so it fits 16 bits.
-    sampled = np.empty(height, dtype=np.int32)
-    along = np.empty((width, height), dtype=np.uint16)
-    for c in range(width):
-        column, out = texels[c], along[c]
-        for r in range(height):  # a gather
-            sampled[r] = flat[column[r]]
-        if height == 1:
-            out[0] = (2 * side + centre) * sampled[0]
-            continue
-        above, here, below, inner = (
-            sampled[: height - 2],
-            sampled[1 : height - 1],
-            sampled[2:],
-            out[1 : height - 1],
-        )
-        for k in range(height - 2):
-            inner[k] = side * (above[k] + below[k]) + centre * here[k]
-        out[0] = 2 * side * sampled[1] + centre * sampled[0]
-        out[height - 1] = 2 * side * sampled[height - 2] + centre * sampled[height - 1]
+
+@compile_kernel
+def blur_across_columns(along: np.ndarray, side: np.int32, centre: np.int32, columns: np.ndarray) -> None:
+    """The blur's second pass, across the columns of the first-pass sums ``along`` (W, H)
+    uint16, rounded once: the frame ``columns`` (W, H) uint8, written."""
+    width, height = along.shape
     for c in range(width):
         if width == 1:
             left = right = along[0]
@@ -141,6 +161,30 @@ def sample_and_blur(
         for r in range(height):
             total = side * (np.int32(left[r]) + np.int32(right[r])) + centre * np.int32(middle[r])
             out[r] = min((total + 32768) >> 16, 255)
+
+
+@compile_kernel
+def sample_and_blur(
+    atlas_columns: np.ndarray, texels: np.ndarray, blur_taps: np.ndarray, columns: np.ndarray
+) -> None:
+    """Sample the atlas and blur: the frame, column by column, into ``columns`` (W, H) uint8;
+    the whole frame from a texel map, as the tests compare it with OpenCV.
+
+    atlas_columns: (columns, rows) uint8, the texture atlas transposed, so that a column of
+    a surface reads contiguous memory; texels: (W, H) uint32, each pixel's
+    :func:`texel_index`; blur_taps: (3,) int64, the 1-D kernel in 1/256 (symmetric,
+    summing to 256; (0, 256, 0) for no blur). The blur is done in exact integers, so the
+    order of its two passes does not matter: first along each column as it is sampled,
+    then across columns.
+    """
+    width, height = texels.shape
+    flat = atlas_columns.reshape(-1)
+    side, centre = np.int32(blur_taps[0]), np.int32(blur_taps[1])
+    sampled = np.empty(height, dtype=np.int32)
+    along = np.empty((width, height), dtype=np.uint16)
+    for c in range(width):
+        sample_and_blur_column(flat, texels[c], side, centre, sampled, along[c])
+    blur_across_columns(along, side, centre, columns)
 
 
 def gaussian_taps(sigma: float) -> np.ndarray:

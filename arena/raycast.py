@@ -1,10 +1,10 @@
 """The camera's compiled inner loop: one ray per image column against every surface.
 
-``cast_columns`` takes the scene's vertical surfaces as floor segments and
-writes, for every image pixel that shows a surface, the texel of the texture
-atlas to sample (stored column by column). Pixels it does not touch keep what
-the caller put there (ceiling and floor texels), so one gather then draws the
-whole frame (:func:`arena.imaging.sample_and_blur`).
+``surface_layers`` takes the scene's vertical surfaces as floor segments and
+finds what each column sees; ``paint_column`` writes, for every pixel of a column
+that shows a surface, the texel of the texture atlas to sample, over the floor's
+and ceiling's. ``render_columns`` does the whole frame, column by column: texels,
+sampling and the lens blur (:mod:`arena.imaging`).
 
 Each column keeps up to ``LAYERS`` hits: the nearest, then the nearest farther
 one whose top rises above it in the image, and so on, so that a nearer, lower
@@ -22,7 +22,12 @@ import math
 
 import numpy as np
 
-from arena.imaging import texel_index
+from arena.imaging import (
+    blur_across_columns,
+    floor_and_ceiling_column,
+    sample_and_blur_column,
+    texel_index,
+)
 from arena.jit import compile_kernel, fma
 
 NEAR = 0.02  # metres: nearer hits are ignored
@@ -32,7 +37,7 @@ _TOP_EPS = 0.5  # pixels: ... and rise at least this much above the nearer one
 
 
 @compile_kernel
-def cast_columns(
+def surface_layers(
     start: np.ndarray,
     extent: np.ndarray,
     height: np.ndarray,
@@ -43,13 +48,8 @@ def cast_columns(
     rows_y: np.ndarray,
     mount_height: float,
     focal: float,
-    surface_rows_per_depth: float,
-    surface_alpha: np.float32,
-    atlas_columns: int,
-    atlas_rows: int,
-    texels: np.ndarray,
-) -> int:
-    """Write the texel of every surface pixel into ``texels``.
+):
+    """Each column's visible surfaces: up to ``LAYERS`` of them, nearest first.
 
     Shapes and units:
       start, extent: (N, 2) m, each surface's floor segment as start and start-to-end vector;
@@ -58,14 +58,11 @@ def cast_columns(
       pose: (3,) the camera's x (m), y (m) and heading (rad);
       slopes: (W,) each column's rightward ray slope (x - cx) / f, evenly spaced, ascending;
       rows_y: (H,) float32, each row's image y below the horizon (px), ascending;
-      mount_height: m; focal: px; surface_rows_per_depth: atlas rows per image row per metre
-      of depth; surface_alpha: atlas row of the horizon at depth 0;
-      atlas_columns, atlas_rows: the atlas's size;
-      texels: (W, H) uint32, each pixel's :func:`arena.imaging.texel_index` (of its atlas
-      column and row, both float32), column-major so that a column's rows are contiguous;
-      written in place.
+      mount_height: m; focal: px.
 
-    Returns the number of segments that survived culling.
+    Returns, each (LAYERS, W): depth t (m), top and bottom image y (px; +inf and -inf where
+    a column has no such layer) and atlas column u; and (LAYERS,) the first and one past
+    the last row any column of each layer covers.
     """
     n_seg = start.shape[0]
     width = slopes.shape[0]
@@ -84,7 +81,6 @@ def cast_columns(
     hit_t = np.empty((width, max(n_seg, 1)))
     hit_s = np.empty((width, max(n_seg, 1)))
     seg_len = np.empty(n_seg)  # m
-    n_kept = 0
     for i in range(n_seg):
         ex, ey = extent[i, 0], extent[i, 1]
         qx, qy = start[i, 0] - eye_x, start[i, 1] - eye_y
@@ -100,7 +96,6 @@ def cast_columns(
             continue
         if ahead and l0 < -kmax * d0 and l1 < -kmax * d1:
             continue
-        n_kept += 1
         seg_len[i] = math.sqrt(ex * ex + ey * ey)
         c_lo, c_hi = 0, width - 1
         if d0 > NEAR and d1 > NEAR:
@@ -153,9 +148,11 @@ def cast_columns(
             limit_t = best
             limit_top = top_col[best_h]
 
-    # Paint each column's layers far to near, each only over the band of rows it can cover.
+    # The band of rows each layer can cover, over all columns.
     n_rows = rows_y.shape[0]
-    for layer in range(LAYERS - 1, -1, -1):
+    band_start = np.zeros(LAYERS, dtype=np.int64)
+    band_end = np.zeros(LAYERS, dtype=np.int64)
+    for layer in range(LAYERS):
         min_top = np.inf
         max_bottom = -np.inf
         for c in range(width):
@@ -167,30 +164,129 @@ def cast_columns(
         r1 = r0
         while r1 < n_rows and rows_y[r1] <= max_bottom:
             r1 += 1
-        for c in range(width):
-            lo = np.float32(layer_top[layer, c])
-            hi = np.float32(layer_bottom[layer, c])
-            if not lo <= hi:
-                continue
-            # rows_y rises by one pixel per row: start near lo and hi, then settle exactly
-            r = min(max(int(lo - rows_y[0]), r0), r1)
-            while r > r0 and rows_y[r - 1] >= lo:
-                r -= 1
-            while r < r1 and rows_y[r] < lo:
-                r += 1
-            end = min(max(int(hi - rows_y[0]), r), r1)
-            while end > r and rows_y[end - 1] > hi:
-                end -= 1
-            while end < r1 and rows_y[end] <= hi:
-                end += 1
-            beta = np.float32(layer_t[layer, c] * surface_rows_per_depth)
-            u = np.float32(layer_u[layer, c])
-            # 1-D views indexed from 0 spare numba's negative-index check, so the loop vectorises
-            column = texels[c, r:end]
-            column_y = rows_y[r:end]
-            for k in range(end - r):
-                column[k] = texel_index(u, column_y[k] * beta + surface_alpha, atlas_columns, atlas_rows)
-    return n_kept
+        band_start[layer], band_end[layer] = r0, r1
+    return layer_t, layer_top, layer_bottom, layer_u, band_start, band_end
+
+
+@compile_kernel
+def paint_column(
+    c: int,
+    layer_t: np.ndarray,
+    layer_top: np.ndarray,
+    layer_bottom: np.ndarray,
+    layer_u: np.ndarray,
+    band_start: np.ndarray,
+    band_end: np.ndarray,
+    rows_y: np.ndarray,
+    surface_rows_per_depth: float,
+    surface_alpha: np.float32,
+    atlas_columns: int,
+    atlas_rows: int,
+    texels: np.ndarray,
+) -> None:
+    """Write the texels of column ``c``'s surfaces into ``texels`` (H,) uint32, far layers
+    first, each only over the rows it covers; other rows keep what they held (floor and
+    ceiling).
+
+    The layers are :func:`surface_layers`'s; surface_rows_per_depth: atlas rows per image
+    row per metre of depth; surface_alpha: atlas row of the horizon at depth 0;
+    atlas_columns, atlas_rows: the atlas's size. A texel is
+    :func:`arena.imaging.texel_index` of the float32 atlas column and row.
+    """
+    for layer in range(LAYERS - 1, -1, -1):
+        r0, r1 = band_start[layer], band_end[layer]
+        lo = np.float32(layer_top[layer, c])
+        hi = np.float32(layer_bottom[layer, c])
+        if not lo <= hi:
+            continue
+        # rows_y rises by one pixel per row: start near lo and hi, then settle exactly
+        r = min(max(int(lo - rows_y[0]), r0), r1)
+        while r > r0 and rows_y[r - 1] >= lo:
+            r -= 1
+        while r < r1 and rows_y[r] < lo:
+            r += 1
+        end = min(max(int(hi - rows_y[0]), r), r1)
+        while end > r and rows_y[end - 1] > hi:
+            end -= 1
+        while end < r1 and rows_y[end] <= hi:
+            end += 1
+        beta = np.float32(layer_t[layer, c] * surface_rows_per_depth)
+        u = np.float32(layer_u[layer, c])
+        # 1-D views indexed from 0 spare numba's negative-index check, so the loop vectorises
+        column = texels[r:end]
+        column_y = rows_y[r:end]
+        for k in range(end - r):
+            column[k] = texel_index(u, column_y[k] * beta + surface_alpha, atlas_columns, atlas_rows)
+
+
+@compile_kernel
+def render_columns(
+    start: np.ndarray,
+    extent: np.ndarray,
+    height: np.ndarray,
+    u0: np.ndarray,
+    u_scale: np.ndarray,
+    pose: np.ndarray,
+    slopes: np.ndarray,
+    rows_y: np.ndarray,
+    mount_height: float,
+    focal: float,
+    surface_rows_per_depth: float,
+    surface_alpha: np.float32,
+    floor_t: np.ndarray,
+    floor_a: np.ndarray,
+    cos_heading: float,
+    sin_heading: float,
+    floor_u0: float,
+    floor_v0: float,
+    ceiling_u: float,
+    ceiling_v: float,
+    atlas_columns: np.ndarray,
+    blur_taps: np.ndarray,
+    columns: np.ndarray,
+) -> None:
+    """The blurred, noise-free frame, column by column, into ``columns`` (W, H) uint8.
+
+    For each column: the floor's and the ceiling's texels
+    (:func:`arena.imaging.floor_and_ceiling_column`), the surfaces' over them
+    (:func:`paint_column`), then the atlas sampled and blurred along the column
+    (:func:`arena.imaging.sample_and_blur_column`), all while the column is in cache;
+    then the blur across columns. Arguments are those of :func:`surface_layers`,
+    :func:`paint_column` and :func:`arena.imaging.floor_and_ceiling`; atlas_columns is
+    the (columns, rows) uint8 atlas transposed; blur_taps (3,) int64 in 1/256.
+    """
+    width, height_px = columns.shape
+    n_columns, n_rows = atlas_columns.shape
+    flat = atlas_columns.reshape(-1)
+    layer_t, layer_top, layer_bottom, layer_u, band_start, band_end = surface_layers(
+        start, extent, height, u0, u_scale, pose, slopes, rows_y, mount_height, focal
+    )
+    ceiling = texel_index(np.float32(ceiling_u), np.float32(ceiling_v), n_columns, n_rows)
+    cu, su = np.float32(cos_heading), np.float32(sin_heading)
+    gu, gv = np.float32(floor_u0), np.float32(floor_v0)
+    side, centre = np.int32(blur_taps[0]), np.int32(blur_taps[1])
+    texels = np.empty(height_px, dtype=np.uint32)
+    sampled = np.empty(height_px, dtype=np.int32)
+    along = np.empty((width, height_px), dtype=np.uint16)
+    for c in range(width):
+        floor_and_ceiling_column(floor_t[c], floor_a[c], cu, su, gu, gv, ceiling, n_columns, n_rows, texels)
+        paint_column(
+            c,
+            layer_t,
+            layer_top,
+            layer_bottom,
+            layer_u,
+            band_start,
+            band_end,
+            rows_y,
+            surface_rows_per_depth,
+            surface_alpha,
+            n_columns,
+            n_rows,
+            texels,
+        )
+        sample_and_blur_column(flat, texels, side, centre, sampled, along[c])
+    blur_across_columns(along, side, centre, columns)
 
 
 @compile_kernel
