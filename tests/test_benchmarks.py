@@ -46,3 +46,18 @@ def test_drift_calibration_prints_the_paper_beside_the_simulation():
         check=True,
     ).stdout
     assert "simulated" in out and "paper" in out and "52.7" in out and "ratio" in out
+
+
+def test_env_speed_prints_paired_ratios():
+    pytest.importorskip("Box2D")  # CarRacing-v3, the baseline
+    out = subprocess.run(
+        [sys.executable, str(BENCH / "env_speed.py"), "--steps", "60", "--repeats", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    ).stdout
+    rows = {line.split()[0]: line.split()[1:] for line in out.splitlines()[2:5]}
+    assert set(rows) == {"DiVAFollow-v0", "CarRacing-v3", "ratio"}
+    assert all(float(v) > 0 for v in rows["DiVAFollow-v0"] + rows["CarRacing-v3"])
+    assert rows["ratio"][0].endswith("x") and "target >= 20x" in out
