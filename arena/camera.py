@@ -4,10 +4,11 @@ One ray per image column is cast against every vertical surface of the scene
 (walls, box faces, legs as camera-facing billboards, the leader's faces) by the
 compiled kernel in :mod:`arena.raycast`, which keeps up to three hits a column
 so that a nearer, lower object hides the bottom of a taller one behind it.
-Pixels are then gathered from the texture atlas and blurred in one compiled pass
-(:mod:`arena.imaging`): surfaces by (position along the
-surface, height), the floor by its world (x, y), which for a level pinhole
-camera depends only on the row and the column's ray. No per-pixel Python loops.
+The same kernel then samples the texture atlas and applies the lens blur
+(:mod:`arena.imaging`): surfaces by (position along the surface, height), the
+floor by its world (x, y), which for a level pinhole camera depends only on the
+row and the column's ray. OpenCV transposes the frame and adds the sensor noise.
+No per-pixel Python loops.
 
 Image convention: a frame is uint8 (height, width); column 0 is the left edge;
 a bearing to the left of the optical axis is positive and shows left of centre.
@@ -162,10 +163,9 @@ class Camera:
         lower = self._y > 0
         depth = np.zeros(h, dtype=np.float32)
         depth[lower] = cam_h * f / self._y[lower]
-        self._lower = slice(int(np.argmax(lower)), h)  # floor rows: a contiguous band
-        self._upper = slice(0, int(np.argmax(lower)))
-        # Texture coordinates are kept column-major, (W, H), so that the ray-caster writes each
-        # column's rows contiguously.
+        # The floor rows, below the horizon, are the last ones. Their per-pixel depth and
+        # lateral offset (atlas pixels) are kept column-major, (W, H_floor), as the kernel
+        # draws the frame column by column.
         floor_t = depth[lower][:, None] * FLOOR_PX_PER_M * np.ones((1, w))
         floor_a = depth[lower][:, None] * FLOOR_PX_PER_M * self._k[None, :]
         self._floor_t = np.ascontiguousarray(floor_t.astype(np.float32).T)

@@ -98,6 +98,33 @@ def test_restarted_world_steps_exactly_as_a_fresh_one(layout):
     assert steps > 1000 and steps_in_contact > 100
 
 
+def test_without_chipmunk_setters_each_episode_builds_a_fresh_world(monkeypatch):
+    """With a pymunk that lacks the setters restart needs, reset builds a new World, and
+    episodes are the same as with restarts."""
+    import arena.world
+
+    def episode(arena: Arena, seed: int) -> list[tuple[float, ...]]:
+        arena.reset(seed=seed)
+        poses = []
+        for action in (0, 1, 1, 2, 0, 0, 2, 1) * 5:
+            arena.step(action, render=False)
+            poses.append(tuple(arena.world.follower.pose) + tuple(arena.world.leader.pose))
+        return poses
+
+    restarted = Arena(ArenaConfig(layout="lab"), leader="braitenberg")
+    expected = [episode(restarted, seed) for seed in (3, 4)]
+    monkeypatch.setattr(arena.world, "_CLOCK_SETTERS", None)
+    fresh = Arena(ArenaConfig(layout="lab"), leader="braitenberg")
+    first = episode(fresh, 3)
+    world = fresh.world
+    assert not world.can_restart
+    with pytest.raises(RuntimeError, match="restart"):
+        world.restart(np.random.default_rng(0))
+    second = episode(fresh, 4)
+    assert fresh.world is not world
+    assert [first, second] == expected
+
+
 def test_walker_legs_are_where_pymunk_puts_them():
     """leg_centres writes Chipmunk's local_to_world out; it must agree to the last bit."""
     compared = 0
