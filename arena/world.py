@@ -133,12 +133,9 @@ class World:
             shape.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
         self.space.add(*shapes)
         self._static_shape_count = len(shapes)
-        self._add_moving_parts(rng)
-
-    def _add_moving_parts(self, rng: np.random.Generator) -> None:
-        self.walkers = [WalkerBody(self.space, w, float(rng.uniform(0.0, 1.0))) for w in self.layout.walkers]
-        self.leader = DiffDriveRobot(self.space, self.config.robot, "leader", group=1)
-        self.follower = DiffDriveRobot(self.space, self.config.robot, "follower", group=2)
+        self.walkers = [WalkerBody(self.space, w, float(rng.uniform(0.0, 1.0))) for w in layout.walkers]
+        self.leader = DiffDriveRobot(self.space, config.robot, "leader", group=1)
+        self.follower = DiffDriveRobot(self.space, config.robot, "follower", group=2)
         self.time = 0.0
 
     @property
