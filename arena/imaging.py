@@ -57,6 +57,30 @@ def texel_index(u: np.float32, v: np.float32, n_columns: int, n_rows: int) -> np
 
 
 @compile_kernel
+def floor_parameters(
+    cos_heading: float,
+    sin_heading: float,
+    floor_u0: float,
+    floor_v0: float,
+    ceiling_u: float,
+    ceiling_v: float,
+    n_columns: int,
+    n_rows: int,
+):
+    """What :func:`floor_and_ceiling_column` takes from a camera pose: the heading's cosine
+    and sine and the camera's atlas position in float32 (``cv2.addWeighted``'s weights),
+    and the ceiling's texel."""
+    ceiling = texel_index(np.float32(ceiling_u), np.float32(ceiling_v), n_columns, n_rows)
+    return (
+        np.float32(cos_heading),
+        np.float32(sin_heading),
+        np.float32(floor_u0),
+        np.float32(floor_v0),
+        ceiling,
+    )
+
+
+@compile_kernel
 def floor_and_ceiling_column(
     depth: np.ndarray,
     lateral: np.ndarray,
@@ -107,9 +131,9 @@ def floor_and_ceiling(
     atlas pixel of the ceiling; n_columns, n_rows: the atlas's size. texels: (W, H) uint32,
     column-major, each pixel's :func:`texel_index`, written.
     """
-    ceiling = texel_index(np.float32(ceiling_u), np.float32(ceiling_v), n_columns, n_rows)
-    cu, su = np.float32(cos_heading), np.float32(sin_heading)
-    gu, gv = np.float32(floor_u0), np.float32(floor_v0)
+    cu, su, gu, gv, ceiling = floor_parameters(
+        cos_heading, sin_heading, floor_u0, floor_v0, ceiling_u, ceiling_v, n_columns, n_rows
+    )
     for c in range(texels.shape[0]):
         floor_and_ceiling_column(
             floor_t[c], floor_a[c], cu, su, gu, gv, ceiling, n_columns, n_rows, texels[c]

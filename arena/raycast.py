@@ -25,6 +25,7 @@ import numpy as np
 from arena.imaging import (
     blur_across_columns,
     floor_and_ceiling_column,
+    floor_parameters,
     sample_and_blur_column,
     texel_index,
 )
@@ -261,9 +262,9 @@ def render_columns(
     layer_t, layer_top, layer_bottom, layer_u, band_start, band_end = surface_layers(
         start, extent, height, u0, u_scale, pose, slopes, rows_y, mount_height, focal
     )
-    ceiling = texel_index(np.float32(ceiling_u), np.float32(ceiling_v), n_columns, n_rows)
-    cu, su = np.float32(cos_heading), np.float32(sin_heading)
-    gu, gv = np.float32(floor_u0), np.float32(floor_v0)
+    cu, su, gu, gv, ceiling = floor_parameters(
+        cos_heading, sin_heading, floor_u0, floor_v0, ceiling_u, ceiling_v, n_columns, n_rows
+    )
     side, centre = np.int32(blur_taps[0]), np.int32(blur_taps[1])
     texels = np.empty(height_px, dtype=np.uint32)
     sampled = np.empty(height_px, dtype=np.int32)
