@@ -1,7 +1,14 @@
-"""The follower's discrete actions, shared by the arena, the env and DiVA's core.
+"""The follower's discrete actions and action sets, shared by the arena, the env and DiVA's core.
 
 This module imports nothing but the standard library, so that code which runs on
 a real robot's logs can use it without the simulator.
+
+Two action sets:
+
+* ``"paper"``: AHEAD, RIGHT, LEFT, the paper's three actions in its order (§4.2);
+  the default everywhere, so that every result recorded with it stands.
+* ``"speed"``: the paper's three and STOP, so that a follower can wait for a
+  leader that slows down instead of running into it.
 """
 
 from __future__ import annotations
@@ -10,8 +17,24 @@ from enum import IntEnum
 
 
 class Action(IntEnum):
-    """The paper's three actions, in its order (§4.2)."""
+    """Every action a follower can take; an action set is a prefix of this order."""
 
     AHEAD = 0
     RIGHT = 1
     LEFT = 2
+    STOP = 3
+
+
+ACTION_SETS: dict[str, tuple[Action, ...]] = {
+    "paper": (Action.AHEAD, Action.RIGHT, Action.LEFT),
+    "speed": (Action.AHEAD, Action.RIGHT, Action.LEFT, Action.STOP),
+}
+DEFAULT_ACTION_SET = "paper"
+
+
+def action_set(name: str) -> tuple[Action, ...]:
+    """The actions of the set called ``name`` ("paper" or "speed"), in Action order."""
+    try:
+        return ACTION_SETS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"actions must be one of {sorted(ACTION_SETS)}, got {name!r}") from None

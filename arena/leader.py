@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from arena.robot import DiffDriveRobot
@@ -9,15 +11,27 @@ from arena.world import World
 
 
 class GoAhead:
-    """Equal wheel commands: drift alone bends the path (the paper's π0)."""
+    """Equal wheel commands: drift alone bends the path (the paper's π0).
+
+    speed_factor: the commanded speed as a multiple of the robot's nominal speed
+    (1.0 by default); another factor gives a leader that drives slower or faster than
+    a follower on AHEAD, so that the distance between them drifts too.
+    """
 
     name = "go_ahead"
+
+    def __init__(self, speed_factor: float = 1.0) -> None:
+        if not (
+            isinstance(speed_factor, (int, float)) and math.isfinite(speed_factor) and 0 < speed_factor <= 2
+        ):
+            raise ValueError(f"speed_factor must be a number in (0, 2], got {speed_factor!r}")
+        self.speed_factor = float(speed_factor)
 
     def reset(self) -> None:
         pass
 
     def wheel_speeds(self, world: World, robot: DiffDriveRobot) -> tuple[float, float]:
-        speed = robot.config.speed
+        speed = robot.config.speed * self.speed_factor
         return speed, speed
 
 
@@ -55,9 +69,12 @@ class Braitenberg:
 LEADERS = {"go_ahead": GoAhead, "braitenberg": Braitenberg}
 
 
-def make_leader(name: str) -> GoAhead | Braitenberg:
-    """The leader controller called ``name`` ("go_ahead" or "braitenberg")."""
+def make_leader(leader: str | GoAhead | Braitenberg) -> GoAhead | Braitenberg:
+    """The leader controller called ``leader`` ("go_ahead" or "braitenberg"), or
+    ``leader`` itself when it already is a controller."""
+    if isinstance(leader, (GoAhead, Braitenberg)):
+        return leader
     try:
-        return LEADERS[name]()
-    except KeyError:
-        raise ValueError(f"unknown leader {name!r}; known: {sorted(LEADERS)}") from None
+        return LEADERS[leader]()
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown leader {leader!r}; known: {sorted(LEADERS)}") from None

@@ -11,7 +11,7 @@ from arena.camera import Camera
 from arena.config import ArenaConfig
 from arena.ground_truth import GroundTruth, ground_truth_action, relative_bearing_distance
 from arena.layout import Layout, make_layout
-from arena.leader import make_leader
+from arena.leader import Braitenberg, GoAhead, make_leader
 from arena.topdown import render_top_down
 from arena.world import World
 
@@ -26,11 +26,14 @@ class Arena:
     AHEAD drives both wheels at the nominal speed; RIGHT and LEFT keep that
     forward speed and add a wheel-speed difference that turns the robot by
     ``config.turn_angle`` (the angle whose image shift at the centre is
-    ``delta_px``) during the step, so a turn is an arc, not a turn on the spot.
-    Both robots suffer the same kind of drift (calibration and slip).
+    ``delta_px``) during the step, so a turn is an arc, not a turn on the spot;
+    STOP commands both wheels to zero for the step. Both robots suffer the same
+    kind of drift (calibration and slip).
     """
 
-    def __init__(self, config: ArenaConfig | None = None, leader: str = "go_ahead") -> None:
+    def __init__(
+        self, config: ArenaConfig | None = None, leader: str | GoAhead | Braitenberg = "go_ahead"
+    ) -> None:
         self.config = config if config is not None else ArenaConfig()
         self.leader_policy = make_leader(leader)
         self.rng = np.random.default_rng()
@@ -40,11 +43,16 @@ class Arena:
         self.camera: Camera | None = None
         self.steps = 0
         cfg = self.config
-        # Each action's wheel-speed difference (m/s) from the nominal speed: a turn of
-        # cfg.turn_angle over the step. Derived once; the config is frozen.
-        self._wheel_offset = {
-            int(action): (sign * cfg.turn_angle / cfg.step_seconds) * cfg.robot.wheel_base / 2
-            for action, sign in ((Action.AHEAD, 0.0), (Action.RIGHT, -1.0), (Action.LEFT, 1.0))
+        # Each action's (left, right) wheel commands (m/s): a turn adds the wheel-speed
+        # difference that turns the robot by cfg.turn_angle over the step. Derived once; the
+        # config is frozen.
+        speed = cfg.robot.speed
+        turn = (cfg.turn_angle / cfg.step_seconds) * cfg.robot.wheel_base / 2
+        self._wheel_speeds = {
+            int(Action.AHEAD): (speed, speed),
+            int(Action.RIGHT): (speed + turn, speed - turn),
+            int(Action.LEFT): (speed - turn, speed + turn),
+            int(Action.STOP): (0.0, 0.0),
         }
         self._half_fov, self._turn_angle = cfg.camera.hfov / 2, cfg.turn_angle
 
@@ -171,13 +179,15 @@ class Arena:
         """
         if self.world is None:
             raise RuntimeError("call reset() before step()")
-        try:
-            diff = self._wheel_offset[int(action)]
-        except (KeyError, ValueError, TypeError):
-            raise ValueError(f"action must be one of {[a.value for a in Action]}, got {action!r}") from None
+        wheels = (
+            self._wheel_speeds.get(int(action))
+            if isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_))
+            else None
+        )
+        if wheels is None:
+            raise ValueError(f"action must be one of {[a.value for a in Action]}, got {action!r}")
         cfg = self.config
-        speed = cfg.robot.speed
-        self.world.follower.set_wheel_speeds(speed - diff, speed + diff, cfg.drift, self.rng)
+        self.world.follower.set_wheel_speeds(*wheels, cfg.drift, self.rng)
         left, right = self.leader_policy.wheel_speeds(self.world, self.world.leader)
         self.world.leader.set_wheel_speeds(left, right, cfg.drift, self.rng)
         self.world.step()

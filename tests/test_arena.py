@@ -294,6 +294,41 @@ def test_drift_is_what_loses_the_leader():
     assert np.mean(runs) < 75 and min(runs) < 60
 
 
+def test_stop_holds_the_follower_and_ahead_resumes():
+    config = ArenaConfig(layout="empty")  # with drift: slip is relative, so a stopped wheel stays stopped
+    arena = Arena(config)
+    arena.reset(seed=0)
+    arena.place(np.array([1.0, 3.0, 0.0]), np.array([3.0, 3.0, 0.0]))
+    for _ in range(3):
+        arena.step(Action.AHEAD, render=False)
+    moving = arena.world.follower.pose.copy()
+    arena.step(Action.STOP, render=False)  # the body's momentum carries it a little into the step
+    braked = arena.world.follower.pose.copy()
+    assert 0 < braked[0] - moving[0] < 0.02  # at most the first of its five substeps
+    for _ in range(4):
+        arena.step(Action.STOP, render=False)
+    np.testing.assert_allclose(arena.world.follower.pose, braked, atol=1e-6)
+    arena.step(Action.AHEAD, render=False)
+    assert arena.world.follower.pose[0] - braked[0] > 0.04  # 0.06 m a step at 0.12 m/s
+
+
+@pytest.mark.parametrize("factor", [0.6, 1.4])
+def test_a_leader_speed_factor_makes_the_distance_drift(factor):
+    from arena.leader import GoAhead
+
+    still = ArenaConfig(layout="empty", drift=DriftConfig(0.0, 0.0))
+    arena = Arena(still, leader=GoAhead(speed_factor=factor))
+    arena.reset(seed=0)
+    arena.place(np.array([0.5, 3.0, 0.0]), np.array([1.3, 3.0, 0.0]))
+    start = arena.ground_truth().distance
+    for _ in range(10):
+        _, truth = arena.step(Action.AHEAD, render=False)
+    # 10 steps of 0.5 s at 0.12 m/s: the gap changes by 0.6 m x (factor - 1)
+    assert truth.distance - start == pytest.approx(0.6 * (factor - 1), abs=0.02)
+    with pytest.raises(ValueError, match="speed_factor"):
+        GoAhead(speed_factor=0.0)
+
+
 def test_turn_rotates_by_the_delta_angle():
     config = ArenaConfig(layout="empty", drift=DriftConfig(0.0, 0.0))
     arena = Arena(config)
@@ -390,5 +425,7 @@ def test_nan_wheel_speed_is_refused():
 def test_invalid_action_is_refused():
     arena = Arena()
     arena.reset(seed=0)
-    with pytest.raises(ValueError, match="action"):
-        arena.step(3)
+    for bad in (4, -1, 1.5, "2", True, np.bool_(True), None):
+        with pytest.raises(ValueError, match="action"):
+            arena.step(bad)
+    arena.step(np.int64(3))  # STOP, as any integer type
