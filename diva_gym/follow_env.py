@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from arena.actions import Action
+from arena.actions import DEFAULT_ACTION_SET, action_set
 from arena.calibration import DEFAULT_LOST_AFTER
 from arena.config import ArenaConfig, CameraConfig, DriftConfig, RobotConfig
 from arena.ground_truth import FollowTracker
@@ -35,13 +35,15 @@ class DiVAFollowEnv(gym.Env):
 
     ## Action Space
 
-    `Discrete(3)`, the `arena.actions.Action` enum:
+    `Discrete(3)` with `actions="paper"` (the default, the paper's set), `Discrete(4)`
+    with `actions="speed"`; the numbers are the `arena.actions.Action` enum:
 
-    | Num | Action | Effect over the 0.5 s step                                   |
-    |-----|--------|--------------------------------------------------------------|
-    | 0   | AHEAD  | both wheels at the nominal 0.12 m/s                          |
-    | 1   | RIGHT  | an arc: forward at 0.12 m/s while turning 13.0 deg clockwise |
-    | 2   | LEFT   | the same arc, counter-clockwise                              |
+    | Num | Action | Effect over the 0.5 s step                                   | sets         |
+    |-----|--------|--------------------------------------------------------------|--------------|
+    | 0   | AHEAD  | both wheels at the nominal 0.12 m/s                          | paper, speed |
+    | 1   | RIGHT  | an arc: forward at 0.12 m/s while turning 13.0 deg clockwise | paper, speed |
+    | 2   | LEFT   | the same arc, counter-clockwise                              | paper, speed |
+    | 3   | STOP   | both wheels commanded to zero                                | speed        |
 
     13.0 deg = atan(64 / f) for the focal length f = 277 px: one turn shifts the view
     by 64 px at its centre. An action outside the space raises a `ValueError`.
@@ -78,8 +80,8 @@ class DiVAFollowEnv(gym.Env):
 
     ```python
     gymnasium.make("DiVAFollow-v0", render_mode=None, leader="braitenberg", layout="lab",
-                   lost_after=3, max_episode_steps=1000, camera=None, robot=None, drift=None,
-                   delta_px=64.0, start_distance=0.8)
+                   actions="paper", lost_after=3, max_episode_steps=1000, camera=None,
+                   robot=None, drift=None, delta_px=64.0, start_distance=0.8)
     ```
 
     * `render_mode`: `None`, `"rgb_array"` (top-down view and camera frame side by side,
@@ -87,6 +89,7 @@ class DiVAFollowEnv(gym.Env):
     * `leader`: `"braitenberg"` or `"go_ahead"`.
     * `layout`: `"lab"` (a fixed lab), `"empty"`, or `None` for a layout drawn from the
       reset seed.
+    * `actions`: `"paper"` (AHEAD, RIGHT, LEFT) or `"speed"` (the same and STOP).
     * `lost_after`: consecutive unseen steps that mean the track is lost (default 3,
       1.5 s; the drift calibration against the paper uses the same rule).
     * `camera`, `robot`, `drift`: overrides of `arena.config.CameraConfig`,
@@ -106,6 +109,7 @@ class DiVAFollowEnv(gym.Env):
         render_mode: str | None = None,
         leader: str = "braitenberg",
         layout: str | None = "lab",
+        actions: str = DEFAULT_ACTION_SET,
         lost_after: int = DEFAULT_LOST_AFTER,
         camera: CameraConfig | dict | None = None,
         robot: RobotConfig | dict | None = None,
@@ -122,6 +126,8 @@ class DiVAFollowEnv(gym.Env):
             )
         if leader not in LEADERS:
             raise ValueError(f"leader must be one of {sorted(LEADERS)}, got {leader!r}")
+        self.actions = action_set(actions)
+        self.action_set_name = actions
         self.render_mode = render_mode
         config = ArenaConfig(layout=layout, delta_px=delta_px, start_distance=start_distance)
         for name, value in (("camera", camera), ("robot", robot), ("drift", drift)):
@@ -140,7 +146,7 @@ class DiVAFollowEnv(gym.Env):
         self.arena = Arena(config, leader=leader)
         cam = config.camera
         self.observation_space = spaces.Box(0, 255, (cam.height, cam.width, 1), dtype=np.uint8)
-        self.action_space = spaces.Discrete(len(Action))
+        self.action_space = spaces.Discrete(len(self.actions))
         self._frame: np.ndarray | None = None
         self._window = None
         self._clock = None
@@ -172,7 +178,8 @@ class DiVAFollowEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         plain = type(action) in (int, np.int64)  # the common case, checked without the space's overhead
         if not (0 <= action < self.action_space.n if plain else self.action_space.contains(action)):
-            raise ValueError(f"action {action!r} is not in {self.action_space} (AHEAD=0, RIGHT=1, LEFT=2)")
+            names = ", ".join(f"{a.name}={a.value}" for a in self.actions)
+            raise ValueError(f"action {action!r} is not in {self.action_space} ({names})")
         frame, truth = self.arena.step(int(action))
         self._frame = frame
         terminated = self.tracker.update(truth.visible)

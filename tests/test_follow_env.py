@@ -17,6 +17,8 @@ from arena.actions import Action
 from diva_gym.follow_env import DiVAFollowEnv
 
 INFO_KEYS = {"visible", "leader_bearing", "leader_distance", "gt_action", "follow_steps"}
+# 40 steps of the paper's actions (seed 11, a random layout), hashed by the release before STOP
+PAPER_SET_HASH = "894509411747641c520639f39dd6b05ddb9792d59a8ec7a4c7eb1e13f325db65"
 
 
 def test_registration_is_idempotent_and_works_from_a_fresh_interpreter():
@@ -49,6 +51,7 @@ def test_gymnasium_checker_passes_without_warnings():
         warnings.simplefilter("always")
         check_env(gym.make("DiVAFollow-v0").unwrapped)
         check_env(gym.make("DiVAFollow-v0", render_mode="rgb_array").unwrapped)
+        check_env(gym.make("DiVAFollow-v0", actions="speed").unwrapped)
     assert [str(w.message) for w in caught] == []
 
 
@@ -59,7 +62,40 @@ def test_sb3_checker_passes_without_warnings():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(gym.make("DiVAFollow-v0").unwrapped, warn=True)
+        check_env(gym.make("DiVAFollow-v0", actions="speed").unwrapped, warn=True)
     assert [str(w.message) for w in caught] == []
+
+
+def test_speed_action_set_adds_stop():
+    env = gym.make("DiVAFollow-v0", actions="speed", leader="go_ahead", layout="empty")
+    assert env.action_space == gym.spaces.Discrete(4)
+    _, info = env.reset(seed=2)
+    start = info["leader_distance"]
+    for _ in range(6):
+        _, _, _, _, info = env.step(Action.STOP)  # the go-ahead leader drives on: the gap grows
+    assert info["leader_distance"] - start > 0.25  # 6 steps of 0.06 m, less the first substep
+    with pytest.raises(ValueError, match="STOP=3"):
+        env.step(4)
+    paper = gym.make("DiVAFollow-v0")
+    paper.reset(seed=0)
+    with pytest.raises(ValueError, match=r"Discrete\(3\)"):
+        paper.step(Action.STOP)  # the paper's set has no STOP
+    with pytest.raises(ValueError, match="actions"):
+        gym.make("DiVAFollow-v0", actions="turbo")
+
+
+def test_the_paper_action_set_keeps_its_episodes():
+    """Adding STOP to the arena changes nothing for the paper's three actions (recorded hash)."""
+    env = gym.make("DiVAFollow-v0", layout=None)
+    h = hashlib.sha256()
+    obs, info = env.reset(seed=11)
+    for t in range(40):
+        obs, r, term, trunc, info = env.step(t % 3)
+        h.update(obs.tobytes())
+        h.update(json.dumps([r, term, trunc, info], sort_keys=True).encode())
+        if term or trunc:
+            obs, info = env.reset()
+    assert h.hexdigest() == PAPER_SET_HASH
 
 
 def test_reward_info_and_termination():
