@@ -1,4 +1,4 @@
-"""diva.transition: Table 3 and the circular shift."""
+"""diva.transition: Table 3, the shifts, the looming zoom and the transition model."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from arena.actions import Action
-from diva.transition import grid_columns, shift, shift_pixels, shift_units
+from diva.transition import TransitionModel, grid_columns, shift, shift_pixels, shift_units, zoom
 
-A, R, L = Action.AHEAD, Action.RIGHT, Action.LEFT
+A, R, L, S = Action.AHEAD, Action.RIGHT, Action.LEFT, Action.STOP
 
 
 def test_table3():
@@ -22,8 +22,8 @@ def test_table3():
 
 
 def test_table3_is_consistent():
-    # l(a, a') = u(a') - u(a) with u(AHEAD) = 0, u(RIGHT) = 1, u(LEFT) = -1
-    u = {A: 0, R: 1, L: -1}
+    # l(a, a') = u(a') - u(a) with u(AHEAD) = 0, u(RIGHT) = 1, u(LEFT) = -1; STOP does not turn
+    u = {A: 0, R: 1, L: -1, S: 0}
     for a, b in itertools.product(Action, Action):
         assert shift_units(a, b) == u[b] - u[a]
         assert shift_units(a, b) == -shift_units(b, a)
@@ -66,3 +66,97 @@ def test_channel_axis_and_bad_input():
         grid_columns(10, 4)
     with pytest.raises(ValueError, match="dimensions"):
         shift(np.zeros(5), 1)
+
+
+def test_zero_filled_shift_empties_the_entering_columns():
+    grid = np.arange(1, 13, dtype=float).reshape(2, 6)
+    np.testing.assert_array_equal(shift(grid, 2, wrap=False), [[3, 4, 5, 6, 0, 0], [9, 10, 11, 12, 0, 0]])
+    np.testing.assert_array_equal(shift(grid, -2, wrap=False), [[0, 0, 1, 2, 3, 4], [0, 0, 7, 8, 9, 10]])
+    assert not shift(grid, 6, wrap=False).any() and not shift(grid, -9, wrap=False).any()
+    # wrap and zero-fill agree away from the seam
+    np.testing.assert_array_equal(shift(grid, 2, wrap=False)[:, :4], shift(grid, 2)[:, :4])
+
+
+def test_zoom_moves_counts_outward_and_keeps_them():
+    grid = np.zeros((60, 80))
+    grid[20, 30] = 3.0  # up and left of the centre (30, 40)
+    loomed = zoom(grid, 1.5)
+    assert loomed.sum() == pytest.approx(3.0)  # counts are kept while inside
+    rows, cols = np.nonzero(loomed)
+    r, c = np.average(rows, weights=loomed[rows, cols]), np.average(cols, weights=loomed[rows, cols])
+    # the cell's centre (20.5, 30.5) moves to 30 + 1.5 * (20.5 - 30), 40 + 1.5 * (30.5 - 40)
+    assert r + 0.5 == pytest.approx(30 + 1.5 * (20.5 - 30)) and c + 0.5 == pytest.approx(
+        40 + 1.5 * (30.5 - 40)
+    )
+    np.testing.assert_array_equal(zoom(grid, 1.0), grid)
+    edge = np.zeros((60, 80))
+    edge[0, 0] = 1.0
+    assert zoom(edge, 1.2).sum() == 0  # what leaves the view is dropped
+    shrunk = zoom(np.ones((60, 80)), 0.5)
+    assert shrunk.sum() == pytest.approx(4800) and not shrunk[:10].any()  # the border is left empty
+
+
+def test_zoom_is_smooth_in_the_scale():
+    rng = np.random.default_rng(3)
+    grid = rng.poisson(0.2, size=(60, 80)).astype(float)
+    weights = rng.normal(size=(60, 80))
+    values = [float((zoom(grid, s) * weights).sum()) for s in np.linspace(1.0, 1.2, 41)]
+    steps = np.abs(np.diff(values))
+    assert steps.max() < 0.2 * (max(values) - min(values) + 1e-9) + 1.0  # bilinear: no jumps
+
+
+@pytest.mark.parametrize("wrap", [True, False])
+@pytest.mark.parametrize("scale", [1.0, 1.1, 1.37])
+@pytest.mark.parametrize("block", [4, 16])
+def test_pull_back_is_the_transpose_of_predict(wrap, scale, block):
+    rng = np.random.default_rng(int(scale * 100) + block)
+    model = TransitionModel(64, wrap, scale)
+    shape = (240 // block, 320 // block)
+    for previous in Action:
+        for action in Action:
+            w = rng.normal(size=shape)
+            grid = rng.poisson(0.5, size=shape).astype(float)
+            predicted = model.predict(grid, action, block, previous)
+            assert np.vdot(model.pull_back(w, action, block, previous), grid) == pytest.approx(
+                np.vdot(w, predicted), rel=1e-12, abs=1e-9
+            )
+
+
+def test_transition_model_predicts_each_action():
+    grid = np.zeros((60, 80))
+    grid[30, 40] = 1.0
+    looming = TransitionModel(64, wrap=False, scale=1.2)
+    np.testing.assert_array_equal(looming.predict(grid, S, 4), grid)  # STOP: the view is unchanged
+    assert looming.predict(grid, A, 4).sum() == pytest.approx(1.0)
+    right = looming.predict(grid, R, 4)  # the content moves left by 16 blocks, then looms
+    assert np.unravel_index(np.argmax(right), right.shape)[1] < 30
+    flat = TransitionModel(64, wrap=True, scale=1.2, turn_scale=False)
+    np.testing.assert_array_equal(flat.predict(grid, R, 4), shift(grid, 16))
+    np.testing.assert_array_equal(TransitionModel().predict(grid, A, 4), grid)  # the paper's model
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"delta_px": 0}, "delta_px"),
+        ({"delta_px": 64.0}, "delta_px"),
+        ({"wrap": 1}, "wrap"),
+        ({"scale": 0.9}, "scale"),
+        ({"scale": float("nan")}, "scale"),
+        ({"turn_scale": "yes"}, "turn_scale"),
+    ],
+)
+def test_transition_model_validates_its_fields(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        TransitionModel(**kwargs)
+    with pytest.raises(ValueError, match="scale"):
+        zoom(np.zeros((4, 4)), -1.0)
+
+
+def test_zoom_transpose_is_the_adjoint_of_zoom():
+    from diva.transition import zoom_transpose
+
+    rng = np.random.default_rng(5)
+    for scale in (0.5, 0.7, 1.0, 1.3):
+        w, g = rng.normal(size=(15, 20)), rng.poisson(1.0, size=(15, 20)).astype(float)
+        assert np.vdot(zoom_transpose(w, scale), g) == pytest.approx(np.vdot(w, zoom(g, scale)), rel=1e-12)
