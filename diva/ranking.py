@@ -140,6 +140,11 @@ class RankSVM(_ValueEstimator):
         Hinge: duality-gap tolerance, relative to the objective.
     max_iter : int, default 200
         Newton iterations, or cutting planes.
+    warm_start : bool, default False
+        Squared hinge: start Newton from the previous ``coef_`` (when it has the right
+        length) instead of zero, as scikit-learn's ``warm_start``; the stopping rule stays
+        relative to the gradient at zero, so the solution's accuracy does not change.
+        Useful along a grid of C. The hinge solver always starts afresh.
 
     Attributes
     ----------
@@ -150,11 +155,19 @@ class RankSVM(_ValueEstimator):
     n_features_in_ : int
     """
 
-    def __init__(self, C: float = 1e-5, loss: str = "squared_hinge", tol: float = 1e-6, max_iter: int = 200):
+    def __init__(
+        self,
+        C: float = 1e-5,
+        loss: str = "squared_hinge",
+        tol: float = 1e-6,
+        max_iter: int = 200,
+        warm_start: bool = False,
+    ):
         self.C = C
         self.loss = loss
         self.tol = tol
         self.max_iter = max_iter
+        self.warm_start = warm_start
 
     def _validate_params(self) -> None:
         if not (isinstance(self.C, (int, float)) and np.isfinite(self.C) and self.C > 0):
@@ -165,6 +178,8 @@ class RankSVM(_ValueEstimator):
             raise ValueError(f"tol must be positive, got {self.tol!r}")
         if not (isinstance(self.max_iter, (int, np.integer)) and self.max_iter >= 1):
             raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+        if not isinstance(self.warm_start, (bool, np.bool_)):
+            raise ValueError(f"warm_start must be a bool, got {self.warm_start!r}")
 
     def fit(self, X, y, groups=None) -> RankSVM:
         """Learn w from the within-group order of y. Returns self."""
@@ -174,7 +189,9 @@ class RankSVM(_ValueEstimator):
         self.n_features_in_ = X.shape[1]
         self.n_pairs_ = pairs.n_pairs
         if self.loss == "squared_hinge":
-            w, obj, n_iter = _fit_squared_hinge(X, pairs, float(self.C), self.tol, self.max_iter)
+            previous = getattr(self, "coef_", None) if self.warm_start else None
+            w0 = previous if previous is not None and previous.shape == (X.shape[1],) else None
+            w, obj, n_iter = _fit_squared_hinge(X, pairs, float(self.C), self.tol, self.max_iter, w0)
         else:
             w, obj, n_iter = _fit_hinge(X, pairs, float(self.C), self.tol, self.max_iter)
         self.coef_ = w
@@ -225,7 +242,7 @@ def rank_objective(w: np.ndarray, X, pairs: PairStructure, C: float, loss: str) 
     return 0.5 * float(w @ w) + C * total
 
 
-def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int):
+def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int, w0=None):
     n = X.shape[0]
     Xt = X.T.tocsr() if sp.issparse(X) else np.ascontiguousarray(X.T)
     state: dict[str, object] = {}
@@ -256,11 +273,11 @@ def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: 
             _scatter(block, val, lu)
         return v + 2.0 * C * np.asarray(Xt @ lu).ravel()
 
-    w0 = np.zeros(X.shape[1])
-    g0 = np.linalg.norm(fun_grad(w0)[1])
+    g0 = np.linalg.norm(fun_grad(np.zeros(X.shape[1]))[1])  # the stopping rule's scale
+    start = np.zeros(X.shape[1]) if w0 is None else np.array(w0, dtype=np.float64)
     result = minimize(
         fun_grad,
-        w0,
+        start,
         jac=True,
         hessp=hessp,
         method="trust-ncg",

@@ -108,7 +108,7 @@ def test_learns_the_time_order():
 
 def test_sklearn_conventions():
     est = RankSVM(C=0.5, loss="hinge", tol=1e-3, max_iter=7)
-    assert est.get_params() == {"C": 0.5, "loss": "hinge", "tol": 1e-3, "max_iter": 7}
+    assert est.get_params() == {"C": 0.5, "loss": "hinge", "tol": 1e-3, "max_iter": 7, "warm_start": False}
     copy = clone(est)
     assert copy.get_params() == est.get_params() and not hasattr(copy, "coef_")
     X, y, groups = drifting_data()
@@ -207,3 +207,16 @@ def test_groups_are_required_and_params_checked():
         RankSVM(C=-1).fit(X, y, groups)
     with pytest.raises(ValueError, match="alpha"):
         RegressionValue(alpha=0).fit(X, y, groups)
+
+
+def test_warm_start_reaches_the_same_solution_in_fewer_iterations():
+    X, y, groups = drifting_data()
+    cold = {C: RankSVM(C=C).fit(X, y, groups) for C in (1e-3, 1e-2, 1e-1)}
+    warm = RankSVM(warm_start=True)
+    for C in (1e-3, 1e-2, 1e-1):
+        warm.set_params(C=C).fit(X, y, groups)
+        assert warm.objective_ == pytest.approx(cold[C].objective_, rel=1e-8)
+        np.testing.assert_allclose(warm.coef_, cold[C].coef_, rtol=1e-4, atol=1e-8)
+    assert warm.n_iter_ < cold[1e-1].n_iter_  # started from the C = 1e-2 solution
+    with pytest.raises(ValueError, match="warm_start"):
+        RankSVM(warm_start="yes").fit(X, y, groups)
