@@ -1,83 +1,187 @@
 """The DiVA controller: pick the action whose predicted view has the best value.
 
-Candidate views are circular shifts of the current one (:mod:`diva.transition`).
-They are shifted on the feature grid (``l / block`` columns), so one decision
-costs one feature extraction and three dot products; shifting the image by
-``l`` pixels instead would move the same keypoints, except at the wrap seam.
+Each action's next view is predicted from the current one by a
+:class:`~diva.transition.TransitionModel` (shifts for turns, a looming zoom for
+forward motion, the unchanged view for STOP). The predictions are linear maps of
+the feature grid, so the controller pulls the value's weights back through each
+of them once, at construction: a decision then costs one feature extraction and
+one small matrix-vector product, ``V(T_a s) = <T_a^T w, s> + b`` for every action a.
+
+With a scale search (``scales``), a candidate view is valued at the zoom where V
+is best: ``max_k V(zoom(T_a s, k))``. A linear V learned from runs that start at
+one distance is a template of the leader at that distance; a turn shifts the
+image by the same pixels whatever the distance, so comparing the turns' views at
+the distance V knows makes the heading choice hold when the leader is nearer.
+It is for the paper's actions: with STOP, the views of AHEAD and STOP differ by a
+zoom, and a scale search would make them equal.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
-from arena.actions import Action
-from diva.model import ValueModel
-from diva.transition import grid_columns, shift, shift_pixels
+from arena.actions import ACTION_SETS, DEFAULT_ACTION_SET, Action, action_set
+from diva.transition import TransitionModel, grid_columns, shift_pixels, zoom_transpose
+
+if TYPE_CHECKING:
+    from diva.model import ValueModel
 
 MODES = ("delayed", "forward")
-# The shipped defaults: the best configuration measured by the paper experiment (diva evaluate;
-# README "Results"). The forward mode follows the Braitenberg leader far longer than the paper's
-# delayed mode; a 5 % hysteresis margin measured best among 0, 0.05 and 0.1.
+# The paper pipeline's controller: the best configuration the paper experiment measured
+# (diva evaluate; README "Results"). The forward mode follows the Braitenberg leader far
+# longer than the paper's delayed mode; a 5 % hysteresis margin measured best among 0, 0.05
+# and 0.1. Models trained by the log-selected pipeline record their own settings (margin 0).
 DEFAULT_MODE = "forward"
 DEFAULT_MARGIN = 0.05
-ACTIONS = (Action.AHEAD, Action.RIGHT, Action.LEFT)
+ACTIONS = ACTION_SETS[DEFAULT_ACTION_SET]
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """How a value model is turned into decisions; saved with the model.
+
+    actions: the action set ("paper": AHEAD, RIGHT, LEFT; "speed": and STOP).
+    mode: "forward" predicts each action's view from the current one; "delayed" is the
+        paper's Eq. (4), shifting by l(a_{t-1}, a) under the continuity assumption.
+    margin: hysteresis; another action is chosen over AHEAD only when its value beats
+        AHEAD's by more than ``margin * |V(AHEAD) - b|`` (b: the model's intercept, which
+        carries no ranking information).
+    transition: the transition model that predicts the candidate views.
+    scales: the scale search; each candidate view is valued at the best of these zooms
+        of it (``(1.0,)``: no search). Only with actions without STOP.
+    """
+
+    actions: str = DEFAULT_ACTION_SET
+    mode: str = DEFAULT_MODE
+    margin: float = DEFAULT_MARGIN
+    transition: TransitionModel = field(default_factory=TransitionModel)
+    scales: tuple[float, ...] = (1.0,)
+
+    def __post_init__(self) -> None:
+        action_set(self.actions)  # refuses an unknown set, naming it
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if not (isinstance(self.margin, (int, float)) and math.isfinite(self.margin) and self.margin >= 0):
+            raise ValueError(f"margin must be a non-negative number, got {self.margin!r}")
+        if not isinstance(self.transition, TransitionModel):
+            raise ValueError(f"transition must be a TransitionModel, got {self.transition!r}")
+        if self.mode == "delayed" and self.transition.scale != 1.0:
+            raise ValueError("the delayed mode predicts shifts only: it needs transition.scale = 1")
+        if not (
+            isinstance(self.scales, tuple)
+            and self.scales
+            and all(isinstance(k, (int, float)) and math.isfinite(k) and 0.2 <= k <= 2.0 for k in self.scales)
+        ):
+            raise ValueError(f"scales must be a non-empty tuple of numbers in [0.2, 2], got {self.scales!r}")
+        if self.scales != (1.0,) and Action.STOP in action_set(self.actions):
+            raise ValueError(
+                "scales: a scale search would give AHEAD and STOP the same value; no search with STOP"
+            )
+
+    def params(self) -> dict[str, Any]:
+        return {
+            "actions": self.actions,
+            "mode": self.mode,
+            "margin": float(self.margin),
+            "transition": self.transition.params(),
+            "scales": [float(k) for k in self.scales],
+        }
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any]) -> ControllerSettings:
+        """The settings from :meth:`params`; a bad or unknown field raises a ``ValueError``."""
+        params = dict(params)
+        transition = params.pop("transition", {})
+        if not isinstance(transition, dict):
+            raise ValueError(f"field 'transition' must be an object, got {transition!r}")
+        if isinstance(params.get("scales"), list):
+            params["scales"] = tuple(params["scales"])
+        try:
+            return cls(**params, transition=TransitionModel(**transition))
+        except TypeError as exc:
+            raise ValueError(f"unknown controller field ({exc})") from None
 
 
 class DivaController:
     """``act(frame) -> Action`` from a :class:`ValueModel`.
 
-    mode="delayed" (the paper's Eq. 4 under the continuity assumption): the
-    candidate for action a is s_t shifted by l(a_{t-1}, a).
-    mode="forward": the candidate is s_t shifted by l(AHEAD, a) = 0, +delta, -delta.
-    The two agree whenever a_{t-1} = AHEAD.
-    margin: hysteresis; a turn is chosen only when its value beats AHEAD's by
-    more than ``margin * |V(AHEAD) - b|``, where b is the model's intercept: an additive
-    constant carries no ranking information (RankSVM has none; ridge regression has a
-    large one), so the margin is relative to the intercept-free value <w, s>.
-    After each decision ``last_values`` holds the three candidate values in
-    Action order (AHEAD, RIGHT, LEFT).
+    The settings come from ``model.controller`` (the paper pipeline's for models that
+    record none); ``delta_px``, ``mode``, ``margin``, ``actions``, ``transition`` and
+    ``scales`` override them. mode="delayed" (the paper's Eq. 4 under the continuity assumption): the
+    candidate for action a is s_t shifted by l(a_{t-1}, a). mode="forward": the candidate
+    is the transition model's prediction of a from s_t. The two agree whenever
+    a_{t-1} = AHEAD. After each decision ``last_values`` holds the candidate values in
+    the action set's order (AHEAD, RIGHT, LEFT[, STOP]).
     """
 
     def __init__(
-        self, model: ValueModel, delta_px: int = 64, mode: str = DEFAULT_MODE, margin: float = DEFAULT_MARGIN
-    ):
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        if not (np.isfinite(margin) and margin >= 0):
-            raise ValueError(f"margin must be a non-negative number, got {margin!r}")
-        if not (isinstance(delta_px, (int, np.integer)) and 0 < delta_px < 160):
-            raise ValueError(f"delta_px must be an integer in (0, 160), got {delta_px!r}")
-        grid_columns(int(delta_px), model.features.block)  # refuses a shift that is not whole blocks
+        self,
+        model: ValueModel,
+        delta_px: int | None = None,
+        mode: str | None = None,
+        margin: float | None = None,
+        *,
+        actions: str | None = None,
+        transition: TransitionModel | None = None,
+        scales: tuple[float, ...] | None = None,
+    ) -> None:
+        settings = getattr(model, "controller", None) or ControllerSettings()
+        if transition is not None:
+            settings = replace(settings, transition=transition)
+        if delta_px is not None:
+            if not (isinstance(delta_px, (int, np.integer)) and 0 < delta_px < 160):
+                raise ValueError(f"delta_px must be an integer in (0, 160), got {delta_px!r}")
+            settings = replace(settings, transition=replace(settings.transition, delta_px=int(delta_px)))
+        changes = {
+            k: v for k, v in (("mode", mode), ("margin", margin), ("actions", actions)) if v is not None
+        }
+        self.settings = replace(settings, **changes) if changes else settings
+        block = model.features.block
+        grid_columns(self.settings.transition.delta_px, block)  # refuses a shift that is not whole blocks
         self.model = model
-        self.delta_px = int(delta_px)
-        self.mode = mode
-        self.margin = float(margin)
+        self.actions = action_set(self.settings.actions)
+        self.delta_px = self.settings.transition.delta_px
+        self.mode = self.settings.mode
+        self.margin = float(self.settings.margin)
+        previous = self.actions if self.mode == "delayed" else (Action.AHEAD,)
+        transition = self.settings.transition
+        searched = [zoom_transpose(model.weight_grid, k) for k in self.settings.scales]
+        # per previous action, an (actions, scales, n_features) array of pulled-back weights
+        self._weights = {
+            p: np.stack(
+                [[transition.pull_back(w, a, block, p).ravel() for w in searched] for a in self.actions]
+            )
+            for p in previous
+        }
         self.reset()
 
     def reset(self) -> None:
         """Forget the previous action (AHEAD before the first step)."""
         self.previous_action = Action.AHEAD
-        self.last_values = np.full(3, np.nan)
+        self.last_values = np.full(len(self.actions), np.nan)
 
     def candidate_shifts(self) -> dict[Action, int]:
         """The pixel shift of each action's candidate view at this step."""
         base = self.previous_action if self.mode == "delayed" else Action.AHEAD
-        return {a: shift_pixels(base, a, self.delta_px) for a in ACTIONS}
+        return {a: shift_pixels(base, a, self.delta_px) for a in self.actions}
 
     def values_of(self, grid: np.ndarray) -> np.ndarray:
-        """The three candidate values (AHEAD, RIGHT, LEFT) for a feature grid."""
-        block = self.model.features.block
-        shifts = self.candidate_shifts()
-        return np.array(
-            [self.model.value_of_grid(shift(grid, grid_columns(shifts[a], block))) for a in ACTIONS]
-        )
+        """The candidate values, in the action set's order, for a feature grid."""
+        base = self.previous_action if self.mode == "delayed" else Action.AHEAD
+        flat = np.asarray(grid, dtype=np.float64).ravel()
+        return (self._weights[base] @ flat).max(axis=1) + self.model.intercept
 
     def decide(self, values: np.ndarray) -> Action:
-        """The action for three candidate values, with the hysteresis margin."""
-        ahead = values[Action.AHEAD]
-        turn = Action.RIGHT if values[Action.RIGHT] >= values[Action.LEFT] else Action.LEFT
-        if values[turn] - ahead > self.margin * abs(ahead - self.model.intercept):
-            return turn
+        """The action for the candidate values, with the hysteresis margin (ties: AHEAD,
+        then the earlier action in the set)."""
+        ahead = values[0]
+        best = 1 + int(np.argmax(values[1:]))
+        if values[best] - ahead > self.margin * abs(ahead - self.model.intercept):
+            return self.actions[best]
         return Action.AHEAD
 
     def act(self, frame: np.ndarray) -> Action:

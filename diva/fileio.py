@@ -32,15 +32,16 @@ def write_json(path: Path, data: Any) -> None:
     atomic_write(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
 
 
-def read_format_json(path: Path, fmt: str, version: int, error: type[Exception]) -> dict:
-    """Read a JSON object whose 'format' and 'version' fields must match; else ``error``
-    with a message naming the file and the field."""
+def read_format_json(path: Path, fmt: str, version: int | tuple[int, ...], error: type[Exception]) -> dict:
+    """Read a JSON object whose 'format' field must match and whose 'version' must be
+    ``version`` (or one of them); else ``error`` with a message naming the file and the field."""
+    versions = (version,) if isinstance(version, int) else tuple(version)
     try:
         meta = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise error(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != fmt:
         raise error(f"{path}: field 'format' must be {fmt!r}")
-    if meta.get("version") != version:
+    if meta.get("version") not in versions or isinstance(meta.get("version"), bool):
         raise error(f"{path}: unsupported 'version' {meta.get('version')!r}")
     return meta

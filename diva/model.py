@@ -2,7 +2,10 @@
 
 On disk a model is two files written atomically: ``NAME.npz`` (the weights,
 loaded with ``allow_pickle=False``) and ``NAME.json`` (readable metadata: format,
-feature settings, estimator and its parameters). Nothing loaded executes code.
+feature settings, estimator and its parameters, the controller's settings: action
+set, mode, margin and transition model). Nothing loaded executes code. Files of
+version 1 (before the controller's settings were saved) load with the paper
+pipeline's controller.
 """
 
 from __future__ import annotations
@@ -14,12 +17,14 @@ from typing import Any
 
 import numpy as np
 
+from diva.controller import ControllerSettings
 from diva.features import KeypointGrid
 from diva.fileio import atomic_write, read_format_json
 from diva.ranking import RankSVM, RegressionValue
 
 FORMAT = "diva-value-model"
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
 ESTIMATORS = {"RankSVM": RankSVM, "RegressionValue": RegressionValue}
 
 
@@ -29,9 +34,16 @@ class ModelFileError(ValueError):
 
 class ValueModel:
     """``features`` (a :class:`KeypointGrid`) and a fitted ``estimator`` (RankSVM or
-    RegressionValue) whose value is V(x) = <w, x> + b over the flat grid."""
+    RegressionValue) whose value is V(x) = <w, x> + b over the flat grid, and the
+    ``controller`` settings (:class:`ControllerSettings`) it was made for; the paper
+    pipeline's by default."""
 
-    def __init__(self, features: KeypointGrid, estimator: RankSVM | RegressionValue) -> None:
+    def __init__(
+        self,
+        features: KeypointGrid,
+        estimator: RankSVM | RegressionValue,
+        controller: ControllerSettings | None = None,
+    ) -> None:
         if not hasattr(estimator, "coef_"):
             raise ValueError("estimator must be fitted (it has no coef_)")
         if len(estimator.coef_) != features.n_features:
@@ -39,8 +51,11 @@ class ValueModel:
                 f"estimator has {len(estimator.coef_)} weights but the features give "
                 f"{features.n_features} ({features!r})"
             )
+        if controller is not None and not isinstance(controller, ControllerSettings):
+            raise ValueError(f"controller must be a ControllerSettings, got {controller!r}")
         self.features = features
         self.estimator = estimator
+        self.controller = controller if controller is not None else ControllerSettings()
         self.weights = np.asarray(estimator.coef_, dtype=np.float64)
         self.intercept = float(getattr(estimator, "intercept_", 0.0))
         self.weight_grid = self.weights.reshape(features.grid_shape)
@@ -65,6 +80,7 @@ class ValueModel:
                 "grid_shape": list(self.features.grid_shape),
             },
             "estimator": {"class": type(est).__name__, "params": _jsonable(est.get_params())},
+            "controller": self.controller.params(),
             "n_weights": int(len(self.weights)),
             "notes": notes or {},
         }
@@ -99,7 +115,11 @@ class ValueModel:
         for p in (npz, meta_path):
             if not p.is_file():
                 raise ModelFileError(f"{p}: no such model file")
-        meta = read_format_json(meta_path, FORMAT, VERSION, ModelFileError)
+        meta = read_format_json(meta_path, FORMAT, READABLE_VERSIONS, ModelFileError)
+        try:
+            controller = ControllerSettings.from_params(meta.get("controller", {}))
+        except (TypeError, ValueError) as exc:
+            raise ModelFileError(f"{meta_path}: bad field 'controller' ({exc})") from None
         try:
             fmeta = meta["features"]
             stored = KeypointGrid(fmeta["detector"], fmeta["block"], fmeta["threshold"])
@@ -139,7 +159,7 @@ class ValueModel:
         estimator.n_features_in_ = len(weights)
         if est_cls is RegressionValue:
             estimator.intercept_ = intercept
-        return cls(features or stored, estimator)
+        return cls(features or stored, estimator, controller)
 
 
 def _jsonable(params: dict[str, Any]) -> dict[str, Any]:

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from arena.actions import Action
-from diva.controller import DivaController
+from diva.controller import ControllerSettings, DivaController
 from diva.features import KeypointGrid
 from diva.model import ValueModel
 from diva.ranking import RankSVM
+from diva.transition import TransitionModel
 from tests.test_features import textured_blob
 
 
@@ -116,3 +117,94 @@ def test_margin_ignores_the_intercept():
         a = DivaController(base, mode="forward", margin=0.05).act(frame)
         b = DivaController(shifted, mode="forward", margin=0.05).act(frame)
         assert a == b, col
+
+
+def size_loving_model(settings: ControllerSettings) -> ValueModel:
+    """A value that wants the leader at one size: weights grow with the distance r from the
+    image centre up to 20 px, then fall and turn negative beyond 30 px, so that looming is
+    better for a small blob and worse for a big one."""
+    features = KeypointGrid(block=4)
+    rows, cols = features.grid_shape
+    r, c = np.mgrid[0:rows, 0:cols]
+    radius = 4 * np.hypot(r + 0.5 - rows / 2, c + 0.5 - cols / 2)  # px
+    weights = np.where(radius < 20, radius / 20, 1 - (radius - 20) / 10)
+    est = RankSVM()
+    est.coef_ = weights.ravel()
+    est.n_features_in_ = features.n_features
+    return ValueModel(features, est, settings)
+
+
+SPEED = ControllerSettings(actions="speed", margin=0.0, transition=TransitionModel(64, wrap=False, scale=1.1))
+
+
+def test_speed_controller_waits_for_a_leader_that_is_too_near():
+    controller = DivaController(size_loving_model(SPEED))
+    assert controller.actions == (Action.AHEAD, Action.RIGHT, Action.LEFT, Action.STOP)
+    assert controller.act(textured_blob(160, size=20)) == Action.AHEAD  # far: coming nearer is better
+    assert controller.last_values.shape == (4,)
+    assert controller.act(textured_blob(160, size=96)) == Action.STOP  # near: looming is worse
+    v = controller.last_values
+    assert v[Action.STOP] > v[Action.AHEAD]
+
+
+def test_candidate_values_are_the_values_of_the_predicted_views():
+    model = size_loving_model(SPEED)
+    controller = DivaController(model)
+    grid = model.features(textured_blob(190, size=60))
+    predicted = [model.value_of_grid(SPEED.transition.predict(grid, a, 4)) for a in controller.actions]
+    np.testing.assert_allclose(controller.values_of(grid), predicted, rtol=1e-12)
+
+
+def test_settings_come_from_the_model_and_can_be_overridden():
+    model = size_loving_model(SPEED)
+    controller = DivaController(model)
+    assert controller.settings == SPEED and controller.margin == 0.0
+    paper = DivaController(model, actions="paper", transition=TransitionModel(), margin=0.05)
+    assert paper.actions == (Action.AHEAD, Action.RIGHT, Action.LEFT) and paper.margin == 0.05
+    assert DivaController(model, delta_px=32).settings.transition.delta_px == 32
+    assert DivaController(centre_loving_model()).settings == ControllerSettings()  # the paper's
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"actions": "fly"}, "actions"),
+        ({"mode": "sideways"}, "mode"),
+        ({"margin": float("inf")}, "margin"),
+        ({"transition": {"delta_px": 64}}, "transition"),
+        ({"mode": "delayed", "transition": TransitionModel(scale=1.1)}, "delayed"),
+    ],
+)
+def test_controller_settings_validate_their_fields(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        ControllerSettings(**kwargs)
+
+
+def test_controller_settings_round_trip_and_refuse_unknown_fields():
+    assert ControllerSettings.from_params(SPEED.params()) == SPEED
+    with pytest.raises(ValueError, match="unknown controller field"):
+        ControllerSettings.from_params({**SPEED.params(), "speed": 2})
+    with pytest.raises(ValueError, match="transition"):
+        ControllerSettings.from_params({**SPEED.params(), "transition": [1, 2]})
+
+
+def test_scale_search_values_a_view_at_its_best_zoom():
+    from diva.transition import zoom
+
+    model = centre_loving_model()
+    plain = DivaController(model, actions="paper", transition=TransitionModel(), margin=0.0)
+    searching = DivaController(model, actions="paper", transition=TransitionModel(), margin=0.0, scales=None)
+    assert searching.settings.scales == (1.0,)
+    searched = ControllerSettings(margin=0.0, scales=(1.0, 0.7, 0.5))
+    controller = DivaController(ValueModel(model.features, model.estimator, searched))
+    grid = model.features(textured_blob(200, size=100))  # a near leader, right of centre
+    expected = [
+        max(model.value_of_grid(zoom(TransitionModel().predict(grid, a, 4), k)) for k in (1.0, 0.7, 0.5))
+        for a in controller.actions
+    ]
+    np.testing.assert_allclose(controller.values_of(grid), expected, rtol=1e-12)
+    assert (controller.values_of(grid) >= plain.values_of(grid) - 1e-12).all()
+    with pytest.raises(ValueError, match="scales"):
+        ControllerSettings(actions="speed", scales=(1.0, 0.7))
+    with pytest.raises(ValueError, match="scales"):
+        ControllerSettings(scales=(0.0,))

@@ -86,3 +86,40 @@ def test_refuses_weights_of_the_wrong_size(tmp_path):
 def test_unfitted_estimator_is_refused():
     with pytest.raises(ValueError, match="fitted"):
         ValueModel(KeypointGrid(), RankSVM())
+
+
+def test_controller_settings_are_saved_with_the_model(tmp_path):
+    from diva.controller import ControllerSettings
+    from diva.transition import TransitionModel
+
+    features = KeypointGrid(block=16)
+    settings = ControllerSettings("speed", "forward", 0.0, TransitionModel(64, wrap=False, scale=1.1))
+    path = ValueModel(features, fitted(RankSVM(), features), settings).save(tmp_path / "m")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["version"] == 2 and meta["controller"]["actions"] == "speed"
+    assert ValueModel.load(path).controller == settings
+    meta["controller"]["transition"]["scale"] = 5.0
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match=r"m\.json: bad field 'controller'.*scale"):
+        ValueModel.load(path)
+    meta["controller"] = {"actions": "speed", "colour": "red"}
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match="controller"):
+        ValueModel.load(path)
+
+
+def test_a_version_1_file_loads_with_the_paper_pipelines_controller(tmp_path):
+    from diva.controller import ControllerSettings
+
+    features = KeypointGrid(block=16)
+    path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    del meta["controller"]
+    meta["version"] = 1
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    assert ValueModel.load(path).controller == ControllerSettings()
+    for bad in (3, True, "2"):
+        meta["version"] = bad
+        path.with_suffix(".json").write_text(json.dumps(meta))
+        with pytest.raises(ModelFileError, match="version"):
+            ValueModel.load(path)
