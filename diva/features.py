@@ -68,14 +68,35 @@ class KeypointGrid:
         return np.array([kp.pt for kp in kps], dtype=np.float64)
 
     def __call__(self, frame: np.ndarray) -> np.ndarray:
-        pts = self.keypoints(frame)
+        return self.grid_of(self.keypoints(frame))
+
+    def grid_of(self, points: np.ndarray) -> np.ndarray:
+        """The float32 grid of counts of ``points`` (K, 2), (column, row) in frame pixels;
+        points outside the 320 x 240 frame are not counted."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        inside = (points >= 0).all(axis=1) & (points[:, 0] < FRAME_SHAPE[1]) & (points[:, 1] < FRAME_SHAPE[0])
+        pts = points[inside]
         rows, cols = self.grid_shape
-        if len(pts) == 0:
-            return np.zeros(self.grid_shape, dtype=np.float32)
-        c = np.clip((pts[:, 0] // self.block).astype(np.intp), 0, cols - 1)
-        r = np.clip((pts[:, 1] // self.block).astype(np.intp), 0, rows - 1)
+        c = np.minimum((pts[:, 0] // self.block).astype(np.intp), cols - 1)
+        r = np.minimum((pts[:, 1] // self.block).astype(np.intp), rows - 1)
         counts = np.bincount(r * cols + c, minlength=rows * cols)
         return counts.astype(np.float32).reshape(self.grid_shape)
+
+    def farther(self, frame: np.ndarray, factor: float) -> np.ndarray:
+        """The grid of ``frame`` seen ``factor`` (< 1) times smaller about its centre, as if
+        from farther away: the frame is downscaled (area interpolation) and the keypoints
+        are detected on the smaller image, so that those too small to survive are lost."""
+        frame = check_frame(frame)
+        if not (0 < factor <= 1):
+            raise ValueError(f"factor must be in (0, 1], got {factor!r}")
+        height, width = FRAME_SHAPE
+        size = (max(1, round(width * factor)), max(1, round(height * factor)))
+        small = cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
+        kps = self._impl.detect(small, None)
+        pts = np.array([kp.pt for kp in kps], dtype=np.float64).reshape(-1, 2)
+        # about the centre: the small image's centre lands on the frame's
+        offset = np.array([(width - size[0]) / 2, (height - size[1]) / 2])
+        return self.grid_of(pts + offset)
 
     def transform(self, frames: np.ndarray) -> np.ndarray:
         """Flat features of a stack of frames: (N, 240, 320) uint8 -> float32 (N, n_features)."""

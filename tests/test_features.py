@@ -96,3 +96,25 @@ def test_core_imports_neither_pymunk_nor_the_env():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_grid_of_counts_points_and_drops_those_outside():
+    features = KeypointGrid(block=4)
+    grid = features.grid_of(np.array([[0.0, 0.0], [3.9, 3.9], [319.5, 239.5], [320.0, 10.0], [-1.0, 5.0]]))
+    assert grid[0, 0] == 2 and grid[59, 79] == 1 and grid.sum() == 3
+    frame = textured_blob(160)
+    np.testing.assert_array_equal(features.grid_of(features.keypoints(frame)), features(frame))
+
+
+def test_farther_detects_anew_on_the_downscaled_frame():
+    features = KeypointGrid(block=4)
+    frame = textured_blob(200, size=80)
+    same = features.farther(frame, 1.0)
+    np.testing.assert_array_equal(same, features(frame))
+    half = features.farther(frame, 0.5)
+    rows, cols = np.nonzero(half)
+    # the blob's centre (200, 120) moves halfway to the frame's centre: column 180 px = block 45
+    assert abs(np.average(cols, weights=half[rows, cols]) - 45) < 2
+    assert 0 < half.sum() < same.sum()  # the small squares lose corners
+    with pytest.raises(ValueError, match="factor"):
+        features.farther(frame, 1.5)
