@@ -68,7 +68,8 @@ class Trajectory:
         if self.actions.shape != (n,):
             raise LogError(f"actions must have shape ({n},), got {self.actions.shape}")
         if not np.isin(self.actions, [a.value for a in Action]).all():
-            raise LogError("actions must be 0 (AHEAD), 1 (RIGHT) or 2 (LEFT)")
+            known = ", ".join(f"{a.value} ({a.name})" for a in Action)
+            raise LogError(f"actions must be among {known}")
         self.times = (
             np.arange(n) * STEP_SECONDS if self.times is None else np.asarray(self.times, dtype=np.float64)
         )

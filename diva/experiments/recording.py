@@ -1,4 +1,16 @@
-"""Go-ahead recordings (§4.4) and the irrelevant views of the NOISY lesion, in the simulator."""
+"""Naive recordings in the simulator, and the irrelevant views of the NOISY lesion.
+
+Two protocols, both Murphy's law (§3.1): the follower starts in the ideal pose behind
+the leader, both drive straight ahead, and every later state is worse.
+
+* ``"go_ahead"`` (the paper's, §4.4): both robots on GoAhead; drift bends their paths
+  apart, so the leader drifts sideways out of view.
+* ``"speed_mismatch"``: the same, but the leader drives slower or faster than the
+  follower (a speed factor 1 - m or 1 + m, m drawn uniformly in [0.2, 0.5]; slower in
+  the even runs, faster in the odd ones), so that the distance drifts too: the
+  follower runs into a slower leader, or a faster one shrinks into the distance.
+  These runs teach V that a leader too near or too far is worse than the start.
+"""
 
 from __future__ import annotations
 
@@ -9,13 +21,28 @@ import numpy as np
 
 from arena.actions import Action
 from arena.config import ArenaConfig
+from arena.leader import GoAhead
 from arena.sim import Arena
 from diva.logs import Trajectory, write_trajectory
 
+PROTOCOLS = ("go_ahead", "speed_mismatch")
+RECORD_PROTOCOLS = ("both", *PROTOCOLS)  # what `diva record --protocol` takes; "both" is the default
+FOLDER_PREFIX = {"go_ahead": "traj", "speed_mismatch": "speed"}
+SPEED_MISMATCH = (0.2, 0.5)  # range of m in the leader's speed factor 1 -/+ m
 
-def record_go_ahead(index_seed: int, steps: int, layout: str | None = "lab") -> Trajectory:
-    """One go-ahead trajectory: both robots on GoAhead for ``steps`` frames, with ground truth."""
-    arena = Arena(ArenaConfig(layout=layout), leader="go_ahead")
+
+def speed_factor(seed: int, index: int) -> float:
+    """The leader's speed factor of speed-mismatch run ``index`` of a recording seeded ``seed``."""
+    m = float(np.random.default_rng([seed, index]).uniform(*SPEED_MISMATCH))
+    return 1.0 - m if index % 2 == 0 else 1.0 + m
+
+
+def record_go_ahead(
+    index_seed: int, steps: int, layout: str | None = "lab", leader_speed_factor: float = 1.0
+) -> Trajectory:
+    """One naive trajectory: both robots on GoAhead for ``steps`` frames, with ground truth;
+    the leader at ``leader_speed_factor`` times the nominal speed (1.0: the paper's protocol)."""
+    arena = Arena(ArenaConfig(layout=layout), leader=GoAhead(leader_speed_factor))
     frame, gt = arena.reset(seed=index_seed)
     frames, truths = [frame], [gt]
     for _ in range(steps - 1):
@@ -29,14 +56,18 @@ def record_go_ahead(index_seed: int, steps: int, layout: str | None = "lab") -> 
         "gt_action": np.array([int(g.gt_action) for g in truths]),
     }
     cam = arena.config.camera
+    protocol = "go_ahead" if leader_speed_factor == 1.0 else "speed_mismatch"
     meta = {
         "source": "sim",
         "seed": index_seed,
+        "protocol": protocol,
         "leader_policy": "go_ahead",
+        "leader_speed_factor": float(leader_speed_factor),
         "follower_policy": "go_ahead",
         "layout": layout,
         "camera": {"width": cam.width, "height": cam.height, "hfov": cam.hfov},
-        "notes": "DiVA training run (paper §4.4): follower placed behind the leader, both GoAhead",
+        "notes": "DiVA training run (paper §4.4): follower placed behind the leader, both GoAhead"
+        + ("" if protocol == "go_ahead" else f", the leader at {leader_speed_factor:.3f} x the speed"),
     }
     return Trajectory(np.stack(frames), np.zeros(steps, dtype=int), None, truth, meta)
 
@@ -48,16 +79,32 @@ def record_logs(
     seed: int = 0,
     layout: str | None = "lab",
     progress=None,
+    protocol: str = "go_ahead",
 ) -> list[Path]:
-    """Record and write ``trajectories`` go-ahead logs as out_dir/traj_000, traj_001, ..."""
+    """Record and write ``trajectories`` naive runs of each protocol asked for.
+
+    ``protocol``: "go_ahead" (out_dir/traj_000, traj_001, ..., reset seeds seed, seed + 1,
+    ...), "speed_mismatch" (out_dir/speed_000, ..., reset seeds seed + trajectories, ...)
+    or "both" (both sets). ``progress(1)`` after each run.
+    """
+    if protocol not in RECORD_PROTOCOLS:
+        raise ValueError(f"protocol must be one of {RECORD_PROTOCOLS}, got {protocol!r}")
     out = Path(out_dir)
     paths = []
-    for k in range(trajectories):
-        traj = record_go_ahead(seed + k, steps, layout)
-        paths.append(write_trajectory(traj, out / f"traj_{k:03d}", overwrite=True))
-        if progress:
-            progress(1)
+    for name in PROTOCOLS if protocol == "both" else (protocol,):
+        first_seed = seed if name == "go_ahead" else seed + trajectories
+        for k in range(trajectories):
+            factor = 1.0 if name == "go_ahead" else speed_factor(seed, k)
+            traj = record_go_ahead(first_seed + k, steps, layout, factor)
+            paths.append(write_trajectory(traj, out / f"{FOLDER_PREFIX[name]}_{k:03d}", overwrite=True))
+            if progress:
+                progress(1)
     return paths
+
+
+def protocol_of(trajectory: Trajectory) -> str:
+    """The naive protocol a trajectory was recorded with ("go_ahead" when its log says none)."""
+    return str(trajectory.meta.get("protocol", "go_ahead"))
 
 
 def irrelevant_views(count: int, seed: int = 0, layout: str | None = "lab") -> np.ndarray:
@@ -101,3 +148,44 @@ def irrelevant_views(count: int, seed: int = 0, layout: str | None = "lab") -> n
             continue
         frames.append(arena.render_frame())
     return np.stack(frames)
+
+
+def record_closed_loop(spec, seed: int, max_steps: int = 128, layout: str | None = "lab") -> Trajectory:
+    """One episode of ``spec``'s policy (a :class:`~diva.experiments.policies.PolicySpec`)
+    with the Braitenberg leader, recorded as a log (its frames, its actions, ground truth)
+    until the track is lost or ``max_steps`` frames: the test runs that §5 adds to the
+    training logs of iterative DiVA."""
+    import gymnasium as gym
+
+    import diva_gym  # noqa: F401
+
+    env = gym.make("DiVAFollow-v0", leader="braitenberg", layout=layout, actions=spec.actions)
+    policy = spec.build()
+    policy.reset()
+    obs, info = env.reset(seed=seed)
+    frames, actions, infos = [obs[:, :, 0]], [], [info]
+    while len(frames) < max_steps:
+        action = policy.act(obs, info)
+        obs, _reward, terminated, _truncated, info = env.step(int(action))
+        actions.append(int(action))
+        if terminated:
+            break
+        frames.append(obs[:, :, 0])
+        infos.append(info)
+    actions = (actions + [int(Action.AHEAD)])[: len(frames)]  # the action taken at each kept frame
+    truth = {
+        "visible": np.array([i["visible"] for i in infos]),
+        "bearing": np.array([i["leader_bearing"] for i in infos]),
+        "distance": np.array([i["leader_distance"] for i in infos]),
+        "gt_action": np.array([i["gt_action"] for i in infos]),
+    }
+    meta = {
+        "source": "sim",
+        "seed": seed,
+        "protocol": "closed_loop",
+        "leader_policy": "braitenberg",
+        "follower_policy": spec.name,
+        "layout": layout,
+        "notes": "iterative DiVA (paper §5): the controller's own run behind a Braitenberg leader",
+    }
+    return Trajectory(np.stack(frames), np.array(actions), None, truth, meta)
