@@ -11,6 +11,7 @@ import numpy as np
 from diva.experiments.policies import PolicySpec
 
 EVAL_SEED = 10_000  # evaluation episodes use seeds EVAL_SEED, EVAL_SEED + 1, ...
+HELD_OUT_SEED = 20_000  # the headline numbers again, on seeds no choice was made on
 EVAL_MAX_STEPS = 300
 
 
@@ -29,15 +30,12 @@ def run_episode(
     max_steps: int = EVAL_MAX_STEPS,
     frames_out: list | None = None,
 ) -> EpisodeResult:
-    """One episode of ``spec``'s policy with the Braitenberg leader, reset with ``seed``."""
-    import gymnasium as gym
-
-    import diva_gym  # noqa: F401
-
-    kwargs = {"leader": "braitenberg", **(env_kwargs or {})}
+    """One episode of ``spec``'s policy with the Braitenberg leader, reset with ``seed``, in
+    the env of the spec's action set."""
+    kwargs = {"leader": "braitenberg", **(env_kwargs or {}), "actions": spec.actions}
     if frames_out is not None:
         kwargs["render_mode"] = "rgb_array"
-    env = gym.make("DiVAFollow-v0", max_episode_steps=max_steps, **kwargs)
+    env = _make_env(max_steps, kwargs)
     policy = spec.build()
     policy.reset()
     obs, info = env.reset(seed=seed)
@@ -52,6 +50,27 @@ def run_episode(
         if terminated or truncated:
             break
     return EpisodeResult(seed, int(info["follow_steps"]), steps, bool(truncated and not terminated))
+
+
+_ENVS: dict = {}
+
+
+def _make_env(max_steps: int, kwargs: dict):
+    """DiVAFollow-v0 with these arguments, made once per process and reused: a reset with a
+    seed starts the same episode in a reused env as in a new one (tested), and making one
+    (the layout, its textures, the pymunk space) costs about 0.1 s."""
+    import gymnasium as gym
+
+    import diva_gym  # noqa: F401
+
+    key = (max_steps, tuple(sorted(kwargs.items(), key=lambda kv: kv[0])))
+    try:
+        hash(key)
+    except TypeError:  # an override given as a dict: not cached
+        return gym.make("DiVAFollow-v0", max_episode_steps=max_steps, **kwargs)
+    if key not in _ENVS:
+        _ENVS[key] = gym.make("DiVAFollow-v0", max_episode_steps=max_steps, **kwargs)
+    return _ENVS[key]
 
 
 def _run(args):

@@ -7,18 +7,20 @@ ignore it). :class:`SB3Adapter` gives any of them stable-baselines3's ``predict`
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from arena.actions import Action
-from diva.controller import DEFAULT_MARGIN, DEFAULT_MODE, DivaController
+from arena.actions import DEFAULT_ACTION_SET, Action, action_set
+from diva.controller import ControllerSettings, DivaController
 from diva.features import KeypointGrid
 from diva.model import ValueModel
 from diva.ranking import RankSVM, RegressionValue
 
 KINDS = ("diva", "go_ahead", "random", "oracle")
+# The STOP-Oracle waits when the leader is closer than this (m, from the camera) and straight ahead.
+ORACLE_STOP_DISTANCE = 0.45
 
 
 class GoAheadPolicy:
@@ -32,30 +34,48 @@ class GoAheadPolicy:
 
 
 class RandomPolicy:
-    """Uniform random actions from a seeded Generator."""
+    """Uniform random actions of an action set, from a seeded Generator."""
 
-    def __init__(self, seed: int = 0) -> None:
+    def __init__(self, seed: int = 0, actions: str = DEFAULT_ACTION_SET) -> None:
         self.seed = seed
+        self.actions = action_set(actions)
         self.rng = np.random.default_rng(seed)
 
     def reset(self) -> None:
         pass
 
     def act(self, obs: np.ndarray, info: dict) -> Action:
-        return Action(int(self.rng.integers(3)))
+        return self.actions[int(self.rng.integers(len(self.actions)))]
 
 
 class OraclePolicy:
     """Turns toward the leader from the simulator's ground-truth bearing (``gt_action``).
 
-    An upper bound for this task and action set, not a learner.
+    With ``actions="speed"`` (the STOP-Oracle) it also waits (STOP) when the leader is
+    visible, straight ahead and closer than ``stop_distance`` metres, so that it never
+    runs into a leader that slows down. An upper bound for this task and action set,
+    not a learner.
     """
+
+    def __init__(
+        self, actions: str = DEFAULT_ACTION_SET, stop_distance: float = ORACLE_STOP_DISTANCE
+    ) -> None:
+        self.actions = action_set(actions)
+        self.stop_distance = float(stop_distance)
 
     def reset(self) -> None:
         pass
 
     def act(self, obs: np.ndarray, info: dict) -> Action:
-        return Action(int(info["gt_action"]))
+        action = Action(int(info["gt_action"]))
+        if (
+            Action.STOP in self.actions
+            and action == Action.AHEAD
+            and info["visible"]
+            and info["leader_distance"] < self.stop_distance
+        ):
+            return Action.STOP
+        return action
 
 
 class DivaPolicy:
@@ -73,7 +93,9 @@ class DivaPolicy:
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """What to build: ``kind`` in KINDS; for "diva" the model's arrays and settings."""
+    """What to build: ``kind`` in KINDS and the env's action set ``actions``; for "diva"
+    the model's arrays, feature settings and controller settings (``controller``:
+    :meth:`ControllerSettings.params`; its action set is the spec's)."""
 
     name: str
     kind: str
@@ -81,26 +103,27 @@ class PolicySpec:
     intercept: float = 0.0
     features: dict[str, Any] = field(default_factory=dict)
     estimator: str = "RankSVM"
-    mode: str = DEFAULT_MODE
-    margin: float = DEFAULT_MARGIN
-    delta_px: int = 64
+    controller: dict[str, Any] = field(default_factory=lambda: ControllerSettings().params())
     seed: int = 0
+    actions: str = DEFAULT_ACTION_SET
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"policy kind must be one of {KINDS}, got {self.kind!r}")
-        if self.kind == "diva" and self.weights is None:
-            raise ValueError("a 'diva' policy needs the model's weights")
+        action_set(self.actions)
+        if self.kind == "diva":
+            if self.weights is None:
+                raise ValueError("a 'diva' policy needs the model's weights")
+            if ControllerSettings.from_params(self.controller).actions != self.actions:
+                raise ValueError("a 'diva' policy's actions must be its controller's")
 
     @classmethod
     def from_model(
-        cls,
-        name: str,
-        model: ValueModel,
-        mode: str = DEFAULT_MODE,
-        margin: float = DEFAULT_MARGIN,
-        delta_px: int = 64,
+        cls, name: str, model: ValueModel, mode: str | None = None, margin: float | None = None
     ) -> PolicySpec:
+        """A spec of ``model`` with its own controller settings (``mode``, ``margin`` override)."""
+        changes = {k: v for k, v in (("mode", mode), ("margin", margin)) if v is not None}
+        settings = replace(model.controller, **changes)
         return cls(
             name,
             "diva",
@@ -108,9 +131,8 @@ class PolicySpec:
             model.intercept,
             model.features.params(),
             type(model.estimator).__name__,
-            mode,
-            margin,
-            delta_px,
+            settings.params(),
+            actions=settings.actions,
         )
 
     def model(self) -> ValueModel:
@@ -118,16 +140,18 @@ class PolicySpec:
         estimator.coef_ = np.asarray(self.weights, dtype=np.float64)
         estimator.n_features_in_ = len(estimator.coef_)
         estimator.intercept_ = self.intercept
-        return ValueModel(KeypointGrid(**self.features), estimator)
+        return ValueModel(
+            KeypointGrid(**self.features), estimator, ControllerSettings.from_params(self.controller)
+        )
 
     def build(self):
         if self.kind == "go_ahead":
             return GoAheadPolicy()
         if self.kind == "random":
-            return RandomPolicy(self.seed)
+            return RandomPolicy(self.seed, self.actions)
         if self.kind == "oracle":
-            return OraclePolicy()
-        return DivaPolicy(DivaController(self.model(), self.delta_px, self.mode, self.margin))
+            return OraclePolicy(self.actions)
+        return DivaPolicy(DivaController(self.model()))
 
 
 class SB3Adapter:
