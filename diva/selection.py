@@ -1,0 +1,361 @@
+"""Choosing the pipeline's settings from recorded logs alone.
+
+Leave-one-out Kendall tau asks how well V orders a held-out run in time. In a room
+that the follower drives through, the background orders a run well too, so tau
+rewards a V that looks at the room rather than at the leader, and it falls as the
+features focus on the leader while control improves (the README's selection study).
+Control needs something else: that V, through the controller, prefers the view the
+robot had at the start of a run, when it was placed in the ideal pose, to that view
+displaced by what the robot's actions undo.
+
+**Displacement accuracy.** For each held-out run (grouped, interleaved folds), its
+first ``start_frames`` views are taken as ideal (Murphy's law: every later state is
+worse). Each is displaced as a mistake would displace it: shifted by one, one and a
+half or two turn steps either way (the entering columns empty); seen nearer (the grid
+zoomed by 1.5 or 2: a keypoint seen nearer is still one keypoint); seen farther (the
+frame downscaled by 1.5 or 2 and its keypoints detected anew: a detector loses the
+corners that become too small); seen nearer or farther by 1.5 and shifted by one step.
+The candidate's controller (its features, value, transition model and scale search)
+then decides on each displaced view. It is right when it picks what undoes the
+displacement: the opposite turn for a shift (also when nearer or farther), STOP for a
+nearer view, AHEAD for a farther one, and AHEAD or STOP for the view as it was. The
+criterion is the accuracy averaged over these 15 classes. The classes are the same for
+every action set, so the sets compete on one scale: a set without STOP cannot undo a
+view seen too near. The criterion reads frames and their time order only: no reward,
+no ground truth, no evaluation episode.
+
+:func:`select_pipeline` scores every candidate of a :class:`SelectionGrid` (FAST
+threshold x C x wrap, and the scale search for the paper's actions) for every action
+set, takes the value (threshold, C) of the best of all, the best controller options of
+each set for it, and the action set asked for (or with "auto" the best), and fits it on
+all runs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.stats import kendalltau
+
+from arena.actions import ACTION_SETS, Action, action_set
+from diva.controller import ControllerSettings, DivaController
+from diva.features import BLOCKS, KeypointGrid
+from diva.logs import LogError, Trajectory, training_set
+from diva.model import ValueModel
+from diva.ranking import RankSVM
+from diva.transition import TransitionModel, grid_columns, shift, zoom
+
+# The looming of one forward step, used by the shipped transition model: an object at
+# the naive runs' start distance (0.7 m from the camera in the simulated protocol) seen
+# after the follower advances 0.06 m (0.12 m/s for 0.5 s): 0.7 / 0.64.
+DEFAULT_SCALE = 1.1
+SCALE_SEARCH = (1.0, 0.7, 0.5)  # the scale search tried for action sets without STOP
+SHIFT_STEPS = (1.0, 1.5, 2.0)  # displacements by this many turn steps, either way
+NEAR_FACTORS = (1.5, 2.0)  # "seen nearer": the start view's grid zoomed by these
+FAR_FACTORS = (1.5, 2.0)  # "seen farther": the start frame downscaled by these
+Views = list[tuple[str, np.ndarray, tuple[Action, ...]]]
+
+
+@dataclass(frozen=True)
+class SelectionGrid:
+    """The candidates and the criterion's settings.
+
+    thresholds: detector thresholds to try; Cs: RankSVM C values (fitted in increasing
+    order, warm-started); wraps: the transition model's wrap options; searches: the
+    scale-search options, tried for action sets without STOP (``(1.0,)``: none);
+    detector, block: the keypoint detector ("fast" or "orb", whose thresholds these are)
+    and the block size d, both fixed; delta_px, scale: the transition model's turn shift
+    and forward looming; folds: grouped folds over runs; start_frames: the first views
+    of each run taken as ideal.
+    """
+
+    thresholds: tuple[int, ...] = (20, 40, 60, 80, 100, 120, 140, 160, 200)
+    Cs: tuple[float, ...] = (1e-7, 1e-6, 1e-5, 1e-4)
+    wraps: tuple[bool, ...] = (True, False)
+    searches: tuple[tuple[float, ...], ...] = ((1.0,), SCALE_SEARCH)
+    detector: str = "fast"
+    block: int = 4
+    delta_px: int = 64
+    scale: float = DEFAULT_SCALE
+    folds: int = 5
+    start_frames: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("thresholds", "Cs", "wraps", "searches"):
+            if not (isinstance(getattr(self, name), tuple) and getattr(self, name)):
+                raise ValueError(f"SelectionGrid.{name} must be a non-empty tuple")
+        for t in self.thresholds:
+            if not (isinstance(t, (int, np.integer)) and 1 <= t <= 255):
+                raise ValueError(f"SelectionGrid.thresholds: {t!r} is not an integer in [1, 255]")
+        for C in self.Cs:
+            if not (isinstance(C, (int, float)) and math.isfinite(C) and C > 0):
+                raise ValueError(f"SelectionGrid.Cs: {C!r} is not a positive number")
+        for scales in self.searches:
+            try:
+                ControllerSettings(scales=scales)
+            except ValueError as exc:
+                raise ValueError(f"SelectionGrid.searches: {exc}") from None
+        if self.detector not in ("fast", "orb"):
+            raise ValueError(
+                f"SelectionGrid.detector must be 'fast' or 'orb' (thresholded), got {self.detector!r}"
+            )
+        if self.block not in BLOCKS:
+            raise ValueError(f"SelectionGrid.block must be one of {BLOCKS}, got {self.block!r}")
+        TransitionModel(self.delta_px, True, self.scale)  # validates delta_px and scale
+        grid_columns(self.delta_px, self.block)
+        for name in ("folds", "start_frames"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"SelectionGrid.{name} must be an integer >= 1")
+        if self.folds < 2:
+            raise ValueError("SelectionGrid.folds must be >= 2 (a held-out fold needs others to train on)")
+
+    def searches_for(self, actions: str) -> tuple[tuple[float, ...], ...]:
+        """The scale searches an action set is tried with: none with STOP."""
+        return ((1.0,),) if Action.STOP in action_set(actions) else self.searches
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One scored candidate: its settings, the criterion and the held-out tau."""
+
+    threshold: int
+    C: float
+    wrap: bool
+    scales: tuple[float, ...]
+    accuracy: float
+    class_accuracy: dict[str, float]
+    tau: float
+
+    def key(self) -> tuple:
+        return (self.threshold, self.C, self.wrap, self.scales)
+
+    def as_dict(self) -> dict:
+        return {
+            "threshold": self.threshold,
+            "C": self.C,
+            "wrap": self.wrap,
+            "scales": list(self.scales),
+            "accuracy": self.accuracy,
+            "class_accuracy": dict(self.class_accuracy),
+            "tau": self.tau,
+        }
+
+
+@dataclass
+class PipelineSelection:
+    """What :func:`select_pipeline` found: the chosen action set, every scored candidate
+    (by action set, in grid order), the best, and the model fitted with it on all runs."""
+
+    actions: str
+    grid: SelectionGrid
+    candidates: dict[str, list[Candidate]]
+    best: Candidate
+    model: ValueModel
+
+    def best_of(self, actions: str) -> Candidate:
+        """The best candidate of one action set for the chosen value (its threshold and C):
+        the best wrap and scale search for them (the first of equals, in grid order)."""
+        value = (self.best.threshold, self.best.C)
+        return max(
+            (c for c in self.candidates[actions] if (c.threshold, c.C) == value), key=lambda c: c.accuracy
+        )
+
+    def as_dict(self) -> dict:
+        return {
+            "criterion": "held-out displacement accuracy, balanced over classes",
+            "actions": self.actions,
+            "folds": self.grid.folds,
+            "start_frames": self.grid.start_frames,
+            "scale": self.grid.scale,
+            "best": self.best.as_dict(),
+            "candidates": {name: [c.as_dict() for c in cands] for name, cands in self.candidates.items()},
+        }
+
+
+def displaced_views(frames: np.ndarray, features: KeypointGrid, delta_px: int) -> Views:
+    """The criterion's displaced views of ideal ``frames`` (n, 240, 320): (class name,
+    grids (n, h, w), the actions that undo the displacement), in a fixed order."""
+    grids = np.stack([features(f) for f in frames]).astype(np.float64)
+    nearer = {k: np.stack([zoom(g, k) for g in grids]) for k in NEAR_FACTORS}
+    farther = {
+        k: np.stack([features.farther(f, 1 / k) for f in frames]).astype(np.float64) for k in FAR_FACTORS
+    }
+
+    def shifted(views: np.ndarray, steps: float, sign: int) -> np.ndarray:
+        columns = max(1, round(steps * delta_px / features.block))
+        return np.stack([shift(g, sign * columns, wrap=False) for g in views])
+
+    # content moved left (a positive shift): the leader is left of centre, and LEFT undoes it
+    out: Views = [("centred", grids, (Action.AHEAD, Action.STOP))]
+    for steps in SHIFT_STEPS:
+        out += [
+            (f"left {steps:g}", shifted(grids, steps, 1), (Action.LEFT,)),
+            (f"right {steps:g}", shifted(grids, steps, -1), (Action.RIGHT,)),
+        ]
+    out += [(f"near x{k:g}", views, (Action.STOP,)) for k, views in nearer.items()]
+    out += [(f"far x{k:g}", views, (Action.AHEAD,)) for k, views in farther.items()]
+    for name, views in (
+        *((f"near x{k:g}", nearer[k]) for k in NEAR_FACTORS),
+        (f"far x{FAR_FACTORS[0]:g}", farther[FAR_FACTORS[0]]),
+    ):
+        out += [
+            (f"{name} left 1", shifted(views, 1.0, 1), (Action.LEFT,)),
+            (f"{name} right 1", shifted(views, 1.0, -1), (Action.RIGHT,)),
+        ]
+    return out
+
+
+def displacement_accuracy(controller: DivaController, views: Views) -> tuple[float, dict[str, float]]:
+    """The controller's balanced accuracy at undoing the displaced ``views`` (from
+    :func:`displaced_views`), and its accuracy per class."""
+    per_class = {}
+    for name, grids, correct in views:
+        right = 0
+        for grid in grids:
+            controller.reset()
+            right += controller.decide(controller.values_of(grid)) in correct
+        per_class[name] = right / len(grids)
+    return float(np.mean(list(per_class.values()))), per_class
+
+
+def fold_of_runs(n_runs: int, folds: int) -> np.ndarray:
+    """Run i goes to fold i mod folds (interleaved, so that each fold mixes the protocols)."""
+    return np.arange(n_runs) % min(folds, n_runs)
+
+
+def select_pipeline(
+    trajectories: list[Trajectory],
+    actions: str = "auto",
+    grid: SelectionGrid | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> PipelineSelection:
+    """Score every candidate of ``grid``, for every action set, by held-out displacement
+    accuracy, and fit the chosen one on all ``trajectories``.
+
+    The value (the detector threshold and C) is the one of the best candidate of all: V
+    does not depend on the actions, and the speed set's classes test more of it (how it
+    orders distance). For it, each action set takes its best wrap and scale search; then
+    ``actions`` is that set, or with "auto" the set whose candidate scores best. Ties go
+    to the earlier set, then to the earlier candidate in grid order. ``progress(1)`` is
+    called after each threshold."""
+    grid = grid or SelectionGrid()
+    if actions != "auto":
+        action_set(actions)  # refuses an unknown set, naming it
+    sets = tuple(ACTION_SETS)
+    if len(trajectories) < 2:
+        raise LogError("selection needs at least two runs (a held-out run and one to train on)")
+    short = [i for i, t in enumerate(trajectories) if len(t) < 2]
+    if short:
+        raise LogError(f"run {short[0]} has fewer than two frames: it gives no pair to rank")
+    fold = fold_of_runs(len(trajectories), grid.folds)
+    starts = [t.frames[: grid.start_frames] for t in trajectories]
+    scored: dict[str, list[Candidate]] = {name: [] for name in sets}
+    for threshold in grid.thresholds:
+        features = KeypointGrid(grid.detector, grid.block, int(threshold))
+        X, y, groups = training_set(trajectories, features)
+        X = sp.csr_matrix(X, dtype=np.float64)
+        views = [displaced_views(frames, features, grid.delta_px) for frames in starts]
+        for (name, C, wrap, scales), score in _score_threshold(
+            X, y, groups, fold, views, features, sets, grid
+        ):
+            scored[name].append(Candidate(int(threshold), C, wrap, scales, *score))
+        if progress:
+            progress(1)
+    value = max((c for cands in scored.values() for c in cands), key=lambda c: c.accuracy)  # keeps the first
+    at_value = {
+        name: max(
+            (c for c in cands if (c.threshold, c.C) == (value.threshold, value.C)), key=lambda c: c.accuracy
+        )
+        for name, cands in scored.items()
+    }
+    chosen = max(at_value, key=lambda name: at_value[name].accuracy) if actions == "auto" else actions
+    model = fit_candidate(trajectories, at_value[chosen], chosen, grid)
+    return PipelineSelection(chosen, grid, scored, at_value[chosen], model)
+
+
+def fit_candidate(
+    trajectories: list[Trajectory],
+    candidate: Candidate,
+    actions: str,
+    grid: SelectionGrid,
+    data: tuple | None = None,
+) -> ValueModel:
+    """The model of ``candidate`` for ``actions``, fitted on all ``trajectories``; ``data``
+    is their ``training_set`` for the candidate's features when already at hand."""
+    features = KeypointGrid(grid.detector, grid.block, candidate.threshold)
+    X, y, groups = data if data is not None else training_set(trajectories, features)
+    estimator = RankSVM(C=candidate.C).fit(sp.csr_matrix(X, dtype=np.float64), y, groups)
+    return ValueModel(
+        features, estimator, controller_settings(actions, candidate.wrap, candidate.scales, grid)
+    )
+
+
+def controller_settings(
+    actions: str, wrap: bool, scales: tuple[float, ...], grid: SelectionGrid
+) -> ControllerSettings:
+    """The controller of a candidate: forward mode, no margin, and a transition model that
+    looms only where it decides something (with STOP, whose view does not loom)."""
+    scale = grid.scale if Action.STOP in action_set(actions) else 1.0
+    transition = TransitionModel(grid.delta_px, bool(wrap), scale)
+    return ControllerSettings(
+        actions=actions, mode="forward", margin=0.0, transition=transition, scales=scales
+    )
+
+
+def _score_threshold(X, y, groups, fold_of_run, views, features, sets, grid) -> list[tuple[tuple, tuple]]:
+    """[((action set, C, wrap, scales), (accuracy, class accuracies, mean held-out tau))] in
+    grid order, for one feature setting; ``views`` holds each run's displaced views. The
+    fits are shared by the action sets and the controller options."""
+    options = [
+        (name, wrap, scales) for name in sets for wrap in grid.wraps for scales in grid.searches_for(name)
+    ]
+    per_fold: dict[tuple, list[dict[str, float]]] = {}
+    taus: dict[float, list[float]] = {}
+    counts: list[int] = []
+    folds = fold_of_run[groups]
+    for k in np.unique(fold_of_run):
+        train, held = folds != k, folds == k
+        held_runs = np.flatnonzero(fold_of_run == k)
+        held_views = [
+            (name, np.concatenate([views[i][c][1] for i in held_runs]), correct)
+            for c, (name, _, correct) in enumerate(views[held_runs[0]])
+        ]
+        counts.append(len(held_views[0][1]))
+        estimator = RankSVM(warm_start=True)
+        for C in sorted(grid.Cs):
+            estimator.set_params(C=C).fit(X[train], y[train], groups[train])
+            taus.setdefault(C, []).extend(_taus(X[held] @ estimator.coef_, y[held], groups[held]))
+            for name, wrap, scales in options:
+                model = ValueModel(features, estimator, controller_settings(name, wrap, scales, grid))
+                classes = displacement_accuracy(DivaController(model), held_views)[1]
+                per_fold.setdefault((name, C, wrap, scales), []).append(classes)
+    weights = np.asarray(counts, dtype=np.float64) / sum(counts)
+    out = []
+    for name, wrap, scales in options:
+        for C in grid.Cs:
+            folds_classes = per_fold[(name, C, wrap, scales)]
+            classes = {
+                cls: float(sum(w * f[cls] for w, f in zip(weights, folds_classes, strict=True)))
+                for cls in folds_classes[0]
+            }
+            out.append(
+                (
+                    (name, C, wrap, scales),
+                    (float(np.mean(list(classes.values()))), classes, _mean_tau(taus[C])),
+                )
+            )
+    return out
+
+
+def _mean_tau(taus: list[float]) -> float:
+    """The mean of the defined taus (a run whose V is constant has none), NaN if none is."""
+    defined = [t for t in taus if np.isfinite(t)]
+    return float(np.mean(defined)) if defined else float("nan")
+
+
+def _taus(values: np.ndarray, y: np.ndarray, groups: np.ndarray) -> list[float]:
+    return [float(kendalltau(values[groups == g], y[groups == g]).statistic) for g in np.unique(groups)]

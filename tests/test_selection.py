@@ -1,0 +1,188 @@
+"""diva.selection: choosing the pipeline from the logs alone."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from arena.actions import Action
+from diva.controller import DivaController
+from diva.experiments.recording import record_logs
+from diva.features import KeypointGrid
+from diva.logs import LogError, Trajectory, read_trajectories
+from diva.selection import (
+    SelectionGrid,
+    displaced_views,
+    displacement_accuracy,
+    fold_of_runs,
+    select_pipeline,
+)
+from diva.transition import TransitionModel, shift, zoom
+from tests.test_controller import centre_loving_model
+from tests.test_features import textured_blob
+
+SMALL = SelectionGrid(thresholds=(20, 120), Cs=(1e-6,), folds=3)
+NO_SEARCH = (1.0,)
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("selection") / "logs"
+    record_logs(out, trajectories=3, steps=24, seed=0, protocol="both")
+    return out
+
+
+@pytest.fixture(scope="module")
+def selection(logs):
+    return select_pipeline(read_trajectories([logs]), "auto", SMALL)
+
+
+def test_the_criterion_prefers_a_value_that_looks_at_the_leader(selection):
+    """At FAST threshold 20 the room's texture dominates V; at 120 only the leader's marker is left."""
+    for actions, candidates in selection.candidates.items():
+        by_threshold = {c.threshold: c for c in candidates if not c.wrap and c.scales == NO_SEARCH}
+        assert by_threshold[120].accuracy > by_threshold[20].accuracy + 0.1, actions
+        # leave-one-out tau orders them the other way: the drifting room orders a run in time
+        assert by_threshold[20].tau > by_threshold[120].tau, actions
+    assert selection.best.threshold == 120
+
+
+def test_the_value_is_the_best_of_all_and_each_set_takes_its_options(selection):
+    every = [c for cands in selection.candidates.values() for c in cands]
+    assert len(selection.candidates["paper"]) == 2 * 1 * 2 * 2  # thresholds x Cs x wraps x scale searches
+    assert len(selection.candidates["speed"]) == 2 * 1 * 2  # no scale search with STOP
+    for actions in ("paper", "speed"):
+        best = selection.best_of(actions)
+        same_value = [
+            c for c in selection.candidates[actions] if (c.threshold, c.C) == (best.threshold, best.C)
+        ]
+        assert best.accuracy == max(c.accuracy for c in same_value)
+        assert (best.threshold, best.C) == (selection.best.threshold, selection.best.C)
+    assert selection.best.accuracy == max(c.accuracy for c in every)  # auto: the best candidate of all
+    assert selection.actions == max(("paper", "speed"), key=lambda a: selection.best_of(a).accuracy)
+    settings = selection.model.controller
+    assert settings.actions == selection.actions and settings.margin == 0.0 and settings.mode == "forward"
+    assert settings.transition.wrap == selection.best.wrap and settings.scales == selection.best.scales
+    assert settings.transition.scale == (SMALL.scale if selection.actions == "speed" else 1.0)
+    assert selection.model.features.threshold == selection.best.threshold
+    assert selection.model.estimator.C == selection.best.C
+    row = selection.as_dict()
+    assert row["best"] == selection.best.as_dict()
+    json.dumps(row)  # it goes into the model's JSON
+
+
+def test_an_action_set_asked_for_keeps_the_value_of_the_best_of_all(logs, selection):
+    paper = select_pipeline(read_trajectories([logs]), "paper", SMALL)
+    assert paper.actions == "paper" and paper.model.controller.actions == "paper"
+    assert paper.best == selection.best_of("paper")
+    assert paper.model.controller.transition.scale == 1.0  # no looming without STOP
+    with pytest.raises(ValueError, match="actions"):
+        select_pipeline(read_trajectories([logs]), "turbo", SMALL)
+
+
+def _strip_truth(src, dst, rng):
+    """Copy a log folder; drop steps.csv's ground-truth columns, or fill them with noise."""
+    shutil.copytree(src, dst)
+    for run in dst.iterdir():
+        steps = run / "steps.csv"
+        rows = list(csv.DictReader(steps.open()))
+        keep = ["t", "action", "time_s"]
+        noisy = rng.random() < 0.5
+        with steps.open("w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(keep + (["visible", "bearing", "distance", "gt_action"] if noisy else []))
+            for r in rows:
+                extra = [int(rng.integers(2)), rng.normal(), rng.uniform(0, 3), int(rng.integers(3))]
+                writer.writerow([r[k] for k in keep] + (extra if noisy else []))
+        meta = json.loads((run / "meta.json").read_text())
+        for key in ("seed", "leader_speed_factor", "notes"):
+            meta.pop(key, None)
+        (run / "meta.json").write_text(json.dumps(meta))
+
+
+def test_the_selection_never_reads_reward_or_ground_truth(logs, selection, tmp_path):
+    blind = tmp_path / "blind"
+    _strip_truth(logs, blind, np.random.default_rng(0))
+    trajs = read_trajectories([blind])
+    assert all(
+        t.truth is None or set(t.truth) == {"visible", "bearing", "distance", "gt_action"} for t in trajs
+    )
+    again = select_pipeline(trajs, "auto", SMALL)
+    assert again.as_dict() == selection.as_dict()
+    np.testing.assert_array_equal(again.model.weights, selection.model.weights)
+    assert again.model.controller == selection.model.controller
+
+
+def test_the_selection_is_deterministic(logs, selection):
+    again = select_pipeline(read_trajectories([logs]), "auto", SMALL)
+    assert again.as_dict() == selection.as_dict()
+
+
+def test_displaced_views_and_what_undoes_them():
+    features = KeypointGrid(threshold=20)
+    frame = textured_blob(160)
+    views = {name: (grids, correct) for name, grids, correct in displaced_views(frame[None], features, 64)}
+    assert len(views) == 17
+    assert views["centred"][1] == (Action.AHEAD, Action.STOP)
+    assert views["left 1"][1] == (Action.LEFT,) and views["right 2"][1] == (Action.RIGHT,)
+    assert views["near x1.5"][1] == (Action.STOP,) and views["far x2"][1] == (Action.AHEAD,)
+    assert views["near x2 left 1"][1] == (Action.LEFT,) and views["far x1.5 right 1"][1] == (Action.RIGHT,)
+    grid = features(frame).astype(np.float64)
+    np.testing.assert_array_equal(views["centred"][0][0], grid)
+    np.testing.assert_array_equal(views["left 1"][0][0], shift(grid, 16, wrap=False))  # leader left of centre
+    np.testing.assert_array_equal(views["near x2"][0][0], zoom(grid, 2.0))
+    far = views["far x2"][0][0]
+    rows, cols = np.nonzero(far)
+    assert far.sum() < grid.sum() and abs(cols.mean() - 40) < 3 and abs(rows.mean() - 30) < 3  # detected anew
+    np.testing.assert_array_equal(far, features.farther(frame, 0.5))
+
+
+def test_displacement_accuracy_of_a_centre_loving_value():
+    model = centre_loving_model()
+    views = displaced_views(textured_blob(160)[None], model.features, 64)
+    accuracy, classes = displacement_accuracy(DivaController(model), views)
+    assert classes["centred"] == 1.0 and classes["left 1"] == 1.0 and classes["right 1"] == 1.0
+    assert classes["near x2"] == 0.0  # the paper's actions cannot wait for a leader seen too near
+    looming = DivaController(model, actions="speed", transition=TransitionModel(scale=1.5), margin=0.0)
+    _, stopping = displacement_accuracy(looming, views)
+    assert stopping["near x2"] == 1.0  # looming pushes the keypoints off the centre: worse
+    assert 0 <= accuracy <= 1 and len(classes) == 17
+
+
+def test_folds_interleave_runs():
+    np.testing.assert_array_equal(fold_of_runs(7, 3), [0, 1, 2, 0, 1, 2, 0])
+    np.testing.assert_array_equal(fold_of_runs(2, 5), [0, 1])
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"thresholds": ()}, "thresholds"),
+        ({"thresholds": (0,)}, "thresholds"),
+        ({"Cs": (-1.0,)}, "Cs"),
+        ({"wraps": []}, "wraps"),
+        ({"folds": 1}, "folds"),
+        ({"start_frames": 0}, "start_frames"),
+        ({"detector": "sift"}, "detector"),
+        ({"block": 3}, "block"),
+        ({"scale": 3.0}, "scale"),
+        ({"searches": ((0.01,),)}, "searches"),
+    ],
+)
+def test_grid_validates_its_fields(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        SelectionGrid(**kwargs)
+
+
+def test_too_few_runs_are_refused():
+    frames = np.zeros((5, 240, 320), dtype=np.uint8)
+    with pytest.raises(LogError, match="two runs"):
+        select_pipeline([Trajectory(frames, np.zeros(5, int))], "auto", SMALL)
+    with pytest.raises(LogError, match="fewer than two frames"):
+        select_pipeline(
+            [Trajectory(frames, np.zeros(5, int)), Trajectory(frames[:1], np.zeros(1, int))], "auto", SMALL
+        )
