@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 import time
 from pathlib import Path
@@ -36,9 +35,17 @@ def cmd_record(args) -> int:
 
     from diva.experiments.recording import record_logs
 
-    with tqdm(total=args.trajectories, desc="recording", unit="traj", disable=args.quiet) as bar:
-        paths = record_logs(args.out, args.trajectories, args.steps, args.seed, args.layout, bar.update)
-    print(f"wrote {len(paths)} go-ahead trajectories of {args.steps} steps to {args.out}")
+    runs = args.trajectories * (2 if args.protocol == "both" else 1)
+    with tqdm(total=runs, desc="recording", unit="traj", disable=args.quiet) as bar:
+        paths = record_logs(
+            args.out, args.trajectories, args.steps, args.seed, args.layout, bar.update, args.protocol
+        )
+    what = {
+        "both": f"{args.trajectories} go-ahead and {args.trajectories} speed-mismatch",
+        "go_ahead": f"{args.trajectories} go-ahead",
+        "speed_mismatch": f"{args.trajectories} speed-mismatch",
+    }[args.protocol]
+    print(f"wrote {what} trajectories of {args.steps} steps ({len(paths)} runs) to {args.out}")
     return 0
 
 
@@ -52,13 +59,58 @@ def _load_logs(paths: list[str]):
 
 
 def cmd_train(args) -> int:
+    trajs = _load_logs(args.logs)
+    paper = args.paper or args.method == "reg" or args.noisy or args.noisy_frames
+    if paper:
+        return _train_paper(args, trajs)
+    if args.detector != "fast":
+        raise CommandError("the selection tunes FAST thresholds: pass --paper to train with another detector")
+    return _train_selected(args, trajs)
+
+
+def _train_selected(args, trajs) -> int:
+    """The shipped pipeline: every setting chosen by held-out displacement accuracy."""
+    from tqdm import tqdm
+
+    from diva.selection import SelectionGrid, select_pipeline
+
+    if len(trajs) < 2:
+        raise CommandError("the selection needs two runs or more (it holds runs out)")
+    fixed = {}
+    if args.threshold is not None:
+        fixed["thresholds"] = (args.threshold,)
+    if args.C is not None:
+        fixed["Cs"] = (args.C,)
+    grid = SelectionGrid(block=args.block, **fixed)
+    with tqdm(total=len(grid.thresholds), desc="selection", unit="threshold", disable=args.quiet) as bar:
+        selection = select_pipeline(trajs, args.actions, grid, bar.update)
+    notes = {
+        "method": "diva",
+        "pipeline": "selected",
+        "logs": [str(p) for p in args.logs],
+        "trajectories": len(trajs),
+        "selection": selection.as_dict(),
+    }
+    path = selection.model.save(args.out, notes=notes)
+    best = selection.best
+    print(
+        f"trained DiVA on {len(trajs)} trajectories; chosen from the logs alone (held-out displacement "
+        f"accuracy {best.accuracy:.3f}): actions={selection.actions}, FAST threshold={best.threshold}, "
+        f"C={best.C:g}, wrap={best.wrap}; saved {path} and {path.with_suffix('.json')}"
+    )
+    return 0
+
+
+def _train_paper(args, trajs) -> int:
+    """The paper's pipeline: FAST threshold 20 unless given, C by leave-one-out tau."""
     from diva.experiments.recording import irrelevant_views
     from diva.experiments.training import add_noise, train
     from diva.features import KeypointGrid
     from diva.logs import read_trajectory
 
-    trajs = _load_logs(args.logs)
-    features = KeypointGrid(args.detector, args.block, args.threshold)
+    if args.actions not in ("auto", "paper"):
+        raise CommandError("the paper's pipeline has the paper's actions: drop --actions or --paper")
+    features = KeypointGrid(args.detector, args.block, 20 if args.threshold is None else args.threshold)
     if args.noisy_frames:
         irrelevant = read_trajectory(args.noisy_frames).frames
         trajs = add_noise(trajs, irrelevant)
@@ -70,6 +122,7 @@ def cmd_train(args) -> int:
     trained = train(trajs, args.method, features, value)
     notes = {
         "method": ("noisy-" if (args.noisy or args.noisy_frames) else "") + args.method,
+        "pipeline": "paper",
         "logs": [str(p) for p in args.logs],
         "trajectories": len(trajs),
     }
@@ -78,8 +131,8 @@ def cmd_train(args) -> int:
     path = trained.model.save(args.out, notes=notes)
     how = "chosen by leave-one-trajectory-out Kendall tau" if trained.selection else "given"
     print(
-        f"trained {args.method} on {len(trajs)} trajectories ({features!r}), {trained.param}="
-        f"{trained.value:g} ({how}); saved {path} and {path.with_suffix('.json')}"
+        f"trained {args.method} (the paper's pipeline) on {len(trajs)} trajectories ({features!r}), "
+        f"{trained.param}={trained.value:g} ({how}); saved {path} and {path.with_suffix('.json')}"
     )
     return 0
 
@@ -92,10 +145,15 @@ def _policy_spec(args):
         if not args.model:
             raise CommandError("--controller diva needs --model PATH")
         model = ValueModel.load(args.model)
+        if args.actions is not None and args.actions != model.controller.actions:
+            raise CommandError(
+                f"{args.model}: the model was made for actions={model.controller.actions!r}, "
+                f"not {args.actions!r}"
+            )
         return PolicySpec.from_model("DiVA", model, args.mode, args.margin)
     if args.model:
         raise CommandError(f"--model is only for --controller diva, not {args.controller}")
-    return PolicySpec(args.controller, args.controller, seed=args.seed)
+    return PolicySpec(args.controller, args.controller, seed=args.seed, actions=args.actions or "paper")
 
 
 def cmd_run(args) -> int:
@@ -112,13 +170,15 @@ def cmd_run(args) -> int:
     s = summarise(results)
     lo, hi = s["mean_ci"]
     print(
-        f"{spec.name}: {s['episodes']} episodes (seeds {args.seed}..{args.seed + args.episodes - 1}), "
-        f"follow steps mean {s['mean']:.1f} [95% CI {lo:.1f}, {hi:.1f}], median {s['median']:.1f}, "
-        f"{100 * s['share_over_60']:.0f}% over 60 steps"
+        f"{spec.name} (actions={spec.actions}): {s['episodes']} episodes (seeds {args.seed}.."
+        f"{args.seed + args.episodes - 1}), follow steps mean {s['mean']:.1f} [95% CI {lo:.1f}, {hi:.1f}], "
+        f"median {s['median']:.1f}, {100 * s['share_over_60']:.0f}% over 60 steps"
     )
     print("follow steps:", " ".join(str(v) for v in s["follow_steps"]))
     if args.json:
-        Path(args.json).write_text(json.dumps({"controller": spec.name, **s}, indent=2))
+        from diva.fileio import write_json
+
+        write_json(Path(args.json), {"controller": spec.name, "actions": spec.actions, **s})
     if args.video:
         frames: list[np.ndarray] = []
         run_episode(spec, args.seed, env_kwargs, args.max_steps, frames_out=frames)
@@ -143,15 +203,17 @@ def _write_video(path: Path, frames: list[np.ndarray], fps: int = 4) -> None:
 
 
 def cmd_replay(args) -> int:
+    from arena.actions import action_set
     from diva.experiments.training import replay
     from diva.model import ValueModel
 
     model = ValueModel.load(args.model)
     trajs = _load_logs(args.logs)
+    columns = [f"v_{a.name.lower()}" for a in action_set(model.controller.actions)]
     out = open(args.out, "w", newline="") if args.out else sys.stdout  # noqa: SIM115
     try:
         writer = csv.writer(out)
-        writer.writerow(["trajectory", "t", "action", "v_ahead", "v_right", "v_left", "gt_action", "visible"])
+        writer.writerow(["trajectory", "t", "action", *columns, "gt_action", "visible"])
         agree = seen = 0
         for i, traj in enumerate(trajs):
             actions, values = replay(model, traj, args.mode, args.margin)
@@ -185,6 +247,8 @@ def _experiment_config(args):
         max_steps=args.max_steps,
         workers=args.workers,
         noisy_frames=args.noisy,
+        held_out_episodes=args.held_out_episodes,
+        iterate_runs=args.iterate_runs,
     )
 
 
@@ -204,24 +268,33 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    print(f"diva demo: record, train DiVA / NOISY-DiVA / REG-DiVA, evaluate, draw figures -> {args.out}/")
+    print(
+        "diva demo: record naive logs, train the paper's DiVA / NOISY-DiVA / REG-DiVA and the shipped "
+        f"pipeline (every choice from the logs alone), evaluate, draw figures -> {args.out}/"
+    )
     return cmd_evaluate(args)
 
 
 # --------------------------------------------------------------------------------------------
 # the parser
 # --------------------------------------------------------------------------------------------
-def _positive(kind):
+def _number(kind, positive: bool):
+    """An argparse type: a number of ``kind`` that is positive, or else non-negative."""
+
     def parse(text: str):
         try:
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        if not (value > 0 if positive else value >= 0):
+            raise argparse.ArgumentTypeError(f"must be {'positive' if positive else '>= 0'}, got {text}")
         return value
 
     return parse
+
+
+def _positive(kind):
+    return _number(kind, positive=True)
 
 
 def _layout(text: str) -> str | None:
@@ -234,61 +307,93 @@ def _layout(text: str) -> str | None:
     return text
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
+def _non_negative(kind):
+    return _number(kind, positive=False)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from diva.controller import DEFAULT_MARGIN, DEFAULT_MODE, MODES
+    from arena.actions import ACTION_SETS
+    from diva.controller import MODES
     from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED
+    from diva.experiments.recording import RECORD_PROTOCOLS
     from diva.features import BLOCKS, DETECTORS
 
     parser = _Parser(prog="diva", description="Direct Value Learning for a robot follower.")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    p = sub.add_parser("record", help="record go-ahead trajectories in the simulator (both robots GoAhead)")
-    p.add_argument("--out", required=True, help="folder for the logs (traj_000, traj_001, ...)")
+    p = sub.add_parser("record", help="record naive trajectories in the simulator (both robots GoAhead)")
+    p.add_argument("--out", required=True, help="folder for the logs (traj_000, ..., speed_000, ...)")
     p.add_argument("--trajectories", type=_positive(int), default=11)
     p.add_argument("--steps", type=_positive(int), default=128)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--layout", type=_layout, default="lab", help="lab, empty, or random (drawn from the seed)"
     )
+    p.add_argument(
+        "--protocol",
+        choices=RECORD_PROTOCOLS,
+        default="both",
+        help="go_ahead (the paper's), speed_mismatch (the leader slower or faster), or both "
+        "(default: --trajectories of each)",
+    )
     p.set_defaults(func=cmd_record)
 
-    p = sub.add_parser("train", help="learn a value model from logs (sim or real)")
+    p = sub.add_parser(
+        "train",
+        help="learn a value model from logs (sim or real); every setting chosen from the logs alone",
+    )
     p.add_argument("logs", nargs="+", help="log folders, a folder of log folders, image folders or videos")
     p.add_argument("--out", required=True, help="model path (.npz; a .json is written beside it)")
-    p.add_argument("--method", choices=("diva", "reg"), default="diva", help="RankSVM (diva) or ridge (reg)")
-    p.add_argument("--detector", choices=DETECTORS, default="fast")
+    p.add_argument(
+        "--actions",
+        choices=("auto", *ACTION_SETS),
+        default="auto",
+        help="action set (default auto: the one the selection criterion scores best)",
+    )
+    p.add_argument(
+        "--paper",
+        action="store_true",
+        help="the paper's pipeline instead: FAST threshold 20, C by leave-one-out tau, paper actions",
+    )
+    p.add_argument(
+        "--method",
+        choices=("diva", "reg"),
+        default="diva",
+        help="RankSVM (diva) or ridge (reg, implies --paper)",
+    )
+    p.add_argument("--detector", choices=DETECTORS, default="fast", help="other than fast: with --paper")
     p.add_argument("--block", type=int, choices=BLOCKS, default=4)
-    p.add_argument("--threshold", type=_positive(int), default=20, help="FAST/ORB threshold")
-    p.add_argument("--C", type=_positive(float), help="RankSVM C (default: chosen by leave-one-out tau)")
+    p.add_argument(
+        "--threshold", type=_positive(int), help="FAST/ORB threshold (default: selected; 20 with --paper)"
+    )
+    p.add_argument("--C", type=_positive(float), help="RankSVM C (default: selected)")
     p.add_argument(
         "--alpha", type=_positive(float), help="ridge alpha (default: chosen by leave-one-out tau)"
     )
     p.add_argument(
         "--noisy",
-        type=_non_negative_int,
+        type=_non_negative(int),
         default=0,
-        help="NOISY lesion: prepend N simulated irrelevant views to each trajectory",
+        help="NOISY lesion (implies --paper): prepend N simulated irrelevant views to each trajectory",
     )
-    p.add_argument("--noisy-frames", help="NOISY lesion with your own irrelevant frames (an image folder)")
+    p.add_argument(
+        "--noisy-frames",
+        help="NOISY lesion with your own irrelevant frames (an image folder; implies --paper)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("run", help="run a controller in DiVAFollow-v0 for seeded episodes")
     p.add_argument("--controller", choices=("diva", "go_ahead", "random", "oracle"), default="diva")
     p.add_argument("--model", help="a model from 'diva train' (for --controller diva)")
-    p.add_argument("--mode", choices=MODES, default=DEFAULT_MODE)
-    p.add_argument("--margin", type=float, default=DEFAULT_MARGIN)
+    p.add_argument(
+        "--actions",
+        choices=tuple(ACTION_SETS),
+        help="the env's action set (default: the model's; paper for the other controllers)",
+    )
+    p.add_argument("--mode", choices=MODES, help="override the model's controller mode")
+    p.add_argument("--margin", type=_non_negative(float), help="override the model's margin")
     p.add_argument("--episodes", type=_positive(int), default=20)
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="seed of the first episode")
     p.add_argument("--max-steps", type=_positive(int), default=EVAL_MAX_STEPS)
@@ -304,8 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="run a controller offline over logs, frame by frame (CSV)")
     p.add_argument("logs", nargs="+")
     p.add_argument("--model", required=True)
-    p.add_argument("--mode", choices=MODES, default=DEFAULT_MODE)
-    p.add_argument("--margin", type=float, default=DEFAULT_MARGIN)
+    p.add_argument("--mode", choices=MODES, help="override the model's controller mode")
+    p.add_argument("--margin", type=_non_negative(float), help="override the model's margin")
     p.add_argument("--out", help="CSV file (default: standard output)")
     p.set_defaults(func=cmd_replay)
 
@@ -319,9 +424,23 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--trajectories", type=_positive(int), default=11)
         p.add_argument("--steps", type=_positive(int), default=128)
         p.add_argument("--episodes", type=_positive(int), default=100)
-        p.add_argument("--sweep-episodes", type=_non_negative_int, default=50)
+        p.add_argument("--sweep-episodes", type=_non_negative(int), default=50)
         p.add_argument("--max-steps", type=_positive(int), default=EVAL_MAX_STEPS)
-        p.add_argument("--noisy", type=_non_negative_int, default=10, help="irrelevant frames per trajectory")
+        p.add_argument(
+            "--noisy", type=_non_negative(int), default=10, help="irrelevant frames per trajectory"
+        )
+        p.add_argument(
+            "--held-out-episodes",
+            type=_non_negative(int),
+            default=100,
+            help="the headline controllers again on seeds 20000.. (0: skip)",
+        )
+        p.add_argument(
+            "--iterate-runs",
+            type=_non_negative(int),
+            default=11,
+            help="closed-loop runs added for iterative DiVA (0: skip)",
+        )
         p.add_argument("--workers", type=_positive(int), default=2)
         p.set_defaults(func=cmd_demo if name == "demo" else cmd_evaluate)
     return parser

@@ -28,19 +28,109 @@ def model(logs):
     return path
 
 
-def test_record_writes_logs(logs):
+def test_record_writes_both_protocols(logs, tmp_path):
     runs = sorted(p.name for p in logs.iterdir())
-    assert runs == ["traj_000", "traj_001", "traj_002"]
+    assert runs == ["speed_000", "speed_001", "speed_002", "traj_000", "traj_001", "traj_002"]
     meta = json.loads((logs / "traj_001" / "meta.json").read_text())
     assert meta["source"] == "sim" and meta["seed"] == 6 and meta["leader_policy"] == "go_ahead"
+    assert meta["protocol"] == "go_ahead" and meta["leader_speed_factor"] == 1.0
+    speed = [json.loads((logs / f"speed_00{k}" / "meta.json").read_text()) for k in range(3)]
+    assert [m["seed"] for m in speed] == [8, 9, 10]  # after the go-ahead runs' seeds
+    assert all(m["protocol"] == "speed_mismatch" for m in speed)
+    factors = [m["leader_speed_factor"] for m in speed]
+    assert factors[0] < 0.81 and factors[1] > 1.19 and factors[2] < 0.81  # slower, faster, slower
     assert len(list((logs / "traj_000" / "frames").glob("*.png"))) == 12
+    only = tmp_path / "paper"
+    assert (
+        main(
+            [
+                "-q",
+                "record",
+                "--out",
+                str(only),
+                "--trajectories",
+                "2",
+                "--steps",
+                "3",
+                "--protocol",
+                "go_ahead",
+            ]
+        )
+        == 0
+    )
+    assert sorted(p.name for p in only.iterdir()) == ["traj_000", "traj_001"]
 
 
-def test_train_selects_C_and_saves_a_model(model, capsys):
+def test_train_selects_every_setting_from_the_logs(model, capsys):
     meta = json.loads(model.with_suffix(".json").read_text())
-    assert meta["estimator"]["class"] == "RankSVM"
-    assert meta["notes"]["selection"]["values"]  # C was chosen by leave-one-out tau
-    assert meta["estimator"]["params"]["C"] in meta["notes"]["selection"]["values"]
+    assert meta["version"] == 2 and meta["estimator"]["class"] == "RankSVM"
+    selection = meta["notes"]["selection"]
+    best = selection["best"]
+    assert meta["controller"]["actions"] == selection["actions"] in ("paper", "speed")
+    assert meta["features"]["threshold"] == best["threshold"]
+    assert meta["estimator"]["params"]["C"] == best["C"]
+    assert meta["controller"]["transition"]["wrap"] == best["wrap"]
+    assert meta["controller"]["scales"] == best["scales"]
+    assert meta["controller"]["margin"] == 0.0 and meta["controller"]["mode"] == "forward"
+    # both sets scored: 9 thresholds x 4 C x 2 wraps, and 2 scale searches for the paper's actions
+    assert len(selection["candidates"]["paper"]) == 144 and len(selection["candidates"]["speed"]) == 72
+    every = [c["accuracy"] for cands in selection["candidates"].values() for c in cands]
+    assert best["accuracy"] <= max(every)
+
+
+def test_train_paper_pipeline(logs, tmp_path, capsys):
+    assert (
+        main(
+            [
+                "-q",
+                "train",
+                str(logs / "traj_000"),
+                str(logs / "traj_001"),
+                "--out",
+                str(tmp_path / "p"),
+                "--paper",
+            ]
+        )
+        == 0
+    )
+    meta = json.loads((tmp_path / "p.json").read_text())
+    assert meta["features"]["threshold"] == 20 and meta["notes"]["pipeline"] == "paper"
+    assert meta["estimator"]["params"]["C"] in meta["notes"]["selection"]["values"]  # leave-one-out tau
+    assert meta["controller"] == {
+        "actions": "paper",
+        "mode": "forward",
+        "margin": 0.05,
+        "transition": {"delta_px": 64, "wrap": True, "scale": 1.0, "turn_scale": True},
+        "scales": [1.0],
+    }
+    assert main(["train", str(logs), "--out", str(tmp_path / "q"), "--paper", "--actions", "speed"]) == 2
+
+
+def test_train_with_fixed_settings_selects_the_rest(logs, tmp_path, capsys):
+    out = tmp_path / "fixed"
+    assert (
+        main(
+            [
+                "-q",
+                "train",
+                str(logs),
+                "--out",
+                str(out),
+                "--threshold",
+                "100",
+                "--C",
+                "1e-6",
+                "--actions",
+                "paper",
+            ]
+        )
+        == 0
+    )
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["features"]["threshold"] == 100 and meta["estimator"]["params"]["C"] == 1e-6
+    assert meta["controller"]["actions"] == "paper"
+    assert len(meta["notes"]["selection"]["candidates"]["paper"]) == 4  # the wraps x the scale searches
+    assert "actions=paper, FAST threshold=100" in capsys.readouterr().out
 
 
 def test_train_reg_noisy_and_given_C(logs, tmp_path, capsys):
@@ -97,9 +187,11 @@ def test_run_reports_follow_durations_and_writes_a_video(model, tmp_path, capsys
         == 0
     )
     out = capsys.readouterr().out
-    assert "DiVA: 2 episodes" in out and "follow steps" in out
+    actions = json.loads(model.with_suffix(".json").read_text())["controller"]["actions"]
+    assert f"DiVA (actions={actions}): 2 episodes" in out and "follow steps" in out
     data = json.loads(report.read_text())
     assert len(data["follow_steps"]) == 2 and all(0 <= s <= 15 for s in data["follow_steps"])
+    assert data["actions"] == actions
     capture = cv2.VideoCapture(str(video))
     ok, frame = capture.read()
     assert ok and frame.shape[1] > 2 * frame.shape[0]  # top-down and camera side by side
@@ -123,23 +215,28 @@ def test_run_reports_follow_durations_and_writes_a_video(model, tmp_path, capsys
         == 0
     )
     for controller in ("go_ahead", "random", "oracle"):
-        assert (
-            main(
-                [
-                    "-q",
-                    "run",
-                    "--controller",
-                    controller,
-                    "--episodes",
-                    "1",
-                    "--max-steps",
-                    "10",
-                    "--workers",
-                    "1",
-                ]
-            )
-            == 0
-        )
+        for actions in ("paper", "speed"):
+            argv = [
+                "-q",
+                "run",
+                "--controller",
+                controller,
+                "--episodes",
+                "1",
+                "--max-steps",
+                "10",
+                "--workers",
+                "1",
+                "--actions",
+                actions,
+                "--json",
+                str(report),
+            ]
+            assert main(argv) == 0
+            assert json.loads(report.read_text())["actions"] == actions
+    other = "paper" if actions == "speed" else "speed"
+    assert main(["run", "--model", str(model), "--actions", other, "--episodes", "1"]) == 2
+    assert "made for actions=" in capsys.readouterr().err
 
 
 def test_replay_gives_actions_values_and_ground_truth(logs, model, tmp_path, capsys):
@@ -147,6 +244,7 @@ def test_replay_gives_actions_values_and_ground_truth(logs, model, tmp_path, cap
     assert main(["-q", "replay", str(logs / "traj_000"), "--model", str(model), "--out", str(out)]) == 0
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 12
+    speed = json.loads(model.with_suffix(".json").read_text())["controller"]["actions"] == "speed"
     assert set(rows[0]) == {
         "trajectory",
         "t",
@@ -154,10 +252,11 @@ def test_replay_gives_actions_values_and_ground_truth(logs, model, tmp_path, cap
         "v_ahead",
         "v_right",
         "v_left",
+        *(["v_stop"] if speed else []),
         "gt_action",
         "visible",
     }
-    assert all(r["action"] in {"0", "1", "2"} and r["gt_action"] in {"0", "1", "2"} for r in rows)
+    assert all(r["action"] in {"0", "1", "2", "3"} and r["gt_action"] in {"0", "1", "2"} for r in rows)
     assert np.isfinite([float(r["v_right"]) for r in rows]).all()
     assert "agrees with the ground truth" in capsys.readouterr().err
 
@@ -183,13 +282,39 @@ def test_evaluate_writes_results_and_figures(logs, tmp_path, capsys):
                 "1",
                 "--workers",
                 "1",
+                "--episodes",
+                "3",
+                "--sweep-episodes",
+                "2",
+                "--held-out-episodes",
+                "2",
+                "--iterate-runs",
+                "2",
             ]
         )
         == 0
     )
     results = json.loads((out / "results.json").read_text())
     assert {"DiVA", "NOISY-DiVA", "REG-DiVA", "GoAhead", "Random", "Oracle"} <= set(results["evaluation"])
+    assert {
+        "DiVA-sel (paper actions)",
+        "DiVA-sel (speed actions)",
+        "Oracle (speed actions)",
+        "Iterative DiVA-sel",
+    } <= set(results["evaluation"])
+    assert set(results["held_out"]["evaluation"]) == {
+        "DiVA",
+        "Oracle",
+        "Oracle (speed actions)",
+        "DiVA-sel (paper actions)",
+        "DiVA-sel (speed actions)",
+    }
+    assert all(s["episodes"] == 2 for s in results["held_out"]["evaluation"].values())
+    assert results["selected"]["shipped_actions"] in ("paper", "speed")
+    assert results["selected"]["training_runs"] == 6 and results["selected"]["iterative"]["own_runs"] == 2
     assert set(results["blocks"]) == {"1", "2", "4", "16"}
+    for name in ("shipped", "selected_paper", "selected_speed", "diva", "noisy", "reg"):
+        assert (out / "models" / f"{name}.npz").is_file()
     for fig in results["figures"].values():
         assert (out / fig).stat().st_size > 5000
     table = capsys.readouterr().out
@@ -217,13 +342,17 @@ def test_demo_runs_everything_into_its_folder(tmp_path, capsys, monkeypatch):
                 "1",
                 "--workers",
                 "1",
+                "--held-out-episodes",
+                "1",
+                "--iterate-runs",
+                "1",
             ]
         )
         == 0
     )
     assert (tmp_path / "diva-demo" / "results.json").is_file()
-    assert len(list((tmp_path / "diva-demo" / "figures").glob("*.png"))) == 4
-    assert len(list((tmp_path / "diva-demo" / "logs").iterdir())) == 2
+    assert len(list((tmp_path / "diva-demo" / "figures").glob("*.png"))) == 6
+    assert len(list((tmp_path / "diva-demo" / "logs").iterdir())) == 4  # 2 go-ahead, 2 speed-mismatch
 
 
 def test_errors_are_one_line_and_exit_2(tmp_path, logs, capsys):

@@ -9,7 +9,14 @@ from arena.actions import Action
 from diva.experiments.evaluation import bootstrap_ci, run_episode, summarise
 from diva.experiments.paper import ExperimentConfig
 from diva.experiments.policies import OraclePolicy, PolicySpec, RandomPolicy, SB3Adapter
-from diva.experiments.recording import irrelevant_views, record_go_ahead
+from diva.experiments.recording import (
+    irrelevant_views,
+    protocol_of,
+    record_closed_loop,
+    record_go_ahead,
+    record_logs,
+    speed_factor,
+)
 from diva.experiments.training import add_noise, train, weight_regions
 from diva.features import KeypointGrid
 
@@ -33,6 +40,53 @@ def test_oracle_beats_go_ahead_on_the_same_episode():
     ahead = run_episode(PolicySpec("GoAhead", "go_ahead"), seed=10_003, max_steps=120)
     assert oracle.follow_steps > ahead.follow_steps
     assert run_episode(PolicySpec("GoAhead", "go_ahead"), seed=10_003, max_steps=120) == ahead  # seeded
+
+
+def test_the_stop_oracle_waits_for_a_near_leader_straight_ahead():
+    near = {"gt_action": 0, "visible": True, "leader_distance": 0.3}
+    assert OraclePolicy("speed").act(None, near) == Action.STOP
+    assert OraclePolicy("paper").act(None, near) == Action.AHEAD
+    assert OraclePolicy("speed").act(None, {**near, "gt_action": 1}) == Action.RIGHT  # turn, even when near
+    assert OraclePolicy("speed").act(None, {**near, "leader_distance": 0.6}) == Action.AHEAD
+    assert OraclePolicy("speed").act(None, {**near, "visible": False}) == Action.AHEAD
+    speed = run_episode(PolicySpec("Oracle", "oracle", actions="speed"), seed=10_002, max_steps=150)
+    paper = run_episode(PolicySpec("Oracle", "oracle"), seed=10_002, max_steps=150)
+    assert speed.follow_steps >= paper.follow_steps
+
+
+def test_random_policy_draws_from_its_action_set():
+    policy = RandomPolicy(0, "speed")
+    drawn = {policy.act(None, {}) for _ in range(60)}
+    assert drawn == {Action.AHEAD, Action.RIGHT, Action.LEFT, Action.STOP}
+    with pytest.raises(ValueError, match="actions"):
+        PolicySpec("x", "random", actions="turbo")
+
+
+def test_speed_mismatch_runs_make_the_distance_drift(tmp_path):
+    assert [speed_factor(0, k) < 1 for k in range(4)] == [True, False, True, False]
+    assert all(
+        0.5 <= speed_factor(s, k) <= 0.8 or 1.2 <= speed_factor(s, k) <= 1.5
+        for s in range(3)
+        for k in range(4)
+    )
+    assert speed_factor(0, 1) == speed_factor(0, 1) != speed_factor(1, 1)  # seeded
+    slow = record_go_ahead(0, 40, leader_speed_factor=speed_factor(0, 0))
+    assert slow.meta["protocol"] == "speed_mismatch" and protocol_of(slow) == "speed_mismatch"
+    assert slow.truth["distance"][-1] < slow.truth["distance"][0] - 0.3  # the follower catches up
+    fast = record_go_ahead(1, 40, leader_speed_factor=speed_factor(0, 1))
+    assert fast.truth["distance"][-1] > fast.truth["distance"][0] + 0.3  # the leader pulls away
+    paths = record_logs(tmp_path, trajectories=2, steps=3, protocol="both")
+    assert [p.name for p in paths] == ["traj_000", "traj_001", "speed_000", "speed_001"]
+    with pytest.raises(ValueError, match="protocol"):
+        record_logs(tmp_path, protocol="wander")
+
+
+def test_closed_loop_runs_are_logs_cut_where_the_track_is_lost():
+    run = record_closed_loop(PolicySpec("GoAhead", "go_ahead"), seed=10_003, max_steps=128)
+    assert run.meta["protocol"] == "closed_loop" and len(run) == len(run.actions) == len(run.truth["visible"])
+    assert len(run) < 128 and not run.truth["visible"][-2:].all()  # GoAhead loses the Braitenberg leader
+    capped = record_closed_loop(PolicySpec("Oracle", "oracle", actions="speed"), seed=10_003, max_steps=20)
+    assert len(capped) == 20 and set(np.unique(capped.actions)) <= {0, 1, 2, 3}
 
 
 def test_policies_and_the_sb3_adapter():
@@ -87,3 +141,29 @@ def test_experiment_config_validates():
         ExperimentConfig(trajectories=1)
     with pytest.raises(ValueError, match="variants"):
         ExperimentConfig(variants=(("sideways", 0.0),))
+    with pytest.raises(ValueError, match="protocol"):
+        ExperimentConfig(protocol="speed_mismatch")  # the paper's pipeline needs go-ahead runs
+    with pytest.raises(ValueError, match="iterate_runs"):
+        ExperimentConfig(iterate_runs=-1)
+    with pytest.raises(ValueError, match="selection"):
+        ExperimentConfig(selection={"thresholds": (20,)})
+
+
+def test_shipped_models_and_iterative_diva(tmp_path):
+    from diva.experiments.shipped import iterate, select_models
+    from diva.logs import read_trajectories
+    from diva.selection import SelectionGrid
+
+    record_logs(tmp_path, trajectories=2, steps=16, protocol="both")
+    trajs = read_trajectories([tmp_path])
+    shipped = select_models(trajs, SelectionGrid(thresholds=(120,), Cs=(1e-6,), wraps=(False,), folds=2))
+    assert set(shipped.models) == {"paper", "speed"}
+    assert {a: m.controller.actions for a, m in shipped.models.items()} == {
+        "paper": "paper",
+        "speed": "speed",
+    }
+    assert shipped.models[shipped.shipped] is shipped.selection.model
+    model, own = iterate(trajs, shipped, runs=2, steps=12)
+    assert len(own) == 2 and all(t.meta["protocol"] == "closed_loop" and len(t) <= 12 for t in own)
+    assert model.controller == shipped.selection.model.controller
+    assert not np.array_equal(model.weights, shipped.selection.model.weights)  # refitted on more runs

@@ -13,7 +13,12 @@ import numpy as np  # noqa: E402
 METHOD_LABELS = {"diva": "DiVA", "noisy": "NOISY-DiVA", "reg": "REG-DiVA"}
 
 
-def fig3_histogram(follow: dict[str, list[int]], path: Path, cap: int) -> Path:
+def fig3_histogram(
+    follow: dict[str, list[int]],
+    path: Path,
+    cap: int,
+    title: str = "Fig. 3: following a Braitenberg leader",
+) -> Path:
     """Histogram of consecutive follow steps per controller."""
     names = list(follow)
     bins = np.arange(0, cap + 20, 20)
@@ -22,10 +27,10 @@ def fig3_histogram(follow: dict[str, list[int]], path: Path, cap: int) -> Path:
         steps = np.asarray(follow[name])
         ax.hist(steps, bins=bins, color="tab:blue" if "DiVA" in name else "tab:gray", edgecolor="white")
         ax.axvline(60, color="tab:red", lw=1, ls="--")
-        ax.set_title(f"{name}\nmean {steps.mean():.0f}, >60: {100 * (steps > 60).mean():.0f}%", fontsize=9)
+        ax.set_title(f"{name}\nmean {steps.mean():.0f}, >60: {100 * (steps > 60).mean():.0f}%", fontsize=8)
         ax.set_xlabel("consecutive follow steps")
     np.atleast_1d(axes)[0].set_ylabel("episodes")
-    fig.suptitle("Fig. 3: following a Braitenberg leader (dashed: 60 steps)", fontsize=10)
+    fig.suptitle(f"{title} (dashed: 60 steps)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -91,6 +96,40 @@ def fig6_weights(weights: dict[str, np.ndarray], path: Path) -> Path:
         ax.set_yticks([])
     fig.colorbar(im, ax=list(np.atleast_1d(axes)), shrink=0.8, label="|w| / max")
     fig.suptitle("Fig. 6: relevance of image regions to the value function", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def selection_curves(selection: dict, path: Path) -> Path:
+    """The selection criterion and leave-one-out tau against the FAST threshold (the best C
+    and wrap at each threshold), per action set, with the chosen candidate marked."""
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.2), sharex=True)
+    for actions, candidates in selection["candidates"].items():
+        thresholds = sorted({c["threshold"] for c in candidates})
+        best = [
+            max((c for c in candidates if c["threshold"] == t), key=lambda c: c["accuracy"])
+            for t in thresholds
+        ]
+        axes[0].plot(thresholds, [c["accuracy"] for c in best], marker="o", label=f"actions={actions}")
+        axes[1].plot(thresholds, [c["tau"] for c in best], marker="o", label=f"actions={actions}")
+    chosen = selection["best"]
+    axes[0].scatter(
+        [chosen["threshold"]],
+        [chosen["accuracy"]],
+        s=120,
+        facecolors="none",
+        edgecolors="tab:red",
+        label="chosen",
+        zorder=3,
+    )
+    axes[0].set_ylabel("held-out displacement accuracy")
+    axes[1].set_ylabel("held-out Kendall tau (V, -t)")
+    for ax in axes:
+        ax.set_xlabel("FAST threshold")
+        ax.legend(fontsize=7)
+    fig.suptitle("Model selection from the logs alone (best C and wrap at each threshold)", fontsize=10)
+    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

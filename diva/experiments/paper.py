@@ -1,15 +1,21 @@
-"""The whole paper experiment (§4.4-4.5) in the simulated lab.
+"""The whole experiment in the simulated lab: the paper (§4.4-4.5) and the shipped pipeline.
 
-record 11 go-ahead logs -> train DiVA, NOISY-DiVA, REG-DiVA (regularisation chosen by
-leave-one-trajectory-out Kendall tau) -> leave-one-out value curves and policies ->
-weight maps -> seeded Braitenberg episodes for every controller, the controller
-modes and margins, and the block sizes -> results.json, figures, a summary table.
+record 11 go-ahead and 11 speed-mismatch logs ->
+the paper's pipeline on the go-ahead logs: train DiVA, NOISY-DiVA, REG-DiVA (regularisation
+chosen by leave-one-trajectory-out Kendall tau), leave-one-out value curves and policies,
+weight maps ->
+the shipped pipeline on all logs: every setting chosen by held-out displacement accuracy,
+the best model of each action set, iterative DiVA (§5) ->
+seeded Braitenberg episodes for every controller and both Oracles, the controller modes
+and margins, the block sizes; the headline controllers again on held-out seeds ->
+results.json, models, figures, a summary table.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -17,34 +23,45 @@ from tqdm import tqdm
 
 from diva.controller import DEFAULT_MARGIN, DEFAULT_MODE
 from diva.experiments import figures
-from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED, evaluate_policies, summarise
+from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED, HELD_OUT_SEED, evaluate_policies, summarise
 from diva.experiments.policies import PolicySpec
-from diva.experiments.recording import irrelevant_views, record_logs
+from diva.experiments.recording import irrelevant_views, protocol_of, record_logs
+from diva.experiments.shipped import ShippedModels, iterate, select_models
 from diva.experiments.training import add_noise, leave_one_out, train, weight_regions
 from diva.features import KeypointGrid
 from diva.fileio import write_json
-from diva.logs import read_trajectories
+from diva.logs import LogError, read_trajectories
+from diva.selection import SelectionGrid
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """Settings of the paper experiment; the defaults are the paper's (§4.4) where it gives them.
+    """Settings of the whole experiment; the defaults are the paper's (§4.4) where it gives them.
 
-    trajectories, steps: go-ahead training logs (11 x 128).
+    trajectories, steps: naive training runs per protocol (11 x 128).
+    protocol: the naive runs recorded: "both" (go-ahead and speed-mismatch), "go_ahead".
+        The paper's pipeline trains on the go-ahead runs only; the shipped one on all.
     noisy_frames: irrelevant frames put before each trajectory for NOISY-DiVA.
     episodes: seeded Braitenberg evaluation episodes per controller (seeds from eval_seed).
+    held_out_episodes: the headline controllers again on seeds from held_out_seed, on which
+        no choice was made (0: skip).
     max_steps: an evaluation episode's cap (the paper's leader ran "a couple of hundred steps").
-    variants: (mode, margin) pairs of DiVA to compare; the paper's is ("delayed", 0.0).
-    blocks: block sizes d of the sweep, with sweep_episodes each.
+    variants: (mode, margin) pairs of the paper's DiVA to compare; the paper's is ("delayed", 0.0).
+    blocks: block sizes d of the paper pipeline's sweep, with sweep_episodes each.
+    iterate_runs: closed-loop runs of the shipped model added for iterative DiVA (0: skip).
+    selection: the shipped pipeline's selection grid.
     """
 
     trajectories: int = 11
     steps: int = 128
     record_seed: int = 0
     layout: str = "lab"
+    protocol: str = "both"
     noisy_frames: int = 10
     episodes: int = 100
     eval_seed: int = EVAL_SEED
+    held_out_episodes: int = 100
+    held_out_seed: int = HELD_OUT_SEED
     max_steps: int = EVAL_MAX_STEPS
     variants: tuple[tuple[str, float], ...] = (
         ("delayed", 0.0),
@@ -54,8 +71,10 @@ class ExperimentConfig:
     )
     blocks: tuple[int, ...] = (1, 2, 4, 16)
     sweep_episodes: int = 50
+    iterate_runs: int = 11
     workers: int = 2
     detector: str = "fast"
+    selection: SelectionGrid = field(default_factory=SelectionGrid)
 
     def __post_init__(self) -> None:
         for name in ("trajectories", "steps", "episodes", "max_steps", "workers"):
@@ -66,16 +85,40 @@ class ExperimentConfig:
             raise ValueError("ExperimentConfig.trajectories must be >= 2 (leave-one-out needs two)")
         if self.steps < 2:
             raise ValueError("ExperimentConfig.steps must be >= 2")
-        for name in ("noisy_frames", "sweep_episodes"):
+        for name in ("noisy_frames", "sweep_episodes", "held_out_episodes", "iterate_runs"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 0):
                 raise ValueError(f"ExperimentConfig.{name} must be an integer >= 0")
         for mode, margin in self.variants:
             if mode not in ("delayed", "forward") or not margin >= 0:
                 raise ValueError(f"ExperimentConfig.variants: bad (mode, margin) {(mode, margin)!r}")
+        if self.protocol not in ("both", "go_ahead"):
+            raise ValueError(f"ExperimentConfig.protocol must be 'both' or 'go_ahead', got {self.protocol!r}")
+        if not isinstance(self.selection, SelectionGrid):
+            raise ValueError("ExperimentConfig.selection must be a SelectionGrid")
+
+
+PAPER_LABELS = {"diva": "DiVA", "noisy": "NOISY-DiVA", "reg": "REG-DiVA"}
+SELECTED_LABELS = {"paper": "DiVA-sel (paper actions)", "speed": "DiVA-sel (speed actions)"}
+ORACLE_LABELS = {"paper": "Oracle", "speed": "Oracle (speed actions)"}
+ITERATIVE_LABEL = "Iterative DiVA-sel"
 
 
 def _bar(total: int, desc: str, quiet: bool):
     return tqdm(total=total, desc=desc, unit="ep" if "episode" in desc else "it", disable=quiet, leave=False)
+
+
+class _Timer:
+    """``with timer("name"):`` adds the block's wall time to ``timer.seconds["name"]``."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self.started = time.perf_counter()
+
+    @contextmanager
+    def __call__(self, name: str):
+        t0 = time.perf_counter()
+        yield
+        self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
 
 
 def run_experiment(
@@ -84,23 +127,93 @@ def run_experiment(
     logs: str | Path | None = None,
     quiet: bool = False,
 ) -> dict:
-    """Run everything and write ``out_dir/results.json`` and ``out_dir/figures/*.png``."""
+    """Run everything and write ``out_dir/results.json``, ``out_dir/models`` and
+    ``out_dir/figures/*.png``; returns the results."""
     config = config or ExperimentConfig()
     out = Path(out_dir)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "models").mkdir(parents=True, exist_ok=True)
-    started = time.perf_counter()
-    timings: dict[str, float] = {}
+    timer = _Timer()
+    with timer("record"):
+        trajs = _naive_logs(out, config, logs, quiet)
+        paper_trajs = [t for t in trajs if protocol_of(t) == "go_ahead"]
+        if len(paper_trajs) < 2:
+            raise LogError(f"{logs or out / 'logs'}: the paper's pipeline needs two go-ahead runs or more")
+    with timer("train"):
+        trained, runs = _paper_models(paper_trajs, config, out, quiet)
+    with timer("leave_one_out"):
+        loo = _paper_leave_one_out(runs, trained, paper_trajs, quiet)
+    with timer("select"):
+        with _bar(len(config.selection.thresholds), "selection from the logs", quiet) as bar:
+            shipped = select_models(trajs, config.selection, bar.update)
+        _save_selected(shipped, out, trajs)
+    with timer("iterate"):
+        iterative = (
+            iterate(trajs, shipped, config.iterate_runs, config.steps, config.layout)
+            if config.iterate_runs
+            else None
+        )
+    with timer("evaluate"):
+        specs, counts, variant_names, sweep_models = _evaluation_specs(
+            config, trained, shipped, iterative, trajs
+        )
+        summary = _evaluate(specs, counts, config.eval_seed, config, quiet)
+        for name, setting in variant_names.items():
+            if setting == (DEFAULT_MODE, DEFAULT_MARGIN):
+                summary[name] = summary["DiVA"]
+    with timer("held_out"):
+        held_specs = [s for s in specs if s.name in _HEADLINE]
+        held_out = (
+            _evaluate(held_specs, config.held_out_episodes, config.held_out_seed, config, quiet)
+            if config.held_out_episodes
+            else {}
+        )
+    with timer("block_sweep"):
+        block_rows = _block_rows(config, trained, sweep_models, loo, summary, paper_trajs)
+    fig_paths = _figures(out, config, summary, loo, trained, shipped)
+    results = {
+        "config": asdict(config),
+        "shipped_controller": {"mode": DEFAULT_MODE, "margin": DEFAULT_MARGIN},
+        "models": _model_rows(trained),
+        "evaluation": summary,
+        "diva_share_of_oracle": _share(summary, "DiVA", ORACLE_LABELS["paper"]),
+        "variants": {name: _brief(summary[name]) for name in variant_names},
+        "leave_one_out": _loo_rows(loo),
+        "weights": {n: weight_regions(t.model.weight_grid) for n, t in trained.items()},
+        "blocks": block_rows,
+        "selected": _selected_rows(shipped, iterative, summary, held_out, trajs),
+        "held_out": {"seed": config.held_out_seed, "evaluation": held_out},
+        "figures": {k: str(v.relative_to(out)) for k, v in fig_paths.items()},
+        "timings_s": {**timer.seconds, "total": time.perf_counter() - timer.started},
+    }
+    write_json(out / "results.json", results)
+    return results
 
-    # 1. the go-ahead logs
-    t0 = time.perf_counter()
+
+# the controllers run again on the held-out seeds
+_HEADLINE = ("DiVA", *SELECTED_LABELS.values(), *ORACLE_LABELS.values())
+
+
+def _naive_logs(out: Path, config: ExperimentConfig, logs, quiet: bool) -> list:
+    """The naive runs: recorded into out/logs, or read from ``logs``."""
     if logs is None:
         logs = out / "logs"
-        with _bar(config.trajectories, "recording go-ahead logs", quiet) as bar:
+        total = config.trajectories * (2 if config.protocol == "both" else 1)
+        with _bar(total, "recording naive logs", quiet) as bar:
             record_logs(
-                logs, config.trajectories, config.steps, config.record_seed, config.layout, bar.update
+                logs,
+                config.trajectories,
+                config.steps,
+                config.record_seed,
+                config.layout,
+                bar.update,
+                config.protocol,
             )
-    trajs = read_trajectories([logs])
+    return read_trajectories([logs])
+
+
+def _paper_models(trajs: list, config: ExperimentConfig, out: Path, quiet: bool):
+    """DiVA, NOISY-DiVA and REG-DiVA by the paper's pipeline (C or alpha by leave-one-out tau)."""
     irrelevant = (
         irrelevant_views(
             config.noisy_frames * len(trajs), seed=config.record_seed + 777, layout=config.layout
@@ -108,10 +221,6 @@ def run_experiment(
         if config.noisy_frames
         else None
     )
-    timings["record"] = time.perf_counter() - t0
-
-    # 2. the three value models
-    t0 = time.perf_counter()
     features = KeypointGrid(detector=config.detector, block=4)
     noisy_trajs = add_noise(trajs, irrelevant) if irrelevant is not None else trajs
     runs = (("diva", "diva", trajs), ("noisy", "diva", noisy_trajs), ("reg", "reg", trajs))
@@ -121,66 +230,86 @@ def run_experiment(
             trained[name] = train(data, method, features)
             trained[name].model.save(
                 out / "models" / f"{name}.npz",
-                notes={"method": name, "source": trajs[0].meta.get("source", "real")},
+                notes={"method": name, "pipeline": "paper", "source": trajs[0].meta.get("source", "real")},
             )
             bar.update(1)
-    timings["train"] = time.perf_counter() - t0
+    return trained, runs
 
-    # 3. leave-one-out analysis (Fig. 4, 5)
-    t0 = time.perf_counter()
+
+def _paper_leave_one_out(runs, trained, trajs, quiet: bool) -> dict:
+    """Fig. 4 and 5: leave-one-out value curves and policies of the paper's three models."""
     loo = {}
     with _bar(3, "leave-one-out analysis", quiet) as bar:
         for name, method, data in runs:
-            loo[name] = leave_one_out(data, method, trained[name].value, features, eval_trajectories=trajs)
+            loo[name] = leave_one_out(
+                data, method, trained[name].value, trained[name].model.features, eval_trajectories=trajs
+            )
             bar.update(1)
-    timings["leave_one_out"] = time.perf_counter() - t0
+    return loo
 
-    # 4. online evaluation
-    t0 = time.perf_counter()
-    labels = {"diva": "DiVA", "noisy": "NOISY-DiVA", "reg": "REG-DiVA"}
-    specs = [PolicySpec.from_model(labels[n], trained[n].model, DEFAULT_MODE, DEFAULT_MARGIN) for n in labels]
+
+def _save_selected(shipped: ShippedModels, out: Path, trajs: list) -> None:
+    notes = {"method": "diva", "pipeline": "selected", "trajectories": len(trajs)}
+    for actions, model in shipped.models.items():
+        model.save(out / "models" / f"selected_{actions}.npz", notes={**notes, "actions": actions})
+    shipped.models[shipped.shipped].save(
+        out / "models" / "shipped.npz", notes={**notes, "selection": shipped.selection.as_dict()}
+    )
+
+
+def _evaluation_specs(config: ExperimentConfig, trained, shipped: ShippedModels, iterative, trajs):
+    """Every controller of the evaluation, and how many episodes each gets."""
+    specs = [
+        PolicySpec.from_model(PAPER_LABELS[n], trained[n].model, DEFAULT_MODE, DEFAULT_MARGIN)
+        for n in PAPER_LABELS
+    ]
     specs += [
         PolicySpec("GoAhead", "go_ahead"),
         PolicySpec("Random", "random", seed=1),
-        PolicySpec("Oracle", "oracle"),
+        PolicySpec(ORACLE_LABELS["paper"], "oracle"),
+        PolicySpec(ORACLE_LABELS["speed"], "oracle", actions="speed"),
     ]
+    specs += [PolicySpec.from_model(SELECTED_LABELS[a], m) for a, m in shipped.models.items()]
+    if iterative is not None:
+        specs.append(PolicySpec.from_model(ITERATIVE_LABEL, iterative[0]))
     variant_names = {}
     for mode, margin in config.variants:
         name = f"DiVA {mode} margin={margin:g}"
         variant_names[name] = (mode, margin)
         if (mode, margin) != (DEFAULT_MODE, DEFAULT_MARGIN):
             specs.append(PolicySpec.from_model(name, trained["diva"].model, mode, margin))
+    counts = [config.episodes] * len(specs)
     sweep_models = {}
-    for block in config.blocks:
-        if block == 4:
-            continue
-        sweep_models[block] = train(trajs, "diva", KeypointGrid(detector=config.detector, block=block))
-    block_specs = [
-        PolicySpec.from_model(f"DiVA d={b}", sweep_models[b].model, DEFAULT_MODE, DEFAULT_MARGIN)
-        for b in sweep_models
-    ]
-    if not config.sweep_episodes:
-        block_specs = []
-    counts = [config.episodes] * len(specs) + [config.sweep_episodes] * len(block_specs)
-    with _bar(sum(counts), "evaluation episodes", quiet) as bar:
-        results = evaluate_policies(
-            specs + block_specs,
-            counts,
-            config.eval_seed,
-            max_steps=config.max_steps,
-            workers=config.workers,
-            progress=bar.update,
-        )
-    summary = {name: summarise(res) for name, res in results.items()}
-    for name, (mode, margin) in variant_names.items():
-        if (mode, margin) == (DEFAULT_MODE, DEFAULT_MARGIN):
-            summary[name] = summary["DiVA"]
-    timings["evaluate"] = time.perf_counter() - t0
+    if config.sweep_episodes:
+        paper_trajs = [t for t in trajs if protocol_of(t) == "go_ahead"]
+        for block in config.blocks:
+            if block != 4:
+                features = KeypointGrid(detector=config.detector, block=block)
+                sweep_models[block] = train(paper_trajs, "diva", features)
+                specs.append(
+                    PolicySpec.from_model(
+                        f"DiVA d={block}", sweep_models[block].model, DEFAULT_MODE, DEFAULT_MARGIN
+                    )
+                )
+                counts.append(config.sweep_episodes)
+    return specs, counts, variant_names, sweep_models
 
-    # 5. block-size sweep, offline part
-    t0 = time.perf_counter()
-    block_rows = {}
+
+def _evaluate(specs, counts, seed: int, config: ExperimentConfig, quiet: bool) -> dict:
+    counts = [counts] * len(specs) if isinstance(counts, int) else counts
+    with _bar(sum(counts), f"evaluation episodes (seeds {seed}..)", quiet) as bar:
+        results = evaluate_policies(
+            specs, counts, seed, max_steps=config.max_steps, workers=config.workers, progress=bar.update
+        )
+    return {name: summarise(res) for name, res in results.items()}
+
+
+def _block_rows(config, trained, sweep_models, loo, summary, trajs) -> dict:
+    """The block-size sweep: offline leave-one-out tau and accuracy beside the online mean."""
+    rows = {}
     for block in config.blocks:
+        if block != 4 and block not in sweep_models:
+            continue
         model = trained["diva"] if block == 4 else sweep_models[block]
         res = (
             loo["diva"]
@@ -188,7 +317,7 @@ def run_experiment(
             else leave_one_out(trajs, "diva", model.value, model.model.features, modes=(DEFAULT_MODE,))
         )
         online = summary["DiVA"] if block == 4 else summary.get(f"DiVA d={block}")
-        block_rows[str(block)] = {
+        rows[str(block)] = {
             "C": model.value,
             "mean_tau": float(np.mean(res["tau"])),
             "accuracy": _mean(res["accuracy"][DEFAULT_MODE]),
@@ -196,57 +325,99 @@ def run_experiment(
             "mean_follow_ci": online["mean_ci"] if online else None,
             "episodes": online["episodes"] if online else 0,
         }
-    timings["block_sweep"] = time.perf_counter() - t0
+    return rows
 
-    # 6. figures
-    follow = {
+
+def _figures(out: Path, config, summary, loo, trained, shipped: ShippedModels) -> dict:
+    fig_dir = out / "figures"
+    paper = {
         name: summary[name]["follow_steps"]
         for name in ("DiVA", "NOISY-DiVA", "REG-DiVA", "GoAhead", "Oracle")
     }
-    fig_paths = {
-        "fig3": figures.fig3_histogram(
-            follow, out / "figures" / "fig3_follow_histogram.png", config.max_steps
-        ),
-        "fig4": figures.fig4_values(loo, out / "figures" / "fig4_loo_values.png"),
-        "fig5": figures.fig5_policy(loo, out / "figures" / "fig5_loo_policy.png", DEFAULT_MODE),
+    selected = {
+        name: summary[name]["follow_steps"]
+        for name in ("DiVA", *SELECTED_LABELS.values(), *ORACLE_LABELS.values())
+        if name in summary
+    }
+    return {
+        "fig3": figures.fig3_histogram(paper, fig_dir / "fig3_follow_histogram.png", config.max_steps),
+        "fig4": figures.fig4_values(loo, fig_dir / "fig4_loo_values.png"),
+        "fig5": figures.fig5_policy(loo, fig_dir / "fig5_loo_policy.png", DEFAULT_MODE),
         "fig6": figures.fig6_weights(
-            {n: trained[n].model.weight_grid for n in trained}, out / "figures" / "fig6_weights.png"
+            {n: trained[n].model.weight_grid for n in trained}, fig_dir / "fig6_weights.png"
+        ),
+        "selected_follow": figures.fig3_histogram(
+            selected,
+            fig_dir / "selected_follow_histogram.png",
+            config.max_steps,
+            title="DiVA with every choice from the logs alone, beside the paper's DiVA and the Oracles",
+        ),
+        "selection": figures.selection_curves(
+            shipped.selection.as_dict(), fig_dir / "selection_criterion.png"
         ),
     }
 
-    oracle_mean = summary["Oracle"]["mean"]
-    results_json = {
-        "config": asdict(config),
-        "shipped_controller": {"mode": DEFAULT_MODE, "margin": DEFAULT_MARGIN},
-        "models": {
-            n: {
-                "param": t.param,
-                "value": t.value,
-                "selection": None
-                if t.selection is None
-                else {"values": list(t.selection.values), "mean_tau": list(t.selection.mean_tau)},
-            }
-            for n, t in trained.items()
-        },
-        "evaluation": summary,
-        "diva_share_of_oracle": summary["DiVA"]["mean"] / oracle_mean if oracle_mean else None,
-        "variants": {name: _brief(summary[name]) for name in variant_names},
-        "leave_one_out": {
-            n: {
-                "tau": r["tau"],
-                "mean_tau": float(np.mean(r["tau"])),
-                "accuracy": {m: _mean(a) for m, a in r["accuracy"].items()},
-                "always_ahead_accuracy": _mean(r["ahead_accuracy"]),
-            }
-            for n, r in loo.items()
-        },
-        "weights": {n: weight_regions(t.model.weight_grid) for n, t in trained.items()},
-        "blocks": block_rows,
-        "figures": {k: str(v.relative_to(out)) for k, v in fig_paths.items()},
-        "timings_s": {**timings, "total": time.perf_counter() - started},
+
+def _model_rows(trained) -> dict:
+    return {
+        n: {
+            "param": t.param,
+            "value": t.value,
+            "selection": None
+            if t.selection is None
+            else {"values": list(t.selection.values), "mean_tau": list(t.selection.mean_tau)},
+        }
+        for n, t in trained.items()
     }
-    write_json(out / "results.json", results_json)
-    return results_json
+
+
+def _loo_rows(loo) -> dict:
+    return {
+        n: {
+            "tau": r["tau"],
+            "mean_tau": float(np.mean(r["tau"])),
+            "accuracy": {m: _mean(a) for m, a in r["accuracy"].items()},
+            "always_ahead_accuracy": _mean(r["ahead_accuracy"]),
+        }
+        for n, r in loo.items()
+    }
+
+
+def _selected_rows(shipped: ShippedModels, iterative, summary, held_out, trajs) -> dict:
+    """The shipped pipeline: what the selection chose, and each model beside its Oracle."""
+    rows = {}
+    for actions, model in shipped.models.items():
+        label, oracle = SELECTED_LABELS[actions], ORACLE_LABELS[actions]
+        rows[actions] = {
+            "label": label,
+            "settings": {
+                **model.features.params(),
+                "C": float(model.estimator.C),
+                **model.controller.params(),
+            },
+            "share_of_oracle": _share(summary, label, oracle),
+            "held_out_share_of_oracle": _share(held_out, label, oracle),
+        }
+    return {
+        "shipped_actions": shipped.shipped,
+        "training_runs": len(trajs),
+        "selection": shipped.selection.as_dict(),
+        "by_action_set": rows,
+        "iterative": None
+        if iterative is None
+        else {
+            "label": ITERATIVE_LABEL,
+            "actions": shipped.shipped,
+            "own_runs": len(iterative[1]),
+            "own_frames": int(sum(len(t) for t in iterative[1])),
+        },
+    }
+
+
+def _share(summary: dict, name: str, oracle: str) -> float | None:
+    if name not in summary or oracle not in summary or not summary[oracle]["mean"]:
+        return None
+    return summary[name]["mean"] / summary[oracle]["mean"]
 
 
 def _mean(values) -> float | None:
@@ -261,25 +432,35 @@ def _brief(s: dict) -> dict:
 def summary_table(results: dict) -> str:
     """A plain-text table of the evaluation, with the paper's claims beside it."""
     ev = results["evaluation"]
-    lines = [f"{'controller':<28} {'mean':>6} {'95% CI':>15} {'median':>7} {'>60':>6} {'episodes':>8}"]
     order = ["DiVA", "NOISY-DiVA", "REG-DiVA", "GoAhead", "Random", "Oracle"]
+    order += [*SELECTED_LABELS.values(), ITERATIVE_LABEL, ORACLE_LABELS["speed"]]
     order += [n for n in results["variants"] if n not in order]
     order += [n for n in ev if n.startswith("DiVA d=")]
-    for name in order:
-        s = ev.get(name) or results["variants"].get(name)
-        if s is None:
-            continue
-        lo, hi = s["mean_ci"]
-        lines.append(
-            f"{name:<28} {s['mean']:6.1f} {f'[{lo:.1f}, {hi:.1f}]':>15} {s['median']:7.1f} "
-            f"{100 * s['share_over_60']:5.0f}% {s['episodes']:>8}"
-        )
+    lines = _rows(ev, order, results["variants"])
     share = results["diva_share_of_oracle"]
     loo = results["leave_one_out"]
     lines.append("")
-    lines.append(f"DiVA mean follow = {100 * share:.0f}% of the Oracle's" if share else "")
+    lines.append(f"the paper's DiVA mean follow = {100 * share:.0f}% of the Oracle's" if share else "")
+    for row in results["selected"]["by_action_set"].values():
+        st = row["settings"]
+        held = row["held_out_share_of_oracle"]
+        lines.append(
+            f"{row['label']}: FAST threshold {st['threshold']}, C {st['C']:g}, "
+            f"wrap {st['transition']['wrap']} -> {100 * (row['share_of_oracle'] or 0):.0f}% of its Oracle"
+            + (f" ({100 * held:.0f}% on the held-out seeds)" if held is not None else "")
+        )
+    lines.append(
+        f"the shipped model (diva train's choice): actions={results['selected']['shipped_actions']}; "
+        f"chosen by held-out displacement accuracy on the logs alone"
+    )
+    held = results["held_out"]["evaluation"]
+    if held:
+        lines.append("")
+        lines.append(f"held-out seeds {results['held_out']['seed']}.. (no choice was made on them):")
+        lines += _rows(held, list(held), {})
+    lines.append("")
     lines.append("leave-one-out (held-out Kendall tau of V vs -t; policy accuracy on visible frames):")
-    for n, label in (("diva", "DiVA"), ("noisy", "NOISY-DiVA"), ("reg", "REG-DiVA")):
+    for n, label in PAPER_LABELS.items():
         acc = ", ".join(f"{m} {a:.2f}" for m, a in loo[n]["accuracy"].items() if a is not None)
         lines.append(
             f"  {label:<11} tau {loo[n]['mean_tau']:.2f}; accuracy {acc}; "
@@ -301,3 +482,17 @@ def summary_table(results: dict) -> str:
         )
     )
     return "\n".join(lines)
+
+
+def _rows(evaluation: dict, order: list[str], variants: dict) -> list[str]:
+    lines = [f"{'controller':<30} {'mean':>6} {'95% CI':>15} {'median':>7} {'>60':>6} {'episodes':>8}"]
+    for name in order:
+        s = evaluation.get(name) or variants.get(name)
+        if s is None:
+            continue
+        lo, hi = s["mean_ci"]
+        lines.append(
+            f"{name:<30} {s['mean']:6.1f} {f'[{lo:.1f}, {hi:.1f}]':>15} {s['median']:7.1f} "
+            f"{100 * s['share_over_60']:5.0f}% {s['episodes']:>8}"
+        )
+    return lines

@@ -65,10 +65,11 @@ def train(
 
 
 def replay(
-    model: ValueModel, trajectory: Trajectory, mode: str, margin: float = 0.0, delta_px: int = 64
+    model: ValueModel, trajectory: Trajectory, mode: str | None = None, margin: float | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Run a controller offline over a trajectory's frames: actions (T,) and values (T, 3)."""
-    controller = DivaController(model, delta_px, mode, margin)
+    """Run the model's controller offline over a trajectory's frames (``mode`` and
+    ``margin`` override its settings): actions (T,) and values (T, n_actions)."""
+    controller = DivaController(model, mode=mode, margin=margin)
     actions, values = [], []
     for frame in trajectory.frames:
         actions.append(int(controller.act(frame)))
@@ -117,7 +118,7 @@ def leave_one_out(
         out["visible"].append(visible.tolist())
         out["ahead_accuracy"].append(float((gt[visible] == Action.AHEAD).mean()) if visible.any() else None)
         for mode in modes:
-            actions, _ = replay(model, held, mode)
+            actions, _ = replay(model, held, mode, margin=0.0)
             out["policy"][mode].append(actions.tolist())
             acc = float((actions[visible] == gt[visible]).mean()) if visible.any() else None
             out["accuracy"][mode].append(acc)
