@@ -61,3 +61,58 @@ def test_env_speed_prints_paired_ratios():
     assert set(rows) == {"DiVAFollow-v0", "CarRacing-v3", "ratio"}
     assert all(float(v) > 0 for v in rows["DiVAFollow-v0"] + rows["CarRacing-v3"])
     assert rows["ratio"][0].endswith("x") and "target >= 20x" in out
+
+
+def test_ranksvm_speed_reports_the_c_grid():
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(BENCH / "ranksvm_speed.py"),
+            "--repeats",
+            "1",
+            "--max-steps",
+            "128",
+            "--grid",
+            "1e-6",
+            "1e-4",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    ).stdout
+    assert "ratio LinearSVC / RankSVM" in out and "the C grid at T = 128" in out
+    grid = [line.split() for line in out.splitlines() if line.strip().startswith(("1e-06", "1e-04", "grid"))]
+    assert len(grid) == 3 and all(row[-1].endswith("x") for row in grid)
+
+
+def test_selection_study_quick(tmp_path):
+    report = tmp_path / "study.json"
+    out = subprocess.run(
+        [sys.executable, str(BENCH / "selection_study.py"), "--quick", "-q", "--out", str(report)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "Spearman rank correlation with online follow steps" in out.stdout
+    data = json.loads(report.read_text())
+    for actions in ("paper", "speed"):
+        rows = data["by_action_set"][actions]["rows"]
+        assert len(rows) == 4 and all(r["online"]["episodes"] == 2 for r in rows)
+        assert -1 <= data["by_action_set"][actions]["spearman_accuracy"] <= 1
+
+
+def test_naive_protocols_quick(tmp_path):
+    report = tmp_path / "protocols.json"
+    out = subprocess.run(
+        [sys.executable, str(BENCH / "naive_protocols.py"), "--quick", "--out", str(report)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    data = json.loads(report.read_text())
+    assert [row["frames"] for row in data["chosen"].values()] == [32, 64, 64]
+    assert len(data["evaluation"]) == 3 * 2 + 2  # three log sets x two action sets, and both Oracles
+    assert "of Oracle" in out.stdout
