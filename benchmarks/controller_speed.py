@@ -27,6 +27,8 @@ from diva.features import KeypointGrid  # noqa: E402
 from diva.logs import Trajectory, training_set  # noqa: E402
 from diva.model import ValueModel  # noqa: E402
 from diva.ranking import RankSVM  # noqa: E402
+from diva.selection import SCALE_SEARCH  # noqa: E402
+from diva.transition import TransitionModel  # noqa: E402
 
 
 def rate(fn, frames, repeats):
@@ -49,14 +51,22 @@ def main() -> None:
     X, y, groups = training_set([Trajectory(r, np.zeros(len(r), int)) for r in recs], features)
     model = ValueModel(features, RankSVM(C=1e-5).fit(X, y, groups))
     frames = np.concatenate(recs)[::3]
-    controller = DivaController(model, mode="forward")
+    controllers = {
+        "DivaController.act (paper's)": DivaController(model, mode="forward"),
+        "  speed actions, looming": DivaController(
+            model, actions="speed", transition=TransitionModel(64, wrap=False, scale=1.1), margin=0.0
+        ),
+        "  paper actions, scale search": DivaController(model, margin=0.0, scales=SCALE_SEARCH),
+    }
     feat_rate = rate(features, frames, args.repeats)
-    dec_rate = rate(controller.act, frames, args.repeats)
     print(f"{len(frames)} simulated frames, medians over {args.repeats} repeats, one thread")
     print(f"{'features alone (FAST, d=4)':>30}: {feat_rate:8.0f} frames/s")
-    print(f"{'DivaController.act':>30}: {dec_rate:8.0f} decisions/s")
-    print(f"{'ratio decisions / features':>30}: {dec_rate / feat_rate:8.2f}")
-    print(f"target >= 1000 decisions/s: {dec_rate >= 1000}  (the paper's robot: 2 frames/s)")
+    rates = {}
+    for name, controller in controllers.items():
+        rates[name] = rate(controller.act, frames, args.repeats)
+        print(f"{name:>30}: {rates[name]:8.0f} decisions/s  ({rates[name] / feat_rate:.2f} x features)")
+    slowest = min(rates.values())
+    print(f"target >= 1000 decisions/s: {slowest >= 1000}  (the paper's robot: 2 frames/s)")
 
 
 if __name__ == "__main__":

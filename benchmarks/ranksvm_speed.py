@@ -5,7 +5,10 @@ d = 4 (4800 features). At T = 128 both solvers fit the same objective at the sam
 C; LinearSVC gets the pair differences (sparse, every other pair flipped), we get
 the states. Peak memory is each fit's growth of the process's peak RSS, measured
 in a fresh child process. Then our fit time as T grows to 1024 (about 5.8 million
-pairs), where the pairs can no longer be materialised. Medians over repeats.
+pairs), where the pairs can no longer be materialised. Last, the selection's whole
+C grid (and the weakly regularised C = 1e-3 beyond it) at T = 128 and T = 1024:
+each C fitted from zero, beside the same grid fitted in increasing order with
+``warm_start=True`` (what ``diva.selection`` does). Medians over repeats.
 
     python benchmarks/ranksvm_speed.py
 """
@@ -80,6 +83,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--C", type=float, default=1e-5)
     parser.add_argument("--max-steps", type=int, default=1024)
+    parser.add_argument(
+        "--grid", type=float, nargs="+", default=[1e-7, 1e-6, 1e-5, 1e-4, 1e-3], help="the C grid to time"
+    )
     args = parser.parse_args()
     K, T_max = 11, args.max_steps
     t0 = time.perf_counter()
@@ -133,6 +139,37 @@ def main() -> None:
         last = med
         T *= 2
     print(f"target T = 1024 under 5 s: {T_max >= 1024 and last < 5}")
+    grid_report(subset, sorted(args.grid), args.repeats, T_max)
+
+
+def grid_report(subset, grid: list[float], repeats: int, T_max: int) -> None:
+    """The selection's C grid: cold fits beside warm starts along the grid, per C."""
+    for T in sorted({128, T_max}):
+        X, y, groups = subset(T)
+        Xs = sp.csr_matrix(X, dtype=np.float64)
+        cold = {C: [] for C in grid}
+        warm = {C: [] for C in grid}
+        for _ in range(repeats):
+            for C in grid:
+                start = time.perf_counter()
+                RankSVM(C=C).fit(Xs, y, groups)
+                cold[C].append(time.perf_counter() - start)
+            estimator = RankSVM(warm_start=True)
+            for C in grid:
+                start = time.perf_counter()
+                estimator.set_params(C=C).fit(Xs, y, groups)
+                warm[C].append(time.perf_counter() - start)
+        print(
+            f"\nthe C grid at T = {T} (K = 11, median of {repeats}): "
+            "cold fits beside warm starts along the grid"
+        )
+        print(f"{'C':>8} {'cold s':>8} {'warm s':>8} {'cold / warm':>12}")
+        for C in grid:
+            c, w = statistics.median(cold[C]), statistics.median(warm[C])
+            print(f"{C:>8.0e} {c:8.2f} {w:8.2f} {c / w:11.1f}x")
+        total_c = sum(statistics.median(v) for v in cold.values())
+        total_w = sum(statistics.median(v) for v in warm.values())
+        print(f"{'grid':>8} {total_c:8.2f} {total_w:8.2f} {total_c / total_w:11.1f}x")
 
 
 if __name__ == "__main__":
