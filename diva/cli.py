@@ -237,13 +237,18 @@ def cmd_replay(args) -> int:
 
 
 def _experiment_config(args):
+    from diva.controller import DEFAULT_MARGIN, DEFAULT_MODE
     from diva.experiments.paper import ExperimentConfig
 
+    # without the sweeps (the demo): the paper's own controller beside the shipped one, no block sizes
+    paper_only = (("delayed", 0.0), (DEFAULT_MODE, DEFAULT_MARGIN))
+    variants = ExperimentConfig.variants if args.sweeps else paper_only
     return ExperimentConfig(
         trajectories=args.trajectories,
         steps=args.steps,
         episodes=args.episodes,
-        sweep_episodes=args.sweep_episodes,
+        sweep_episodes=args.sweep_episodes if args.sweeps else 0,
+        variants=variants,
         max_steps=args.max_steps,
         workers=args.workers,
         noisy_frames=args.noisy,
@@ -424,7 +429,15 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--trajectories", type=_positive(int), default=11)
         p.add_argument("--steps", type=_positive(int), default=128)
         p.add_argument("--episodes", type=_positive(int), default=100)
-        p.add_argument("--sweep-episodes", type=_non_negative(int), default=50)
+        p.add_argument(
+            "--sweep-episodes", type=_non_negative(int), default=50, help="episodes of each block size d"
+        )
+        if name == "demo":
+            p.add_argument(
+                "--sweeps",
+                action="store_true",
+                help="also the paper pipeline's margin and block-size sweeps (what diva evaluate runs)",
+            )
         p.add_argument("--max-steps", type=_positive(int), default=EVAL_MAX_STEPS)
         p.add_argument(
             "--noisy", type=_non_negative(int), default=10, help="irrelevant frames per trajectory"
@@ -442,7 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
             help="closed-loop runs added for iterative DiVA (0: skip)",
         )
         p.add_argument("--workers", type=_positive(int), default=2)
-        p.set_defaults(func=cmd_demo if name == "demo" else cmd_evaluate)
+        p.set_defaults(func=cmd_demo if name == "demo" else cmd_evaluate, sweeps=name == "evaluate")
     return parser
 
 

@@ -97,9 +97,9 @@ def test_selection_study_quick(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert "Spearman rank correlation with online follow steps" in out.stdout
     data = json.loads(report.read_text())
-    for actions in ("paper", "speed"):
+    for actions, candidates in (("paper", 8), ("speed", 4)):  # 2 thresholds x 2 wraps (x 2 scale searches)
         rows = data["by_action_set"][actions]["rows"]
-        assert len(rows) == 4 and all(r["online"]["episodes"] == 2 for r in rows)
+        assert len(rows) == candidates and all(r["online"]["episodes"] == 2 for r in rows)
         assert -1 <= data["by_action_set"][actions]["spearman_accuracy"] <= 1
 
 

@@ -234,7 +234,8 @@ def test_run_reports_follow_durations_and_writes_a_video(model, tmp_path, capsys
             ]
             assert main(argv) == 0
             assert json.loads(report.read_text())["actions"] == actions
-    other = "paper" if actions == "speed" else "speed"
+    made_for = json.loads(model.with_suffix(".json").read_text())["controller"]["actions"]
+    other = "paper" if made_for == "speed" else "speed"
     assert main(["run", "--model", str(model), "--actions", other, "--episodes", "1"]) == 2
     assert "made for actions=" in capsys.readouterr().err
 
