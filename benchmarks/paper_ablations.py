@@ -19,7 +19,7 @@ import tempfile
 
 import numpy as np
 
-from diva.experiments.recording import irrelevant_views, record_logs
+from diva.experiments.recording import irrelevant_views, protocol_of, record_logs
 from diva.experiments.training import add_noise, leave_one_out, train
 from diva.features import KeypointGrid
 from diva.logs import read_trajectories
@@ -38,7 +38,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         if args.logs is None:
             record_logs(tmp, 11, 128, seed=0)
-        trajs = read_trajectories([args.logs or tmp])
+        # the paper's protocol: the go-ahead runs of a recording that holds speed-mismatch runs too
+        trajs = [t for t in read_trajectories([args.logs or tmp]) if protocol_of(t) == "go_ahead"]
     features = KeypointGrid()
     diva = train(trajs, "diva", features)
     w = diva.model.weights
