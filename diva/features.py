@@ -62,10 +62,7 @@ class KeypointGrid:
     def keypoints(self, frame: np.ndarray) -> np.ndarray:
         """Keypoint positions, float (K, 2) as (column, row) in pixels."""
         frame = check_frame(frame)
-        kps = self._impl.detect(frame, None)
-        if not kps:
-            return np.zeros((0, 2))
-        return np.array([kp.pt for kp in kps], dtype=np.float64)
+        return _positions(self._impl.detect(frame, None))
 
     def __call__(self, frame: np.ndarray) -> np.ndarray:
         return self.grid_of(self.keypoints(frame))
@@ -92,8 +89,7 @@ class KeypointGrid:
         height, width = FRAME_SHAPE
         size = (max(1, round(width * factor)), max(1, round(height * factor)))
         small = cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
-        kps = self._impl.detect(small, None)
-        pts = np.array([kp.pt for kp in kps], dtype=np.float64).reshape(-1, 2)
+        pts = _positions(self._impl.detect(small, None))
         # about the centre: the small image's centre lands on the frame's
         offset = np.array([(width - size[0]) / 2, (height - size[1]) / 2])
         return self.grid_of(pts + offset)
@@ -116,6 +112,13 @@ class KeypointGrid:
 
     def __hash__(self) -> int:
         return hash(tuple(sorted(self.params().items())))
+
+
+def _positions(keypoints) -> np.ndarray:
+    """(column, row) of OpenCV keypoints as float64 (K, 2), converted in C++."""
+    if not keypoints:
+        return np.zeros((0, 2))
+    return cv2.KeyPoint_convert(keypoints).astype(np.float64).reshape(-1, 2)
 
 
 def check_frame(frame: np.ndarray) -> np.ndarray:
