@@ -175,6 +175,19 @@ class DivaController:
         flat = np.asarray(grid, dtype=np.float64).ravel()
         return (self._weights[base] @ flat).max(axis=1) + self.model.intercept
 
+    def decide_views(self, grids: np.ndarray) -> np.ndarray:
+        """The actions chosen for a stack of feature grids (n, h, w), each decided on its own
+        as after a reset (the previous action AHEAD): int (n,), Action values."""
+        flat = np.asarray(grids, dtype=np.float64).reshape(len(grids), -1)
+        weights = self._weights[Action.AHEAD]  # (actions, scales, n_features)
+        products = flat @ weights.reshape(-1, weights.shape[2]).T  # (n_grids, actions * scales)
+        values = products.reshape(len(flat), *weights.shape[:2]).max(axis=2) + self.model.intercept
+        ahead = values[:, 0]
+        best = 1 + np.argmax(values[:, 1:], axis=1)
+        gain = values[np.arange(len(values)), best] - ahead
+        better = gain > self.margin * np.abs(ahead - self.model.intercept)
+        return np.where(better, np.asarray(self.actions)[best], int(Action.AHEAD))
+
     def decide(self, values: np.ndarray) -> Action:
         """The action for the candidate values, with the hysteresis margin (ties: AHEAD,
         then the earlier action in the set)."""

@@ -214,11 +214,8 @@ def displacement_accuracy(controller: DivaController, views: Views) -> tuple[flo
     :func:`displaced_views`), and its accuracy per class."""
     per_class = {}
     for name, grids, correct in views:
-        right = 0
-        for grid in grids:
-            controller.reset()
-            right += controller.decide(controller.values_of(grid)) in correct
-        per_class[name] = right / len(grids)
+        chosen = controller.decide_views(grids)
+        per_class[name] = float((chosen[:, None] == np.array(correct)).any(axis=1).mean())
     return float(np.mean(list(per_class.values()))), per_class
 
 

@@ -208,3 +208,20 @@ def test_scale_search_values_a_view_at_its_best_zoom():
         ControllerSettings(actions="speed", scales=(1.0, 0.7))
     with pytest.raises(ValueError, match="scales"):
         ControllerSettings(scales=(0.0,))
+
+
+@pytest.mark.parametrize(
+    "settings", [ControllerSettings(), SPEED, ControllerSettings(margin=0.0, scales=(1.0, 0.7))]
+)
+def test_decide_views_decides_each_grid_as_act_would(settings):
+    model = size_loving_model(settings)
+    controller = DivaController(model)
+    grids = np.stack(
+        [model.features(textured_blob(c, size=s)) for c in (100, 160, 230) for s in (20, 60, 100)]
+    )
+    expected = []
+    for grid in grids:
+        controller.reset()
+        expected.append(int(controller.decide(controller.values_of(grid))))
+    np.testing.assert_array_equal(controller.decide_views(grids), expected)
+    assert len(set(expected)) > 1  # the grids call for different actions
