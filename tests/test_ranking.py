@@ -56,7 +56,9 @@ def test_matches_linearsvc_on_materialised_pairs(loss, C):
     Z, labels = materialised_pairs(X, y, groups)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        svc = LinearSVC(C=C, loss=loss, fit_intercept=False, tol=1e-12, max_iter=1_000_000).fit(Z, labels)
+        svc = LinearSVC(
+            C=C, loss=loss, fit_intercept=False, tol=1e-12, max_iter=1_000_000, random_state=0
+        ).fit(Z, labels)
     ours = RankSVM(C=C, loss=loss, tol=1e-10, max_iter=500).fit(X, y, groups)
     ref_w = svc.coef_.ravel()
     pairs = PairStructure(y, groups)
@@ -82,7 +84,9 @@ def test_unequal_group_lengths_are_handled():
     ours = RankSVM(C=0.05, tol=1e-10).fit(X[keep], y[keep], groups[keep])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        ref = LinearSVC(C=0.05, fit_intercept=False, tol=1e-12, max_iter=1_000_000).fit(Z, labels)
+        ref = LinearSVC(C=0.05, fit_intercept=False, tol=1e-12, max_iter=1_000_000, random_state=0).fit(
+            Z, labels
+        )
     np.testing.assert_allclose(ours.coef_, ref.coef_.ravel(), rtol=1e-4, atol=1e-8)
 
 
