@@ -81,6 +81,72 @@ def _run(args):
     return run_episode(spec, seed, env_kwargs, max_steps)
 
 
+@dataclass(frozen=True)
+class Batch:
+    """Seeded episodes handed to an :class:`EpisodeRunner`: one task per episode, and their
+    futures when a pool runs them."""
+
+    tasks: list[tuple]
+    futures: list | None
+
+
+class EpisodeRunner:
+    """Runs seeded episodes in ``workers`` processes (in this one when ``workers`` is 1).
+
+    ``submit`` hands a batch to the pool at once and returns; ``results`` waits for it. A
+    batch submitted early runs while this process does other work (the experiment starts
+    the baselines, which need no training, before it trains). Every episode is seeded, so
+    the results do not depend on the order in which they run.
+    """
+
+    def __init__(self, workers: int = 2) -> None:
+        if not (isinstance(workers, int) and workers >= 1):
+            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) if workers > 1 else None
+
+    def __enter__(self) -> EpisodeRunner:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+            self.pool = None
+
+    def submit(
+        self,
+        specs: list[PolicySpec],
+        episodes: int | list[int],
+        seed: int = EVAL_SEED,
+        env_kwargs: dict | None = None,
+        max_steps: int = EVAL_MAX_STEPS,
+    ) -> Batch:
+        """Every policy on the same seeded episodes; ``episodes`` is one count for all, or one
+        per spec (seeds always start at ``seed``)."""
+        counts = [episodes] * len(specs) if isinstance(episodes, int) else list(episodes)
+        if len(counts) != len(specs):
+            raise ValueError(f"episodes: {len(counts)} counts for {len(specs)} policies")
+        tasks = [
+            (spec, seed + i, env_kwargs, max_steps)
+            for spec, n in zip(specs, counts, strict=True)
+            for i in range(n)
+        ]
+        futures = None if self.pool is None else [self.pool.submit(_run, task) for task in tasks]
+        return Batch(tasks, futures)
+
+    def results(self, batch: Batch, progress=None) -> dict[str, list[EpisodeResult]]:
+        """The batch's results by policy name, in seed order; ``progress(1)`` after each episode."""
+        out: dict[str, list[EpisodeResult]] = {}
+        for k, task in enumerate(batch.tasks):
+            result = _run(task) if batch.futures is None else batch.futures[k].result()
+            out.setdefault(task[0].name, []).append(result)
+            if progress:
+                progress(1)
+        return out
+
+
 def evaluate_policies(
     specs: list[PolicySpec],
     episodes: int | list[int],
@@ -94,31 +160,8 @@ def evaluate_policies(
 
     ``episodes`` is one count for all, or one per spec (seeds always start at ``seed``).
     """
-    counts = [episodes] * len(specs) if isinstance(episodes, int) else list(episodes)
-    if len(counts) != len(specs):
-        raise ValueError(f"episodes: {len(counts)} counts for {len(specs)} policies")
-    tasks = [
-        (spec, seed + i, env_kwargs, max_steps)
-        for spec, n in zip(specs, counts, strict=True)
-        for i in range(n)
-    ]
-    if workers <= 1:
-        results = []
-        for task in tasks:
-            results.append(_run(task))
-            if progress:
-                progress(1)
-    else:
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-            results = []
-            for result in pool.map(_run, tasks, chunksize=4):
-                results.append(result)
-                if progress:
-                    progress(1)
-    out: dict[str, list[EpisodeResult]] = {}
-    for (spec, *_), result in zip(tasks, results, strict=True):
-        out.setdefault(spec.name, []).append(result)
-    return out
+    with EpisodeRunner(workers) as runner:
+        return runner.results(runner.submit(specs, episodes, seed, env_kwargs, max_steps), progress)
 
 
 def bootstrap_ci(

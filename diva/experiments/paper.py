@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from diva.controller import DEFAULT_MARGIN, DEFAULT_MODE
 from diva.experiments import figures
-from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED, HELD_OUT_SEED, evaluate_policies, summarise
+from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED, HELD_OUT_SEED, EpisodeRunner, summarise
 from diva.experiments.policies import PolicySpec
 from diva.experiments.recording import irrelevant_views, protocol_of, record_logs
 from diva.experiments.shipped import ShippedModels, iterate, select_models
@@ -134,6 +134,55 @@ def run_experiment(
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "models").mkdir(parents=True, exist_ok=True)
     timer = _Timer()
+    with EpisodeRunner(config.workers) as runner:
+        # the baselines need no training: they run in the pool while this process trains
+        baselines = _submit(runner, config, _baseline_specs())
+        learned = _learn(out, config, logs, quiet, timer)
+        with timer("evaluate"):  # what the baselines did not finish during training is waited for here
+            specs, counts, variant_names, sweep_models = _learned_specs(config, learned)
+            submitted = _submit(runner, config, list(zip(specs, counts, strict=True)))
+            summary, held_out = _collect(runner, [baselines, submitted], quiet)
+            for name, setting in variant_names.items():
+                if setting == (DEFAULT_MODE, DEFAULT_MARGIN):
+                    summary[name] = summary["DiVA"]
+    trained, shipped, iterative, loo = learned.trained, learned.shipped, learned.iterative, learned.loo
+    with timer("block_sweep"):
+        block_rows = _block_rows(config, trained, sweep_models, loo, summary, learned.paper_trajs)
+    fig_paths = _figures(out, config, summary, loo, trained, shipped)
+    results = {
+        "config": asdict(config),
+        "shipped_controller": {"mode": DEFAULT_MODE, "margin": DEFAULT_MARGIN},
+        "models": _model_rows(trained),
+        "evaluation": summary,
+        "diva_share_of_oracle": _share(summary, "DiVA", ORACLE_LABELS["paper"]),
+        "variants": {name: _brief(summary[name]) for name in variant_names},
+        "leave_one_out": _loo_rows(loo),
+        "weights": {n: weight_regions(t.model.weight_grid) for n, t in trained.items()},
+        "blocks": block_rows,
+        "selected": _selected_rows(shipped, iterative, summary, held_out, learned.trajs),
+        "held_out": {"seed": config.held_out_seed, "evaluation": held_out},
+        "figures": {k: str(v.relative_to(out)) for k, v in fig_paths.items()},
+        "timings_s": {**timer.seconds, "total": time.perf_counter() - timer.started},
+    }
+    write_json(out / "results.json", results)
+    return results
+
+
+@dataclass(frozen=True)
+class _Learned:
+    """What the experiment learns from the naive logs, before it evaluates."""
+
+    trajs: list
+    paper_trajs: list
+    trained: dict
+    loo: dict
+    shipped: ShippedModels
+    iterative: tuple | None
+
+
+def _learn(out: Path, config: ExperimentConfig, logs, quiet: bool, timer: _Timer) -> _Learned:
+    """Record (or read) the naive logs, train the paper's models and their leave-one-out,
+    select the shipped models and, if asked, iterate on their closed-loop runs."""
     with timer("record"):
         trajs = _naive_logs(out, config, logs, quiet)
         paper_trajs = [t for t in trajs if protocol_of(t) == "go_ahead"]
@@ -153,41 +202,7 @@ def run_experiment(
             if config.iterate_runs
             else None
         )
-    with timer("evaluate"):
-        specs, counts, variant_names, sweep_models = _evaluation_specs(
-            config, trained, shipped, iterative, trajs
-        )
-        summary = _evaluate(specs, counts, config.eval_seed, config, quiet)
-        for name, setting in variant_names.items():
-            if setting == (DEFAULT_MODE, DEFAULT_MARGIN):
-                summary[name] = summary["DiVA"]
-    with timer("held_out"):
-        held_specs = [s for s in specs if s.name in _HEADLINE]
-        held_out = (
-            _evaluate(held_specs, config.held_out_episodes, config.held_out_seed, config, quiet)
-            if config.held_out_episodes
-            else {}
-        )
-    with timer("block_sweep"):
-        block_rows = _block_rows(config, trained, sweep_models, loo, summary, paper_trajs)
-    fig_paths = _figures(out, config, summary, loo, trained, shipped)
-    results = {
-        "config": asdict(config),
-        "shipped_controller": {"mode": DEFAULT_MODE, "margin": DEFAULT_MARGIN},
-        "models": _model_rows(trained),
-        "evaluation": summary,
-        "diva_share_of_oracle": _share(summary, "DiVA", ORACLE_LABELS["paper"]),
-        "variants": {name: _brief(summary[name]) for name in variant_names},
-        "leave_one_out": _loo_rows(loo),
-        "weights": {n: weight_regions(t.model.weight_grid) for n, t in trained.items()},
-        "blocks": block_rows,
-        "selected": _selected_rows(shipped, iterative, summary, held_out, trajs),
-        "held_out": {"seed": config.held_out_seed, "evaluation": held_out},
-        "figures": {k: str(v.relative_to(out)) for k, v in fig_paths.items()},
-        "timings_s": {**timer.seconds, "total": time.perf_counter() - timer.started},
-    }
-    write_json(out / "results.json", results)
-    return results
+    return _Learned(trajs, paper_trajs, trained, loo, shipped, iterative)
 
 
 # the controllers run again on the held-out seeds
@@ -257,17 +272,24 @@ def _save_selected(shipped: ShippedModels, out: Path, trajs: list) -> None:
     )
 
 
-def _evaluation_specs(config: ExperimentConfig, trained, shipped: ShippedModels, iterative, trajs):
-    """Every controller of the evaluation, and how many episodes each gets."""
+def _baseline_specs() -> list[tuple[PolicySpec, int | None]]:
+    """The controllers that learn nothing: (spec, episodes; None for the config's count)."""
     specs = [
-        PolicySpec.from_model(PAPER_LABELS[n], trained[n].model, DEFAULT_MODE, DEFAULT_MARGIN)
-        for n in PAPER_LABELS
-    ]
-    specs += [
         PolicySpec("GoAhead", "go_ahead"),
         PolicySpec("Random", "random", seed=1),
         PolicySpec(ORACLE_LABELS["paper"], "oracle"),
         PolicySpec(ORACLE_LABELS["speed"], "oracle", actions="speed"),
+    ]
+    return [(spec, None) for spec in specs]
+
+
+def _learned_specs(config: ExperimentConfig, learned: _Learned):
+    """The learned controllers of the evaluation, how many episodes each gets (None: the
+    config's count), the paper model's (mode, margin) variants and the block-size models."""
+    trained, shipped, iterative, trajs = learned.trained, learned.shipped, learned.iterative, learned.trajs
+    specs = [
+        PolicySpec.from_model(PAPER_LABELS[n], trained[n].model, DEFAULT_MODE, DEFAULT_MARGIN)
+        for n in PAPER_LABELS
     ]
     specs += [PolicySpec.from_model(SELECTED_LABELS[a], m) for a, m in shipped.models.items()]
     if iterative is not None:
@@ -278,7 +300,7 @@ def _evaluation_specs(config: ExperimentConfig, trained, shipped: ShippedModels,
         variant_names[name] = (mode, margin)
         if (mode, margin) != (DEFAULT_MODE, DEFAULT_MARGIN):
             specs.append(PolicySpec.from_model(name, trained["diva"].model, mode, margin))
-    counts = [config.episodes] * len(specs)
+    counts: list[int | None] = [None] * len(specs)
     sweep_models = {}
     if config.sweep_episodes:
         paper_trajs = [t for t in trajs if protocol_of(t) == "go_ahead"]
@@ -295,13 +317,31 @@ def _evaluation_specs(config: ExperimentConfig, trained, shipped: ShippedModels,
     return specs, counts, variant_names, sweep_models
 
 
-def _evaluate(specs, counts, seed: int, config: ExperimentConfig, quiet: bool) -> dict:
-    counts = [counts] * len(specs) if isinstance(counts, int) else counts
-    with _bar(sum(counts), f"evaluation episodes (seeds {seed}..)", quiet) as bar:
-        results = evaluate_policies(
-            specs, counts, seed, max_steps=config.max_steps, workers=config.workers, progress=bar.update
+def _submit(runner: EpisodeRunner, config: ExperimentConfig, specs) -> tuple:
+    """Submit (spec, episodes) pairs on the evaluation seeds, and the headline ones again on
+    the held-out seeds; returns the two batches (the second None when there is none)."""
+    counts = [config.episodes if n is None else n for _, n in specs]
+    batch = runner.submit([s for s, _ in specs], counts, config.eval_seed, max_steps=config.max_steps)
+    headline = [s for s, _ in specs if s.name in _HEADLINE]
+    held = None
+    if headline and config.held_out_episodes:
+        held = runner.submit(
+            headline, config.held_out_episodes, config.held_out_seed, max_steps=config.max_steps
         )
-    return {name: summarise(res) for name, res in results.items()}
+    return batch, held
+
+
+def _collect(runner: EpisodeRunner, submitted: list[tuple], quiet: bool) -> tuple[dict, dict]:
+    """Wait for the submitted batches: summaries on the evaluation seeds and on the held-out ones."""
+    total = sum(len(b.tasks) for pair in submitted for b in pair if b is not None)
+    summary: dict = {}
+    held_out: dict = {}
+    with _bar(total, "evaluation episodes", quiet) as bar:
+        for batch, held in submitted:
+            summary.update({n: summarise(r) for n, r in runner.results(batch, bar.update).items()})
+            if held is not None:
+                held_out.update({n: summarise(r) for n, r in runner.results(held, bar.update).items()})
+    return summary, held_out
 
 
 def _block_rows(config, trained, sweep_models, loo, summary, trajs) -> dict:
@@ -457,7 +497,7 @@ def summary_table(results: dict) -> str:
     if held:
         lines.append("")
         lines.append(f"held-out seeds {results['held_out']['seed']}.. (no choice was made on them):")
-        lines += _rows(held, list(held), {})
+        lines += _rows(held, [n for n in _HEADLINE if n in held], {})
     lines.append("")
     lines.append("leave-one-out (held-out Kendall tau of V vs -t; policy accuracy on visible frames):")
     for n, label in PAPER_LABELS.items():
