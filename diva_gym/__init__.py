@@ -10,6 +10,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 ENV_ID = "DiVAFollow-v0"
+__version__ = "0.1.0"  # the diva-rl distribution's version (tests/test_packaging.py)
 
 
 def register_envs() -> None:
