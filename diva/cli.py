@@ -1,6 +1,6 @@
-"""The ``diva`` command: record, train, run, replay, evaluate, demo.
+"""The ``diva`` command (also ``python -m diva``): record, train, run, replay, evaluate, demo.
 
-An error prints one line (``diva: error: ...``) and exits with status 2.
+An error prints one line (``diva SUBCOMMAND: error: ...``) and exits with status 2.
 """
 
 from __future__ import annotations
@@ -20,8 +20,29 @@ class CommandError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """``--help`` shows each option's default (but not None or False, and not twice)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if "default" in text or default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line (and exit status 2), not the usage block."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        action = super().add_argument(*args, **kwargs)
+        if not action.help and action.default not in (None, False, argparse.SUPPRESS):
+            action.help = "default: %(default)s"  # argparse prints no help line for an empty help
+        return action
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
@@ -130,8 +151,10 @@ def _train_paper(args, trajs) -> int:
         notes["selection"] = {"values": trained.selection.values, "mean_tau": trained.selection.mean_tau}
     path = trained.model.save(args.out, notes=notes)
     how = "chosen by leave-one-trajectory-out Kendall tau" if trained.selection else "given"
+    label = {"diva": "DiVA", "reg": "REG-DiVA"}[args.method]
+    label = f"NOISY-{label}" if (args.noisy or args.noisy_frames) else label
     print(
-        f"trained {args.method} (the paper's pipeline) on {len(trajs)} trajectories ({features!r}), "
+        f"trained {label} (the paper's pipeline) on {len(trajs)} trajectories ({features!r}), "
         f"{trained.param}={trained.value:g} ({how}); saved {path} and {path.with_suffix('.json')}"
     )
     return 0
@@ -187,8 +210,13 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _write_video(path: Path, frames: list[np.ndarray], fps: int = 4) -> None:
+def _write_video(path: Path, frames: list[np.ndarray], fps: float | None = None) -> None:
+    """An MP4 at ``fps`` frames per second (default: the env's ``render_fps``, real time)."""
     import cv2
+
+    from diva_gym.follow_env import DiVAFollowEnv
+
+    fps = DiVAFollowEnv.metadata["render_fps"] if fps is None else fps
 
     path.parent.mkdir(parents=True, exist_ok=True)
     h, w = frames[0].shape[:2]
@@ -318,14 +346,21 @@ def _non_negative(kind):
 
 def build_parser() -> argparse.ArgumentParser:
     from arena.actions import ACTION_SETS
+    from diva import __version__
     from diva.controller import MODES
     from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED
     from diva.experiments.recording import RECORD_PROTOCOLS
     from diva.features import BLOCKS, DETECTORS
 
     parser = _Parser(prog="diva", description="Direct Value Learning for a robot follower.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    # -q is accepted after the subcommand too; SUPPRESS keeps the subcommand from resetting it
+    quiet = _Parser(add_help=False)
+    quiet.add_argument(
+        "-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars"
+    )
+    sub = _SubcommandAdder(parser.add_subparsers(dest="command", required=True, parser_class=_Parser), quiet)
 
     p = sub.add_parser("record", help="record naive trajectories in the simulator (both robots GoAhead)")
     p.add_argument("--out", required=True, help="folder for the logs (traj_000, ..., speed_000, ...)")
@@ -459,12 +494,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _SubcommandAdder:
+    """``add_subparsers()``'s adder, giving every subcommand the shared options (``-q``)."""
+
+    def __init__(self, subparsers, *parents: argparse.ArgumentParser) -> None:
+        self.subparsers, self.parents = subparsers, list(parents)
+
+    def add_parser(self, name: str, **kwargs) -> argparse.ArgumentParser:
+        return self.subparsers.add_parser(name, parents=self.parents, **kwargs)
+
+
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
-    warnings.formatwarning = lambda message, *args, **kwargs: f"diva: warning: {message}\n"
     parser = build_parser()
     args = parser.parse_args(argv)
+    prefix = f"diva {args.command}"  # the prefix argparse gives the subcommand's usage errors
+    warnings.formatwarning = lambda message, *args, **kwargs: f"{prefix}: warning: {message}\n"
     from diva.logs import LogError
     from diva.model import ModelFileError
 
@@ -476,7 +522,7 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     except (CommandError, LogError, ModelFileError, ValueError, OSError, RuntimeError) as exc:
-        print(f"diva: error: {exc}", file=sys.stderr)
+        print(f"{prefix}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("diva: interrupted", file=sys.stderr)

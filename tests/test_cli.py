@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 
 import cv2
 import numpy as np
 import pytest
 
-from diva.cli import main
+from diva.cli import build_parser, main
 
 
 @pytest.fixture(scope="module")
@@ -139,6 +140,7 @@ def test_train_reg_noisy_and_given_C(logs, tmp_path, capsys):
         == 0
     )
     assert json.loads((tmp_path / "reg.json").read_text())["estimator"]["params"]["alpha"] == 10
+    assert "trained REG-DiVA (the paper's pipeline)" in capsys.readouterr().out
     assert (
         main(
             [
@@ -159,7 +161,8 @@ def test_train_reg_noisy_and_given_C(logs, tmp_path, capsys):
     )
     meta = json.loads((tmp_path / "noisy.json").read_text())
     assert meta["notes"]["method"] == "noisy-diva" and meta["features"]["block"] == 16
-    assert "C=0.0001 (given)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "trained NOISY-DiVA (the paper's pipeline)" in out and "C=0.0001 (given)" in out
 
 
 def test_run_reports_follow_durations_and_writes_a_video(model, tmp_path, capsys):
@@ -195,6 +198,7 @@ def test_run_reports_follow_durations_and_writes_a_video(model, tmp_path, capsys
     capture = cv2.VideoCapture(str(video))
     ok, frame = capture.read()
     assert ok and frame.shape[1] > 2 * frame.shape[0]  # top-down and camera side by side
+    assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(2.0)  # real time: render_fps, 0.5 s a step
     assert (
         main(
             [
@@ -367,7 +371,8 @@ def test_errors_are_one_line_and_exit_2(tmp_path, logs, capsys):
     for argv in failing:
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
-        assert err.startswith("diva: error:") and err.count("\n") == 1, (argv, err)
+        # the same prefix as argparse's own usage errors for that subcommand
+        assert err.startswith(f"diva {argv[0]}: error:") and err.count("\n") == 1, (argv, err)
     bad_arguments = [
         ["run", "--episodes", "-2"],
         ["record"],
@@ -381,6 +386,42 @@ def test_errors_are_one_line_and_exit_2(tmp_path, logs, capsys):
         assert exit_info.value.code == 2
         err = capsys.readouterr().err
         assert "error:" in err and err.count("\n") == 1 and "usage" not in err, (argv, err)
+        prefix = "diva:" if argv[0] == "frobnicate" else f"diva {argv[0]}:"
+        assert err.startswith(prefix), (argv, err)
+
+
+def test_version_and_python_dash_m(capsys):
+    import subprocess
+
+    import diva
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"diva {diva.__version__}"
+    done = subprocess.run(
+        [sys.executable, "-m", "diva", "--version"], capture_output=True, text=True, check=True
+    )
+    assert done.stdout.strip() == f"diva {diva.__version__}"
+
+
+def test_quiet_is_accepted_before_and_after_the_subcommand():
+    parser = build_parser()
+    assert parser.parse_args(["-q", "run"]).quiet
+    assert parser.parse_args(["run", "-q"]).quiet
+    assert parser.parse_args(["run", "--quiet"]).quiet
+    assert not parser.parse_args(["run"]).quiet
+
+
+def test_help_shows_the_defaults():
+    parser = build_parser()
+    run = parser._subparsers._group_actions[0].choices["run"]
+    text = run.format_help()
+    assert "default: 20" in text  # --episodes
+    assert "default: braitenberg" in text  # --leader
+    assert "(default: None)" not in text and "(default: False)" not in text
+    demo = parser._subparsers._group_actions[0].choices["demo"].format_help()
+    assert demo.count("default: diva-demo") == 1  # not twice where the help states it already
 
 
 def test_corrupt_model_is_refused(tmp_path, model, capsys):
