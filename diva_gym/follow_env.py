@@ -200,7 +200,12 @@ class DiVAFollowEnv(gym.Env):
         return self._show(picture)
 
     def _show(self, picture: np.ndarray) -> None:
-        import pygame  # only for render_mode="human"
+        try:
+            import pygame  # only for render_mode="human"
+        except ImportError as exc:
+            raise gym.error.DependencyNotInstalled(
+                'render_mode="human" needs pygame, which is not installed: pip install "diva-rl[render]"'
+            ) from exc
 
         if self._window is None:
             pygame.init()

@@ -244,11 +244,22 @@ def test_bad_reset_options():
 
 
 def test_overrides_reach_the_arena():
+    def ahead_metres(**overrides) -> float:
+        env = DiVAFollowEnv(layout="empty", **overrides)
+        info = env.reset(seed=0)[1]
+        assert json.loads(json.dumps(info)) == info  # info is plain JSON
+        start = env.arena.world.follower.pose[:2].copy()
+        frames = [env.step(Action.AHEAD)[0] for _ in range(4)]
+        return float(np.linalg.norm(env.arena.world.follower.pose[:2] - start)), frames
+
     env = DiVAFollowEnv(camera={"noise_std": 0.0}, drift={"calibration_std": 0.0}, robot={"speed": 0.1})
     assert env.config.camera.noise_std == 0.0 and env.config.drift.calibration_std == 0.0
     assert env.config.robot.speed == 0.1
-    json.dumps(env.reset(seed=0)[1])  # info is plain JSON
-    hashlib.sha256(env.step(0)[0].tobytes())
+    default, noisy = ahead_metres()
+    slow, _ = ahead_metres(robot={"speed": 0.06})
+    assert slow / default == pytest.approx(0.06 / env.config.robot.__class__().speed, rel=0.1)
+    _, clean = ahead_metres(camera={"noise_std": 0.0})
+    assert any(not np.array_equal(a, b) for a, b in zip(noisy, clean, strict=True))  # noise gone
 
 
 def test_human_render_mode_with_a_dummy_display(monkeypatch):
@@ -264,3 +275,31 @@ def test_human_render_mode_with_a_dummy_display(monkeypatch):
     assert env.render() is None
     env.close()
     assert pygame.display.get_surface() is None
+
+
+def test_human_render_mode_without_pygame_says_what_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "pygame", None)  # as if pygame were not installed
+    env = gym.make("DiVAFollow-v0", render_mode="human")
+    with pytest.raises(gym.error.DependencyNotInstalled, match="pygame"):
+        env.reset(seed=0)
+    env.close()
+
+
+def test_sb3_subproc_vec_env_with_the_module_qualified_id():
+    """SB3's SubprocVecEnv workers (forkserver) never ran ``import diva_gym``: the README's
+    ``diva_gym:DiVAFollow-v0`` id imports it in each worker."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    envs = make_vec_env(
+        "diva_gym:DiVAFollow-v0", n_envs=2, seed=3, vec_env_cls=SubprocVecEnv, env_kwargs={"layout": "empty"}
+    )
+    try:
+        obs = envs.reset()
+        assert obs.shape == (2, 240, 320, 1) and obs.dtype == np.uint8
+        obs, rewards, dones, infos = envs.step(np.array([0, 1]))
+        assert rewards.shape == (2,) and set(INFO_KEYS) <= set(infos[0])
+        assert not np.array_equal(obs[0], obs[1])  # seeds 3 and 4
+    finally:
+        envs.close()
