@@ -44,6 +44,14 @@ class KeypointGrid:
         self.grid_shape = (FRAME_SHAPE[0] // self.block, FRAME_SHAPE[1] // self.block)
         self._impl = self._make_detector()
 
+    def __getstate__(self) -> dict[str, Any]:
+        # an OpenCV detector cannot be pickled or copied: it is rebuilt from the settings
+        return {k: v for k, v in self.__dict__.items() if k != "_impl"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._impl = self._make_detector()
+
     def _make_detector(self) -> Any:
         if self.detector == "fast":
             return cv2.FastFeatureDetector_create(threshold=self.threshold, nonmaxSuppression=True)

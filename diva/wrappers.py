@@ -8,12 +8,16 @@ import numpy as np
 from diva.features import KeypointGrid
 
 
-class KeypointFeatures(gym.ObservationWrapper):
+class KeypointFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """Replace a (240, 320[, 1]) uint8 camera observation by its flat keypoint-count
-    grid: ``Box(0, inf, (n_features,), float32)``, 4800 values for the default block of 4."""
+    grid: ``Box(0, inf, (n_features,), float32)``, 4800 values for the default block of 4.
+
+    It records its arguments (``RecordConstructorArgs``), so ``gym.make(env.spec)`` rebuilds
+    the wrapped env, and it can be pickled and deep-copied."""
 
     def __init__(self, env: gym.Env, features: KeypointGrid | None = None) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, features=features)
+        gym.ObservationWrapper.__init__(self, env)
         space = env.observation_space
         if not (
             isinstance(space, gym.spaces.Box) and space.shape[:2] == (240, 320) and space.dtype == np.uint8

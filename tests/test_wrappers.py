@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import copy
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -43,3 +46,27 @@ def test_wrapper_block_size_and_bad_space():
 
     with pytest.raises(ValueError, match="uint8"):
         KeypointFeatures(Vector())
+
+
+def test_keypoint_grid_pickles_and_copies_with_its_settings():
+    frame = textured_blob(160)
+    features = KeypointGrid("fast", 16, 40)
+    for clone in (pickle.loads(pickle.dumps(features)), copy.deepcopy(features)):
+        assert clone == features and clone.params() == features.params()
+        assert clone(frame).sum() > 0
+        np.testing.assert_array_equal(clone(frame), features(frame))
+        assert clone._impl is not features._impl
+
+
+def test_wrapped_env_pickles_and_rebuilds_from_its_spec():
+    features = KeypointGrid("fast", 16, 120)
+    env = KeypointFeatures(gym.make("diva_gym:DiVAFollow-v0", layout="empty"), features)
+    first = env.reset(seed=5)[0]
+    rebuilt = gym.make(env.spec)  # the wrapper recorded its arguments
+    assert isinstance(rebuilt, KeypointFeatures) and rebuilt.features == features
+    assert rebuilt.observation_space == env.observation_space
+    np.testing.assert_array_equal(rebuilt.reset(seed=5)[0], first)
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone.features == features
+    np.testing.assert_array_equal(clone.reset(seed=5)[0], first)
+    np.testing.assert_array_equal(clone.step(0)[0], env.step(0)[0])
