@@ -30,7 +30,7 @@ from scipy.optimize import minimize
 from scipy.stats import kendalltau
 from sklearn.base import BaseEstimator
 from sklearn.linear_model import Ridge
-from sklearn.utils.validation import check_array, check_is_fitted
+from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
 LOSSES = ("squared_hinge", "hinge")
 
@@ -38,15 +38,20 @@ LOSSES = ("squared_hinge", "hinge")
 # --------------------------------------------------------------------------------------------
 # input checks and the pair structure
 # --------------------------------------------------------------------------------------------
-def _check_X(X, n_features: int | None = None):
-    X = check_array(X, accept_sparse="csr", dtype=np.float64, ensure_all_finite=True, input_name="X")
-    if n_features is not None and X.shape[1] != n_features:
-        raise ValueError(f"X has {X.shape[1]} features, but the estimator was fitted with {n_features}")
-    return X
+def _check_X(estimator, X, reset: bool):
+    """X as float64 (dense or CSR). With an estimator, ``reset`` records ``n_features_in_``
+    (fit), otherwise X must have that many columns (scikit-learn's own check and message)."""
+    kwargs = {"accept_sparse": "csr", "dtype": np.float64, "ensure_all_finite": True}
+    if estimator is None:
+        return check_array(X, input_name="X", **kwargs)
+    return validate_data(estimator, X, reset=reset, **kwargs)
 
 
-def _check_Xyg(X, y, groups):
-    X = _check_X(X)
+def _check_Xyg(estimator, X, y, groups, reset: bool):
+    if y is None:  # scikit-learn's wording (check_requires_y_none)
+        name = "this function" if estimator is None else type(estimator).__name__
+        raise ValueError(f"{name} requires y to be passed, but the target y is None")
+    X = _check_X(estimator, X, reset)
     y = check_array(y, ensure_2d=False, dtype=np.float64, input_name="y")
     if y.ndim != 1 or len(y) != X.shape[0]:
         raise ValueError(f"y must be 1-D with one value per row of X ({X.shape[0]}), got shape {y.shape}")
@@ -77,7 +82,7 @@ class PairStructure:
         by_size: dict[int, list[np.ndarray]] = {}
         for label, idx in zip(labels, members, strict=True):
             if require_pairs and len(idx) < 2:
-                raise ValueError(f"group {label!r} has a single state: it gives no pair to rank")
+                raise ValueError(f"group {label!r} has a single state (1 sample): it gives no pair to rank")
             by_size.setdefault(len(idx), []).append(idx)
         self.blocks: list[_Block] = []
         self.n_pairs = 0
@@ -112,10 +117,17 @@ def _scatter(block: _Block, values: np.ndarray, out: np.ndarray) -> None:
 class _ValueEstimator(BaseEstimator):
     """Shared parts: the value V, and ``score`` as within-group pairwise accuracy."""
 
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.input_tags.sparse = True  # CSR X is used as it is
+        tags.target_tags.required = True  # y orders the states (DiVA: y = -t)
+        tags.target_tags.one_d_labels = True
+        return tags
+
     def decision_function(self, X) -> np.ndarray:
         """The value V of each row of X, shape (n_samples,)."""
         check_is_fitted(self, "coef_")
-        X = _check_X(X, self.n_features_in_)
+        X = _check_X(self, X, reset=False)
         return np.asarray(X @ self.coef_).ravel() + getattr(self, "intercept_", 0.0)
 
     def score(self, X, y, groups=None) -> float:
@@ -123,7 +135,8 @@ class _ValueEstimator(BaseEstimator):
 
         Ties in V count one half.
         """
-        X, y, groups = _check_Xyg(X, y, groups)
+        check_is_fitted(self, "coef_")
+        X, y, groups = _check_Xyg(self, X, y, groups, reset=False)
         return pairwise_accuracy(self.decision_function(X), y, groups)
 
 
@@ -184,9 +197,8 @@ class RankSVM(_ValueEstimator):
     def fit(self, X, y, groups=None) -> RankSVM:
         """Learn w from the within-group order of y. Returns self."""
         self._validate_params()
-        X, y, groups = _check_Xyg(X, y, groups)
+        X, y, groups = _check_Xyg(self, X, y, groups, reset=True)
         pairs = PairStructure(y, groups)
-        self.n_features_in_ = X.shape[1]
         self.n_pairs_ = pairs.n_pairs
         if self.loss == "squared_hinge":
             previous = getattr(self, "coef_", None) if self.warm_start else None
@@ -202,7 +214,7 @@ class RankSVM(_ValueEstimator):
     def objective(self, X, y, groups) -> float:
         """The objective of Eq. (2) (with this estimator's loss) at the fitted weights."""
         check_is_fitted(self, "coef_")
-        X, y, groups = _check_Xyg(X, y, groups)
+        X, y, groups = _check_Xyg(self, X, y, groups, reset=False)
         return rank_objective(self.coef_, X, PairStructure(y, groups), float(self.C), self.loss)
 
 
@@ -221,12 +233,12 @@ class RegressionValue(_ValueEstimator):
     def fit(self, X, y, groups=None) -> RegressionValue:
         if not (isinstance(self.alpha, (int, float)) and np.isfinite(self.alpha) and self.alpha > 0):
             raise ValueError(f"alpha must be a positive finite number, got {self.alpha!r}")
-        X, y, groups = _check_Xyg(X, y, np.zeros(len(y)) if groups is None else groups)
+        groups = np.zeros(np.shape(y)[:1]) if groups is None else groups
+        X, y, groups = _check_Xyg(self, X, y, groups, reset=True)
         PairStructure(y, groups)  # same bad-input rules as RankSVM
         ridge = Ridge(alpha=self.alpha, fit_intercept=True).fit(X, y)
         self.coef_ = np.asarray(ridge.coef_, dtype=np.float64).ravel()
         self.intercept_ = float(ridge.intercept_)
-        self.n_features_in_ = X.shape[1]
         return self
 
 
@@ -402,7 +414,7 @@ def select_regularization(estimator, X, y, groups, values, param: str | None = N
 
     if param is None:
         param = "C" if isinstance(estimator, RankSVM) else "alpha"
-    X, y, groups = _check_Xyg(X, y, groups)
+    X, y, groups = _check_Xyg(None, X, y, groups, reset=True)
     labels = np.unique(groups)
     if len(labels) < 2:
         raise ValueError("leave-one-trajectory-out selection needs at least two trajectories")
