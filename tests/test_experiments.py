@@ -62,6 +62,18 @@ def test_random_policy_draws_from_its_action_set():
         PolicySpec("x", "random", actions="turbo")
 
 
+def test_random_policy_draws_its_own_actions_in_every_episode():
+    def actions(episode_seed: int) -> list[int]:
+        policy = PolicySpec("Random", "random", seed=1).build()  # built anew for each episode
+        policy.reset(seed=episode_seed)
+        return [int(policy.act(None, {})) for _ in range(40)]
+
+    assert actions(10_000) == actions(10_000)
+    assert actions(10_000) != actions(10_001)
+    runs = [run_episode(PolicySpec("Random", "random", seed=1), seed=s, max_steps=60) for s in (3, 4, 5)]
+    assert len({r.steps for r in runs}) > 1 or len({r.follow_steps for r in runs}) > 1
+
+
 def test_speed_mismatch_runs_make_the_distance_drift(tmp_path):
     assert [speed_factor(0, k) < 1 for k in range(4)] == [True, False, True, False]
     assert all(

@@ -37,7 +37,7 @@ def run_episode(
         kwargs["render_mode"] = "rgb_array"
     env = _make_env(max_steps, kwargs)
     policy = spec.build()
-    policy.reset()
+    policy.reset(seed=seed)  # a random policy draws this episode's own actions
     obs, info = env.reset(seed=seed)
     if frames_out is not None:
         frames_out.append(env.render())

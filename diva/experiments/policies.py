@@ -26,7 +26,7 @@ ORACLE_STOP_DISTANCE = 0.45
 class GoAheadPolicy:
     """The naive pi_0: always AHEAD."""
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
         pass
 
     def act(self, obs: np.ndarray, info: dict) -> Action:
@@ -34,15 +34,21 @@ class GoAheadPolicy:
 
 
 class RandomPolicy:
-    """Uniform random actions of an action set, from a seeded Generator."""
+    """Uniform random actions of an action set, from a seeded Generator.
+
+    ``reset(seed)`` draws the episode's actions from the pair (policy seed, episode seed),
+    so every episode has its own sequence and the same seeds give the same one; ``reset()``
+    with no seed continues the current stream.
+    """
 
     def __init__(self, seed: int = 0, actions: str = DEFAULT_ACTION_SET) -> None:
         self.seed = seed
         self.actions = action_set(actions)
         self.rng = np.random.default_rng(seed)
 
-    def reset(self) -> None:
-        pass
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng([self.seed, seed])
 
     def act(self, obs: np.ndarray, info: dict) -> Action:
         return self.actions[int(self.rng.integers(len(self.actions)))]
@@ -63,7 +69,7 @@ class OraclePolicy:
         self.actions = action_set(actions)
         self.stop_distance = float(stop_distance)
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
         pass
 
     def act(self, obs: np.ndarray, info: dict) -> Action:
@@ -84,7 +90,7 @@ class DivaPolicy:
     def __init__(self, controller: DivaController) -> None:
         self.controller = controller
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
         self.controller.reset()
 
     def act(self, obs: np.ndarray, info: dict) -> Action:

@@ -161,7 +161,7 @@ def record_closed_loop(spec, seed: int, max_steps: int = 128, layout: str | None
 
     env = gym.make("DiVAFollow-v0", leader="braitenberg", layout=layout, actions=spec.actions)
     policy = spec.build()
-    policy.reset()
+    policy.reset(seed=seed)
     obs, info = env.reset(seed=seed)
     frames, actions, infos = [obs[:, :, 0]], [], [info]
     while len(frames) < max_steps:
