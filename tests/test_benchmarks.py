@@ -45,7 +45,13 @@ def test_drift_calibration_prints_the_paper_beside_the_simulation():
         timeout=300,
         check=True,
     ).stdout
-    assert "simulated" in out and "paper" in out and "52.7" in out and "ratio" in out
+    from arena.calibration import PAPER_MEAN, go_ahead_follow_steps
+
+    rows = {line.split()[0]: [float(v) for v in line.split()[1:]] for line in out.splitlines()[3:6]}
+    steps = go_ahead_follow_steps(20, seed=0)  # the statistic, computed here on the same seeds
+    assert rows["simulated"][:2] == pytest.approx([steps.mean(), steps.std()], abs=0.05)
+    assert rows["paper"][0] == PAPER_MEAN
+    assert rows["ratio"][0] == pytest.approx(steps.mean() / PAPER_MEAN, abs=0.005)
 
 
 def test_env_speed_prints_paired_ratios():

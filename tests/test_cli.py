@@ -96,7 +96,8 @@ def test_train_paper_pipeline(logs, tmp_path, capsys):
     )
     meta = json.loads((tmp_path / "p.json").read_text())
     assert meta["features"]["threshold"] == 20 and meta["notes"]["pipeline"] == "paper"
-    assert meta["estimator"]["params"]["C"] in meta["notes"]["selection"]["values"]  # leave-one-out tau
+    selection = meta["notes"]["selection"]  # C by leave-one-out tau: the candidate of the best mean
+    assert meta["estimator"]["params"]["C"] == selection["values"][int(np.argmax(selection["mean_tau"]))]
     assert meta["controller"] == {
         "actions": "paper",
         "mode": "forward",

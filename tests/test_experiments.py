@@ -26,13 +26,28 @@ def test_go_ahead_recording_has_ground_truth_and_loses_the_leader():
     assert traj.frames.shape == (128, 240, 320) and (traj.actions == 0).all()
     visible = traj.truth["visible"]
     assert visible[:10].all()  # the follower starts behind the leader
+    assert not visible[-10:].any()  # and drift makes it lose the leader (Murphy's law)
     assert traj.meta["source"] == "sim" and traj.meta["leader_policy"] == "go_ahead"
 
 
-def test_irrelevant_views_never_show_the_leader():
+def test_irrelevant_views_never_show_the_leader(monkeypatch):
+    from arena.sim import Arena
+
+    seen = []  # the scene of every frame rendered: the camera's pose, the leader's, the legs
+    render_frame = Arena.render_frame
+
+    def recording(self, noise=True):
+        seen.append((self, self.camera_pose(), self.world.leader.pose.copy(), self.walker_legs()))
+        return render_frame(self, noise)
+
+    monkeypatch.setattr(Arena, "render_frame", recording)
     frames = irrelevant_views(6, seed=1)
     assert frames.shape == (6, 240, 320) and frames.dtype == np.uint8
-    assert len({f.tobytes() for f in frames}) == 6
+    assert len({f.tobytes() for f in frames}) == 6 and len(seen) == 6
+    for arena, pose, leader, legs in seen:  # the same view with the leader removed: no pixel changes
+        np.testing.assert_array_equal(
+            arena.camera.render(pose, leader, legs, None), arena.camera.render(pose, None, legs, None)
+        )
 
 
 def test_oracle_beats_go_ahead_on_the_same_episode():
@@ -132,7 +147,10 @@ def test_bootstrap_and_summary():
 def test_train_and_noise_helpers():
     trajs = [record_go_ahead(k, 20) for k in range(3)]
     trained = train(trajs, "diva", KeypointGrid(block=16), grid=(1e-5, 1e-3))
-    assert trained.param == "C" and trained.value in (1e-5, 1e-3)
+    selection = trained.selection  # C by leave-one-trajectory-out tau: the best mean of the two
+    assert trained.param == "C" and selection.values == (1e-5, 1e-3)
+    assert trained.value == selection.values[int(np.argmax(selection.mean_tau))]
+    assert trained.model.estimator.C == trained.value
     assert trained.model.weights.shape == (300,)
     noisy = add_noise(trajs, irrelevant_views(6, seed=0))
     assert [len(t) for t in noisy] == [22, 22, 22]

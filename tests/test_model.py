@@ -50,6 +50,12 @@ def test_refuses_other_feature_settings(tmp_path):
     path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
     with pytest.raises(ModelFileError, match="block"):
         ValueModel.load(path, features=KeypointGrid(block=4))
+    # the same block but another detector or threshold: other features too
+    with pytest.raises(ModelFileError, match="threshold"):
+        ValueModel.load(path, features=KeypointGrid(block=16, threshold=120))
+    with pytest.raises(ModelFileError, match="detector"):
+        ValueModel.load(path, features=KeypointGrid("orb", block=16))
+    assert ValueModel.load(path, features=KeypointGrid(block=16)).features == features
     with pytest.raises(ValueError, match="weights"):
         ValueModel(KeypointGrid(block=4), fitted(RankSVM(), features))
 
@@ -80,6 +86,43 @@ def test_refuses_weights_of_the_wrong_size(tmp_path):
     path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
     np.savez(path, weights=np.zeros(10), intercept=np.array(0.0), grid_shape=np.array([15, 20]))
     with pytest.raises(ModelFileError, match="weights"):
+        ValueModel.load(path)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("field", ["weights", "intercept"])
+def test_refuses_non_finite_weights(tmp_path, bad, field):
+    features = KeypointGrid(block=16)
+    path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
+    arrays = {"weights": np.zeros(300), "intercept": np.array(0.0), "grid_shape": np.array([15, 20])}
+    arrays[field] = np.where(np.arange(arrays[field].size) == 0, bad, arrays[field].ravel()).reshape(
+        arrays[field].shape
+    )
+    np.savez(path, **arrays)
+    with pytest.raises(ModelFileError, match="NaN or infinite"):
+        ValueModel.load(path)
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"version": 99}, "version"),
+        ({"version": True}, "version"),
+        ({"version": None}, "version"),
+        ({"format": "someone-elses-model"}, "format"),
+    ],
+)
+def test_refuses_other_formats_and_versions(tmp_path, change, field):
+    features = KeypointGrid(block=16)
+    path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
+    meta_path = path.with_suffix(".json")
+    meta = json.loads(meta_path.read_text())
+    meta_path.write_text(json.dumps({**meta, **change}))
+    with pytest.raises(ModelFileError, match=rf"m\.json: .*'{field}'"):
+        ValueModel.load(path)
+    del meta[field]
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match=field):
         ValueModel.load(path)
 
 
