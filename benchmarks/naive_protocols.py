@@ -48,11 +48,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--out", default=str(RESULTS / "naive_protocols.json"))
+    parser.add_argument(
+        "--out",
+        help="report path (default: results/naive_protocols.json; --quick: runs/naive_protocols_quick.json)",
+    )
     parser.add_argument(
         "--quick", action="store_true", help="2 + 2 runs of 16 steps, a 1-threshold grid, 2 episodes"
     )
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = str(
+            Path("runs") / "naive_protocols_quick.json" if args.quick else RESULTS / "naive_protocols.json"
+        )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     trajectories, steps = (2, 16) if args.quick else (11, 128)
     grid = SelectionGrid(thresholds=(120,), Cs=(1e-6,), folds=2) if args.quick else SelectionGrid()
     episodes = 2 if args.quick else args.episodes

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results"
+QUICK_OUT = Path("runs") / "sb3_quick"  # a smoke run never writes into the committed results
 BUDGETS = (1408, 14080, 140800)
 ALGOS = ("ppo", "a2c", "dqn")
 PIPELINES = ("image", "features")
@@ -156,7 +157,11 @@ def main() -> None:
     parser.add_argument("--pipelines", nargs="+", choices=PIPELINES, default=list(PIPELINES))
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--max-steps", type=int, default=300)
-    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument(
+        "--out",
+        type=Path,
+        help=f"results folder (default: {RESULTS.name}/; with --quick: {QUICK_OUT}/, untracked)",
+    )
     parser.add_argument("--tag", default="", help="suffix of the result files")
     parser.add_argument(
         "--no-reference",
@@ -167,6 +172,8 @@ def main() -> None:
         "--merge", type=Path, nargs="+", help="combine earlier runs' JSON files into one table"
     )
     args = parser.parse_args()
+    if args.out is None:
+        args.out = QUICK_OUT if args.quick else RESULTS
     if args.merge:
         reports = [json.loads(p.read_text()) for p in args.merge]
         merged = {**reports[0], "rows": [row for r in reports for row in r["rows"]]}

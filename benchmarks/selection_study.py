@@ -153,13 +153,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--logs", help="naive logs (default: record 11 go-ahead + 11 speed-mismatch x 128)")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--out", default=str(RESULTS / "selection_study.json"))
+    parser.add_argument(
+        "--out",
+        help="report path (default: results/selection_study.json; --quick: runs/selection_study_quick.json)",
+    )
     parser.add_argument(
         "--quick", action="store_true", help="3 + 3 runs of 24 steps, a 2 x 2 grid, 2 episodes"
     )
     parser.add_argument("-q", "--quiet", action="store_true")
     parser.add_argument("--plot", metavar="JSON", help="only redraw the figure of an earlier run's JSON")
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = str(
+            Path("runs") / "selection_study_quick.json" if args.quick else RESULTS / "selection_study.json"
+        )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     if args.plot:
         import json
 

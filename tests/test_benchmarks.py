@@ -12,15 +12,24 @@ import pytest
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
+def committed_results() -> dict[str, int]:
+    """The committed results' files and their modification times (a --quick run must not touch them)."""
+    return {str(p): p.stat().st_mtime_ns for p in (BENCH / "results").rglob("*") if p.is_file()}
+
+
 def test_sb3_baselines_quick(tmp_path):
     pytest.importorskip("stable_baselines3")
-    out = subprocess.run(
-        [sys.executable, str(BENCH / "sb3_baselines.py"), "--quick", "--out", str(tmp_path)],
+    before = committed_results()
+    out = subprocess.run(  # no --out: a quick run writes under runs/ of the working folder
+        [sys.executable, str(BENCH / "sb3_baselines.py"), "--quick"],
         capture_output=True,
         text=True,
         timeout=600,
+        cwd=tmp_path,
     )
     assert out.returncode == 0, out.stderr[-2000:]
+    assert committed_results() == before
+    tmp_path = tmp_path / "runs" / "sb3_quick"
     report = json.loads((tmp_path / "sb3_baselines_quick.json").read_text())
     methods = {(r["method"], r["observation"]) for r in report["rows"]}
     for name in ("DiVA", "NOISY-DiVA", "REG-DiVA", "GoAhead", "Oracle"):
@@ -93,14 +102,17 @@ def test_ranksvm_speed_reports_the_c_grid():
 
 
 def test_selection_study_quick(tmp_path):
-    report = tmp_path / "study.json"
+    before = committed_results()
+    report = tmp_path / "runs" / "selection_study_quick.json"  # the default of a quick run
     out = subprocess.run(
-        [sys.executable, str(BENCH / "selection_study.py"), "--quick", "-q", "--out", str(report)],
+        [sys.executable, str(BENCH / "selection_study.py"), "--quick", "-q"],
         capture_output=True,
         text=True,
         timeout=600,
+        cwd=tmp_path,
     )
     assert out.returncode == 0, out.stderr[-2000:]
+    assert committed_results() == before
     assert "Spearman rank correlation with online follow steps" in out.stdout
     data = json.loads(report.read_text())
     for actions, candidates in (("paper", 8), ("speed", 4)):  # 2 thresholds x 2 wraps (x 2 scale searches)
@@ -110,14 +122,17 @@ def test_selection_study_quick(tmp_path):
 
 
 def test_naive_protocols_quick(tmp_path):
-    report = tmp_path / "protocols.json"
+    before = committed_results()
+    report = tmp_path / "runs" / "naive_protocols_quick.json"  # the default of a quick run
     out = subprocess.run(
-        [sys.executable, str(BENCH / "naive_protocols.py"), "--quick", "--out", str(report)],
+        [sys.executable, str(BENCH / "naive_protocols.py"), "--quick"],
         capture_output=True,
         text=True,
         timeout=600,
+        cwd=tmp_path,
     )
     assert out.returncode == 0, out.stderr[-2000:]
+    assert committed_results() == before
     data = json.loads(report.read_text())
     assert [row["frames"] for row in data["chosen"].values()] == [32, 64, 64]
     assert len(data["evaluation"]) == 3 * 2 + 2  # three log sets x two action sets, and both Oracles
