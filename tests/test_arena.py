@@ -269,10 +269,12 @@ def test_no_robot_passes_through_walls_or_obstacles():
     assert np.percentile(depths, 99) < 0.01
 
 
-def test_drift_statistic_matches_the_paper_loosely():
+def test_drift_statistic_matches_the_paper():
+    """The benchmark's own tolerances (benchmarks/drift_calibration.py): mean within 10 %,
+    std within 30 % of the paper's 52.7 (20.6) steps; 80 seeded episodes."""
     steps = go_ahead_follow_steps(80, seed=0)
-    assert abs(steps.mean() - PAPER_MEAN) < 0.2 * PAPER_MEAN
-    assert abs(steps.std() - PAPER_STD) < 0.45 * PAPER_STD
+    assert abs(steps.mean() - PAPER_MEAN) <= 0.10 * PAPER_MEAN
+    assert abs(steps.std() - PAPER_STD) <= 0.30 * PAPER_STD
 
 
 def _straight_run(config: ArenaConfig, seed: int, steps: int = 90) -> int:

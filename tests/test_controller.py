@@ -59,13 +59,23 @@ def test_forward_mode_predicts_from_the_current_view():
 
 
 def test_modes_agree_after_ahead():
+    """After AHEAD both modes value each action's view shifted by l(AHEAD, a): the paper's
+    Eq. (4), computed here from shifted frames, without the controller's pulled-back weights."""
+    from diva.transition import shift, shift_pixels
+
     model = centre_loving_model()
-    frames = [textured_blob(c) for c in (160, 200, 120, 230)]
-    for frame in frames:
-        delayed = DivaController(model, mode="delayed")
-        forward = DivaController(model, mode="forward")
-        assert delayed.act(frame) == forward.act(frame)
-        np.testing.assert_array_equal(delayed.last_values, forward.last_values)
+    w = model.weight_grid
+    for col in (160, 200, 120, 230):
+        frame = textured_blob(col)
+        expected = [
+            float((w * model.features(shift(frame, shift_pixels(Action.AHEAD, a)))).sum())
+            for a in (Action.AHEAD, Action.RIGHT, Action.LEFT)
+        ]
+        for mode in ("delayed", "forward"):
+            controller = DivaController(model, mode=mode, margin=0.0)
+            action = controller.act(frame)
+            np.testing.assert_allclose(controller.last_values, expected, rtol=1e-9, atol=1e-9)
+            assert action == Action(int(np.argmax(expected)))
 
 
 def test_margin_holds_ahead_unless_the_turn_is_clearly_better():
