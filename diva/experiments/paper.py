@@ -23,7 +23,14 @@ from tqdm import tqdm
 
 from diva.controller import DEFAULT_MARGIN, DEFAULT_MODE
 from diva.experiments import figures
-from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED, HELD_OUT_SEED, EpisodeRunner, summarise
+from diva.experiments.evaluation import (
+    EVAL_MAX_STEPS,
+    EVAL_SEED,
+    HELD_OUT_SEED,
+    EpisodeRunner,
+    bootstrap_ci,
+    summarise,
+)
 from diva.experiments.policies import PolicySpec
 from diva.experiments.recording import irrelevant_views, protocol_of, record_logs
 from diva.experiments.shipped import ShippedModels, iterate, select_models
@@ -356,7 +363,9 @@ def _block_rows(config, trained, sweep_models, loo, summary, trajs) -> dict:
             if block == 4
             else leave_one_out(trajs, "diva", model.value, model.model.features, modes=(DEFAULT_MODE,))
         )
-        online = summary["DiVA"] if block == 4 else summary.get(f"DiVA d={block}")
+        online = summary.get(f"DiVA d={block}")
+        if block == 4 and config.sweep_episodes:  # DiVA on the sweep's seeds: the same episodes
+            online = _first_episodes(summary["DiVA"], config.sweep_episodes)
         rows[str(block)] = {
             "C": model.value,
             "mean_tau": float(np.mean(res["tau"])),
@@ -366,6 +375,12 @@ def _block_rows(config, trained, sweep_models, loo, summary, trajs) -> dict:
             "episodes": online["episodes"] if online else 0,
         }
     return rows
+
+
+def _first_episodes(row: dict, episodes: int) -> dict:
+    """A summary's statistics over its first ``episodes`` episodes (seed order)."""
+    steps = np.asarray(row["follow_steps"][:episodes], dtype=np.float64)
+    return {"episodes": len(steps), "mean": float(steps.mean()), "mean_ci": bootstrap_ci(steps, np.mean)}
 
 
 def _figures(out: Path, config, summary, loo, trained, shipped: ShippedModels) -> dict:
