@@ -55,17 +55,19 @@ def _fit_child(kind, X, y, groups, C, tol, queue):
     if kind == "ranksvm":
         model = RankSVM(C=C, tol=tol).fit(sp.csr_matrix(X), y, groups)
         w = model.coef_
+        solver_start = start
     else:
         from sklearn.exceptions import ConvergenceWarning
         from sklearn.svm import LinearSVC
 
         Z, labels = materialise(X, y, groups)
+        solver_start = time.perf_counter()  # the solver alone, once the pairs exist
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             w = LinearSVC(C=C, fit_intercept=False, tol=tol, max_iter=100_000).fit(Z, labels).coef_.ravel()
-    elapsed = time.perf_counter() - start
+    end = time.perf_counter()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
-    queue.put((elapsed, peak * 1024, w))
+    queue.put((end - start, peak * 1024, w, end - solver_start))
 
 
 def fit_in_child(kind, X, y, groups, C, tol):
@@ -110,14 +112,19 @@ def main() -> None:
             statistics.median(r[0] for r in runs),
             statistics.median(r[1] for r in runs),
             rank_objective(w, sp.csr_matrix(X, dtype=np.float64), pairs, args.C, "squared_hinge"),
+            statistics.median(r[3] for r in runs),
         )
-    (t_svc, m_svc, o_svc), (t_us, m_us, o_us) = results["linearsvc"], results["ranksvm"]
+    (t_svc, m_svc, o_svc, solver_svc), (t_us, m_us, o_us, _) = results["linearsvc"], results["ranksvm"]
     print(f"{'':>28} {'fit s':>8} {'peak MB':>9} {'objective':>14}")
     print(f"{'LinearSVC on pairs':>28} {t_svc:8.3f} {m_svc / 1e6:9.1f} {o_svc:14.8f}")
     print(f"{'RankSVM (primal, no pairs)':>28} {t_us:8.3f} {m_us / 1e6:9.1f} {o_us:14.8f}")
     print(
         f"{'ratio LinearSVC / RankSVM':>28} {t_svc / t_us:7.1f}x {m_svc / max(m_us, 1):8.1f}x "
         f"{'objective rel. diff':>0} {(o_us - o_svc) / o_svc:+.1e}"
+    )
+    print(
+        f"{'LinearSVC solver only':>28} {solver_svc:8.3f}   (pairs built beforehand: "
+        f"{t_svc - solver_svc:.3f} s) ratio to RankSVM {solver_svc / t_us:.1f}x"
     )
     print(f"target >= 20x faster at equal objective: {t_svc / t_us >= 20 and o_us <= o_svc * (1 + 1e-4)}")
 

@@ -76,6 +76,9 @@ def test_env_speed_prints_paired_ratios():
     assert set(rows) == {"DiVAFollow-v0", "CarRacing-v3", "ratio"}
     assert all(float(v) > 0 for v in rows["DiVAFollow-v0"] + rows["CarRacing-v3"])
     assert rows["ratio"][0].endswith("x") and "target >= 20x" in out
+    # one repeat: the median of the per-repeat ratios is the ratio of the two printed rates
+    single_ratio = float(rows["DiVAFollow-v0"][0]) / float(rows["CarRacing-v3"][0])
+    assert float(rows["ratio"][0].rstrip("x")) == pytest.approx(single_ratio, rel=0.02)
 
 
 def test_ranksvm_speed_reports_the_c_grid():
@@ -97,6 +100,7 @@ def test_ranksvm_speed_reports_the_c_grid():
         check=True,
     ).stdout
     assert "ratio LinearSVC / RankSVM" in out and "the C grid at T = 128" in out
+    assert "LinearSVC solver only" in out
     grid = [line.split() for line in out.splitlines() if line.strip().startswith(("1e-06", "1e-04", "grid"))]
     assert len(grid) == 3 and all(row[-1].endswith("x") for row in grid)
 
