@@ -131,19 +131,20 @@ def diva_agents(quick: bool):
     k, t = (4, 64) if quick else (11, 128)
     start = time.perf_counter()
     trajs = [record_go_ahead(i, t) for i in range(k)]
-    noisy = add_noise(trajs, irrelevant_views(10 * k, seed=777))
+    record_time = time.perf_counter() - start  # each DiVA row: recording its logs, then its own fit
     rows = []
-    for name, method, data in (
-        ("DiVA", "diva", trajs),
-        ("NOISY-DiVA", "diva", noisy),
-        ("REG-DiVA", "reg", trajs),
-    ):
+    for name, method in (("DiVA", "diva"), ("NOISY-DiVA", "diva"), ("REG-DiVA", "reg")):
+        start = time.perf_counter()
+        data = add_noise(trajs, irrelevant_views(10 * k, seed=777)) if name == "NOISY-DiVA" else trajs
         trained = train(data, method)
-        rows.append((name, PolicySpec.from_model(name, trained.model), k * t))
-    train_time = time.perf_counter() - start
-    rows += [("GoAhead", PolicySpec("GoAhead", "go_ahead"), 0), ("Oracle", PolicySpec("Oracle", "oracle"), 0)]
-    for name, spec, data_steps in rows:
-        yield name, SB3Adapter(spec.build()), data_steps, (train_time / 3 if data_steps else 0.0)
+        fit_time = time.perf_counter() - start
+        rows.append((name, PolicySpec.from_model(name, trained.model), k * t, record_time + fit_time))
+    rows += [
+        ("GoAhead", PolicySpec("GoAhead", "go_ahead"), 0, 0.0),
+        ("Oracle", PolicySpec("Oracle", "oracle"), 0, 0.0),
+    ]
+    for name, spec, data_steps, seconds in rows:
+        yield name, SB3Adapter(spec.build()), data_steps, seconds
 
 
 def main() -> None:
