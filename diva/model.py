@@ -1,16 +1,16 @@
 """A value model: features plus a fitted value estimator, with safe persistence.
 
-On disk a model is two files written atomically: ``NAME.npz`` (the weights,
-loaded with ``allow_pickle=False``) and ``NAME.json`` (readable metadata: format,
-feature settings, estimator and its parameters, the controller's settings: action
-set, mode, margin and transition model). Nothing loaded executes code. Files of
-version 1 (before the controller's settings were saved) load with the paper
+On disk a model is one ``NAME.npz`` written atomically (``diva.model_file``): the
+weights, the metadata (format, feature settings, estimator and its parameters, the
+controller's settings: action set, mode, margin and transition model) and a checksum
+of both, with a readable ``NAME.json`` copy of the metadata beside it. Nothing loaded
+executes code, and every field is validated. Version 1-2 pairs (``.npz`` + ``.json``)
+still load; version 1 (before the controller's settings were saved) with the paper
 pipeline's controller.
 """
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -19,17 +19,19 @@ import numpy as np
 
 from diva.controller import ControllerSettings
 from diva.features import KeypointGrid
-from diva.fileio import atomic_write, read_format_json
+from diva.model_file import (
+    FORMAT,
+    READABLE_VERSIONS,
+    VERSION,
+    ModelFileError,
+    model_path,
+    read_model_file,
+    write_model_file,
+)
 from diva.ranking import RankSVM, RegressionValue
 
-FORMAT = "diva-value-model"
-VERSION = 2
-READABLE_VERSIONS = (1, 2)
 ESTIMATORS = {"RankSVM": RankSVM, "RegressionValue": RegressionValue}
-
-
-class ModelFileError(ValueError):
-    """A model file that cannot be used; the message names the file and the field."""
+__all__ = ["FORMAT", "READABLE_VERSIONS", "VERSION", "ModelFileError", "ValueModel"]
 
 
 class ValueModel:
@@ -86,80 +88,121 @@ class ValueModel:
         }
 
     def save(self, path: str | os.PathLike, notes: dict[str, Any] | None = None) -> Path:
-        """Write ``path`` (.npz) and its .json beside it, each to a temporary file then renamed."""
-        npz = Path(path).with_suffix(".npz")
-        meta_path = npz.with_suffix(".json")
+        """Write the model as one ``.npz`` (weights, metadata and their checksum, written to a
+        temporary file then renamed) and a readable ``.json`` copy of the metadata beside
+        it. ``path`` gets ``.npz`` appended unless it ends in ``.npz``. Returns the path."""
+        npz = model_path(path)
         npz.parent.mkdir(parents=True, exist_ok=True)
-        meta = self.metadata(notes)
-        atomic_write(
-            npz,
-            lambda f: np.savez(
-                f,
-                weights=self.weights,
-                intercept=np.array(self.intercept),
-                grid_shape=np.array(self.features.grid_shape),
-            ),
-        )
-        atomic_write(meta_path, lambda f: f.write(json.dumps(meta, indent=2).encode()))
+        arrays = {
+            "weights": self.weights,
+            "intercept": np.array(self.intercept, dtype=np.float64),
+            "grid_shape": np.array(self.features.grid_shape, dtype=np.int64),
+        }
+        write_model_file(npz, arrays, self.metadata(notes))
         return npz
 
     @classmethod
     def load(cls, path: str | os.PathLike, features: KeypointGrid | None = None) -> ValueModel:
-        """Read a model saved by :meth:`save`.
+        """Read a model saved by :meth:`save` (or a version 1-2 pair of ``.npz`` and ``.json``).
 
-        ``features``, when given, must match the file's feature settings; a model
-        made for other settings is refused with a :class:`ModelFileError`.
+        Every field is validated; anything else raises a :class:`ModelFileError` naming the
+        file and the field. ``features``, when given, must match the file's feature settings.
         """
-        npz = Path(path).with_suffix(".npz")
-        meta_path = npz.with_suffix(".json")
-        for p in (npz, meta_path):
-            if not p.is_file():
-                raise ModelFileError(f"{p}: no such model file")
-        meta = read_format_json(meta_path, FORMAT, READABLE_VERSIONS, ModelFileError)
-        try:
-            controller = ControllerSettings.from_params(meta.get("controller", {}))
-        except (TypeError, ValueError) as exc:
-            raise ModelFileError(f"{meta_path}: bad field 'controller' ({exc})") from None
-        try:
-            fmeta = meta["features"]
-            stored = KeypointGrid(fmeta["detector"], fmeta["block"], fmeta["threshold"])
-            est_meta = meta["estimator"]
-            est_cls = ESTIMATORS[est_meta["class"]]
-            params = dict(est_meta["params"])
-        except KeyError as exc:
-            raise ModelFileError(f"{meta_path}: missing or unknown field {exc}") from None
-        except (TypeError, ValueError) as exc:
-            raise ModelFileError(f"{meta_path}: bad field 'features' ({exc})") from None
+        npz = model_path(path)
+        meta, arrays = read_model_file(npz)
+        source = npz if meta["version"] == VERSION else npz.with_suffix(".json")
+        stored = _features_of(meta, source)
         if features is not None and features.params() != stored.params():
             diff = [k for k in stored.params() if stored.params()[k] != features.params()[k]]
             raise ModelFileError(
                 f"{npz}: made for other feature settings ({', '.join(diff)}): file has "
                 f"{stored.params()}, asked for {features.params()}"
             )
+        estimator = _estimator_of(meta, source)
         try:
-            with np.load(npz, allow_pickle=False) as data:
-                weights = np.asarray(data["weights"], dtype=np.float64)
-                intercept = float(data["intercept"])
-                grid_shape = tuple(int(v) for v in data["grid_shape"])
-        except ValueError as exc:
-            raise ModelFileError(f"{npz}: refused ({exc}); object arrays are never loaded") from None
-        except KeyError as exc:
-            raise ModelFileError(f"{npz}: missing array {exc}") from None
-        except (OSError, EOFError) as exc:
-            raise ModelFileError(f"{npz}: not a readable .npz file ({exc})") from None
-        if grid_shape != stored.grid_shape or weights.shape != (stored.n_features,):
-            raise ModelFileError(
-                f"{npz}: field 'weights' has shape {weights.shape} for grid {grid_shape}, but the "
-                f"feature settings give {stored.grid_shape}"
-            )
-        if not np.isfinite(weights).all() or not np.isfinite(intercept):
-            raise ModelFileError(f"{npz}: field 'weights' holds NaN or infinite values")
-        estimator = est_cls(**params)
+            controller = ControllerSettings.from_params(_field(meta, "controller", dict, source, {}))
+        except (TypeError, ValueError) as exc:
+            raise ModelFileError(f"{source}: bad field 'controller' ({exc})") from None
+        weights, intercept = _weights_of(arrays, stored, meta, npz, source)
         estimator.coef_ = weights
         estimator.n_features_in_ = len(weights)
-        if est_cls is RegressionValue:
+        if isinstance(estimator, RegressionValue):
             estimator.intercept_ = intercept
+        elif intercept != 0.0:
+            raise ModelFileError(f"{npz}: field 'intercept' must be 0 for a RankSVM, got {intercept!r}")
         return cls(features or stored, estimator, controller)
+
+
+def _field(meta: dict, name: str, kind: type, source: Path, default: Any = None) -> Any:
+    if name not in meta:
+        if default is not None:
+            return default
+        raise ModelFileError(f"{source}: missing field {name!r}")
+    value = meta[name]
+    if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool:
+        raise ModelFileError(f"{source}: field {name!r} must be a {kind.__name__}, got {value!r}")
+    return value
+
+
+def _features_of(meta: dict, source: Path) -> KeypointGrid:
+    fmeta = _field(meta, "features", dict, source)
+    if fmeta.get("kind", "KeypointGrid") != "KeypointGrid":
+        raise ModelFileError(f"{source}: field 'features.kind' must be 'KeypointGrid', got {fmeta['kind']!r}")
+    unknown = set(fmeta) - {"kind", "detector", "block", "threshold", "grid_shape"}
+    if unknown:
+        raise ModelFileError(f"{source}: unknown field 'features.{sorted(unknown)[0]}'")
+    try:
+        features = KeypointGrid(fmeta["detector"], fmeta["block"], fmeta["threshold"])
+    except KeyError as exc:
+        raise ModelFileError(f"{source}: missing field 'features.{exc.args[0]}'") from None
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f"{source}: bad field 'features' ({exc})") from None
+    if isinstance(fmeta["block"], bool) or isinstance(fmeta["threshold"], bool):
+        raise ModelFileError(f"{source}: field 'features' holds a bool where a number belongs")
+    if "grid_shape" in fmeta and fmeta["grid_shape"] != list(features.grid_shape):
+        raise ModelFileError(
+            f"{source}: field 'features.grid_shape' is {fmeta['grid_shape']!r}, but block "
+            f"{features.block} gives {list(features.grid_shape)}"
+        )
+    return features
+
+
+def _estimator_of(meta: dict, source: Path) -> RankSVM | RegressionValue:
+    emeta = _field(meta, "estimator", dict, source)
+    name = emeta.get("class")
+    if name not in ESTIMATORS:
+        raise ModelFileError(
+            f"{source}: field 'estimator.class' must be one of {sorted(ESTIMATORS)}, got {name!r}"
+        )
+    est_cls = ESTIMATORS[name]
+    params = _field(emeta, "params", dict, source, {})
+    unknown = set(params) - set(est_cls().get_params())
+    if unknown:
+        raise ModelFileError(f"{source}: unknown field 'estimator.params.{sorted(unknown)[0]}' for {name}")
+    estimator = est_cls(**params)
+    try:
+        estimator._validate_params()
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f"{source}: bad field 'estimator.params' ({exc})") from None
+    return estimator
+
+
+def _weights_of(arrays: dict, features: KeypointGrid, meta: dict, npz: Path, source: Path):
+    weights = np.asarray(arrays["weights"], dtype=np.float64)
+    intercept = float(arrays["intercept"])
+    grid_shape = tuple(int(v) for v in arrays["grid_shape"])
+    if grid_shape != features.grid_shape or weights.shape != (features.n_features,):
+        raise ModelFileError(
+            f"{npz}: field 'weights' has shape {weights.shape} for grid {grid_shape}, but the "
+            f"feature settings give {features.grid_shape}"
+        )
+    if "n_weights" in meta and meta["n_weights"] != len(weights):
+        raise ModelFileError(
+            f"{source}: field 'n_weights' is {meta['n_weights']!r}, the file has {len(weights)}"
+        )
+    if not np.isfinite(weights).all() or not np.isfinite(intercept):
+        raise ModelFileError(f"{npz}: field 'weights' holds NaN or infinite values")
+    return weights, intercept
 
 
 def _jsonable(params: dict[str, Any]) -> dict[str, Any]:

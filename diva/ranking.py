@@ -38,6 +38,13 @@ LOSSES = ("squared_hinge", "hinge")
 # --------------------------------------------------------------------------------------------
 # input checks and the pair structure
 # --------------------------------------------------------------------------------------------
+def _is_number(value) -> bool:
+    """A real number that is not a bool (True is an int to Python, not a C to us)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+
+
 def _check_X(estimator, X, reset: bool):
     """X as float64 (dense or CSR). With an estimator, ``reset`` records ``n_features_in_``
     (fit), otherwise X must have that many columns (scikit-learn's own check and message)."""
@@ -183,13 +190,17 @@ class RankSVM(_ValueEstimator):
         self.warm_start = warm_start
 
     def _validate_params(self) -> None:
-        if not (isinstance(self.C, (int, float)) and np.isfinite(self.C) and self.C > 0):
+        if not (_is_number(self.C) and np.isfinite(self.C) and self.C > 0):
             raise ValueError(f"C must be a positive finite number, got {self.C!r}")
-        if self.loss not in LOSSES:
+        if not (isinstance(self.loss, str) and self.loss in LOSSES):
             raise ValueError(f"loss must be one of {LOSSES}, got {self.loss!r}")
-        if not (self.tol > 0):
-            raise ValueError(f"tol must be positive, got {self.tol!r}")
-        if not (isinstance(self.max_iter, (int, np.integer)) and self.max_iter >= 1):
+        if not (_is_number(self.tol) and np.isfinite(self.tol) and self.tol > 0):
+            raise ValueError(f"tol must be a positive finite number, got {self.tol!r}")
+        if not (
+            isinstance(self.max_iter, (int, np.integer))
+            and not isinstance(self.max_iter, bool)
+            and self.max_iter >= 1
+        ):
             raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
         if not isinstance(self.warm_start, (bool, np.bool_)):
             raise ValueError(f"warm_start must be a bool, got {self.warm_start!r}")
@@ -230,9 +241,12 @@ class RegressionValue(_ValueEstimator):
     def __init__(self, alpha: float = 1.0):
         self.alpha = alpha
 
-    def fit(self, X, y, groups=None) -> RegressionValue:
-        if not (isinstance(self.alpha, (int, float)) and np.isfinite(self.alpha) and self.alpha > 0):
+    def _validate_params(self) -> None:
+        if not (_is_number(self.alpha) and np.isfinite(self.alpha) and self.alpha > 0):
             raise ValueError(f"alpha must be a positive finite number, got {self.alpha!r}")
+
+    def fit(self, X, y, groups=None) -> RegressionValue:
+        self._validate_params()
         groups = np.zeros(np.shape(y)[:1]) if groups is None else groups
         X, y, groups = _check_Xyg(self, X, y, groups, reset=True)
         PairStructure(y, groups)  # same bad-input rules as RankSVM

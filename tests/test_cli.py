@@ -64,7 +64,7 @@ def test_record_writes_both_protocols(logs, tmp_path):
 
 def test_train_selects_every_setting_from_the_logs(model, capsys):
     meta = json.loads(model.with_suffix(".json").read_text())
-    assert meta["version"] == 2 and meta["estimator"]["class"] == "RankSVM"
+    assert meta["version"] == 3 and meta["estimator"]["class"] == "RankSVM"
     selection = meta["notes"]["selection"]
     best = selection["best"]
     assert meta["controller"]["actions"] == selection["actions"] in ("paper", "speed")

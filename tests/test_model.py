@@ -1,14 +1,21 @@
-"""diva.model: ValueModel values and safe persistence."""
+"""diva.model: ValueModel values and safe persistence (diva.model_file)."""
 
 from __future__ import annotations
 
+import io
 import json
+import re
+import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from diva.features import KeypointGrid
 from diva.model import ModelFileError, ValueModel
+from diva.model_file import checksum
 from diva.ranking import RankSVM, RegressionValue
 from tests.test_features import textured_blob
 
@@ -60,45 +67,166 @@ def test_refuses_other_feature_settings(tmp_path):
         ValueModel(KeypointGrid(block=4), fitted(RankSVM(), features))
 
 
-def test_refuses_object_arrays_and_corrupt_files(tmp_path):
+def test_unfitted_estimator_is_refused():
+    with pytest.raises(ValueError, match="fitted"):
+        ValueModel(KeypointGrid(), RankSVM())
+
+
+def saved(tmp_path, estimator=None, block: int = 16, **kwargs) -> Path:
+    features = KeypointGrid(block=block)
+    return ValueModel(features, fitted(estimator or RankSVM(), features), **kwargs).save(tmp_path / "m")
+
+
+def members(path: Path) -> tuple[dict, dict]:
+    """The metadata and the arrays of a single-file model, read here without the loader."""
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in ("weights", "intercept", "grid_shape")}
+        return json.loads(str(data["metadata"])), arrays
+
+
+def rewrite(path: Path, meta: dict | None = None, sign: bool = True, **arrays) -> None:
+    """Rewrite a single-file model with changed metadata or arrays, its checksum recomputed
+    (``sign=False``: the old one kept), so that validation reaches the changed field."""
+    old_meta, old_arrays = members(path)
+    with np.load(path, allow_pickle=False) as data:
+        old_sum = str(data["sha256"])
+    meta = old_meta if meta is None else meta
+    arrays = {**old_arrays, **arrays}
+    text = json.dumps(meta)
+    digest = checksum(arrays, text) if sign else old_sum
+    np.savez(path, **arrays, metadata=np.array(text), sha256=np.array(digest))
+
+
+def test_one_file_holds_weights_metadata_and_checksum(tmp_path):
+    path = saved(tmp_path)
+    meta, _ = members(path)
+    assert meta["version"] == 3 and meta["features"]["block"] == 16
+    assert json.loads(path.with_suffix(".json").read_text()) == meta  # the readable copy
+    path.with_suffix(".json").unlink()  # the loader never needs the copy
+    assert ValueModel.load(path).features == KeypointGrid(block=16)
+    path.with_suffix(".json").write_text("{stale: a killed save's leftover")
+    assert ValueModel.load(path).features == KeypointGrid(block=16)
+
+
+def test_a_name_with_a_dot_is_kept_whole(tmp_path):
     features = KeypointGrid(block=16)
-    path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
+    model = ValueModel(features, fitted(RankSVM(), features))
+    one, two = model.save(tmp_path / "run.1"), model.save(tmp_path / "run.2")
+    assert (one.name, two.name) == ("run.1.npz", "run.2.npz")
+    assert ValueModel.load(tmp_path / "run.1").features == features
+    assert model.save(tmp_path / "m.npz").name == "m.npz"
+
+
+def test_refuses_object_arrays_and_corrupt_files(tmp_path):
+    path = saved(tmp_path)
     np.savez(
         path,
         weights=np.array([object()] * 300, dtype=object),
         intercept=np.array(0.0),
         grid_shape=np.array([15, 20]),
     )
-    with pytest.raises(ModelFileError, match="object arrays"):
+    with pytest.raises(ModelFileError, match="weights"):
         ValueModel.load(path)
     path.write_bytes(b"not a zip file")
     with pytest.raises(ModelFileError, match=r"m\.npz"):
-        ValueModel.load(path)
-    path.with_suffix(".json").write_text("{broken")
-    with pytest.raises(ModelFileError, match=r"m\.json"):
         ValueModel.load(path)
     with pytest.raises(ModelFileError, match="no such"):
         ValueModel.load(tmp_path / "missing")
 
 
-def test_refuses_weights_of_the_wrong_size(tmp_path):
-    features = KeypointGrid(block=16)
-    path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
-    np.savez(path, weights=np.zeros(10), intercept=np.array(0.0), grid_shape=np.array([15, 20]))
-    with pytest.raises(ModelFileError, match="weights"):
+def test_a_changed_byte_is_refused(tmp_path):
+    path = saved(tmp_path)
+    meta, arrays = members(path)
+    weights = arrays["weights"].copy()
+    weights[7] += 1e-9
+    rewrite(path, sign=False, weights=weights)  # the old checksum
+    with pytest.raises(ModelFileError, match="sha256"):
+        ValueModel.load(path)
+    path = saved(tmp_path)
+    rewrite(path, meta={**meta, "notes": {"x": 1}}, sign=False)
+    with pytest.raises(ModelFileError, match="sha256"):
+        ValueModel.load(path)
+
+
+@pytest.mark.parametrize("cut", [0, 10, 100, 1000, -200, -22, -1])
+def test_truncated_files_are_refused(tmp_path, cut):
+    path = saved(tmp_path)
+    path.write_bytes(path.read_bytes()[:cut])
+    with pytest.raises(ModelFileError, match=r"m\.npz"):
+        ValueModel.load(path)
+
+
+def test_random_byte_flips_never_crash_and_never_load_changed(tmp_path):
+    """Each of 200 seeded bit flips gives a ModelFileError naming the file, or (a byte the
+    zip and npy formats ignore) the very same model."""
+    path = saved(tmp_path)
+    good = path.read_bytes()
+    reference = ValueModel.load(path)
+    rng = np.random.default_rng(0)
+    refused = 0
+    for position in rng.integers(0, len(good), 200):
+        flipped = bytearray(good)
+        flipped[position] ^= 1 << int(rng.integers(8))
+        path.write_bytes(bytes(flipped))
+        try:
+            model = ValueModel.load(path)
+        except ModelFileError as exc:
+            assert "m.npz" in str(exc)
+            refused += 1
+            continue
+        np.testing.assert_array_equal(model.weights, reference.weights)
+        assert model.features == reference.features and model.controller == reference.controller
+    assert refused > 150
+
+
+def test_a_header_declaring_a_huge_array_is_refused_before_allocating(tmp_path):
+    path = saved(tmp_path)
+    meta, arrays = members(path)
+    buffer = io.BytesIO()
+    np.lib.format.write_array(buffer, arrays["weights"])
+    header_end = buffer.getvalue().index(b"\n") + 1
+    huge = buffer.getvalue()[:header_end].replace(b"(300,)", b"(1000000000000,)")
+    text = json.dumps(meta)
+    with zipfile.ZipFile(path, "w") as archive:  # a valid zip whose weights.npy lies about its size
+        archive.writestr("weights.npy", huge + buffer.getvalue()[header_end:])
+        for name in ("intercept", "grid_shape"):
+            member = io.BytesIO()
+            np.lib.format.write_array(member, arrays[name])
+            archive.writestr(f"{name}.npy", member.getvalue())
+        for name, value in (("metadata", text), ("sha256", checksum(arrays, text))):
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.array(value))
+            archive.writestr(f"{name}.npy", member.getvalue())
+    with pytest.raises(ModelFileError, match="'weights' must be a 1-d array"):
+        ValueModel.load(path)
+
+
+@pytest.mark.parametrize(
+    ("bad", "field"),
+    [
+        ({"weights": np.zeros(10)}, "weights"),
+        ({"weights": np.zeros(300, dtype=complex)}, "weights"),
+        ({"weights": np.array(["1.0"] * 300)}, "weights"),
+        ({"intercept": np.zeros(2)}, "intercept"),
+        ({"grid_shape": np.array([15.7, 20.2])}, "grid_shape"),
+        ({"grid_shape": np.array([16, 20])}, "weights"),
+    ],
+)
+def test_refuses_weights_of_the_wrong_size_or_kind(tmp_path, bad, field):
+    path = saved(tmp_path)
+    rewrite(path, **bad)
+    with pytest.raises(ModelFileError, match=field):
         ValueModel.load(path)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 @pytest.mark.parametrize("field", ["weights", "intercept"])
 def test_refuses_non_finite_weights(tmp_path, bad, field):
-    features = KeypointGrid(block=16)
-    path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
-    arrays = {"weights": np.zeros(300), "intercept": np.array(0.0), "grid_shape": np.array([15, 20])}
-    arrays[field] = np.where(np.arange(arrays[field].size) == 0, bad, arrays[field].ravel()).reshape(
-        arrays[field].shape
-    )
-    np.savez(path, **arrays)
+    path = saved(tmp_path, RegressionValue(alpha=10.0))
+    _, arrays = members(path)
+    value = arrays[field].astype(np.float64).copy()
+    value.flat[0] = bad
+    rewrite(path, **{field: value})
     with pytest.raises(ModelFileError, match="NaN or infinite"):
         ValueModel.load(path)
 
@@ -109,60 +237,122 @@ def test_refuses_non_finite_weights(tmp_path, bad, field):
         ({"version": 99}, "version"),
         ({"version": True}, "version"),
         ({"version": None}, "version"),
+        ({"version": 2}, "version"),  # a single file is version 3
         ({"format": "someone-elses-model"}, "format"),
     ],
 )
 def test_refuses_other_formats_and_versions(tmp_path, change, field):
-    features = KeypointGrid(block=16)
-    path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
-    meta_path = path.with_suffix(".json")
-    meta = json.loads(meta_path.read_text())
-    meta_path.write_text(json.dumps({**meta, **change}))
-    with pytest.raises(ModelFileError, match=rf"m\.json: .*'{field}'"):
+    path = saved(tmp_path)
+    meta, _ = members(path)
+    rewrite(path, meta={**meta, **change})
+    with pytest.raises(ModelFileError, match=rf"m\.npz: .*'{field}'"):
         ValueModel.load(path)
     del meta[field]
-    meta_path.write_text(json.dumps(meta))
+    rewrite(path, meta=meta)
     with pytest.raises(ModelFileError, match=field):
         ValueModel.load(path)
 
 
-def test_unfitted_estimator_is_refused():
-    with pytest.raises(ValueError, match="fitted"):
-        ValueModel(KeypointGrid(), RankSVM())
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (lambda m: m["estimator"]["params"].update(C="abc"), "estimator.params"),
+        (lambda m: m["estimator"]["params"].update(C=-5), "estimator.params"),
+        (lambda m: m["estimator"]["params"].update(C=True), "estimator.params"),
+        (lambda m: m["estimator"]["params"].update(loss="bogus"), "estimator.params"),
+        (lambda m: m["estimator"]["params"].update(colour="red"), "estimator.params.colour"),
+        (lambda m: m["estimator"].update({"class": "Pickle"}), "estimator.class"),
+        (lambda m: m["features"].update(kind="SURF"), "features.kind"),
+        (lambda m: m["features"].update(grid_shape=[16, 20]), "features.grid_shape"),
+        (lambda m: m["features"].update(block=3), "features"),
+        (lambda m: m["features"].update(threshold="20"), "features"),
+        (lambda m: m["features"].pop("detector"), "features.detector"),
+        (lambda m: m.update(n_weights=12), "n_weights"),
+        (lambda m: m.update(features=[1, 2]), "features"),
+        (lambda m: m.update(controller="speed"), "controller"),
+    ],
+)
+def test_every_field_is_validated(tmp_path, edit, field):
+    path = saved(tmp_path)
+    meta, _ = members(path)
+    edit(meta)
+    rewrite(path, meta=meta)
+    with pytest.raises(ModelFileError, match=re.escape(field)):
+        ValueModel.load(path)
+
+
+def test_a_rank_svm_with_an_intercept_is_refused(tmp_path):
+    path = saved(tmp_path)
+    rewrite(path, intercept=np.array(0.5))
+    with pytest.raises(ModelFileError, match="intercept"):
+        ValueModel.load(path)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(
+    key=st.sampled_from(["features", "estimator", "controller", "version", "n_weights", "format"]),
+    value=st.recursive(
+        st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+        lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+        max_leaves=6,
+    ),
+)
+def test_any_metadata_value_gives_a_model_or_a_model_file_error(tmp_path_factory, key, value):
+    """Property: whatever value a top-level field holds, loading gives a ModelFileError or
+    a model equal in weights to the original; never another exception."""
+    path = saved(tmp_path_factory.mktemp("m"))
+    meta, _ = members(path)
+    reference = ValueModel.load(path)
+    rewrite(path, meta={**meta, key: value})
+    try:
+        model = ValueModel.load(path)
+    except ModelFileError:
+        return
+    np.testing.assert_array_equal(model.weights, reference.weights)
+
+
+def test_pairs_of_versions_1_and_2_still_load_and_are_validated(tmp_path):
+    from diva.controller import ControllerSettings
+
+    path = saved(tmp_path)
+    meta, arrays = members(path)
+    np.savez(path, **arrays)  # the pair format: arrays in the .npz, metadata in the .json
+    for version in (1, 2):
+        legacy = {**meta, "version": version}
+        if version == 1:
+            del legacy["controller"]
+        path.with_suffix(".json").write_text(json.dumps(legacy))
+        model = ValueModel.load(path)
+        assert model.features == KeypointGrid(block=16) and model.controller == ControllerSettings()
+    for bad in (3, True, "2"):
+        path.with_suffix(".json").write_text(json.dumps({**meta, "version": bad}))
+        with pytest.raises(ModelFileError, match="version"):
+            ValueModel.load(path)
+    path.with_suffix(".json").write_text(json.dumps({**meta, "version": 2, "n_weights": 5}))
+    with pytest.raises(ModelFileError, match=r"m\.json: field 'n_weights'"):
+        ValueModel.load(path)
+    path.with_suffix(".json").write_text("{broken")
+    with pytest.raises(ModelFileError, match=r"m\.json"):
+        ValueModel.load(path)
+    path.with_suffix(".json").unlink()
+    with pytest.raises(ModelFileError, match=r"m\.json: no such"):
+        ValueModel.load(path)
 
 
 def test_controller_settings_are_saved_with_the_model(tmp_path):
     from diva.controller import ControllerSettings
     from diva.transition import TransitionModel
 
-    features = KeypointGrid(block=16)
-    settings = ControllerSettings("speed", "forward", 0.0, TransitionModel(64, wrap=False, scale=1.1))
-    path = ValueModel(features, fitted(RankSVM(), features), settings).save(tmp_path / "m")
-    meta = json.loads(path.with_suffix(".json").read_text())
-    assert meta["version"] == 2 and meta["controller"]["actions"] == "speed"
-    assert ValueModel.load(path).controller == settings
+    controller = ControllerSettings("speed", "forward", 0.0, TransitionModel(64, wrap=False, scale=1.1))
+    path = saved(tmp_path, controller=controller)
+    meta, _ = members(path)
+    assert meta["controller"]["actions"] == "speed"
+    assert ValueModel.load(path).controller == controller
     meta["controller"]["transition"]["scale"] = 5.0
-    path.with_suffix(".json").write_text(json.dumps(meta))
-    with pytest.raises(ModelFileError, match=r"m\.json: bad field 'controller'.*scale"):
+    rewrite(path, meta=meta)
+    with pytest.raises(ModelFileError, match=r"m\.npz: bad field 'controller'.*scale"):
         ValueModel.load(path)
     meta["controller"] = {"actions": "speed", "colour": "red"}
-    path.with_suffix(".json").write_text(json.dumps(meta))
+    rewrite(path, meta=meta)
     with pytest.raises(ModelFileError, match="controller"):
         ValueModel.load(path)
-
-
-def test_a_version_1_file_loads_with_the_paper_pipelines_controller(tmp_path):
-    from diva.controller import ControllerSettings
-
-    features = KeypointGrid(block=16)
-    path = ValueModel(features, fitted(RankSVM(), features)).save(tmp_path / "m")
-    meta = json.loads(path.with_suffix(".json").read_text())
-    del meta["controller"]
-    meta["version"] = 1
-    path.with_suffix(".json").write_text(json.dumps(meta))
-    assert ValueModel.load(path).controller == ControllerSettings()
-    for bad in (3, True, "2"):
-        meta["version"] = bad
-        path.with_suffix(".json").write_text(json.dumps(meta))
-        with pytest.raises(ModelFileError, match="version"):
-            ValueModel.load(path)
