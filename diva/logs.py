@@ -269,6 +269,8 @@ def read_trajectories(paths: list[str | os.PathLike], strict: bool = False) -> l
     for p in map(Path, paths):
         if p.is_dir() and not (p / "steps.csv").exists() and not (p / "meta.json").exists():
             subs = sorted(d for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
+            for left in sorted(p.glob(".*.partial")):
+                warnings.warn(f"{left}: left by an interrupted write; skipped", stacklevel=2)
             if subs and all((d / "steps.csv").exists() for d in subs):
                 out += [read_trajectory(d, strict) for d in subs]
                 continue

@@ -230,6 +230,7 @@ def _naive_logs(out: Path, config: ExperimentConfig, logs, quiet: bool) -> list:
                 config.layout,
                 bar.update,
                 config.protocol,
+                mode="overwrite",  # the experiment's own output folder: a rerun replaces it
             )
     return read_trajectories([logs])
 

@@ -14,7 +14,10 @@ the leader, both drive straight ahead, and every later state is worse.
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -23,12 +26,15 @@ from arena.actions import Action
 from arena.config import ArenaConfig
 from arena.leader import GoAhead
 from arena.sim import Arena
-from diva.logs import Trajectory, write_trajectory
+from diva.log_folder import debris, folder_lock, is_empty, next_index, replace_folder, staging_folder
+from diva.logs import LogError, Trajectory, write_trajectory
 
 PROTOCOLS = ("go_ahead", "speed_mismatch")
 RECORD_PROTOCOLS = ("both", *PROTOCOLS)  # what `diva record --protocol` takes; "both" is the default
 FOLDER_PREFIX = {"go_ahead": "traj", "speed_mismatch": "speed"}
 SPEED_MISMATCH = (0.2, 0.5)  # range of m in the leader's speed factor 1 -/+ m
+WRITE_MODES = ("new", "append", "overwrite")
+MAX_STEPS = 20_000  # a run's frames are held in memory: 20,000 x 76.8 kB = 1.5 GB
 
 
 def speed_factor(seed: int, index: int) -> float:
@@ -80,26 +86,92 @@ def record_logs(
     layout: str | None = "lab",
     progress=None,
     protocol: str = "go_ahead",
+    mode: str = "new",
 ) -> list[Path]:
     """Record and write ``trajectories`` naive runs of each protocol asked for.
 
     ``protocol``: "go_ahead" (out_dir/traj_000, traj_001, ..., reset seeds seed, seed + 1,
     ...), "speed_mismatch" (out_dir/speed_000, ..., reset seeds seed + trajectories, ...)
     or "both" (both sets). ``progress(1)`` after each run.
+
+    ``mode``: "new" refuses a folder that holds anything; "append" numbers the new runs
+    after the last ones (and their seeds with them; a run whose protocol and seed the folder
+    already holds is refused); "overwrite" records a complete new folder beside the old one
+    and renames it into place. One writer at a time: a second one is refused.
     """
     if protocol not in RECORD_PROTOCOLS:
         raise ValueError(f"protocol must be one of {RECORD_PROTOCOLS}, got {protocol!r}")
+    if mode not in WRITE_MODES:
+        raise ValueError(f"mode must be one of {WRITE_MODES}, got {mode!r}")
+    if not (isinstance(steps, int) and 2 <= steps <= MAX_STEPS):
+        raise ValueError(
+            f"steps must be an integer in [2, {MAX_STEPS}] (frames are held in memory), got {steps!r}"
+        )
+    if not str(out_dir).strip():
+        raise ValueError("out_dir: an empty path (give the folder to record into)")
     out = Path(out_dir)
+    with folder_lock(out):
+        for left in debris(out):
+            warnings.warn(
+                f"{left}: left by an interrupted write; not used (delete it when sure)", stacklevel=2
+            )
+        if mode == "new" and not is_empty(out):
+            raise LogError(
+                f"{out}: already holds files; pass --append to add runs or --overwrite to replace them"
+            )
+        target = staging_folder(out) if mode == "overwrite" and out.exists() else out
+        try:
+            paths = _record_into(
+                target,
+                out if mode == "append" else None,
+                trajectories,
+                steps,
+                seed,
+                layout,
+                progress,
+                protocol,
+            )
+            if target != out:
+                replace_folder(target, out)
+                paths = [out / p.name for p in paths]
+        finally:
+            if target != out and target.exists():
+                shutil.rmtree(target, ignore_errors=True)
+    return paths
+
+
+def _record_into(target: Path, existing: Path | None, trajectories, steps, seed, layout, progress, protocol):
+    """The runs, written into ``target``; numbered after those of ``existing`` (append)."""
+    held = _recorded_seeds(existing) if existing is not None else set()
     paths = []
     for name in PROTOCOLS if protocol == "both" else (protocol,):
+        start = next_index(existing, FOLDER_PREFIX[name]) if existing is not None else 0
         first_seed = seed if name == "go_ahead" else seed + trajectories
-        for k in range(trajectories):
+        for k in range(start, start + trajectories):
+            if (name, first_seed + k) in held:
+                raise LogError(
+                    f"{existing}: already holds a {name} run with seed {first_seed + k}; pass another --seed"
+                )
+        for k in range(start, start + trajectories):
             factor = 1.0 if name == "go_ahead" else speed_factor(seed, k)
             traj = record_go_ahead(first_seed + k, steps, layout, factor)
-            paths.append(write_trajectory(traj, out / f"{FOLDER_PREFIX[name]}_{k:03d}", overwrite=True))
+            paths.append(write_trajectory(traj, target / f"{FOLDER_PREFIX[name]}_{k:03d}"))
             if progress:
                 progress(1)
     return paths
+
+
+def _recorded_seeds(folder: Path) -> set[tuple[str, int]]:
+    """(protocol, seed) of the runs a log folder holds, from their meta.json."""
+    held = set()
+    for meta_path in folder.glob("*/meta.json") if folder.exists() else []:
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (OSError, ValueError) as exc:
+            raise LogError(f"{meta_path}: unreadable ({exc})") from None
+        if isinstance(meta, dict) and "seed" in meta:
+            held.add((str(meta.get("protocol", "go_ahead")), meta["seed"]))
+    return held
 
 
 def protocol_of(trajectory: Trajectory) -> str:

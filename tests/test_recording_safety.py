@@ -1,0 +1,147 @@
+"""`diva record` never mixes or loses runs: a non-empty folder is refused unless told,
+--append numbers after the last run, --overwrite renames a complete copy into place, one
+writer at a time, and a kill at any moment leaves the old runs or the new ones, whole."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from diva.cli import main
+from diva.log_folder import debris, folder_lock
+from diva.logs import read_trajectories
+
+
+def recorded(folder: Path) -> dict[str, int]:
+    """Each run's folder name and the reset seed its meta.json records."""
+    return {p.name: json.loads((p / "meta.json").read_text())["seed"] for p in sorted(folder.iterdir())}
+
+
+def record(folder: Path, *extra: str) -> int:
+    return main(["-q", "record", "--out", str(folder), "--steps", "4", "--protocol", "go_ahead", *extra])
+
+
+def test_a_folder_that_holds_runs_is_refused_and_left_as_it_was(tmp_path, capsys):
+    logs = tmp_path / "logs"
+    assert record(logs, "--trajectories", "2") == 0
+    before = recorded(logs)
+    assert record(logs, "--trajectories", "1", "--seed", "50") == 2
+    err = capsys.readouterr().err
+    assert "already holds files" in err and "--append" in err and "--overwrite" in err
+    assert recorded(logs) == before
+
+
+def test_append_numbers_after_the_last_run_and_refuses_a_seed_it_holds(tmp_path, capsys):
+    logs = tmp_path / "logs"
+    assert record(logs, "--trajectories", "2") == 0
+    assert record(logs, "--trajectories", "2", "--append") == 0
+    assert recorded(logs) == {"traj_000": 0, "traj_001": 1, "traj_002": 2, "traj_003": 3}
+    capsys.readouterr()
+    assert record(logs, "--trajectories", "1", "--append", "--seed", "-2") == 2  # seed -2 + 4 = 2: held
+    assert "already holds a go_ahead run with seed 2" in capsys.readouterr().err
+    assert len(recorded(logs)) == 4
+
+
+def test_overwrite_replaces_the_whole_folder(tmp_path):
+    logs = tmp_path / "logs"
+    assert record(logs, "--trajectories", "3", "--seed", "100") == 0
+    (logs / "notes.txt").write_text("the old recording's notes")
+    assert record(logs, "--trajectories", "1", "--overwrite") == 0
+    assert recorded(logs) == {"traj_000": 0}
+    assert debris(logs) == [] and sorted(p.name for p in tmp_path.iterdir()) == [".logs.lock", "logs"]
+
+
+def test_a_second_writer_is_refused(tmp_path, capsys):
+    logs = tmp_path / "logs"
+    with folder_lock(logs):  # another recording holds the folder
+        assert record(logs, "--trajectories", "1") == 2
+    assert "another process is writing into it" in capsys.readouterr().err
+    assert not logs.exists() or not any(logs.iterdir())
+    assert record(logs, "--trajectories", "1") == 0  # the lock is free again
+
+
+@pytest.mark.parametrize(
+    "bad", [["--out", ""], ["--out", "x", "--steps", "100000000"], ["--out", "x", "--steps", "1"]]
+)
+def test_bad_record_arguments(tmp_path, bad, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["record", *bad])
+    assert exit_info.value.code == 2 and capsys.readouterr().err.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+def _killed_record(folder: Path, delay: float, *extra: str) -> None:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "diva",
+            "-q",
+            "record",
+            "--out",
+            str(folder),
+            "--steps",
+            "6",
+            "--protocol",
+            "go_ahead",
+            "--trajectories",
+            "3",
+            *extra,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(delay)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+
+def test_a_killed_overwrite_leaves_the_old_runs_or_the_new_ones_whole(tmp_path):
+    """SIGKILL at seeded moments (from before the imports end to after the last write)."""
+    rng = np.random.default_rng(7)
+    old_seeds = {"traj_000": 100, "traj_001": 101, "traj_002": 102}
+    new_seeds = {"traj_000": 0, "traj_001": 1, "traj_002": 2}
+    outcomes = set()
+    for i, delay in enumerate(rng.uniform(0.5, 4.0, 8)):
+        logs = tmp_path / f"logs{i}"
+        assert record(logs, "--trajectories", "3", "--seed", "100") == 0
+        _killed_record(logs, float(delay), "--overwrite")
+        if not logs.exists():  # killed in the instant between the two renames: both copies kept
+            left = debris(logs)
+            assert any(p.suffix == ".old" for p in left) and any(p.suffix == ".recording" for p in left)
+            outcomes.add("between")
+            continue
+        state = recorded(logs)
+        assert state in (old_seeds, new_seeds), (delay, state)
+        assert len(read_trajectories([logs])) == 3  # every run whole and readable
+        assert not list(logs.glob(".*"))  # no partial run inside
+        outcomes.add("old" if state == old_seeds else "new")
+    assert outcomes <= {"old", "new", "between"}
+
+
+def test_a_killed_new_recording_holds_only_whole_runs(tmp_path):
+    rng = np.random.default_rng(11)
+    for i, delay in enumerate(rng.uniform(0.5, 4.0, 6)):
+        logs = tmp_path / f"logs{i}"
+        _killed_record(logs, float(delay))
+        runs = [p for p in logs.iterdir() if not p.name.startswith(".")] if logs.exists() else []
+        assert [p.name for p in sorted(runs)] == [f"traj_{k:03d}" for k in range(len(runs))]
+        if runs:
+            trajs = read_trajectories(sorted(runs))
+            assert all(len(t) == 6 for t in trajs)
+
+
+def test_readers_skip_and_report_what_a_killed_writer_left(tmp_path):
+    logs = tmp_path / "logs"
+    assert record(logs, "--trajectories", "2") == 0
+    (logs / ".traj_002.x1y2.partial" / "frames").mkdir(parents=True)
+    with pytest.warns(UserWarning, match=r"\.traj_002\.x1y2\.partial: left by an interrupted write"):
+        assert len(read_trajectories([logs])) == 2
