@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import sys
 import time
 from pathlib import Path
@@ -58,8 +59,9 @@ def cmd_record(args) -> int:
 
     runs = args.trajectories * (2 if args.protocol == "both" else 1)
     with tqdm(total=runs, desc="recording", unit="traj", disable=args.quiet) as bar:
+        mode = "append" if args.append else "overwrite" if args.overwrite else "new"
         paths = record_logs(
-            args.out, args.trajectories, args.steps, args.seed, args.layout, bar.update, args.protocol
+            args.out, args.trajectories, args.steps, args.seed, args.layout, bar.update, args.protocol, mode
         )
     what = {
         "both": f"{args.trajectories} go-ahead and {args.trajectories} speed-mismatch",
@@ -80,6 +82,9 @@ def _load_logs(paths: list[str]):
 
 
 def cmd_train(args) -> int:
+    from diva.model_file import model_path
+
+    _check_output(str(model_path(args.out)), "--out", tuple(args.logs))
     trajs = _load_logs(args.logs)
     paper = args.paper or args.method == "reg" or args.noisy or args.noisy_frames
     if paper:
@@ -184,6 +189,8 @@ def cmd_run(args) -> int:
 
     from diva.experiments.evaluation import evaluate_policies, run_episode, summarise
 
+    _check_output(args.json, "--json", (args.model,) if args.model else ())
+    _check_output(args.video, "--video", (args.model,) if args.model else ())
     spec = _policy_spec(args)
     env_kwargs = {"leader": args.leader, "layout": args.layout}
     with tqdm(total=args.episodes, desc=f"{spec.name} episodes", unit="ep", disable=args.quiet) as bar:
@@ -230,15 +237,38 @@ def _write_video(path: Path, frames: list[np.ndarray], fps: float | None = None)
     tmp.replace(path)
 
 
+def _check_output(path: str | None, option: str, inputs: tuple[str, ...] = ()) -> None:
+    """Refuse, before any work, an output that cannot be written or that would land on or
+    inside one of the inputs."""
+    if path is None:
+        return
+    target = Path(path)
+    if target.is_dir():
+        raise CommandError(f"{option} {path}: is a folder, not a file")
+    for given in inputs:
+        source = Path(given).resolve()
+        if target.resolve() == source or source in target.resolve().parents:
+            raise CommandError(f"{option} {path}: would write over the input {given}")
+    folder = target.resolve().parent
+    while not folder.exists():
+        folder = folder.parent
+    if not (folder.is_dir() and os.access(folder, os.W_OK)):
+        raise CommandError(f"{option} {path}: {folder} is not a writable folder")
+
+
 def cmd_replay(args) -> int:
+    import io
+
     from arena.actions import action_set
     from diva.experiments.training import replay
+    from diva.fileio import atomic_write
     from diva.model import ValueModel
 
+    _check_output(args.out, "--out", (*args.logs, args.model))
     model = ValueModel.load(args.model)
     trajs = _load_logs(args.logs)
     columns = [f"v_{a.name.lower()}" for a in action_set(model.controller.actions)]
-    out = open(args.out, "w", newline="") if args.out else sys.stdout  # noqa: SIM115
+    out = io.StringIO() if args.out else sys.stdout  # written whole, atomically, at the end
     try:
         writer = csv.writer(out)
         writer.writerow(["trajectory", "t", "action", *columns, "gt_action", "visible"])
@@ -255,7 +285,9 @@ def cmd_replay(args) -> int:
                     agree += int(actions[t]) == gt
     finally:
         if args.out:
-            out.close()
+            target = Path(args.out)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(target, lambda f: f.write(out.getvalue().encode()))
     if seen:
         print(
             f"policy agrees with the ground truth on {agree}/{seen} visible frames ({agree / seen:.2f})",
@@ -344,12 +376,31 @@ def _non_negative(kind):
     return _number(kind, positive=False)
 
 
+def _bounded(low: int, high: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in [{low}, {high}], got {text}")
+        return value
+
+    return parse
+
+
+def _path(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path")
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     from arena.actions import ACTION_SETS
     from diva import __version__
     from diva.controller import MODES
     from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED
-    from diva.experiments.recording import RECORD_PROTOCOLS
+    from diva.experiments.recording import MAX_STEPS, RECORD_PROTOCOLS
     from diva.features import BLOCKS, DETECTORS
 
     parser = _Parser(prog="diva", description="Direct Value Learning for a robot follower.")
@@ -363,9 +414,20 @@ def build_parser() -> argparse.ArgumentParser:
     sub = _SubcommandAdder(parser.add_subparsers(dest="command", required=True, parser_class=_Parser), quiet)
 
     p = sub.add_parser("record", help="record naive trajectories in the simulator (both robots GoAhead)")
-    p.add_argument("--out", required=True, help="folder for the logs (traj_000, ..., speed_000, ...)")
+    p.add_argument(
+        "--out", required=True, type=_path, help="folder for the logs (traj_000, ..., speed_000, ...)"
+    )
+    existing = p.add_mutually_exclusive_group()
+    existing.add_argument(
+        "--append", action="store_true", help="add runs to a folder that holds some, numbered after them"
+    )
+    existing.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace what the folder holds (a complete new copy is renamed into place)",
+    )
     p.add_argument("--trajectories", type=_positive(int), default=11)
-    p.add_argument("--steps", type=_positive(int), default=128)
+    p.add_argument("--steps", type=_bounded(2, MAX_STEPS), default=128)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--layout", type=_layout, default="lab", help="lab, empty, or random (drawn from the seed)"
@@ -384,7 +446,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="learn a value model from logs (sim or real); every setting chosen from the logs alone",
     )
     p.add_argument("logs", nargs="+", help="log folders, a folder of log folders, image folders or videos")
-    p.add_argument("--out", required=True, help="model path (.npz; a .json is written beside it)")
+    p.add_argument(
+        "--out",
+        required=True,
+        type=_path,
+        help="model path (.npz; a readable .json copy is written beside it)",
+    )
     p.add_argument(
         "--actions",
         choices=("auto", *ACTION_SETS),
@@ -442,8 +509,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--layout", type=_layout, default="lab", help="lab, empty, or random (drawn from the seed)"
     )
     p.add_argument("--workers", type=_positive(int), default=2)
-    p.add_argument("--video", help="write an MP4 of the first episode (top-down and camera)")
-    p.add_argument("--json", help="write the follow durations as JSON")
+    p.add_argument("--video", type=_path, help="write an MP4 of the first episode (top-down and camera)")
+    p.add_argument("--json", type=_path, help="write the follow durations as JSON")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("replay", help="run a controller offline over logs, frame by frame (CSV)")
@@ -451,7 +518,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", required=True)
     p.add_argument("--mode", choices=MODES, help="override the model's controller mode")
     p.add_argument("--margin", type=_non_negative(float), help="override the model's margin")
-    p.add_argument("--out", help="CSV file (default: standard output)")
+    p.add_argument("--out", type=_path, help="CSV file (default: standard output)")
     p.set_defaults(func=cmd_replay)
 
     for name, help_text, default_out in (
@@ -459,7 +526,9 @@ def build_parser() -> argparse.ArgumentParser:
         ("demo", "the main job with every default: record, train, evaluate, figures, summary", DEMO_DIR),
     ):
         p = sub.add_parser(name, help=help_text)
-        p.add_argument("--out", default=default_out, help=f"output folder (default: {default_out})")
+        p.add_argument(
+            "--out", type=_path, default=default_out, help=f"output folder (default: {default_out})"
+        )
         p.add_argument("--logs", help="reuse go-ahead logs instead of recording them")
         p.add_argument("--trajectories", type=_positive(int), default=11)
         p.add_argument("--steps", type=_positive(int), default=128)
@@ -517,8 +586,6 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except BrokenPipeError:  # the reader went away (e.g. "| head"): stop quietly, as Unix tools do
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     except (CommandError, LogError, ModelFileError, ValueError, OSError, RuntimeError) as exc:

@@ -432,3 +432,35 @@ def test_corrupt_model_is_refused(tmp_path, model, capsys):
     assert main(["run", "--model", str(bad), "--episodes", "1"]) == 2
     err = capsys.readouterr().err
     assert "bad.npz" in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_outputs_are_checked_before_the_work_and_never_land_on_an_input(
+    logs, model, tmp_path, capsys, monkeypatch
+):
+    import diva.experiments.evaluation as evaluation
+
+    def no_episodes(*args, **kwargs):
+        raise AssertionError("an episode ran before the output was checked")
+
+    monkeypatch.setattr(evaluation, "evaluate_policies", no_episodes)
+    steps = logs / "traj_000" / "steps.csv"
+    before = steps.read_bytes()
+    failing = [
+        (["replay", str(logs / "traj_000"), "--model", str(model), "--out", str(steps)], "over the input"),
+        (["replay", str(logs), "--model", str(model), "--out", str(logs / "r.csv")], "over the input"),
+        (["replay", str(logs), "--model", str(model), "--out", str(model)], "over the input"),
+        (["train", str(logs), "--out", str(logs / "m")], "over the input"),
+        (["run", "--model", str(model), "--episodes", "1000", "--json", str(tmp_path)], "is a folder"),
+        (["run", "--controller", "go_ahead", "--video", str(tmp_path)], "is a folder"),
+    ]
+    for argv, message in failing:
+        assert main(["-q", *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, (argv, err)
+    assert steps.read_bytes() == before and not (logs / "m.npz").exists()
+
+
+def test_replay_writes_its_csv_atomically(logs, model, tmp_path, capsys):
+    out = tmp_path / "sub" / "replay.csv"
+    assert main(["-q", "replay", str(logs / "traj_000"), "--model", str(model), "--out", str(out)]) == 0
+    assert out.read_text().startswith("trajectory,t,action") and not list(out.parent.glob(".*"))
