@@ -6,21 +6,24 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-
-def _check_positive(obj: object, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{type(obj).__name__}.{name} must be a positive finite number, got {value!r}")
+MAX_SPEED = 0.5  # m/s: the fastest wheel speed the physics substeps hold (tests/test_arena.py)
 
 
-def _check_non_negative(obj: object, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-            raise ValueError(
-                f"{type(obj).__name__}.{name} must be a non-negative finite number, got {value!r}"
-            )
+def _check_range(obj: object, name: str, low: float, high: float, low_open: bool = False) -> None:
+    """``obj.name`` must be a real number (not a bool) in [low, high] ((low, high] if
+    ``low_open``); every physical field has such a documented range, so that no value the
+    solver or the memory cannot hold is accepted."""
+    value = getattr(obj, name)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not (number and (value > low if low_open else value >= low) and value <= high):
+        bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+        raise ValueError(f"{type(obj).__name__}.{name} must be a number in {bounds}, got {value!r}")
+
+
+def _check_int(obj: object, name: str, low: int, high: int) -> None:
+    value = getattr(obj, name)
+    if not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
+        raise ValueError(f"{type(obj).__name__}.{name} must be an integer in [{low}, {high}], got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -33,6 +36,9 @@ class CameraConfig:
     max_range: farthest distance (m) at which the leader counts as visible.
     noise_std: standard deviation of the additive sensor noise, grey levels.
     blur_sigma: the lens's Gaussian blur, pixels (0 disables it).
+
+    Valid ranges: width [16, 1280], height [16, 960], hfov (0, 3] rad, mount_height
+    (0, 2] m, max_range (0, 20] m, noise_std [0, 100], blur_sigma [0, 10].
     """
 
     width: int = 320
@@ -44,14 +50,13 @@ class CameraConfig:
     blur_sigma: float = 0.8
 
     def __post_init__(self) -> None:
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and value >= 16):
-                raise ValueError(f"CameraConfig.{name} must be an integer >= 16, got {value!r}")
-        _check_positive(self, "hfov", "mount_height", "max_range")
-        _check_non_negative(self, "noise_std", "blur_sigma")
-        if self.hfov >= math.pi:
-            raise ValueError(f"CameraConfig.hfov must be below pi radians, got {self.hfov!r}")
+        _check_int(self, "width", 16, 1280)
+        _check_int(self, "height", 16, 960)
+        _check_range(self, "hfov", 0.0, 3.0, low_open=True)
+        _check_range(self, "mount_height", 0.0, 2.0, low_open=True)
+        _check_range(self, "max_range", 0.0, 20.0, low_open=True)
+        _check_range(self, "noise_std", 0.0, 100.0)
+        _check_range(self, "blur_sigma", 0.0, 10.0)
 
     @property
     def focal_px(self) -> float:
@@ -66,6 +71,10 @@ class RobotConfig:
     size: side of the square body, metres. wheel_base: distance between the
     wheels, metres. body_height: visible height of the body, metres.
     speed: nominal forward wheel speed, m/s. mass: kg.
+
+    Valid ranges: size [0.05, 1] m, wheel_base [0.02, 1] m, body_height [0.02, 2] m,
+    speed (0, 0.5] m/s (faster, a body moves farther in one physics substep than the
+    solver keeps out of a wall), mass [0.1, 100] kg.
     """
 
     size: float = 0.2
@@ -75,7 +84,11 @@ class RobotConfig:
     mass: float = 2.0
 
     def __post_init__(self) -> None:
-        _check_positive(self, "size", "wheel_base", "body_height", "speed", "mass")
+        _check_range(self, "size", 0.05, 1.0)
+        _check_range(self, "wheel_base", 0.02, 1.0)
+        _check_range(self, "body_height", 0.02, 2.0)
+        _check_range(self, "speed", 0.0, MAX_SPEED, low_open=True)
+        _check_range(self, "mass", 0.1, 100.0)
 
 
 @dataclass(frozen=True)
@@ -85,13 +98,16 @@ class DriftConfig:
     calibration_std: std of the relative mismatch between the right and the left
     wheel, drawn once per robot and episode (0.02 means 2 %).
     slip_std: std of the relative per-step slip noise on each wheel.
+
+    Valid ranges: calibration_std [0, 0.2], slip_std [0, 0.5].
     """
 
     calibration_std: float = 0.014
     slip_std: float = 0.02
 
     def __post_init__(self) -> None:
-        _check_non_negative(self, "calibration_std", "slip_std")
+        _check_range(self, "calibration_std", 0.0, 0.2)
+        _check_range(self, "slip_std", 0.0, 0.5)
 
 
 @dataclass(frozen=True)
@@ -103,6 +119,9 @@ class ArenaConfig:
     substeps: physics substeps inside one control step.
     delta_px: image shift (px at the centre) of one RIGHT/LEFT step (DESIGN.md).
     start_distance: initial leader-follower distance, metres.
+
+    Valid ranges: step_seconds (0, 5] s, substeps [1, 100], delta_px (0, width / 2) px,
+    start_distance (0, 5] m.
     """
 
     layout: str | None = "lab"
@@ -121,9 +140,10 @@ class ArenaConfig:
             raise ValueError(
                 f"ArenaConfig.layout must be one of {sorted(LAYOUT_NAMES)} or None, got {self.layout!r}"
             )
-        _check_positive(self, "step_seconds", "delta_px", "start_distance")
-        if not (isinstance(self.substeps, int) and self.substeps >= 1):
-            raise ValueError(f"ArenaConfig.substeps must be an integer >= 1, got {self.substeps!r}")
+        _check_range(self, "step_seconds", 0.0, 5.0, low_open=True)
+        _check_int(self, "substeps", 1, 100)
+        _check_range(self, "delta_px", 0.0, 1280.0, low_open=True)
+        _check_range(self, "start_distance", 0.0, 5.0, low_open=True)
         if self.delta_px >= self.camera.width / 2:
             raise ValueError(
                 f"ArenaConfig.delta_px must be below half the frame width, got {self.delta_px!r}"

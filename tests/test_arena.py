@@ -11,7 +11,7 @@ import pytest
 
 from arena import Action
 from arena.calibration import PAPER_MEAN, PAPER_STD, go_ahead_follow_steps
-from arena.config import ArenaConfig, CameraConfig, DriftConfig, RobotConfig
+from arena.config import MAX_SPEED, ArenaConfig, CameraConfig, DriftConfig, RobotConfig
 from arena.ground_truth import FollowTracker, ground_truth_action
 from arena.layout import Box, Layout, make_layout
 from arena.robot import OBSTACLE_CATEGORY
@@ -240,15 +240,19 @@ def test_out_of_view_and_out_of_range():
     assert not arena.ground_truth().visible
 
 
-def test_no_robot_passes_through_walls_or_obstacles():
-    arena = Arena(ArenaConfig(layout="lab"), leader="braitenberg")
+@pytest.mark.parametrize(("speed", "total", "deepest"), [(None, 10_000, 0.02), (MAX_SPEED, 3_000, 0.06)])
+def test_no_robot_passes_through_walls_or_obstacles(speed, total, deepest):
+    """At the default speed, and at the fastest the configuration accepts (where a contact
+    sinks deeper, up to 6 cm of the 20 cm body, but no body passes through)."""
+    robot = RobotConfig() if speed is None else RobotConfig(speed=speed)
+    arena = Arena(ArenaConfig(layout="lab", robot=robot), leader="braitenberg")
     obstacles = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
     rng = np.random.default_rng(123)
     steps = 0
     episode = 0
     half = arena.config.robot.size / 2
     depths = [0.0]
-    while steps < 10_000:
+    while steps < total:
         arena.reset(seed=episode)
         episode += 1
         for _ in range(500):
@@ -265,8 +269,8 @@ def test_no_robot_passes_through_walls_or_obstacles():
                 for info in space.shape_query(robot.shape):
                     if info.shape.filter.categories & OBSTACLE_CATEGORY:
                         depths += [-p.distance for p in info.contact_point_set.points]
-    assert max(depths) < 0.02, f"a robot penetrated an obstacle by {max(depths):.3f} m"
-    assert np.percentile(depths, 99) < 0.01
+    assert max(depths) < deepest, f"a robot penetrated an obstacle by {max(depths):.3f} m"
+    assert np.percentile(depths, 99) < deepest / 2
 
 
 def test_drift_statistic_matches_the_paper():

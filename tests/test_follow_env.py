@@ -228,6 +228,14 @@ def test_bad_actions_are_refused_not_clipped():
         ({"camera": {"fov": 1.0}}, "fov"),
         ({"drift": {"slip_std": -1.0}}, "slip_std"),
         ({"render_mode": "ascii"}, "render_mode"),
+        ({"camera": {"width": 10**6}}, "width"),  # a 23 GB process before
+        ({"camera": {"noise_std": float("nan")}}, "noise_std"),
+        ({"robot": {"speed": 2.0}}, "speed"),  # robots tunnelled out of the room before
+        ({"robot": {"speed": True}}, "speed"),
+        ({"robot": {"mass": 0}}, "mass"),
+        ({"drift": {"slip_std": 5}}, "slip_std"),
+        ({"substeps": 0}, "substeps"),
+        ({"step_seconds": 60}, "step_seconds"),
     ],
 )
 def test_bad_arguments_name_themselves(kwargs, name):
@@ -241,6 +249,8 @@ def test_bad_reset_options():
         env.reset(seed=0, options={"speed": 2})
     with pytest.raises(ValueError, match="start_distance"):
         env.reset(seed=0, options={"start_distance": -1.0})
+    with pytest.raises(ValueError, match="options must be a dict"):
+        env.reset(seed=0, options=[1, 2])
 
 
 def test_overrides_reach_the_arena():
