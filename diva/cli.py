@@ -17,6 +17,9 @@ import numpy as np
 DEMO_DIR = "diva-demo"
 
 
+MAX_EPISODES = 100_000  # per command: the seeded tasks are listed before the first one runs
+
+
 class CommandError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
@@ -428,7 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--trajectories", type=_positive(int), default=11)
     p.add_argument("--steps", type=_bounded(2, MAX_STEPS), default=128)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative(int), default=0)
     p.add_argument(
         "--layout", type=_layout, default="lab", help="lab, empty, or random (drawn from the seed)"
     )
@@ -488,7 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--noisy-frames",
         help="NOISY lesion with your own irrelevant frames (an image folder; implies --paper)",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative(int), default=0)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("run", help="run a controller in DiVAFollow-v0 for seeded episodes")
@@ -501,8 +504,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--mode", choices=MODES, help="override the model's controller mode")
     p.add_argument("--margin", type=_non_negative(float), help="override the model's margin")
-    p.add_argument("--episodes", type=_positive(int), default=20)
-    p.add_argument("--seed", type=int, default=EVAL_SEED, help="seed of the first episode")
+    p.add_argument("--episodes", type=_bounded(1, MAX_EPISODES), default=20)
+    p.add_argument("--seed", type=_non_negative(int), default=EVAL_SEED, help="seed of the first episode")
     p.add_argument("--max-steps", type=_positive(int), default=EVAL_MAX_STEPS)
     p.add_argument("--leader", choices=("braitenberg", "go_ahead"), default="braitenberg")
     p.add_argument(
@@ -532,7 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--logs", help="reuse go-ahead logs instead of recording them")
         p.add_argument("--trajectories", type=_positive(int), default=11)
         p.add_argument("--steps", type=_positive(int), default=128)
-        p.add_argument("--episodes", type=_positive(int), default=100)
+        p.add_argument("--episodes", type=_bounded(1, MAX_EPISODES), default=100)
         p.add_argument(
             "--sweep-episodes", type=_non_negative(int), default=50, help="episodes of each block size d"
         )

@@ -380,6 +380,9 @@ def test_errors_are_one_line_and_exit_2(tmp_path, logs, capsys):
         ["frobnicate"],
         ["train", "x", "--block", "3"],
         ["run", "--layout", "moon"],
+        ["run", "--seed", "-1"],  # a traceback from the env before
+        ["run", "--episodes", str(10**12)],  # the task list filled memory before
+        ["record", "--out", "x", "--seed", "-3"],
     ]
     for argv in bad_arguments:  # argparse's own errors: one line too, status 2
         with pytest.raises(SystemExit) as exit_info:

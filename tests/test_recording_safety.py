@@ -40,12 +40,12 @@ def test_a_folder_that_holds_runs_is_refused_and_left_as_it_was(tmp_path, capsys
 
 def test_append_numbers_after_the_last_run_and_refuses_a_seed_it_holds(tmp_path, capsys):
     logs = tmp_path / "logs"
-    assert record(logs, "--trajectories", "2") == 0
-    assert record(logs, "--trajectories", "2", "--append") == 0
-    assert recorded(logs) == {"traj_000": 0, "traj_001": 1, "traj_002": 2, "traj_003": 3}
+    assert record(logs, "--trajectories", "2", "--seed", "10") == 0
+    assert record(logs, "--trajectories", "2", "--append") == 0  # runs 2 and 3: seeds 0 + 2, 0 + 3
+    assert recorded(logs) == {"traj_000": 10, "traj_001": 11, "traj_002": 2, "traj_003": 3}
     capsys.readouterr()
-    assert record(logs, "--trajectories", "1", "--append", "--seed", "-2") == 2  # seed -2 + 4 = 2: held
-    assert "already holds a go_ahead run with seed 2" in capsys.readouterr().err
+    assert record(logs, "--trajectories", "1", "--append", "--seed", "7") == 2  # run 4: 7 + 4 = 11, held
+    assert "already holds a go_ahead run with seed 11" in capsys.readouterr().err
     assert len(recorded(logs)) == 4
 
 
