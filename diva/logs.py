@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import shutil
 import tempfile
 import warnings
@@ -166,13 +167,30 @@ def read_trajectory(path: str | os.PathLike, strict: bool = False) -> Trajectory
         )
     if (path / "steps.csv").is_file() or (path / "meta.json").is_file():
         return _read_log_folder(path, strict)
-    images = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    images = natural_order([p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES], path)
     if not images:
         raise LogError(
             f"{path}: holds neither steps.csv and meta.json nor images ({', '.join(IMAGE_SUFFIXES)})"
         )
     frames = _stack([_read_image(p, strict) for p in images], path)
     return Trajectory(frames, np.zeros(len(frames), dtype=int), meta={"source": "real", "origin": str(path)})
+
+
+def natural_order(images: list[Path], folder: Path) -> list[Path]:
+    """Images in time order: sorted by the numbers in their names, as numbers (frame_2
+    before frame_10), not as text. Time order is DiVA's only label, so names that this
+    cannot order (frame_1.png and frame_01.png) are refused."""
+
+    def key(p: Path) -> tuple:
+        parts = re.split(r"(\d+)", p.stem)
+        return tuple((0, int(part), "") if part.isdigit() else (1, 0, part) for part in parts if part)
+
+    keyed: dict[tuple, Path] = {}
+    for image in images:
+        other = keyed.setdefault(key(image), image)
+        if other is not image:
+            raise LogError(f"{folder}: {other.name} and {image.name} give the same time order; rename one")
+    return [keyed[k] for k in sorted(keyed)]
 
 
 def _warn_resized(where: Path, resized: list[str]) -> None:
@@ -215,6 +233,7 @@ def _read_video(path: Path, strict: bool) -> np.ndarray:
     capture = cv2.VideoCapture(str(path))
     frames = []
     try:
+        declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
         while True:
             ok, frame = capture.read()
             if not ok:
@@ -224,7 +243,36 @@ def _read_video(path: Path, strict: bool) -> np.ndarray:
         capture.release()
     if not frames:
         raise LogError(f"{path}: unreadable or empty video")
+    if declared > len(frames):
+        message = f"{path}: the video ends early: {len(frames)} of its {declared} frames could be decoded"
+        if strict:
+            raise LogError(message + " (strict)")
+        warnings.warn(message, stacklevel=3)
     return _stack(frames, path)
+
+
+def _visible(text: str) -> bool:
+    if text not in ("0", "1"):
+        raise ValueError(f"column 'visible' must be 0 or 1, got {text!r}")
+    return text == "1"
+
+
+def _check_columns(steps_path: Path, times: np.ndarray, truth: dict[str, np.ndarray]) -> None:
+    """Every column in its range, or a LogError naming the column and the first bad row."""
+    in_range = {
+        "time_s": lambda v: np.isfinite(v) & (v >= 0),
+        "bearing": lambda v: np.isfinite(v) & (np.abs(v) <= np.pi),
+        "distance": lambda v: np.isfinite(v) & (v >= 0),
+        "gt_action": lambda v: np.isin(v, [a.value for a in Action]),
+    }
+    for column, values in {"time_s": times, **truth}.items():
+        ok = in_range[column](values) if column in in_range else np.ones(len(values), dtype=bool)
+        if not ok.all():
+            row = int(np.flatnonzero(~ok)[0])
+            raise LogError(f"{steps_path}: column {column!r} out of range at row {row}: {values[row]!r}")
+    if (np.diff(times) < 0).any():
+        row = int(np.flatnonzero(np.diff(times) < 0)[0]) + 1
+        raise LogError(f"{steps_path}: column 'time_s' goes back in time at row {row}")
 
 
 def _read_log_folder(path: Path, strict: bool) -> Trajectory:
@@ -233,13 +281,16 @@ def _read_log_folder(path: Path, strict: bool) -> Trajectory:
         if not p.is_file():
             raise LogError(f"{p}: missing from the log folder")
     meta = read_format_json(meta_path, FORMAT, VERSION, LogError)
-    with open(steps_path, newline="") as f:
-        reader = csv.DictReader(f)
-        header = reader.fieldnames or []
-        missing = [c for c in STEP_COLUMNS if c not in header]
-        if missing:
-            raise LogError(f"{steps_path}: missing column(s) {', '.join(missing)}")
-        rows = list(reader)
+    try:
+        with open(steps_path, newline="", encoding="utf-8-sig") as f:  # a BOM is allowed
+            reader = csv.DictReader(f)
+            header = reader.fieldnames or []
+            missing = [c for c in STEP_COLUMNS if c not in header]
+            if missing:
+                raise LogError(f"{steps_path}: missing column(s) {', '.join(missing)}")
+            rows = list(reader)
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise LogError(f"{steps_path}: not a UTF-8 CSV file ({exc})") from None
     if not rows:
         raise LogError(f"{steps_path}: no steps (an empty trajectory)")
     truth_cols = [c for c in TRUTH_COLUMNS if c in header]
@@ -249,13 +300,20 @@ def _read_log_folder(path: Path, strict: bool) -> Trajectory:
         times = np.array([float(r["time_s"]) for r in rows])
         truth = {}
         for c in truth_cols:
-            cast = (lambda v: bool(int(v))) if c == "visible" else int if c == "gt_action" else float
+            cast = _visible if c == "visible" else int if c == "gt_action" else float
             truth[c] = np.array([cast(r[c]) for r in rows])
     except (TypeError, ValueError) as exc:
         raise LogError(f"{steps_path}: bad value ({exc})") from None
     if not np.array_equal(t, np.arange(len(rows))):
         raise LogError(f"{steps_path}: column 't' must count 0, 1, 2, ...")
+    _check_columns(steps_path, times, truth)
     frames_dir = path / "frames"
+    extra = len(list(frames_dir.glob("*.png"))) - len(rows)
+    if extra > 0:
+        message = f"{path}: frames/ holds {extra} frame(s) beyond the last step of steps.csv; not read"
+        if strict:
+            raise LogError(message + " (strict)")
+        warnings.warn(message, stacklevel=3)
     frames = _stack([_read_image(frames_dir / f"{i:06d}.png", strict) for i in range(len(rows))], path)
     try:
         return Trajectory(frames, actions, times, truth or None, meta)

@@ -7,6 +7,8 @@ import json
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from diva.features import KeypointGrid
 from diva.logs import (
@@ -173,3 +175,102 @@ def test_prepend_irrelevant_frames():
     assert (np.diff(noisy.times) > 0).all()
     with pytest.raises(LogError, match="irrelevant"):
         prepend_irrelevant(traj, np.zeros((2, 10, 10), dtype=np.uint8))
+
+
+def test_image_folders_are_read_in_natural_order(tmp_path):
+    for i in range(12):  # frame_0 ... frame_11: text order would put frame_10 after frame_1
+        cv2.imwrite(str(tmp_path / f"frame_{i}.png"), np.full((240, 320), 10 * i, dtype=np.uint8))
+    traj = read_trajectory(tmp_path)
+    np.testing.assert_array_equal(traj.frames[:, 0, 0], 10 * np.arange(12))
+    cv2.imwrite(str(tmp_path / "frame_01.png"), np.zeros((240, 320), dtype=np.uint8))
+    with pytest.raises(LogError, match="frame_01.png.*same time order|frame_1.png.*same time order"):
+        read_trajectory(tmp_path)
+
+
+def test_a_video_that_ends_early_is_read_with_a_warning_or_refused(tmp_path):
+    path = tmp_path / "drive.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 2, (320, 240))
+    for i in range(20):
+        writer.write(np.full((240, 320, 3), 10 * i, dtype=np.uint8))
+    writer.release()
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) * 2 // 3])  # cut: the header still declares 20 frames
+    with pytest.warns(UserWarning, match=r"ends early: \d+ of its 20 frames"):
+        traj = read_trajectory(path)
+    assert 0 < len(traj) < 20
+    with pytest.raises(LogError, match="ends early"):
+        read_trajectory(path, strict=True)
+
+
+def test_frames_beyond_the_last_step_are_reported(tmp_path):
+    path = write_trajectory(small_trajectory(5), tmp_path / "log")
+    (path / "frames" / "000005.png").write_bytes((path / "frames" / "000004.png").read_bytes())
+    with pytest.warns(UserWarning, match=r"1 frame\(s\) beyond the last step"):
+        assert len(read_trajectory(path)) == 5
+    with pytest.raises(LogError, match="beyond the last step"):
+        read_trajectory(path, strict=True)
+
+
+def _edit_steps(path, row: int, column: str, value: str) -> None:
+    steps = path / "steps.csv"
+    lines = steps.read_text().splitlines()
+    header = lines[0].split(",")
+    cells = lines[1 + row].split(",")
+    cells[header.index(column)] = value
+    lines[1 + row] = ",".join(cells)
+    steps.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "message"),
+    [
+        ("time_s", "nan", "'time_s' out of range"),
+        ("time_s", "-1", "'time_s' out of range"),
+        ("time_s", "0", "goes back in time"),
+        ("distance", "-0.5", "'distance' out of range"),
+        ("distance", "inf", "'distance' out of range"),
+        ("bearing", "7", "'bearing' out of range"),
+        ("gt_action", "9", "'gt_action' out of range"),
+        ("visible", "2", "'visible' must be 0 or 1"),
+        ("action", "7", "actions must be among"),
+    ],
+)
+def test_steps_csv_columns_are_range_checked(tmp_path, column, value, message):
+    path = write_trajectory(small_trajectory(5), tmp_path / "log")
+    _edit_steps(path, 3, column, value)
+    with pytest.raises(LogError, match=message) as info:
+        read_trajectory(path)
+    assert "log" in str(info.value)
+
+
+def test_steps_csv_with_a_bom_is_read_and_a_binary_one_refused(tmp_path):
+    path = write_trajectory(small_trajectory(5), tmp_path / "log")
+    steps = path / "steps.csv"
+    steps.write_bytes(b"\xef\xbb\xbf" + steps.read_bytes())
+    assert len(read_trajectory(path)) == 5
+    steps.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(LogError, match=r"steps\.csv"):
+        read_trajectory(path)
+
+
+@settings(max_examples=120, deadline=None, derandomize=True)
+@given(
+    column=st.sampled_from(["t", "action", "time_s", "visible", "bearing", "distance", "gt_action"]),
+    row=st.integers(0, 4),
+    value=st.text(max_size=6) | st.floats().map(repr) | st.integers(-10, 10).map(str),
+)
+def test_any_steps_csv_cell_gives_a_trajectory_or_a_log_error(tmp_path_factory, column, row, value):
+    """Property: whatever one cell of steps.csv holds, reading gives a LogError naming the
+    file, or a trajectory whose columns are all in range; never another exception."""
+    if "," in value or "\n" in value or "\r" in value or '"' in value:
+        value = value.replace(",", "").replace("\n", "").replace("\r", "").replace('"', "")
+    path = write_trajectory(small_trajectory(5), tmp_path_factory.mktemp("p") / "log")
+    _edit_steps(path, row, column, value)
+    try:
+        traj = read_trajectory(path)
+    except LogError as exc:
+        assert "log" in str(exc)
+        return
+    assert np.isfinite(traj.times).all() and (np.diff(traj.times) >= 0).all()
+    assert np.isin(traj.actions, [0, 1, 2, 3]).all()
+    assert np.isfinite(traj.truth["distance"]).all() and (traj.truth["distance"] >= 0).all()
