@@ -145,3 +145,43 @@ def test_readers_skip_and_report_what_a_killed_writer_left(tmp_path):
     (logs / ".traj_002.x1y2.partial" / "frames").mkdir(parents=True)
     with pytest.warns(UserWarning, match=r"\.traj_002\.x1y2\.partial: left by an interrupted write"):
         assert len(read_trajectories([logs])) == 2
+
+
+def test_a_killed_train_leaves_the_old_model_or_the_new_one(tmp_path):
+    """diva train writes one model file atomically: SIGKILL at seeded moments, then the
+    model loads and is the old one or the new one."""
+    from diva.model import ValueModel
+
+    logs = tmp_path / "logs"
+    assert record(logs, "--trajectories", "2", "--steps", "12") == 0
+    model = tmp_path / "m.npz"
+
+    def train(C: str) -> list[str]:
+        return [
+            sys.executable,
+            "-m",
+            "diva",
+            "-q",
+            "train",
+            str(logs),
+            "--out",
+            str(model),
+            "--paper",
+            "--C",
+            C,
+        ]
+
+    subprocess.run(train("1e-3"), check=True, capture_output=True)
+    new = tmp_path / "new.npz"
+    subprocess.run([*train("1e-5")[:-4], str(new), "--paper", "--C", "1e-5"], check=True, capture_output=True)
+    versions = [ValueModel.load(p).weights for p in (model, new)]
+    assert not np.array_equal(*versions)
+    old_bytes = model.read_bytes()
+    for delay in np.random.default_rng(3).uniform(0.5, 4.0, 5):
+        model.write_bytes(old_bytes)  # the old model again
+        proc = subprocess.Popen(train("1e-5"), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(float(delay))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        weights = ValueModel.load(model).weights
+        assert any(np.array_equal(weights, v) for v in versions), delay
