@@ -116,8 +116,8 @@ def read_model_file(npz: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
 def _parse_metadata(text: str, source: Path) -> dict[str, Any]:
     try:
         meta = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(f"{source}: not valid JSON ({exc})") from None
+    except (json.JSONDecodeError, RecursionError) as exc:  # RecursionError: nested too deep
+        raise ModelFileError(f"{source}: not valid JSON ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ModelFileError(f"{source}: field 'format' must be {FORMAT!r}")
     version = meta.get("version")

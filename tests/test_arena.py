@@ -8,6 +8,8 @@ import cv2
 import numpy as np
 import pymunk
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from arena import Action
 from arena.calibration import PAPER_MEAN, PAPER_STD, go_ahead_follow_steps
@@ -435,3 +437,45 @@ def test_invalid_action_is_refused():
         with pytest.raises(ValueError, match="action"):
             arena.step(bad)
     arena.step(np.int64(3))  # STOP, as any integer type
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(
+    section=st.sampled_from(["camera", "robot", "drift", None]),
+    name=st.sampled_from(
+        [
+            "width",
+            "height",
+            "hfov",
+            "mount_height",
+            "max_range",
+            "noise_std",
+            "blur_sigma",
+            "size",
+            "wheel_base",
+            "body_height",
+            "speed",
+            "mass",
+            "calibration_std",
+            "slip_std",
+            "step_seconds",
+            "substeps",
+            "delta_px",
+            "start_distance",
+            "colour",
+        ]
+    ),
+    value=st.none() | st.booleans() | st.integers(-(10**12), 10**12) | st.floats() | st.text(max_size=4),
+)
+def test_any_configuration_value_is_accepted_in_range_or_refused_by_name(section, name, value):
+    """Property: an override gives a configuration whose fields are all in their documented
+    ranges, or a ValueError that names the field; never another exception."""
+    overrides = {name: value} if section is None else {section: {name: value}}
+    try:
+        config = ArenaConfig().with_overrides(overrides)
+    except ValueError as exc:
+        assert name in str(exc)
+        return
+    assert 16 <= config.camera.width <= 1280 and 0 < config.robot.speed <= MAX_SPEED
+    assert 1 <= config.substeps <= 100 and 0 < config.step_seconds <= 5
+    assert not isinstance(getattr(config if section is None else getattr(config, section), name), bool)

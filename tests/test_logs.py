@@ -274,3 +274,10 @@ def test_any_steps_csv_cell_gives_a_trajectory_or_a_log_error(tmp_path_factory, 
     assert np.isfinite(traj.times).all() and (np.diff(traj.times) >= 0).all()
     assert np.isin(traj.actions, [0, 1, 2, 3]).all()
     assert np.isfinite(traj.truth["distance"]).all() and (traj.truth["distance"] >= 0).all()
+
+
+def test_deeply_nested_meta_json_is_refused_not_a_crash(tmp_path):
+    path = write_trajectory(small_trajectory(3), tmp_path / "log")
+    (path / "meta.json").write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(LogError, match=r"meta\.json: not valid JSON"):
+        read_trajectory(path)

@@ -356,3 +356,13 @@ def test_controller_settings_are_saved_with_the_model(tmp_path):
     rewrite(path, meta=meta)
     with pytest.raises(ModelFileError, match="controller"):
         ValueModel.load(path)
+
+
+def test_deeply_nested_json_is_refused_not_a_crash(tmp_path):
+    path = saved(tmp_path)
+    meta, arrays = members(path)
+    deep = "[" * 100_000 + "]" * 100_000
+    text = json.dumps(meta)[:-1] + ', "notes": ' + deep + "}"
+    np.savez(path, **arrays, metadata=np.array(text), sha256=np.array(checksum(arrays, text)))
+    with pytest.raises(ModelFileError, match=r"m\.npz: not valid JSON"):
+        ValueModel.load(path)
