@@ -45,13 +45,18 @@ def test_spaces_and_time_limit():
 
 
 def test_gymnasium_checker_passes_without_warnings():
+    import importlib.util
+
     from gymnasium.utils.env_checker import check_env
 
+    # the checker renders every mode of metadata["render_modes"]; "human" needs the render
+    # extra (pygame), so without it the render check is left to test_rgb_array_render
+    skip_render = importlib.util.find_spec("pygame") is None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(gym.make("DiVAFollow-v0").unwrapped)
-        check_env(gym.make("DiVAFollow-v0", render_mode="rgb_array").unwrapped)
-        check_env(gym.make("DiVAFollow-v0", actions="speed").unwrapped)
+        check_env(gym.make("DiVAFollow-v0").unwrapped, skip_render_check=skip_render)
+        check_env(gym.make("DiVAFollow-v0", render_mode="rgb_array").unwrapped, skip_render_check=skip_render)
+        check_env(gym.make("DiVAFollow-v0", actions="speed").unwrapped, skip_render_check=skip_render)
     assert [str(w.message) for w in caught] == []
 
 

@@ -96,7 +96,12 @@ def _strip_truth(src, dst, rng):
             writer = csv.writer(f)
             writer.writerow(keep + (["visible", "bearing", "distance", "gt_action"] if noisy else []))
             for r in rows:
-                extra = [int(rng.integers(2)), rng.normal(), rng.uniform(0, 3), int(rng.integers(3))]
+                extra = [
+                    int(rng.integers(2)),
+                    rng.uniform(-np.pi, np.pi),
+                    rng.uniform(0, 3),
+                    int(rng.integers(3)),
+                ]
                 writer.writerow([r[k] for k in keep] + (extra if noisy else []))
         meta = json.loads((run / "meta.json").read_text())
         for key in ("seed", "leader_speed_factor", "notes"):
