@@ -90,51 +90,90 @@ class Trajectory:
 # --------------------------------------------------------------------------------------------
 # writing
 # --------------------------------------------------------------------------------------------
-def write_trajectory(trajectory: Trajectory, path: str | os.PathLike, overwrite: bool = False) -> Path:
-    """Write ``trajectory`` as a log folder at ``path``, atomically.
+class TrajectoryWriter:
+    """Write a log folder step by step, so that a long recording never holds its frames.
 
-    Everything goes to a temporary folder beside ``path`` that is renamed when
-    complete, so an interrupted write never leaves a half trajectory that looks whole.
+    Everything goes to a temporary folder beside ``path`` (``.NAME.*.partial``) that
+    :meth:`close` renames into place once ``meta.json`` is written; leaving the ``with``
+    block by an exception deletes it. ``truth_columns``: the ground-truth columns each
+    :meth:`append` gives (a subset of ``TRUTH_COLUMNS``, in that order).
     """
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise LogError(f"{path}: already exists (pass overwrite=True to replace it)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
-    try:
-        frames_dir = tmp / "frames"
-        frames_dir.mkdir()
-        for i, frame in enumerate(trajectory.frames):
-            if not cv2.imwrite(str(frames_dir / f"{i:06d}.png"), frame):
-                raise LogError(f"{frames_dir / f'{i:06d}.png'}: could not be written")
-        truth = trajectory.truth or {}
-        columns = list(STEP_COLUMNS) + [c for c in TRUTH_COLUMNS if c in truth]
-        with open(tmp / "steps.csv", "w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(columns)
-            for i in range(len(trajectory)):
-                row = [i, int(trajectory.actions[i]), f"{trajectory.times[i]:.6g}"]
-                for c in columns[3:]:
-                    v = truth[c][i]
-                    row.append(
-                        int(bool(v)) if c == "visible" else int(v) if c == "gt_action" else f"{float(v):.9g}"
-                    )
-                writer.writerow(row)
-        meta = {
+
+    def __init__(
+        self, path: str | os.PathLike, truth_columns: tuple[str, ...] = (), overwrite: bool = False
+    ) -> None:
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise LogError(f"{self.path}: already exists (pass overwrite=True to replace it)")
+        unknown = [c for c in truth_columns if c not in TRUTH_COLUMNS]
+        if unknown:
+            raise LogError(f"unknown ground-truth column {unknown[0]!r}; known: {TRUTH_COLUMNS}")
+        self.columns = list(STEP_COLUMNS) + [c for c in TRUTH_COLUMNS if c in truth_columns]
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(
+            tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent)
+        )
+        (self.tmp / "frames").mkdir()
+        self._steps = open(self.tmp / "steps.csv", "w", newline="")  # noqa: SIM115 (closed by close/abort)
+        self._csv = csv.writer(self._steps)
+        self._csv.writerow(self.columns)
+        self.count = 0
+
+    def __enter__(self) -> TrajectoryWriter:
+        return self
+
+    def __exit__(self, kind, exc, traceback) -> None:
+        if kind is not None or self.tmp.exists():
+            self.abort()
+
+    def append(self, frame: np.ndarray, action: int, time_s: float, truth: dict | None = None) -> None:
+        """One step: its uint8 (240, 320) frame, the action taken, its time, its ground truth."""
+        frame = np.asarray(frame)
+        if frame.shape != FRAME_SHAPE or frame.dtype != np.uint8:
+            raise LogError(f"frames must be uint8 of shape (240, 320), got {frame.dtype} {frame.shape}")
+        if int(action) not in [a.value for a in Action]:
+            raise LogError(f"actions must be among {[a.value for a in Action]}, got {action!r}")
+        name = self.tmp / "frames" / f"{self.count:06d}.png"
+        if not cv2.imwrite(str(name), frame):
+            raise LogError(f"{name}: could not be written")
+        row = [self.count, int(action), f"{time_s:.6g}"]
+        for c in self.columns[3:]:
+            v = (truth or {})[c]
+            row.append(int(bool(v)) if c == "visible" else int(v) if c == "gt_action" else f"{float(v):.9g}")
+        self._csv.writerow(row)
+        self.count += 1
+
+    def close(self, meta: dict[str, Any]) -> Path:
+        """Write meta.json and rename the complete folder into place; returns its path."""
+        if self.count == 0:
+            raise LogError(f"{self.path}: no steps were written (an empty trajectory)")
+        self._steps.close()
+        full = {
             "format": FORMAT,
             "version": VERSION,
             "source": "real",
             "camera": {"width": FRAME_SHAPE[1], "height": FRAME_SHAPE[0]},
-            **trajectory.meta,
+            **meta,
         }
-        (tmp / "meta.json").write_text(json.dumps(meta, indent=2, default=_json_default))
-        if path.exists():
-            shutil.rmtree(path)
-        os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return path
+        (self.tmp / "meta.json").write_text(json.dumps(full, indent=2, default=_json_default))
+        if self.path.exists():
+            shutil.rmtree(self.path)
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        self._steps.close()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def write_trajectory(trajectory: Trajectory, path: str | os.PathLike, overwrite: bool = False) -> Path:
+    """Write ``trajectory`` as a log folder at ``path``, atomically (:class:`TrajectoryWriter`)."""
+    truth = trajectory.truth or {}
+    with TrajectoryWriter(path, tuple(truth), overwrite) as writer:
+        for i in range(len(trajectory)):
+            step_truth = {c: truth[c][i] for c in truth}
+            writer.append(trajectory.frames[i], trajectory.actions[i], trajectory.times[i], step_truth)
+        return writer.close(trajectory.meta)
 
 
 def _json_default(value: Any) -> Any:

@@ -197,3 +197,16 @@ def test_shipped_models_and_iterative_diva(tmp_path):
     assert len(own) == 2 and all(t.meta["protocol"] == "closed_loop" and len(t) <= 12 for t in own)
     assert model.controller == shipped.selection.model.controller
     assert not np.array_equal(model.weights, shipped.selection.model.weights)  # refitted on more runs
+
+
+def test_a_streamed_recording_equals_the_in_memory_one(tmp_path):
+    """record_logs writes each run frame by frame (write_naive_run, never holding its frames);
+    the files are the very bytes of write_trajectory(record_go_ahead(...))."""
+    from diva.experiments.recording import write_naive_run
+    from diva.logs import write_trajectory
+
+    streamed = write_naive_run(tmp_path / "streamed", 4, 9, "lab", 0.7)
+    held = write_trajectory(record_go_ahead(4, 9, "lab", 0.7), tmp_path / "held")
+    files = sorted(p.relative_to(streamed) for p in streamed.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(held) for p in held.rglob("*") if p.is_file()) and len(files) == 11
+    assert all((streamed / f).read_bytes() == (held / f).read_bytes() for f in files)

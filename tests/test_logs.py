@@ -281,3 +281,18 @@ def test_deeply_nested_meta_json_is_refused_not_a_crash(tmp_path):
     (path / "meta.json").write_text("[" * 100_000 + "]" * 100_000)
     with pytest.raises(LogError, match=r"meta\.json: not valid JSON"):
         read_trajectory(path)
+
+
+def test_the_writer_leaves_nothing_when_its_block_fails(tmp_path):
+    from diva.logs import TrajectoryWriter
+
+    with pytest.raises(RuntimeError), TrajectoryWriter(tmp_path / "log", ("visible",)) as writer:
+        writer.append(np.zeros((240, 320), dtype=np.uint8), 0, 0.0, {"visible": True})
+        raise RuntimeError("the robot's camera died")
+    assert list(tmp_path.iterdir()) == []
+    with TrajectoryWriter(tmp_path / "log") as writer:
+        with pytest.raises(LogError, match="uint8"):
+            writer.append(np.zeros((10, 10)), 0, 0.0)
+        with pytest.raises(LogError, match="no steps"):
+            writer.close({})
+    assert list(tmp_path.iterdir()) == []

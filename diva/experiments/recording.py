@@ -27,14 +27,14 @@ from arena.config import ArenaConfig
 from arena.leader import GoAhead
 from arena.sim import Arena
 from diva.log_folder import debris, folder_lock, is_empty, next_index, replace_folder, staging_folder
-from diva.logs import LogError, Trajectory, write_trajectory
+from diva.logs import STEP_SECONDS, TRUTH_COLUMNS, LogError, Trajectory, TrajectoryWriter
 
 PROTOCOLS = ("go_ahead", "speed_mismatch")
 RECORD_PROTOCOLS = ("both", *PROTOCOLS)  # what `diva record --protocol` takes; "both" is the default
 FOLDER_PREFIX = {"go_ahead": "traj", "speed_mismatch": "speed"}
 SPEED_MISMATCH = (0.2, 0.5)  # range of m in the leader's speed factor 1 -/+ m
 WRITE_MODES = ("new", "append", "overwrite")
-MAX_STEPS = 20_000  # a run's frames are held in memory: 20,000 x 76.8 kB = 1.5 GB
+MAX_STEPS = 1_000_000  # a run's frames are streamed to disk (about 10 GB of PNG at most)
 
 
 def speed_factor(seed: int, index: int) -> float:
@@ -43,24 +43,11 @@ def speed_factor(seed: int, index: int) -> float:
     return 1.0 - m if index % 2 == 0 else 1.0 + m
 
 
-def record_go_ahead(
-    index_seed: int, steps: int, layout: str | None = "lab", leader_speed_factor: float = 1.0
-) -> Trajectory:
-    """One naive trajectory: both robots on GoAhead for ``steps`` frames, with ground truth;
-    the leader at ``leader_speed_factor`` times the nominal speed (1.0: the paper's protocol)."""
+def naive_run(index_seed: int, steps: int, layout: str | None = "lab", leader_speed_factor: float = 1.0):
+    """One naive run, streamed: its metadata and an iterator of its ``steps`` (frame,
+    ground truth) pairs, both robots on GoAhead, the leader at ``leader_speed_factor``
+    times the nominal speed (1.0: the paper's protocol)."""
     arena = Arena(ArenaConfig(layout=layout), leader=GoAhead(leader_speed_factor))
-    frame, gt = arena.reset(seed=index_seed)
-    frames, truths = [frame], [gt]
-    for _ in range(steps - 1):
-        frame, gt = arena.step(Action.AHEAD)
-        frames.append(frame)
-        truths.append(gt)
-    truth = {
-        "visible": np.array([g.visible for g in truths]),
-        "bearing": np.array([g.bearing for g in truths]),
-        "distance": np.array([g.distance for g in truths]),
-        "gt_action": np.array([int(g.gt_action) for g in truths]),
-    }
     cam = arena.config.camera
     protocol = "go_ahead" if leader_speed_factor == 1.0 else "speed_mismatch"
     meta = {
@@ -75,7 +62,44 @@ def record_go_ahead(
         "notes": "DiVA training run (paper §4.4): follower placed behind the leader, both GoAhead"
         + ("" if protocol == "go_ahead" else f", the leader at {leader_speed_factor:.3f} x the speed"),
     }
+
+    def frames():
+        yield arena.reset(seed=index_seed)
+        for _ in range(steps - 1):
+            yield arena.step(Action.AHEAD)
+
+    return meta, frames()
+
+
+def _truth_row(gt) -> dict:
+    return {
+        "visible": gt.visible,
+        "bearing": gt.bearing,
+        "distance": gt.distance,
+        "gt_action": int(gt.gt_action),
+    }
+
+
+def record_go_ahead(
+    index_seed: int, steps: int, layout: str | None = "lab", leader_speed_factor: float = 1.0
+) -> Trajectory:
+    """One naive trajectory in memory (:func:`naive_run`), with ground truth."""
+    meta, run = naive_run(index_seed, steps, layout, leader_speed_factor)
+    frames, truths = zip(*run, strict=True)
+    rows = [_truth_row(gt) for gt in truths]
+    truth = {c: np.array([r[c] for r in rows]) for c in TRUTH_COLUMNS}
     return Trajectory(np.stack(frames), np.zeros(steps, dtype=int), None, truth, meta)
+
+
+def write_naive_run(
+    path: Path, index_seed: int, steps: int, layout: str | None = "lab", leader_speed_factor: float = 1.0
+) -> Path:
+    """One naive run written as a log folder frame by frame: its frames are never all held."""
+    meta, run = naive_run(index_seed, steps, layout, leader_speed_factor)
+    with TrajectoryWriter(path, TRUTH_COLUMNS) as writer:
+        for t, (frame, gt) in enumerate(run):
+            writer.append(frame, Action.AHEAD, t * STEP_SECONDS, _truth_row(gt))
+        return writer.close(meta)
 
 
 def record_logs(
@@ -154,8 +178,11 @@ def _record_into(target: Path, existing: Path | None, trajectories, steps, seed,
                 )
         for k in range(start, start + trajectories):
             factor = 1.0 if name == "go_ahead" else speed_factor(seed, k)
-            traj = record_go_ahead(first_seed + k, steps, layout, factor)
-            paths.append(write_trajectory(traj, target / f"{FOLDER_PREFIX[name]}_{k:03d}"))
+            paths.append(
+                write_naive_run(
+                    target / f"{FOLDER_PREFIX[name]}_{k:03d}", first_seed + k, steps, layout, factor
+                )
+            )
             if progress:
                 progress(1)
     return paths
