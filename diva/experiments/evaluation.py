@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import multiprocessing as mp
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -53,6 +54,15 @@ def run_episode(
 
 
 _ENVS: dict = {}
+
+
+@atexit.register
+def _close_envs() -> None:
+    """Close the cached envs before the interpreter tears pymunk down (else each space's
+    finaliser reports an ignored exception at exit)."""
+    for env in _ENVS.values():
+        env.close()
+    _ENVS.clear()
 
 
 def _make_env(max_steps: int, kwargs: dict):
