@@ -128,9 +128,7 @@ def record_logs(
     if mode not in WRITE_MODES:
         raise ValueError(f"mode must be one of {WRITE_MODES}, got {mode!r}")
     if not (isinstance(steps, int) and 2 <= steps <= MAX_STEPS):
-        raise ValueError(
-            f"steps must be an integer in [2, {MAX_STEPS}] (frames are held in memory), got {steps!r}"
-        )
+        raise ValueError(f"steps must be an integer in [2, {MAX_STEPS}], got {steps!r}")
     if not str(out_dir).strip():
         raise ValueError("out_dir: an empty path (give the folder to record into)")
     out = Path(out_dir)
