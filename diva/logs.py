@@ -36,7 +36,6 @@ VERSION = 1
 STEP_COLUMNS = ("t", "action", "time_s")
 TRUTH_COLUMNS = ("visible", "bearing", "distance", "gt_action")
 IMAGE_SUFFIXES = (".png", ".pgm", ".jpg", ".jpeg")
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 STEP_SECONDS = 0.5
 
 
@@ -198,9 +197,7 @@ def read_trajectory(path: str | os.PathLike, strict: bool = False) -> Trajectory
     if not path.exists():
         raise LogError(f"{path}: no such log folder or video file")
     if path.is_file():
-        if path.suffix.lower() not in VIDEO_SUFFIXES:
-            raise LogError(f"{path}: not a log folder nor a video ({', '.join(VIDEO_SUFFIXES)})")
-        frames = _read_video(path, strict)
+        frames = _read_video(path, strict)  # any video OpenCV can open, whatever its extension
         return Trajectory(
             frames, np.zeros(len(frames), dtype=int), meta={"source": "real", "origin": str(path)}
         )
@@ -281,7 +278,9 @@ def _read_video(path: Path, strict: bool) -> np.ndarray:
     finally:
         capture.release()
     if not frames:
-        raise LogError(f"{path}: unreadable or empty video")
+        raise LogError(
+            f"{path}: not a log folder nor a video OpenCV can decode (an unreadable, empty or unknown file)"
+        )
     if declared > len(frames):
         message = f"{path}: the video ends early: {len(frames)} of its {declared} frames could be decoded"
         if strict:

@@ -296,3 +296,21 @@ def test_the_writer_leaves_nothing_when_its_block_fails(tmp_path):
         with pytest.raises(LogError, match="no steps"):
             writer.close({})
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("suffix", [".mpeg", ".mpg", ".m4v", ".ts", ".bin"])
+def test_any_video_opencv_can_open_is_read_whatever_its_extension(tmp_path, suffix):
+    made = tmp_path / "drive.avi"
+    writer = cv2.VideoWriter(str(made), cv2.VideoWriter_fourcc(*"MJPG"), 2, (320, 240))
+    for i in range(3):
+        writer.write(np.full((240, 320, 3), 50 * i, dtype=np.uint8))
+    writer.release()
+    renamed = made.rename(tmp_path / f"drive{suffix}")  # decided by opening it, not by its name
+    assert len(read_trajectory(renamed)) == 3
+
+
+def test_a_file_no_decoder_opens_is_refused_naming_it(tmp_path):
+    path = tmp_path / "notes.mpeg"
+    path.write_text("not a video at all")
+    with pytest.raises(LogError, match=r"notes\.mpeg: not a log folder nor a video OpenCV can decode"):
+        read_trajectory(path)
