@@ -185,3 +185,74 @@ def test_a_killed_train_leaves_the_old_model_or_the_new_one(tmp_path):
         proc.wait()
         weights = ValueModel.load(model).weights
         assert any(np.array_equal(weights, v) for v in versions), delay
+
+
+def test_append_of_both_protocols_checks_every_seed_before_writing(tmp_path, capsys):
+    logs = tmp_path / "logs"
+    assert (
+        main(
+            [
+                "-q",
+                "record",
+                "--out",
+                str(logs),
+                "--steps",
+                "3",
+                "--protocol",
+                "speed_mismatch",
+                "--trajectories",
+                "2",
+                "--seed",
+                "10",
+            ]
+        )
+        == 0
+    )  # speed_000, speed_001: seeds 12, 13
+    before = recorded(logs)
+    # both protocols, seed 12: go-ahead runs 0-1 (seeds 12, 13) are new, speed run 2 (seed 12 + 2 + 2) too,
+    # speed run 3 is seed 17... so plan a clash: --seed 9 gives speed runs 2-3 seeds 9 + 2 + 2 = 13 (held)
+    assert (
+        main(
+            [
+                "-q",
+                "record",
+                "--out",
+                str(logs),
+                "--steps",
+                "3",
+                "--protocol",
+                "both",
+                "--trajectories",
+                "2",
+                "--seed",
+                "9",
+                "--append",
+            ]
+        )
+        == 2
+    )
+    assert "already holds a speed_mismatch run with seed 13" in capsys.readouterr().err
+    assert recorded(logs) == before  # not one go-ahead run was written before the check
+
+
+@pytest.mark.parametrize("kind", ["file", "symlink"])
+def test_overwrite_of_a_file_is_refused_and_a_symlinked_folder_locked_as_itself(tmp_path, kind, capsys):
+    real = tmp_path / "real"
+    assert record(real, "--trajectories", "1") == 0
+    target = tmp_path / "target"
+    if kind == "file":
+        target.write_text("not a folder")
+        assert record(target, "--trajectories", "1", "--overwrite") == 2
+        assert "is a file" in capsys.readouterr().err and target.read_text() == "not a folder"
+    else:
+        target.symlink_to(real)
+        with folder_lock(real.resolve()):  # a writer holds the folder under its own name
+            assert record(target, "--trajectories", "1", "--overwrite") == 2
+        assert "another process is writing" in capsys.readouterr().err
+        assert recorded(real) == {"traj_000": 0}
+
+
+def test_the_working_folder_is_never_recorded_over(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert record(Path("."), "--trajectories", "1", "--overwrite") == 2
+    assert "working folder" in capsys.readouterr().err and list(tmp_path.iterdir()) == []

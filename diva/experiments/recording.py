@@ -129,9 +129,7 @@ def record_logs(
         raise ValueError(f"mode must be one of {WRITE_MODES}, got {mode!r}")
     if not (isinstance(steps, int) and 2 <= steps <= MAX_STEPS):
         raise ValueError(f"steps must be an integer in [2, {MAX_STEPS}], got {steps!r}")
-    if not str(out_dir).strip():
-        raise ValueError("out_dir: an empty path (give the folder to record into)")
-    out = Path(out_dir)
+    out = _record_folder(out_dir)
     with folder_lock(out):
         for left in debris(out):
             warnings.warn(
@@ -162,10 +160,27 @@ def record_logs(
     return paths
 
 
-def _record_into(target: Path, existing: Path | None, trajectories, steps, seed, layout, progress, protocol):
-    """The runs, written into ``target``; numbered after those of ``existing`` (append)."""
+def _record_folder(out_dir) -> Path:
+    """The folder to record into, resolved (so that the lock and the renames act on the folder
+    itself, whatever path names it); refused when it is empty, a file, or holds the working
+    folder."""
+    if not str(out_dir).strip():
+        raise ValueError("out_dir: an empty path (give the folder to record into)")
+    out = Path(out_dir).resolve()
+    if out.exists() and not out.is_dir():
+        raise LogError(f"{out_dir}: is a file, not a folder to record into")
+    if out == Path.cwd().resolve() or out in Path.cwd().resolve().parents:
+        raise LogError(f"{out_dir}: is the working folder or holds it; record into a folder of its own")
+    return out
+
+
+def _planned(
+    existing: Path | None, trajectories: int, seed: int, protocol: str
+) -> list[tuple[str, int, int]]:
+    """(protocol, run number, reset seed) of every run to record, checked against what
+    ``existing`` holds (append) before any is written."""
     held = _recorded_seeds(existing) if existing is not None else set()
-    paths = []
+    plan = []
     for name in PROTOCOLS if protocol == "both" else (protocol,):
         start = next_index(existing, FOLDER_PREFIX[name]) if existing is not None else 0
         first_seed = seed if name == "go_ahead" else seed + trajectories
@@ -174,15 +189,20 @@ def _record_into(target: Path, existing: Path | None, trajectories, steps, seed,
                 raise LogError(
                     f"{existing}: already holds a {name} run with seed {first_seed + k}; pass another --seed"
                 )
-        for k in range(start, start + trajectories):
-            factor = 1.0 if name == "go_ahead" else speed_factor(seed, k)
-            paths.append(
-                write_naive_run(
-                    target / f"{FOLDER_PREFIX[name]}_{k:03d}", first_seed + k, steps, layout, factor
-                )
-            )
-            if progress:
-                progress(1)
+            plan.append((name, k, first_seed + k))
+    return plan
+
+
+def _record_into(target: Path, existing: Path | None, trajectories, steps, seed, layout, progress, protocol):
+    """The runs, written into ``target``; numbered after those of ``existing`` (append)."""
+    paths = []
+    for name, k, run_seed in _planned(existing, trajectories, seed, protocol):
+        factor = 1.0 if name == "go_ahead" else speed_factor(seed, k)
+        paths.append(
+            write_naive_run(target / f"{FOLDER_PREFIX[name]}_{k:03d}", run_seed, steps, layout, factor)
+        )
+        if progress:
+            progress(1)
     return paths
 
 
@@ -192,10 +212,11 @@ def _recorded_seeds(folder: Path) -> set[tuple[str, int]]:
     for meta_path in folder.glob("*/meta.json") if folder.exists() else []:
         try:
             meta = json.loads(meta_path.read_text())
-        except (OSError, ValueError) as exc:
-            raise LogError(f"{meta_path}: unreadable ({exc})") from None
-        if isinstance(meta, dict) and "seed" in meta:
-            held.add((str(meta.get("protocol", "go_ahead")), meta["seed"]))
+        except (OSError, ValueError, RecursionError) as exc:
+            raise LogError(f"{meta_path}: unreadable ({type(exc).__name__}: {exc})") from None
+        seed = meta.get("seed") if isinstance(meta, dict) else None
+        if isinstance(seed, int) and not isinstance(seed, bool):
+            held.add((str(meta.get("protocol", "go_ahead")), seed))
     return held
 
 
