@@ -64,7 +64,10 @@ class Trajectory:
                 f"frames must be uint8 of shape (T, 240, 320), got {self.frames.dtype} {self.frames.shape}"
             )
         n = len(self.frames)
-        self.actions = np.asarray(self.actions, dtype=np.int64)
+        try:
+            self.actions = np.asarray(self.actions, dtype=np.int64)
+        except (OverflowError, TypeError, ValueError) as exc:
+            raise LogError(f"actions must be integers of the action set ({exc})") from None
         if self.actions.shape != (n,):
             raise LogError(f"actions must have shape ({n},), got {self.actions.shape}")
         if not np.isin(self.actions, [a.value for a in Action]).all():
@@ -102,6 +105,7 @@ class TrajectoryWriter:
         self, path: str | os.PathLike, truth_columns: tuple[str, ...] = (), overwrite: bool = False
     ) -> None:
         self.path = Path(path)
+        self.overwrite = overwrite
         if self.path.exists() and not overwrite:
             raise LogError(f"{self.path}: already exists (pass overwrite=True to replace it)")
         unknown = [c for c in truth_columns if c not in TRUTH_COLUMNS]
@@ -135,7 +139,7 @@ class TrajectoryWriter:
         name = self.tmp / "frames" / f"{self.count:06d}.png"
         if not cv2.imwrite(str(name), frame):
             raise LogError(f"{name}: could not be written")
-        row = [self.count, int(action), f"{time_s:.6g}"]
+        row = [self.count, int(action), f"{float(time_s):.17g}"]  # exact: real clocks are epoch times
         for c in self.columns[3:]:
             v = (truth or {})[c]
             row.append(int(bool(v)) if c == "visible" else int(v) if c == "gt_action" else f"{float(v):.9g}")
@@ -155,9 +159,16 @@ class TrajectoryWriter:
             **meta,
         }
         (self.tmp / "meta.json").write_text(json.dumps(full, indent=2, default=_json_default))
-        if self.path.exists():
-            shutil.rmtree(self.path)
-        os.replace(self.tmp, self.path)
+        if self.path.exists() and not self.overwrite:
+            self.abort()
+            raise LogError(f"{self.path}: appeared while it was written (pass overwrite=True to replace it)")
+        if self.path.exists():  # the old one aside first, deleted once the new one is in place
+            old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".old", dir=self.path.parent))
+            os.replace(self.path, old)
+            os.replace(self.tmp, self.path)
+            shutil.rmtree(old)
+        else:
+            os.replace(self.tmp, self.path)
         return self.path
 
     def abort(self) -> None:
@@ -218,8 +229,12 @@ def natural_order(images: list[Path], folder: Path) -> list[Path]:
     cannot order (frame_1.png and frame_01.png) are refused."""
 
     def key(p: Path) -> tuple:
-        parts = re.split(r"(\d+)", p.stem)
-        return tuple((0, int(part), "") if part.isdigit() else (1, 0, part) for part in parts if part)
+        parts = re.split(r"([0-9]+)", p.stem)  # ASCII digits only: int() refuses other "digits"
+        return tuple(
+            (0, int(part), "") if part.isascii() and part.isdigit() else (1, 0, part)
+            for part in parts
+            if part
+        )
 
     keyed: dict[tuple, Path] = {}
     for image in images:
@@ -297,10 +312,12 @@ def _visible(text: str) -> bool:
 
 def _check_columns(steps_path: Path, times: np.ndarray, truth: dict[str, np.ndarray]) -> None:
     """Every column in its range, or a LogError naming the column and the first bad row."""
+    # times may be negative (the NOISY lesion's frames come before the run starts); an
+    # unknown bearing or distance is NaN (the irrelevant frames show no leader)
     in_range = {
-        "time_s": lambda v: np.isfinite(v) & (v >= 0),
-        "bearing": lambda v: np.isfinite(v) & (np.abs(v) <= np.pi),
-        "distance": lambda v: np.isfinite(v) & (v >= 0),
+        "time_s": np.isfinite,
+        "bearing": lambda v: np.isnan(v) | (np.abs(v) <= np.pi),
+        "distance": lambda v: np.isnan(v) | (v >= 0) & np.isfinite(v),
         "gt_action": lambda v: np.isin(v, [a.value for a in Action]),
     }
     for column, values in {"time_s": times, **truth}.items():
@@ -340,7 +357,7 @@ def _read_log_folder(path: Path, strict: bool) -> Trajectory:
         for c in truth_cols:
             cast = _visible if c == "visible" else int if c == "gt_action" else float
             truth[c] = np.array([cast(r[c]) for r in rows])
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise LogError(f"{steps_path}: bad value ({exc})") from None
     if not np.array_equal(t, np.arange(len(rows))):
         raise LogError(f"{steps_path}: column 't' must count 0, 1, 2, ...")

@@ -225,7 +225,7 @@ def _edit_steps(path, row: int, column: str, value: str) -> None:
     ("column", "value", "message"),
     [
         ("time_s", "nan", "'time_s' out of range"),
-        ("time_s", "-1", "'time_s' out of range"),
+        ("time_s", "inf", "'time_s' out of range"),
         ("time_s", "0", "goes back in time"),
         ("distance", "-0.5", "'distance' out of range"),
         ("distance", "inf", "'distance' out of range"),
@@ -273,7 +273,8 @@ def test_any_steps_csv_cell_gives_a_trajectory_or_a_log_error(tmp_path_factory, 
         return
     assert np.isfinite(traj.times).all() and (np.diff(traj.times) >= 0).all()
     assert np.isin(traj.actions, [0, 1, 2, 3]).all()
-    assert np.isfinite(traj.truth["distance"]).all() and (traj.truth["distance"] >= 0).all()
+    distance = traj.truth["distance"]  # NaN: unknown (the NOISY lesion's frames)
+    assert (np.isnan(distance) | np.isfinite(distance) & (distance >= 0)).all()
 
 
 def test_deeply_nested_meta_json_is_refused_not_a_crash(tmp_path):
@@ -313,4 +314,31 @@ def test_a_file_no_decoder_opens_is_refused_naming_it(tmp_path):
     path = tmp_path / "notes.mpeg"
     path.write_text("not a video at all")
     with pytest.raises(LogError, match=r"notes\.mpeg: not a log folder nor a video OpenCV can decode"):
+        read_trajectory(path)
+
+
+def test_noisy_trajectories_are_written_and_read_back(tmp_path):
+    noisy = prepend_irrelevant(small_trajectory(4), np.zeros((3, 240, 320), dtype=np.uint8))
+    back = read_trajectory(write_trajectory(noisy, tmp_path / "noisy"))
+    np.testing.assert_array_equal(back.times, noisy.times)  # negative times before the run
+    assert np.isnan(back.truth["distance"][:3]).all() and len(back) == 7
+
+
+def test_times_are_written_exactly(tmp_path):
+    traj = small_trajectory(3)
+    traj.times = np.array([1712345678.25, 1712345678.75, 1712345679.3])  # a real robot's clock
+    back = read_trajectory(write_trajectory(traj, tmp_path / "log"))
+    np.testing.assert_array_equal(back.times, traj.times)
+
+
+def test_image_names_with_other_digits_are_ordered_not_a_crash(tmp_path):
+    for name in ("a1.png", "a\u00b2.png", "a10.png"):  # a superscript two is not a number
+        cv2.imwrite(str(tmp_path / name), np.zeros((240, 320), dtype=np.uint8))
+    assert len(read_trajectory(tmp_path)) == 3
+
+
+def test_a_huge_action_value_is_a_log_error(tmp_path):
+    path = write_trajectory(small_trajectory(5), tmp_path / "log")
+    _edit_steps(path, 1, "action", "9" * 40)
+    with pytest.raises(LogError, match=r"log: actions must be integers"):
         read_trajectory(path)
