@@ -38,7 +38,7 @@ def read_format_json(path: Path, fmt: str, version: int | tuple[int, ...], error
     versions = (version,) if isinstance(version, int) else tuple(version)
     try:
         meta = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # bad JSON or UTF-8, huge integers, nesting
         raise error(f"{path}: not valid JSON ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != fmt:
         raise error(f"{path}: field 'format' must be {fmt!r}")

@@ -119,9 +119,11 @@ class ValueModel:
                 f"{stored.params()}, asked for {features.params()}"
             )
         estimator = _estimator_of(meta, source)
+        # version 1 files predate the controller's settings; later ones must hold them
+        controller_params = _field(meta, "controller", dict, source, {} if meta["version"] == 1 else None)
         try:
-            controller = ControllerSettings.from_params(_field(meta, "controller", dict, source, {}))
-        except (TypeError, ValueError) as exc:
+            controller = ControllerSettings.from_params(controller_params)
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ModelFileError(f"{source}: bad field 'controller' ({exc})") from None
         weights, intercept = _weights_of(arrays, stored, meta, npz, source)
         estimator.coef_ = weights
@@ -170,19 +172,21 @@ def _features_of(meta: dict, source: Path) -> KeypointGrid:
 def _estimator_of(meta: dict, source: Path) -> RankSVM | RegressionValue:
     emeta = _field(meta, "estimator", dict, source)
     name = emeta.get("class")
-    if name not in ESTIMATORS:
+    if not isinstance(name, str) or name not in ESTIMATORS:
         raise ModelFileError(
             f"{source}: field 'estimator.class' must be one of {sorted(ESTIMATORS)}, got {name!r}"
         )
     est_cls = ESTIMATORS[name]
-    params = _field(emeta, "params", dict, source, {})
+    params = emeta.get("params", {})
+    if not isinstance(params, dict):
+        raise ModelFileError(f"{source}: field 'estimator.params' must be an object, got {params!r}")
     unknown = set(params) - set(est_cls().get_params())
     if unknown:
         raise ModelFileError(f"{source}: unknown field 'estimator.params.{sorted(unknown)[0]}' for {name}")
     estimator = est_cls(**params)
     try:
         estimator._validate_params()
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ModelFileError(f"{source}: bad field 'estimator.params' ({exc})") from None
     return estimator
 
@@ -196,7 +200,7 @@ def _weights_of(arrays: dict, features: KeypointGrid, meta: dict, npz: Path, sou
             f"{npz}: field 'weights' has shape {weights.shape} for grid {grid_shape}, but the "
             f"feature settings give {features.grid_shape}"
         )
-    if "n_weights" in meta and meta["n_weights"] != len(weights):
+    if "n_weights" in meta and (type(meta["n_weights"]) is not int or meta["n_weights"] != len(weights)):
         raise ModelFileError(
             f"{source}: field 'n_weights' is {meta['n_weights']!r}, the file has {len(weights)}"
         )

@@ -92,7 +92,16 @@ def read_model_file(npz: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
                 digest = str(_read_member(archive, npz, "sha256", "U", 0, 64))
     except ModelFileError:
         raise
-    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, KeyError) as exc:
+    except (
+        zipfile.BadZipFile,
+        zlib.error,
+        OSError,
+        EOFError,
+        ValueError,
+        KeyError,
+        RuntimeError,  # an encrypted member
+        NotImplementedError,  # an unknown compression method
+    ) as exc:
         raise ModelFileError(f"{npz}: not a readable .npz model file ({exc})") from None
     if embedded:
         if digest != checksum(arrays, text):
@@ -116,12 +125,12 @@ def read_model_file(npz: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
 def _parse_metadata(text: str, source: Path) -> dict[str, Any]:
     try:
         meta = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as exc:  # RecursionError: nested too deep
+    except (ValueError, RecursionError) as exc:  # bad JSON, a 5,000-digit integer, nested too deep
         raise ModelFileError(f"{source}: not valid JSON ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ModelFileError(f"{source}: field 'format' must be {FORMAT!r}")
     version = meta.get("version")
-    if isinstance(version, bool) or version not in READABLE_VERSIONS:
+    if type(version) is not int or version not in READABLE_VERSIONS:
         raise ModelFileError(f"{source}: unsupported 'version' {version!r}")
     return meta
 

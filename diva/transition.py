@@ -153,7 +153,10 @@ class TransitionModel:
         if not isinstance(self.wrap, (bool, np.bool_)):
             raise ValueError(f"TransitionModel.wrap must be a bool, got {self.wrap!r}")
         if not (
-            isinstance(self.scale, (int, float)) and math.isfinite(self.scale) and 1.0 <= self.scale < 2.0
+            isinstance(self.scale, (int, float))
+            and not isinstance(self.scale, bool)
+            and abs(self.scale) < 1e300
+            and 1.0 <= self.scale < 2.0
         ):
             raise ValueError(f"TransitionModel.scale must be a number in [1, 2), got {self.scale!r}")
         if not isinstance(self.turn_scale, (bool, np.bool_)):
