@@ -6,7 +6,10 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+import numpy as np
+
 MAX_SPEED = 0.5  # m/s: the fastest wheel speed the physics substeps hold (tests/test_arena.py)
+MIN_START_DISTANCE = 0.3  # m: the nearest start a reset places (the bodies must not overlap)
 
 
 def _check_range(obj: object, name: str, low: float, high: float, low_open: bool = False) -> None:
@@ -14,7 +17,13 @@ def _check_range(obj: object, name: str, low: float, high: float, low_open: bool
     ``low_open``); every physical field has such a documented range, so that no value the
     solver or the memory cannot hold is accepted."""
     value = getattr(obj, name)
-    number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+    try:
+        number = number and math.isfinite(value)
+    except OverflowError:  # an int too large for a float
+        number = False
     if not (number and (value > low if low_open else value >= low) and value <= high):
         bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]"
         raise ValueError(f"{type(obj).__name__}.{name} must be a number in {bounds}, got {value!r}")
@@ -22,7 +31,8 @@ def _check_range(obj: object, name: str, low: float, high: float, low_open: bool
 
 def _check_int(obj: object, name: str, low: int, high: int) -> None:
     value = getattr(obj, name)
-    if not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
+    integer = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if not (integer and low <= value <= high):
         raise ValueError(f"{type(obj).__name__}.{name} must be an integer in [{low}, {high}], got {value!r}")
 
 
@@ -121,7 +131,7 @@ class ArenaConfig:
     start_distance: initial leader-follower distance, metres.
 
     Valid ranges: step_seconds (0, 5] s, substeps [1, 100], delta_px (0, width / 2) px,
-    start_distance (0, 5] m.
+    start_distance [0.3, camera.max_range] m (what a reset can place).
     """
 
     layout: str | None = "lab"
@@ -136,17 +146,9 @@ class ArenaConfig:
     def __post_init__(self) -> None:
         from arena.layout import LAYOUT_NAMES
 
-        if self.layout is not None and self.layout not in LAYOUT_NAMES:
+        if self.layout is not None and not (isinstance(self.layout, str) and self.layout in LAYOUT_NAMES):
             raise ValueError(
                 f"ArenaConfig.layout must be one of {sorted(LAYOUT_NAMES)} or None, got {self.layout!r}"
-            )
-        _check_range(self, "step_seconds", 0.0, 5.0, low_open=True)
-        _check_int(self, "substeps", 1, 100)
-        _check_range(self, "delta_px", 0.0, 1280.0, low_open=True)
-        _check_range(self, "start_distance", 0.0, 5.0, low_open=True)
-        if self.delta_px >= self.camera.width / 2:
-            raise ValueError(
-                f"ArenaConfig.delta_px must be below half the frame width, got {self.delta_px!r}"
             )
         for name, kind in (
             ("camera", CameraConfig),
@@ -155,6 +157,14 @@ class ArenaConfig:
         ):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"ArenaConfig.{name} must be a {kind.__name__}")
+        _check_range(self, "step_seconds", 0.0, 5.0, low_open=True)
+        _check_int(self, "substeps", 1, 100)
+        _check_range(self, "delta_px", 0.0, 1280.0, low_open=True)
+        _check_range(self, "start_distance", MIN_START_DISTANCE, self.camera.max_range)
+        if self.delta_px >= self.camera.width / 2:
+            raise ValueError(
+                f"ArenaConfig.delta_px must be below half the frame width, got {self.delta_px!r}"
+            )
 
     @property
     def turn_angle(self) -> float:

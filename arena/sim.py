@@ -8,7 +8,7 @@ import numpy as np
 
 from arena.actions import Action
 from arena.camera import Camera
-from arena.config import ArenaConfig
+from arena.config import MIN_START_DISTANCE, ArenaConfig
 from arena.ground_truth import GroundTruth, ground_truth_action, relative_bearing_distance
 from arena.layout import Layout, make_layout
 from arena.leader import Braitenberg, GoAhead, make_leader
@@ -73,9 +73,9 @@ class Arena:
         elif seed is not None:
             self.rng = np.random.default_rng(seed)
         distance = self.config.start_distance if start_distance is None else float(start_distance)
-        if not (math.isfinite(distance) and 0.3 <= distance <= self.config.camera.max_range):
+        if not (math.isfinite(distance) and MIN_START_DISTANCE <= distance <= self.config.camera.max_range):
             raise ValueError(
-                f"start_distance must be within [0.3, {self.config.camera.max_range}] m, "
+                f"start_distance must be within [{MIN_START_DISTANCE}, {self.config.camera.max_range}] m, "
                 f"got {start_distance!r}"
             )
         if self.config.layout is None:
