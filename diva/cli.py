@@ -30,7 +30,13 @@ class _HelpFormatter(argparse.HelpFormatter):
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         default = action.default
-        if "default" in text or default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+        if (
+            "default" in text
+            or default is None
+            or default is False
+            or default == argparse.SUPPRESS
+            or not action.option_strings
+        ):
             return text
         return f"{text} (default: %(default)s)"
 
@@ -44,7 +50,9 @@ class _Parser(argparse.ArgumentParser):
 
     def add_argument(self, *args, **kwargs):
         action = super().add_argument(*args, **kwargs)
-        if not action.help and action.default not in (None, False, argparse.SUPPRESS):
+        if not action.help and not (
+            action.default is None or action.default is False or action.default == argparse.SUPPRESS
+        ):
             action.help = "default: %(default)s"  # argparse prints no help line for an empty help
         return action
 
@@ -87,6 +95,8 @@ def _load_logs(paths: list[str]):
 def cmd_train(args) -> int:
     from diva.model_file import model_path
 
+    if Path(args.out).is_dir() or args.out.endswith(("/", os.sep)):
+        raise CommandError(f"--out {args.out}: is a folder; give the model's file name")
     _check_output(str(model_path(args.out)), "--out", tuple(args.logs))
     trajs = _load_logs(args.logs)
     paper = args.paper or args.method == "reg" or args.noisy or args.noisy_frames
@@ -192,8 +202,9 @@ def cmd_run(args) -> int:
 
     from diva.experiments.evaluation import evaluate_policies, run_episode, summarise
 
-    _check_output(args.json, "--json", (args.model,) if args.model else ())
-    _check_output(args.video, "--video", (args.model,) if args.model else ())
+    model_files = _model_files(args.model)
+    _check_output(args.json, "--json", model_files)
+    _check_output(args.video, "--video", model_files)
     spec = _policy_spec(args)
     env_kwargs = {"leader": args.leader, "layout": args.layout}
     with tqdm(total=args.episodes, desc=f"{spec.name} episodes", unit="ep", disable=args.quiet) as bar:
@@ -246,7 +257,7 @@ def _check_output(path: str | None, option: str, inputs: tuple[str, ...] = ()) -
     if path is None:
         return
     target = Path(path)
-    if target.is_dir():
+    if target.is_dir() or str(path).endswith(("/", os.sep)):
         raise CommandError(f"{option} {path}: is a folder, not a file")
     for given in inputs:
         source = Path(given).resolve()
@@ -259,6 +270,16 @@ def _check_output(path: str | None, option: str, inputs: tuple[str, ...] = ()) -
         raise CommandError(f"{option} {path}: {folder} is not a writable folder")
 
 
+def _model_files(model: str | None) -> tuple[str, ...]:
+    """The files a ``--model`` path stands for (``m`` is ``m.npz`` and its ``.json`` copy)."""
+    if model is None:
+        return ()
+    from diva.model_file import model_path
+
+    npz = model_path(model)
+    return (model, str(npz), str(npz.with_suffix(".json")))
+
+
 def cmd_replay(args) -> int:
     import io
 
@@ -267,30 +288,28 @@ def cmd_replay(args) -> int:
     from diva.fileio import atomic_write
     from diva.model import ValueModel
 
-    _check_output(args.out, "--out", (*args.logs, args.model))
+    _check_output(args.out, "--out", (*args.logs, *_model_files(args.model)))
     model = ValueModel.load(args.model)
     trajs = _load_logs(args.logs)
     columns = [f"v_{a.name.lower()}" for a in action_set(model.controller.actions)]
     out = io.StringIO() if args.out else sys.stdout  # written whole, atomically, at the end
-    try:
-        writer = csv.writer(out)
-        writer.writerow(["trajectory", "t", "action", *columns, "gt_action", "visible"])
-        agree = seen = 0
-        for i, traj in enumerate(trajs):
-            actions, values = replay(model, traj, args.mode, args.margin)
-            truth = traj.truth or {}
-            for t in range(len(traj)):
-                gt = int(truth["gt_action"][t]) if "gt_action" in truth else ""
-                vis = int(bool(truth["visible"][t])) if "visible" in truth else ""
-                writer.writerow([i, t, int(actions[t]), *(f"{v:.6g}" for v in values[t]), gt, vis])
-                if gt != "" and vis == 1:
-                    seen += 1
-                    agree += int(actions[t]) == gt
-    finally:
-        if args.out:
-            target = Path(args.out)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(target, lambda f: f.write(out.getvalue().encode()))
+    writer = csv.writer(out)
+    writer.writerow(["trajectory", "t", "action", *columns, "gt_action", "visible"])
+    agree = seen = 0
+    for i, traj in enumerate(trajs):
+        actions, values = replay(model, traj, args.mode, args.margin)
+        truth = traj.truth or {}
+        for t in range(len(traj)):
+            gt = int(truth["gt_action"][t]) if "gt_action" in truth else ""
+            vis = int(bool(truth["visible"][t])) if "visible" in truth else ""
+            writer.writerow([i, t, int(actions[t]), *(f"{v:.6g}" for v in values[t]), gt, vis])
+            if gt != "" and vis == 1:
+                seen += 1
+                agree += int(actions[t]) == gt
+    if args.out:  # only a complete replay replaces the file: an error or Ctrl-C leaves it as it was
+        target = Path(args.out)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(target, lambda f: f.write(out.getvalue().encode()))
     if seen:
         print(
             f"policy agrees with the ground truth on {agree}/{seen} visible frames ({agree / seen:.2f})",

@@ -467,3 +467,30 @@ def test_replay_writes_its_csv_atomically(logs, model, tmp_path, capsys):
     out = tmp_path / "sub" / "replay.csv"
     assert main(["-q", "replay", str(logs / "traj_000"), "--model", str(model), "--out", str(out)]) == 0
     assert out.read_text().startswith("trajectory,t,action") and not list(out.parent.glob(".*"))
+
+
+def test_a_replay_that_fails_midway_leaves_the_old_csv(logs, model, tmp_path, monkeypatch):
+    import diva.experiments.training as training
+
+    out = tmp_path / "replay.csv"
+    out.write_text("the complete replay of yesterday\n")
+    calls = []
+    real = training.replay
+
+    def failing(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # Ctrl-C on the second trajectory
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(training, "replay", failing)
+    assert main(["-q", "replay", str(logs), "--model", str(model), "--out", str(out)]) == 130
+    assert out.read_text() == "the complete replay of yesterday\n"
+
+
+def test_an_output_on_the_model_named_without_its_suffix_is_refused(model, capsys):
+    stem = str(model.with_suffix(""))
+    assert main(["-q", "run", "--model", stem, "--episodes", "1", "--json", str(model)]) == 2
+    assert "would write over the input" in capsys.readouterr().err
+    assert main(["-q", "train", str(model.parent), "--out", str(model.parent) + "/"]) == 2
+    assert "is a folder" in capsys.readouterr().err
