@@ -39,10 +39,15 @@ LOSSES = ("squared_hinge", "hinge")
 # input checks and the pair structure
 # --------------------------------------------------------------------------------------------
 def _is_number(value) -> bool:
-    """A real number that is not a bool (True is an int to Python, not a C to us)."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, (bool, np.bool_)
-    )
+    """A real number that is not a bool (True is an int to Python, not a C to us) and that
+    a float can hold (10**400 cannot)."""
+    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, (bool, np.bool_)):
+        return False
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
 
 
 def _check_X(estimator, X, reset: bool):

@@ -235,3 +235,10 @@ def test_warm_start_reaches_the_same_solution_in_fewer_iterations():
     assert warm.n_iter_ < cold[1e-1].n_iter_  # started from the C = 1e-2 solution
     with pytest.raises(ValueError, match="warm_start"):
         RankSVM(warm_start="yes").fit(X, y, groups)
+
+
+@pytest.mark.parametrize("C", [10**400, True, "1e-5", float("nan"), -1.0])
+def test_bad_C_is_a_value_error_naming_it(C):
+    X, y, groups = drifting_data()
+    with pytest.raises(ValueError, match="C must be"):
+        RankSVM(C=C).fit(X, y, groups)
