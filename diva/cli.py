@@ -95,8 +95,7 @@ def _load_logs(paths: list[str]):
 def cmd_train(args) -> int:
     from diva.model_file import model_path
 
-    if Path(args.out).is_dir() or args.out.endswith(("/", os.sep)):
-        raise CommandError(f"--out {args.out}: is a folder; give the model's file name")
+    _check_output(args.out, "--out")  # a folder, as given, before it becomes FOLDER.npz
     _check_output(str(model_path(args.out)), "--out", tuple(args.logs))
     trajs = _load_logs(args.logs)
     paper = args.paper or args.method == "reg" or args.noisy or args.noisy_frames

@@ -18,7 +18,6 @@ zoom, and a scale search would make them equal.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
@@ -26,6 +25,7 @@ import numpy as np
 
 from arena.actions import ACTION_SETS, DEFAULT_ACTION_SET, Action, action_set
 from diva.transition import TransitionModel, grid_columns, shift_pixels, zoom_transpose
+from diva.validation import finite_number
 
 if TYPE_CHECKING:
     from diva.model import ValueModel
@@ -38,17 +38,6 @@ MODES = ("delayed", "forward")
 DEFAULT_MODE = "forward"
 DEFAULT_MARGIN = 0.05
 ACTIONS = ACTION_SETS[DEFAULT_ACTION_SET]
-
-
-def _is_real(value: Any) -> bool:
-    """A real number that is not a bool and that a float can hold (10**400 is refused)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return False
-    try:
-        float(value)
-    except OverflowError:
-        return False
-    return True
 
 
 @dataclass(frozen=True)
@@ -76,7 +65,7 @@ class ControllerSettings:
         action_set(self.actions)  # refuses an unknown set, naming it
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        if not (_is_real(self.margin) and math.isfinite(self.margin) and self.margin >= 0):
+        if not (finite_number(self.margin) and self.margin >= 0):
             raise ValueError(f"margin must be a non-negative number, got {self.margin!r}")
         if not isinstance(self.transition, TransitionModel):
             raise ValueError(f"transition must be a TransitionModel, got {self.transition!r}")
@@ -85,7 +74,7 @@ class ControllerSettings:
         if not (
             isinstance(self.scales, tuple)
             and self.scales
-            and all(_is_real(k) and math.isfinite(k) and 0.2 <= k <= 2.0 for k in self.scales)
+            and all(finite_number(k) and 0.2 <= k <= 2.0 for k in self.scales)
         ):
             raise ValueError(f"scales must be a non-empty tuple of numbers in [0.2, 2], got {self.scales!r}")
         if self.scales != (1.0,) and Action.STOP in action_set(self.actions):

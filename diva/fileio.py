@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -25,6 +26,19 @@ def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def replace_folder(new: Path, folder: Path) -> None:
+    """Put the complete folder ``new`` in the place of ``folder``; an old ``folder`` is moved
+    aside first (``.NAME.*.old``) and deleted only once ``new`` is in place, never deleted
+    before. Between the two renames (an instant) ``folder`` is absent and both copies exist."""
+    if not folder.exists():
+        os.replace(new, folder)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
+    os.replace(folder, old)  # onto the empty placeholder
+    os.replace(new, folder)
+    shutil.rmtree(old)
 
 
 def write_json(path: Path, data: Any) -> None:

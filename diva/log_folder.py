@@ -2,9 +2,9 @@
 
 * :func:`folder_lock` holds an exclusive ``flock`` on ``.NAME.lock`` beside the folder for
   the whole recording, so a second writer is refused at once instead of interleaving.
-* :func:`staging_folder` and :func:`replace_folder` overwrite a folder by recording a
-  complete new copy beside it and renaming it into place; the old copy is deleted only
-  once the new one is in place (never delete-then-write).
+* :func:`staging_folder` and :func:`replace_folder` (``diva.fileio``'s, shared with the
+  trajectory writer) overwrite a folder by recording a complete new copy beside it and
+  renaming it into place; the old copy is deleted only once the new one is in place.
 * :func:`next_index` numbers appended runs after the last one; :func:`debris` finds what
   killed writers leave (hidden ``.partial`` trajectories, staging and old copies).
 """
@@ -12,15 +12,16 @@
 from __future__ import annotations
 
 import fcntl
-import os
 import re
-import shutil
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from diva.fileio import replace_folder
 from diva.logs import LogError
+
+__all__ = ["debris", "folder_lock", "is_empty", "next_index", "replace_folder", "staging_folder"]
 
 
 @contextmanager
@@ -47,21 +48,6 @@ def staging_folder(folder: Path) -> Path:
     """A new hidden folder beside ``folder`` to record a complete replacement into."""
     folder.parent.mkdir(parents=True, exist_ok=True)
     return Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".recording", dir=folder.parent))
-
-
-def replace_folder(staging: Path, folder: Path) -> None:
-    """Put the complete ``staging`` copy in the place of ``folder``, then delete the old one.
-
-    Two renames: between them (an instant) ``folder`` is absent and both copies exist,
-    the old one as ``.NAME.*.old`` beside it, which :func:`debris` reports.
-    """
-    if not folder.exists():
-        os.replace(staging, folder)
-        return
-    old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
-    os.replace(folder, old)  # onto the empty placeholder
-    os.replace(staging, folder)
-    shutil.rmtree(old)
 
 
 def next_index(folder: Path, prefix: str) -> int:

@@ -29,7 +29,7 @@ import numpy as np
 
 from arena.actions import Action
 from diva.features import FRAME_SHAPE
-from diva.fileio import read_format_json
+from diva.fileio import read_format_json, replace_folder
 
 FORMAT = "diva-trajectory"
 VERSION = 1
@@ -162,13 +162,7 @@ class TrajectoryWriter:
         if self.path.exists() and not self.overwrite:
             self.abort()
             raise LogError(f"{self.path}: appeared while it was written (pass overwrite=True to replace it)")
-        if self.path.exists():  # the old one aside first, deleted once the new one is in place
-            old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".old", dir=self.path.parent))
-            os.replace(self.path, old)
-            os.replace(self.tmp, self.path)
-            shutil.rmtree(old)
-        else:
-            os.replace(self.tmp, self.path)
+        replace_folder(self.tmp, self.path)
         return self.path
 
     def abort(self) -> None:

@@ -32,24 +32,14 @@ from sklearn.base import BaseEstimator
 from sklearn.linear_model import Ridge
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
+from diva.validation import finite_number
+
 LOSSES = ("squared_hinge", "hinge")
 
 
 # --------------------------------------------------------------------------------------------
 # input checks and the pair structure
 # --------------------------------------------------------------------------------------------
-def _is_number(value) -> bool:
-    """A real number that is not a bool (True is an int to Python, not a C to us) and that
-    a float can hold (10**400 cannot)."""
-    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, (bool, np.bool_)):
-        return False
-    try:
-        float(value)
-    except OverflowError:
-        return False
-    return True
-
-
 def _check_X(estimator, X, reset: bool):
     """X as float64 (dense or CSR). With an estimator, ``reset`` records ``n_features_in_``
     (fit), otherwise X must have that many columns (scikit-learn's own check and message)."""
@@ -195,11 +185,11 @@ class RankSVM(_ValueEstimator):
         self.warm_start = warm_start
 
     def _validate_params(self) -> None:
-        if not (_is_number(self.C) and np.isfinite(self.C) and self.C > 0):
+        if not (finite_number(self.C) and self.C > 0):
             raise ValueError(f"C must be a positive finite number, got {self.C!r}")
         if not (isinstance(self.loss, str) and self.loss in LOSSES):
             raise ValueError(f"loss must be one of {LOSSES}, got {self.loss!r}")
-        if not (_is_number(self.tol) and np.isfinite(self.tol) and self.tol > 0):
+        if not (finite_number(self.tol) and self.tol > 0):
             raise ValueError(f"tol must be a positive finite number, got {self.tol!r}")
         if not (
             isinstance(self.max_iter, (int, np.integer))
@@ -247,7 +237,7 @@ class RegressionValue(_ValueEstimator):
         self.alpha = alpha
 
     def _validate_params(self) -> None:
-        if not (_is_number(self.alpha) and np.isfinite(self.alpha) and self.alpha > 0):
+        if not (finite_number(self.alpha) and self.alpha > 0):
             raise ValueError(f"alpha must be a positive finite number, got {self.alpha!r}")
 
     def fit(self, X, y, groups=None) -> RegressionValue:

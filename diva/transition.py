@@ -27,6 +27,7 @@ from functools import lru_cache
 import numpy as np
 
 from arena.actions import Action
+from diva.validation import finite_number
 
 # Each action's heading change in units of one turn step: l(a, a') = u(a') - u(a) (Table 3).
 _TURN_UNITS = {Action.AHEAD: 0, Action.RIGHT: 1, Action.LEFT: -1, Action.STOP: 0}
@@ -152,12 +153,7 @@ class TransitionModel:
             )
         if not isinstance(self.wrap, (bool, np.bool_)):
             raise ValueError(f"TransitionModel.wrap must be a bool, got {self.wrap!r}")
-        if not (
-            isinstance(self.scale, (int, float))
-            and not isinstance(self.scale, bool)
-            and abs(self.scale) < 1e300
-            and 1.0 <= self.scale < 2.0
-        ):
+        if not (finite_number(self.scale) and 1.0 <= self.scale < 2.0):
             raise ValueError(f"TransitionModel.scale must be a number in [1, 2), got {self.scale!r}")
         if not isinstance(self.turn_scale, (bool, np.bool_)):
             raise ValueError(f"TransitionModel.turn_scale must be a bool, got {self.turn_scale!r}")

@@ -17,18 +17,25 @@ def committed_results() -> dict[str, int]:
     return {str(p): p.stat().st_mtime_ns for p in (BENCH / "results").rglob("*") if p.is_file()}
 
 
-def test_sb3_baselines_quick(tmp_path):
-    pytest.importorskip("stable_baselines3")
+def quick_run(script: str, folder: Path, *args: str) -> str:
+    """Run ``script --quick`` in ``folder`` with no --out (a quick run writes under its runs/):
+    it must succeed and leave the committed results untouched. Returns its stdout."""
     before = committed_results()
-    out = subprocess.run(  # no --out: a quick run writes under runs/ of the working folder
-        [sys.executable, str(BENCH / "sb3_baselines.py"), "--quick"],
+    out = subprocess.run(
+        [sys.executable, str(BENCH / script), "--quick", *args],
         capture_output=True,
         text=True,
         timeout=600,
-        cwd=tmp_path,
+        cwd=folder,
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert committed_results() == before
+    return out.stdout
+
+
+def test_sb3_baselines_quick(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    quick_run("sb3_baselines.py", tmp_path)
     tmp_path = tmp_path / "runs" / "sb3_quick"
     report = json.loads((tmp_path / "sb3_baselines_quick.json").read_text())
     methods = {(r["method"], r["observation"]) for r in report["rows"]}
@@ -106,18 +113,9 @@ def test_ranksvm_speed_reports_the_c_grid():
 
 
 def test_selection_study_quick(tmp_path):
-    before = committed_results()
+    stdout = quick_run("selection_study.py", tmp_path, "-q")
     report = tmp_path / "runs" / "selection_study_quick.json"  # the default of a quick run
-    out = subprocess.run(
-        [sys.executable, str(BENCH / "selection_study.py"), "--quick", "-q"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=tmp_path,
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert committed_results() == before
-    assert "Spearman rank correlation with online follow steps" in out.stdout
+    assert "Spearman rank correlation with online follow steps" in stdout
     data = json.loads(report.read_text())
     for actions, candidates in (("paper", 8), ("speed", 4)):  # 2 thresholds x 2 wraps (x 2 scale searches)
         rows = data["by_action_set"][actions]["rows"]
@@ -126,18 +124,9 @@ def test_selection_study_quick(tmp_path):
 
 
 def test_naive_protocols_quick(tmp_path):
-    before = committed_results()
+    stdout = quick_run("naive_protocols.py", tmp_path)
     report = tmp_path / "runs" / "naive_protocols_quick.json"  # the default of a quick run
-    out = subprocess.run(
-        [sys.executable, str(BENCH / "naive_protocols.py"), "--quick"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=tmp_path,
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert committed_results() == before
     data = json.loads(report.read_text())
     assert [row["frames"] for row in data["chosen"].values()] == [32, 64, 64]
     assert len(data["evaluation"]) == 3 * 2 + 2  # three log sets x two action sets, and both Oracles
-    assert "of Oracle" in out.stdout
+    assert "of Oracle" in stdout

@@ -270,6 +270,15 @@ def test_refuses_other_formats_and_versions(tmp_path, change, field):
         (lambda m: m.update(n_weights=12), "n_weights"),
         (lambda m: m.update(features=[1, 2]), "features"),
         (lambda m: m.update(controller="speed"), "controller"),
+        (lambda m: m["controller"].update(margin=10**400), "controller"),
+        (lambda m: m["controller"].update(margin=True), "controller"),
+        (lambda m: m["controller"].update(scales=[True]), "controller"),
+        (lambda m: m["controller"]["transition"].update(scale=10**400), "controller"),
+        (lambda m: m["estimator"].update({"class": ["RankSVM"]}), "estimator.class"),
+        (lambda m: m["estimator"].update(params=[1]), "estimator.params"),
+        (lambda m: m.update(version=3.0), "version"),
+        (lambda m: m.update(n_weights=300.0), "n_weights"),
+        (lambda m: m.pop("controller"), "controller"),
     ],
 )
 def test_every_field_is_validated(tmp_path, edit, field):
@@ -365,29 +374,6 @@ def test_deeply_nested_json_is_refused_not_a_crash(tmp_path):
     text = json.dumps(meta)[:-1] + ', "notes": ' + deep + "}"
     np.savez(path, **arrays, metadata=np.array(text), sha256=np.array(checksum(arrays, text)))
     with pytest.raises(ModelFileError, match=r"m\.npz: not valid JSON"):
-        ValueModel.load(path)
-
-
-@pytest.mark.parametrize(
-    ("edit", "field"),
-    [
-        (lambda m: m["controller"].update(margin=10**400), "controller"),
-        (lambda m: m["controller"].update(margin=True), "controller"),
-        (lambda m: m["controller"].update(scales=[True]), "controller"),
-        (lambda m: m["controller"]["transition"].update(scale=10**400), "controller"),
-        (lambda m: m["estimator"].update({"class": ["RankSVM"]}), "estimator.class"),
-        (lambda m: m["estimator"].update(params=[1]), "estimator.params"),
-        (lambda m: m.update(version=3.0), "version"),
-        (lambda m: m.update(n_weights=300.0), "n_weights"),
-        (lambda m: m.pop("controller"), "controller"),
-    ],
-)
-def test_odd_values_are_model_file_errors(tmp_path, edit, field):
-    path = saved(tmp_path)
-    meta, _ = members(path)
-    edit(meta)
-    rewrite(path, meta=meta)
-    with pytest.raises(ModelFileError, match=re.escape(field)):
         ValueModel.load(path)
 
 

@@ -189,48 +189,11 @@ def test_a_killed_train_leaves_the_old_model_or_the_new_one(tmp_path):
 
 def test_append_of_both_protocols_checks_every_seed_before_writing(tmp_path, capsys):
     logs = tmp_path / "logs"
-    assert (
-        main(
-            [
-                "-q",
-                "record",
-                "--out",
-                str(logs),
-                "--steps",
-                "3",
-                "--protocol",
-                "speed_mismatch",
-                "--trajectories",
-                "2",
-                "--seed",
-                "10",
-            ]
-        )
-        == 0
-    )  # speed_000, speed_001: seeds 12, 13
+    # speed runs 0 and 1 of seed 10: reset seeds 10 + 2 + 0 and 10 + 2 + 1 = 12, 13
+    assert record(logs, "--protocol", "speed_mismatch", "--trajectories", "2", "--seed", "10") == 0
     before = recorded(logs)
-    # both protocols, seed 12: go-ahead runs 0-1 (seeds 12, 13) are new, speed run 2 (seed 12 + 2 + 2) too,
-    # speed run 3 is seed 17... so plan a clash: --seed 9 gives speed runs 2-3 seeds 9 + 2 + 2 = 13 (held)
-    assert (
-        main(
-            [
-                "-q",
-                "record",
-                "--out",
-                str(logs),
-                "--steps",
-                "3",
-                "--protocol",
-                "both",
-                "--trajectories",
-                "2",
-                "--seed",
-                "9",
-                "--append",
-            ]
-        )
-        == 2
-    )
+    # seed 9, both: go-ahead runs 0-1 (seeds 9, 10) are new, but speed run 2 is 9 + 2 + 2 = 13: held
+    assert record(logs, "--protocol", "both", "--trajectories", "2", "--seed", "9", "--append") == 2
     assert "already holds a speed_mismatch run with seed 13" in capsys.readouterr().err
     assert recorded(logs) == before  # not one go-ahead run was written before the check
 
