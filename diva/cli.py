@@ -20,6 +20,12 @@ DEMO_DIR = "diva-demo"
 MAX_EPISODES = 100_000  # per command: the seeded tasks are listed before the first one runs
 
 
+LOGS_HELP = (
+    "log folders, a folder of log folders, image folders, videos, ROS bags (.bag, ROS 2 bag folders) "
+    "or Minari datasets (a folder or a local id)"
+)
+
+
 class CommandError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
@@ -80,16 +86,23 @@ def cmd_record(args) -> int:
         "speed_mismatch": f"{args.trajectories} speed-mismatch",
     }[args.protocol]
     print(f"wrote {what} trajectories of {args.steps} steps ({len(paths)} runs) to {args.out}")
+    if args.minari:
+        from diva.logs import read_trajectories
+        from diva.minari_logs import export_dataset
+
+        path = export_dataset(read_trajectories([args.out]), args.minari)
+        print(f"wrote the folder's runs as Minari dataset {args.minari} to {path}")
     return 0
 
 
-def _load_logs(paths: list[str]):
+def _load_logs(args, paths: list[str]):
     from diva.logs import read_trajectories
+    from diva.minari_logs import is_dataset
 
     for p in paths:
-        if not Path(p).exists():
-            raise CommandError(f"{p}: no such logs folder or video")
-    return read_trajectories(paths)
+        if not Path(p).exists() and not is_dataset(p):
+            raise CommandError(f"{p}: no such log folder, video, ROS bag or local Minari dataset")
+    return read_trajectories(paths, topic=args.topic, rate=args.rate, gap=args.gap)
 
 
 def cmd_train(args) -> int:
@@ -97,7 +110,7 @@ def cmd_train(args) -> int:
 
     _check_output(args.out, "--out")  # a folder, as given, before it becomes FOLDER.npz
     _check_output(str(model_path(args.out)), "--out", tuple(args.logs))
-    trajs = _load_logs(args.logs)
+    trajs = _load_logs(args, args.logs)
     paper = args.paper or args.method == "reg" or args.noisy or args.noisy_frames
     if paper:
         return _train_paper(args, trajs)
@@ -289,7 +302,7 @@ def cmd_replay(args) -> int:
 
     _check_output(args.out, "--out", (*args.logs, *_model_files(args.model)))
     model = ValueModel.load(args.model)
-    trajs = _load_logs(args.logs)
+    trajs = _load_logs(args, args.logs)
     columns = [f"v_{a.name.lower()}" for a in action_set(model.controller.actions)]
     out = io.StringIO() if args.out else sys.stdout  # written whole, atomically, at the end
     writer = csv.writer(out)
@@ -315,6 +328,54 @@ def cmd_replay(args) -> int:
             file=sys.stderr,
         )
     return 0
+
+
+def cmd_export(args) -> int:
+    from diva.minari_logs import export_dataset
+
+    trajs = _load_logs(args, args.logs)
+    path = export_dataset(trajs, args.minari, overwrite=args.overwrite, author=args.author)
+    steps = sum(len(t) - 1 for t in trajs)
+    print(f"wrote Minari dataset {args.minari} ({len(trajs)} episodes, {steps} steps) to {path}")
+    return 0
+
+
+def cmd_live(args) -> int:
+    import json
+
+    from diva.controller import DivaController
+    from diva.live import StreamError, open_source, run_live
+    from diva.model import ValueModel
+
+    model_files = _model_files(args.model)
+    _check_output(args.record, "--record", (args.source, *model_files))
+    if args.record and Path(args.record).exists():
+        raise CommandError(f"--record {args.record}: already exists")
+    controller = DivaController(ValueModel.load(args.model))
+    capture, is_file = open_source(args.source)
+
+    def emit(decision) -> None:
+        print(json.dumps(decision.as_json()), flush=True)  # one line per decision, at once
+
+    meta = {"origin": args.source, "model": str(args.model)}
+    try:
+        n = run_live(
+            controller, capture, is_file, emit, args.rate, args.record, args.max_steps, args.realtime, meta
+        )
+    except StreamError as exc:
+        raise CommandError(f"{args.source}: {exc}") from None
+    except KeyboardInterrupt:
+        print(f"diva live: stopped by Ctrl-C{_recorded(args.record)}", file=sys.stderr)
+        return 0
+    print(
+        f"diva live: {args.source}: end of stream after {n} decisions{_recorded(args.record)}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _recorded(record: str | None) -> str:
+    return f"; what it saw is in {record}" if record and Path(record).exists() else ""
 
 
 def _experiment_config(args):
@@ -433,6 +494,18 @@ def build_parser() -> argparse.ArgumentParser:
         "-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars"
     )
     sub = _SubcommandAdder(parser.add_subparsers(dest="command", required=True, parser_class=_Parser), quiet)
+    bags = _Parser(add_help=False)
+    group = bags.add_argument_group("ROS bags")
+    group.add_argument("--topic", help="the image topic (default: the bag's only one)")
+    group.add_argument(
+        "--rate", type=_positive(float), default=2.0, help="control rate in Hz: frames resampled to it"
+    )
+    group.add_argument(
+        "--gap",
+        type=_positive(float),
+        default=1.0,
+        help="seconds without a frame that start a new trajectory",
+    )
 
     p = sub.add_parser("record", help="record naive trajectories in the simulator (both robots GoAhead)")
     p.add_argument(
@@ -446,6 +519,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite",
         action="store_true",
         help="replace what the folder holds (a complete new copy is renamed into place)",
+    )
+    p.add_argument(
+        "--minari",
+        metavar="ID",
+        help="also write the folder's runs as this Minari dataset (namespace/name-v0)",
     )
     p.add_argument("--trajectories", type=_positive(int), default=11)
     p.add_argument("--steps", type=_bounded(2, MAX_STEPS), default=128)
@@ -465,8 +543,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "train",
         help="learn a value model from logs (sim or real); every setting chosen from the logs alone",
+        parents=[bags],
     )
-    p.add_argument("logs", nargs="+", help="log folders, a folder of log folders, image folders or videos")
+    p.add_argument("logs", nargs="+", help=LOGS_HELP)
     p.add_argument(
         "--out",
         required=True,
@@ -534,13 +613,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=_path, help="write the follow durations as JSON")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("replay", help="run a controller offline over logs, frame by frame (CSV)")
-    p.add_argument("logs", nargs="+")
+    p = sub.add_parser(
+        "replay", help="run a controller offline over logs, frame by frame (CSV)", parents=[bags]
+    )
+    p.add_argument("logs", nargs="+", help=LOGS_HELP)
     p.add_argument("--model", required=True)
     p.add_argument("--mode", choices=MODES, help="override the model's controller mode")
     p.add_argument("--margin", type=_non_negative(float), help="override the model's margin")
     p.add_argument("--out", type=_path, help="CSV file (default: standard output)")
     p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("export", help="write logs as a Minari dataset (offline RL)", parents=[bags])
+    p.add_argument("logs", nargs="+", help=LOGS_HELP)
+    p.add_argument(
+        "--minari",
+        required=True,
+        metavar="ID",
+        help="dataset id (namespace/name-v0), written under $MINARI_DATASETS_PATH or ~/.minari/datasets",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace a dataset of that id")
+    p.add_argument("--author", help="the dataset's author (Minari metadata)")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser(
+        "live", help="drive from a camera, video or stream: one JSON decision per line on stdout"
+    )
+    p.add_argument("--model", required=True, help="a model from 'diva train'")
+    p.add_argument("--source", required=True, help="camera index (0), video file or stream URL")
+    p.add_argument("--rate", type=_positive(float), default=2.0, help="decisions per second (Hz)")
+    p.add_argument("--record", type=_path, help="write the decided frames and actions as a log folder")
+    p.add_argument("--max-steps", type=_positive(int), help="stop after this many decisions")
+    p.add_argument("--realtime", action="store_true", help="read a video file at its own speed, as a camera")
+    p.set_defaults(func=cmd_live)
 
     for name, help_text, default_out in (
         ("evaluate", "run the whole paper experiment: results.json and figures", "diva-results"),
@@ -591,7 +695,8 @@ class _SubcommandAdder:
         self.subparsers, self.parents = subparsers, list(parents)
 
     def add_parser(self, name: str, **kwargs) -> argparse.ArgumentParser:
-        return self.subparsers.add_parser(name, parents=self.parents, **kwargs)
+        parents = [*self.parents, *kwargs.pop("parents", [])]
+        return self.subparsers.add_parser(name, parents=parents, **kwargs)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -250,7 +250,7 @@ def _stack(read: list[tuple[np.ndarray, str | None]], where: Path) -> np.ndarray
     return np.stack([frame for frame, _ in read])
 
 
-def _fit_frame(frame: np.ndarray, where: str, strict: bool) -> tuple[np.ndarray, str | None]:
+def fit_frame(frame: np.ndarray, where: str, strict: bool) -> tuple[np.ndarray, str | None]:
     """The frame as grey 320 x 240, and its original size when it had to be resized."""
     if frame.ndim == 3:
         frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
@@ -270,7 +270,7 @@ def _read_image(path: Path, strict: bool) -> tuple[np.ndarray, str | None]:
         raise LogError(f"{path}: unreadable or corrupt image")
     if frame.ndim == 3 and frame.shape[2] == 4:
         frame = frame[:, :, :3]
-    return _fit_frame(frame, str(path), strict)
+    return fit_frame(frame, str(path), strict)
 
 
 def _read_video(path: Path, strict: bool) -> np.ndarray:
@@ -283,7 +283,7 @@ def _read_video(path: Path, strict: bool) -> np.ndarray:
             ok, frame = capture.read()
             if not ok:
                 break
-            frames.append(_fit_frame(frame, f"{path} frame {len(frames)}", strict))
+            frames.append(fit_frame(frame, f"{path} frame {len(frames)}", strict))
     finally:
         capture.release()
     if not frames:
@@ -370,10 +370,29 @@ def _read_log_folder(path: Path, strict: bool) -> Trajectory:
         raise LogError(f"{path}: {exc}") from None
 
 
-def read_trajectories(paths: list[str | os.PathLike], strict: bool = False) -> list[Trajectory]:
-    """Read several logs; a folder holding log folders stands for all of them (sorted)."""
+def read_trajectories(
+    paths: list[str | os.PathLike],
+    strict: bool = False,
+    topic: str | None = None,
+    rate: float = 2.0,
+    gap: float = 1.0,
+) -> list[Trajectory]:
+    """Read several logs; a folder holding log folders stands for all of them (sorted).
+
+    A ROS bag gives one trajectory per pause in its stamps (:func:`diva.rosbag_logs.read_bag`
+    with ``topic``, ``rate`` in Hz and ``gap`` in s); a Minari dataset (its folder, or a
+    local dataset id) one per episode (:func:`diva.minari_logs.read_dataset`).
+    """
+    from diva import minari_logs, rosbag_logs
+
     out: list[Trajectory] = []
     for p in map(Path, paths):
+        if rosbag_logs.is_bag(p):
+            out += rosbag_logs.read_bag(p, topic, rate, gap, strict)
+            continue
+        if minari_logs.is_dataset(p):
+            out += minari_logs.read_dataset(p)
+            continue
         if p.is_dir() and not (p / "steps.csv").exists() and not (p / "meta.json").exists():
             subs = sorted(d for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
             for left in sorted(p.glob(".*.partial")):

@@ -1,0 +1,242 @@
+"""DiVA logs as Minari datasets (Farama's format for offline RL), and back.
+
+Needs the ``minari`` extra (``pip install 'diva-rl[minari]'``). One trajectory of T frames
+is one episode of T observations and T - 1 steps, as the env would give it:
+
+* observations: uint8 (T, 240, 320, 1), the ``DiVAFollow-v0`` observation space; stored
+  raw (Minari's lossy JPEG encoding is off), so a round trip gives the same frames;
+* actions: (T - 1,) the action taken at each step, in ``Discrete(4)`` (the speed set);
+* rewards: the env's reward, 1.0 when the leader is visible in the step's next frame, from
+  the log's ground truth; NaN for real logs, which have none;
+* terminations: False, truncations: True at the last step. A naive run is recorded for its
+  whole length: it does not stop when the env would end the episode (infos ``lost`` marks
+  the steps where the env's ``lost_after = 3`` rule would have ended it);
+* infos, (T,) each: ``action`` (the action taken at every frame, the last one included),
+  ``time_s``, and the ground-truth columns the log has (``visible``, ``bearing``,
+  ``distance``, ``gt_action``).
+
+The dataset's ``description`` holds the logs' metadata as JSON, so reading an export gives
+back the trajectories that were written. Episodes of other Minari datasets are read as
+naive runs: their image observations in time order, every action AHEAD.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from arena.actions import Action
+from diva.logs import TRUTH_COLUMNS, LogError, Trajectory, fit_frame
+
+DATASET_ID = re.compile(r"^([A-Za-z0-9_.-]+/)*[A-Za-z0-9_.]+(-[A-Za-z0-9_.]+)*-v[0-9]+$")
+ENV_ID = "diva_gym:DiVAFollow-v0"
+DESCRIPTION_FORMAT = "diva-minari-export"
+LOST_AFTER = 3
+
+
+def _minari() -> Any:
+    try:
+        import minari
+    except ImportError:
+        raise LogError("Minari datasets need minari: pip install 'diva-rl[minari]'") from None
+    return minari
+
+
+def datasets_root() -> Path:
+    """Minari's local root: ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``."""
+    root = os.environ.get("MINARI_DATASETS_PATH")
+    return Path(root) if root else Path.home() / ".minari" / "datasets"
+
+
+def is_dataset(path: str | os.PathLike) -> bool:
+    """A Minari dataset folder (holding ``data/metadata.json``), its ``data`` folder, or
+    the id of a dataset in the local root (``namespace/name-v0``)."""
+    path = Path(path)
+    if path.is_dir():
+        return (path / "data" / "metadata.json").is_file() or (
+            path.name == "data" and (path / "metadata.json").is_file()
+        )
+    return not path.exists() and bool(DATASET_ID.match(str(path))) and is_dataset(datasets_root() / path)
+
+
+def read_dataset(path: str | os.PathLike) -> list[Trajectory]:
+    """The episodes of a Minari dataset (a folder or a local id) as trajectories."""
+    path = Path(path)
+    folder = path if path.is_dir() else datasets_root() / path
+    data = folder if folder.name == "data" and not (folder / "data").is_dir() else folder / "data"
+    minari = _minari()
+    try:
+        dataset = minari.MinariDataset(data)
+        episodes = list(dataset.iterate_episodes())
+        description = dataset.storage.metadata.get("description") or ""
+    except Exception as exc:  # h5py/arrow and Minari's own errors
+        raise LogError(f"{path}: not a readable Minari dataset ({type(exc).__name__}: {exc})") from None
+    if not episodes:
+        raise LogError(f"{path}: the Minari dataset holds no episodes")
+    metas = _exported_metas(description, len(episodes))
+    return [_trajectory(e, metas[i], f"{path} episode {e.id}") for i, e in enumerate(episodes)]
+
+
+def _exported_metas(description: str, n: int) -> list[dict]:
+    try:
+        exported = json.loads(description)
+    except ValueError:
+        exported = None
+    if isinstance(exported, dict) and exported.get("format") == DESCRIPTION_FORMAT:
+        metas = exported.get("trajectories")
+        if isinstance(metas, list) and len(metas) == n and all(isinstance(m, dict) for m in metas):
+            return metas
+    return [{"source": "real"} for _ in range(n)]
+
+
+def _trajectory(episode: Any, meta: dict, where: str) -> Trajectory:
+    observations = np.asarray(episode.observations)
+    if observations.ndim not in (3, 4) or observations.dtype != np.uint8:
+        raise LogError(
+            f"{where}: observations must be 8-bit images, got {observations.dtype} {observations.shape}"
+        )
+    if observations.ndim == 4 and observations.shape[3] == 1:
+        observations = observations[:, :, :, 0]
+    elif observations.ndim == 4 and observations.shape[3] == 3:  # Gymnasium's images are RGB
+        observations = observations[:, :, :, ::-1]
+    fitted = [fit_frame(o, f"{where} observation {i}", False) for i, o in enumerate(observations)]
+    frames = np.stack([frame for frame, _ in fitted])
+    resized = sorted({size for _, size in fitted if size})
+    if resized:
+        warnings.warn(f"{where}: observations of size {', '.join(resized)} resized to 320x240", stacklevel=3)
+    infos = episode.infos or {}
+    n = len(frames)
+    actions = np.asarray(infos["action"]) if "action" in infos else np.full(n, int(Action.AHEAD))
+    times = np.asarray(infos["time_s"], dtype=np.float64) if "time_s" in infos else None
+    truth = {c: np.asarray(infos[c]) for c in TRUTH_COLUMNS if c in infos}
+    if "visible" in truth:
+        truth["visible"] = truth["visible"].astype(bool)
+    try:
+        return Trajectory(frames, actions, times, truth or None, {**meta, "origin": where})
+    except LogError as exc:
+        raise LogError(f"{where}: {exc}") from None
+
+
+def _episode(index: int, trajectory: Trajectory) -> Any:
+    from minari.data_collector import EpisodeBuffer
+
+    steps = len(trajectory) - 1
+    truth = trajectory.truth or {}
+    rewards = (
+        np.asarray(truth["visible"][1:], dtype=np.float64) if "visible" in truth else np.full(steps, np.nan)
+    )
+    infos: dict[str, np.ndarray] = {
+        "action": trajectory.actions.astype(np.int64),
+        "time_s": trajectory.times.astype(np.float64),
+    }
+    infos.update({c: np.asarray(v) for c, v in truth.items()})
+    if "visible" in truth:
+        infos["lost"] = _lost(np.asarray(truth["visible"], dtype=bool))
+    return EpisodeBuffer(
+        id=index,
+        seed=trajectory.meta.get("seed"),
+        observations=trajectory.frames[:, :, :, None],
+        actions=trajectory.actions[:-1].astype(np.int64),
+        rewards=list(rewards),
+        terminations=[False] * steps,
+        truncations=[False] * (steps - 1) + [True],
+        infos=infos,
+    )
+
+
+def _lost(visible: np.ndarray) -> np.ndarray:
+    """True where the env's tracker would end the episode: ``LOST_AFTER`` unseen frames."""
+    run = np.zeros(len(visible), dtype=int)
+    for i, seen in enumerate(visible):
+        run[i] = 0 if seen else (run[i - 1] + 1 if i else 1)
+    return run >= LOST_AFTER
+
+
+@contextmanager
+def _root(path: Path) -> Iterator[None]:
+    """Minari writes under ``$MINARI_DATASETS_PATH``: point it at ``path`` for a while."""
+    before = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = before
+
+
+def export_dataset(
+    trajectories: list[Trajectory], dataset_id: str, overwrite: bool = False, author: str | None = None
+) -> Path:
+    """Write ``trajectories`` as the Minari dataset ``dataset_id`` in the local root
+    (:func:`datasets_root`); returns its folder. The dataset is written beside the root's
+    datasets and renamed into place when complete (Minari's ids are folder paths)."""
+    if not DATASET_ID.match(dataset_id):
+        raise LogError(f"Minari dataset id {dataset_id!r} must look like 'namespace/name-v0'")
+    if not trajectories:
+        raise LogError("no trajectories to export")
+    short = [i for i, t in enumerate(trajectories) if len(t) < 2]
+    if short:
+        raise LogError(f"trajectory {short[0]} has one frame: a Minari episode needs a step")
+    minari = _minari()
+    import gymnasium as gym
+
+    root = datasets_root()
+    target = root / dataset_id
+    if target.exists() and not overwrite:
+        raise LogError(f"{target}: Minari dataset {dataset_id!r} exists (pass overwrite to replace it)")
+    root.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".diva-export.", dir=root))
+    try:
+        with _root(staging), warnings.catch_warnings():
+            # Minari's advice to give a code link, an e-mail and an eval env: logs have none
+            warnings.filterwarnings("ignore", category=UserWarning, module="minari.utils")
+            minari.create_dataset_from_buffers(
+                dataset_id,
+                [_episode(i, t) for i, t in enumerate(trajectories)],
+                observation_space=gym.spaces.Box(0, 255, (240, 320, 1), np.uint8),
+                action_space=gym.spaces.Discrete(len(Action)),
+                algorithm_name="naive runs (DiVA logs)",
+                author=author,
+                description=json.dumps(
+                    {
+                        "format": DESCRIPTION_FORMAT,
+                        "env": ENV_ID,
+                        "trajectories": [t.meta for t in trajectories],
+                    },
+                    default=_json_default,
+                ),
+                jpeg_encoding=False,
+            )
+        namespace = dataset_id.rsplit("/", 1)[0] if "/" in dataset_id else None
+        if namespace and not (root / namespace).is_dir():
+            from minari.namespace import create_namespace
+
+            with _root(root):
+                create_namespace(namespace)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        from diva.fileio import replace_folder
+
+        replace_folder(staging / dataset_id, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return target
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"meta value of type {type(value).__name__} is not JSON-serialisable")

@@ -1,0 +1,181 @@
+"""ROS bags as DiVA logs: a robot's camera topic, resampled to the control rate.
+
+ROS 1 ``.bag`` files and ROS 2 bags (a folder with ``metadata.yaml`` and ``.db3`` or
+``.mcap`` storage, or one of those files) are read with the ``rosbags`` library (the
+``ros`` extra: ``pip install 'diva-rl[ros]'``). The frames of a ``sensor_msgs/Image`` or
+``sensor_msgs/CompressedImage`` topic are ordered by their header stamps (the bag's
+receive time where a stamp is zero) and resampled to the control rate: the frame for
+control time t is the latest one stamped at or before t, what a controller running at
+that rate would have seen. A pause in the stamps longer than ``gap`` seconds ends one
+trajectory and starts the next; each trajectory is a naive run (every action AHEAD).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from diva.logs import LogError, Trajectory, fit_frame
+
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+ROS2_STORAGE = (".db3", ".mcap")
+DEFAULT_RATE_HZ = 2.0
+DEFAULT_GAP_S = 1.0
+# raw encodings of 8-bit images: channels, and the OpenCV conversion to BGR
+_ENCODINGS = {
+    "mono8": (1, None),
+    "8UC1": (1, None),
+    "bgr8": (3, None),
+    "8UC3": (3, None),
+    "rgb8": (3, cv2.COLOR_RGB2BGR),
+    "bgra8": (4, cv2.COLOR_BGRA2BGR),
+    "8UC4": (4, cv2.COLOR_BGRA2BGR),
+    "rgba8": (4, cv2.COLOR_RGBA2BGR),
+}
+
+
+def is_bag(path: str | os.PathLike) -> bool:
+    """A ROS 1 bag file, a ROS 2 bag folder, or a ROS 2 storage file."""
+    path = Path(path)
+    if path.is_file():
+        return path.suffix in (".bag", *ROS2_STORAGE)
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def read_bag(
+    path: str | os.PathLike,
+    topic: str | None = None,
+    rate: float = DEFAULT_RATE_HZ,
+    gap: float = DEFAULT_GAP_S,
+    strict: bool = False,
+) -> list[Trajectory]:
+    """The trajectories of one bag: uint8 (T, 240, 320) frames at ``rate`` Hz.
+
+    ``topic``: the image topic; it may be omitted when the bag has one. ``gap``: seconds
+    without a frame that split the recording into trajectories. Frames of another size are
+    resized to 320 x 240 with a warning, or refused when ``strict``.
+    """
+    path = Path(path)
+    if not (rate > 0 and np.isfinite(rate)):
+        raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
+    if not (gap > 0 and np.isfinite(gap)):
+        raise ValueError(f"gap must be a positive number of seconds, got {gap!r}")
+    with _open(path) as reader:
+        connection = _image_connection(reader, path, topic)
+        where = f"{path} topic {connection.topic}"
+        stamps = np.array([_stamp(reader, c, t, raw) for c, t, raw in reader.messages([connection])])
+        if len(stamps) == 0:
+            raise LogError(f"{where}: holds no messages")
+        order = np.argsort(stamps, kind="stable")
+        segments = _segments(stamps[order], round(1e9 / rate), round(gap * 1e9))
+        wanted = {int(order[i]) for times_ns, picks in segments for i in picks}
+        frames = dict(_decode(reader, connection, wanted, where, strict))
+    resized = [size for _, size in frames.values() if size]
+    if resized:
+        sizes = ", ".join(sorted(set(resized)))
+        warnings.warn(f"{where}: {len(resized)} frame(s) of size {sizes} resized to 320x240", stacklevel=2)
+    trajectories = []
+    for k, (times_ns, picks) in enumerate(segments):
+        if len(picks) < 2:
+            warnings.warn(f"{where}: segment {k} spans one control step; skipped", stacklevel=2)
+            continue
+        stack = np.stack([frames[int(order[i])][0] for i in picks])
+        meta = {"source": "real", "origin": str(path), "topic": connection.topic, "rate_hz": rate}
+        meta["segment"] = k
+        trajectories.append(Trajectory(stack, np.zeros(len(stack), dtype=int), times_ns * 1e-9, meta=meta))
+    if not trajectories:
+        raise LogError(f"{where}: no segment spans two control steps at {rate:g} Hz")
+    return trajectories
+
+
+@contextmanager
+def _open(path: Path) -> Iterator[Any]:
+    """An open rosbags AnyReader; closed on leaving the block."""
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise LogError(f"{path}: reading ROS bags needs rosbags: pip install 'diva-rl[ros]'") from None
+    # a ROS 2 storage file given alone is read through its bag folder when it has one
+    if path.suffix in ROS2_STORAGE and (path.parent / "metadata.yaml").is_file():
+        path = path.parent
+    reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+    try:
+        reader.open()
+    except Exception as exc:  # rosbags raises its own error types, and struct/sqlite errors
+        raise LogError(f"{path}: not a readable ROS bag ({type(exc).__name__}: {exc})") from None
+    try:
+        yield reader
+    finally:
+        reader.close()
+
+
+def _image_connection(reader: Any, path: Path, topic: str | None) -> Any:
+    images = {c.topic: c for c in reader.connections if c.msgtype in IMAGE_TYPES}
+    listed = ", ".join(sorted(images)) or "none"
+    if not images:
+        others = ", ".join(sorted({c.topic for c in reader.connections})) or "none"
+        raise LogError(f"{path}: no sensor_msgs/Image or CompressedImage topic (topics: {others})")
+    if topic is None:
+        if len(images) > 1:
+            raise LogError(f"{path}: several image topics; choose one with --topic: {listed}")
+        return next(iter(images.values()))
+    if topic not in images:
+        raise LogError(f"{path}: no image topic {topic!r}; image topics: {listed}")
+    return images[topic]
+
+
+def _stamp(reader: Any, connection: Any, received_ns: int, raw: bytes) -> int:
+    """The header stamp in ns, or the bag's receive time when the stamp is zero."""
+    stamp = reader.deserialize(raw, connection.msgtype).header.stamp
+    ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    return ns if ns > 0 else int(received_ns)
+
+
+def _segments(stamps_ns: np.ndarray, period_ns: int, gap_ns: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Split sorted stamps at gaps longer than ``gap_ns``; in each segment, the control
+    times (ns) every ``period_ns`` from its first stamp and the index (into the sorted
+    stamps) of the latest frame at or before each."""
+    breaks = np.flatnonzero(np.diff(stamps_ns) > gap_ns) + 1
+    out = []
+    for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, len(stamps_ns)], strict=True):
+        start, end = stamps_ns[lo], stamps_ns[hi - 1]
+        times = start + period_ns * np.arange((end - start) // period_ns + 1, dtype=np.int64)
+        picks = lo + np.searchsorted(stamps_ns[lo:hi], times, side="right") - 1
+        out.append((times, picks))
+    return out
+
+
+def _decode(
+    reader: Any, connection: Any, wanted: set[int], where: str, strict: bool
+) -> Iterator[tuple[int, tuple[np.ndarray, str | None]]]:
+    for i, (c, _, raw) in enumerate(reader.messages([connection])):
+        if i in wanted:
+            image = _image(reader.deserialize(raw, c.msgtype), c.msgtype, f"{where} message {i}")
+            yield i, fit_frame(image, f"{where} message {i}", strict)
+
+
+def _image(message: Any, msgtype: str, where: str) -> np.ndarray:
+    data = np.asarray(message.data, dtype=np.uint8)
+    if msgtype.endswith("CompressedImage"):
+        image = cv2.imdecode(data, cv2.IMREAD_COLOR)
+        if image is None:
+            raise LogError(f"{where}: compressed image ({message.format!r}) cannot be decoded")
+        return image
+    if message.encoding not in _ENCODINGS:
+        known = ", ".join(_ENCODINGS)
+        raise LogError(f"{where}: image encoding {message.encoding!r} is not 8-bit (known: {known})")
+    channels, conversion = _ENCODINGS[message.encoding]
+    height, width, step = int(message.height), int(message.width), int(message.step)
+    if step < width * channels or data.size < height * step:
+        raise LogError(f"{where}: {data.size} bytes cannot hold {width}x{height} {message.encoding}")
+    image = data[: height * step].reshape(height, step)[:, : width * channels].reshape(height, width, -1)
+    image = image[:, :, 0] if channels == 1 else image
+    return np.ascontiguousarray(image if conversion is None else cv2.cvtColor(image, conversion))

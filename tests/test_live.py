@@ -1,0 +1,178 @@
+"""diva live: a trained controller deciding on a video, a camera or a stream at 2 Hz."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import cv2
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from diva.cli import main
+from diva.controller import DivaController
+from diva.live import StreamError, run_live
+from diva.logs import read_trajectory
+from diva.model import ValueModel
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    root = tmp_path_factory.mktemp("live")
+    args = ["record", "--out", str(root / "logs"), "--trajectories", "2", "--steps", "16"]
+    assert main(["-q", *args]) == 0
+    assert main(["-q", "train", str(root / "logs"), "--out", str(root / "model.npz")]) == 0
+    return root / "model.npz"
+
+
+@pytest.fixture(scope="module")
+def camera_frames():
+    """300 frames of the follower's camera (the leader moving in and out of view)."""
+    env = gym.make("diva_gym:DiVAFollow-v0", max_episode_steps=100)
+    frames, seed = [], 0
+    obs, _ = env.reset(seed=seed)
+    while len(frames) < 300:
+        frames.append(obs[:, :, 0])
+        action = (len(frames) // 7) % 3  # blocks of AHEAD, RIGHT, LEFT
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            seed += 1
+            obs, _ = env.reset(seed=seed)
+    env.close()
+    return np.stack(frames)
+
+
+def write_video(path, frames, fps):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), fps, (320, 240), isColor=False)
+    for frame in frames:
+        writer.write(frame)
+    writer.release()
+    return path
+
+
+def expected_decisions(model_path, frames):
+    controller = DivaController(ValueModel.load(model_path))
+    out = []
+    for frame in frames:
+        action = controller.act(frame)
+        out.append((action.name, [float(v) for v in controller.last_values]))
+    return out
+
+
+@pytest.mark.parametrize("fps", [10.0, 25.0])
+def test_a_30_second_video_gives_one_decision_per_half_second(model, camera_frames, tmp_path, capsys, fps):
+    frames = (
+        camera_frames if fps == 10.0 else np.concatenate([camera_frames, camera_frames, camera_frames[:150]])
+    )
+    assert len(frames) / fps == 30.0
+    video = write_video(tmp_path / "run.mkv", frames, fps)
+    assert main(["-q", "live", "--model", str(model), "--source", str(video)]) == 0
+    captured = capsys.readouterr()
+    lines = [json.loads(line) for line in captured.out.splitlines()]
+    assert len(lines) == 60 and [d["t"] for d in lines] == list(range(60))
+    # the frame of control time k/2 s is the first one at or after it: index ceil(k * fps / 2)
+    picked = [int(np.ceil(k * fps / 2 - 1e-9)) for k in range(60)]
+    assert [d["time_s"] for d in lines] == pytest.approx([i / fps for i in picked])
+    expected = expected_decisions(model, frames[picked])
+    assert [d["action"] for d in lines] == [name for name, _ in expected]
+    for line, (_, values) in zip(lines, expected, strict=True):
+        assert list(line["values"].values()) == pytest.approx(values, rel=1e-12)
+    assert len({d["action"] for d in lines}) > 1  # the frames make it turn, not only go ahead
+    assert "end of stream after 60 decisions" in captured.err
+
+
+def test_record_writes_what_it_saw_as_a_log(model, camera_frames, tmp_path, capsys):
+    video = write_video(tmp_path / "run.mkv", camera_frames[:40], 10.0)
+    record = tmp_path / "seen"
+    assert main(["-q", "live", "--model", str(model), "--source", str(video), "--record", str(record)]) == 0
+    actions = [json.loads(line)["action"] for line in capsys.readouterr().out.splitlines()]
+    log = read_trajectory(record)
+    assert np.array_equal(log.frames, camera_frames[:40:5])
+    assert [int(a) for a in log.actions] == [["AHEAD", "RIGHT", "LEFT", "STOP"].index(a) for a in actions]
+    assert np.allclose(log.times, np.arange(8) * 0.5) and log.meta["recorded_by"] == "diva live"
+    again = ["-q", "train", str(record), "--paper", "--C", "0.001", "--out", str(tmp_path / "again.npz")]
+    assert main(again) == 0  # training data (one run: the selection needs two, so the paper's)
+    assert main(["-q", "live", "--model", str(model), "--source", str(video), "--record", str(record)]) == 2
+    assert "--record" in capsys.readouterr().err
+
+
+def test_a_video_cut_mid_stream_stops_with_what_it_decided(model, camera_frames, tmp_path, capsys):
+    video = write_video(tmp_path / "cut.avi", camera_frames, 10.0)
+    with open(video, "r+b") as f:
+        f.truncate(os.path.getsize(video) // 2)  # the header still declares 300 frames
+    record = tmp_path / "seen"
+    assert main(["-q", "live", "--model", str(model), "--source", str(video), "--record", str(record)]) == 2
+    captured = capsys.readouterr()
+    decided = len(captured.out.splitlines())
+    assert 10 < decided < 40
+    error = captured.err.strip().splitlines()
+    assert len(error) == 1 and error[0].startswith(f"diva live: error: {video}: the stream failed after ")
+    assert f"of its 300; {decided} decision(s) made, recorded in {record}" in error[0]
+    assert len(read_trajectory(record)) == decided
+
+
+class _Camera:
+    """A camera that gives ``frames`` then fails, as an unplugged one does."""
+
+    def __init__(self, frames):
+        self.frames, self.i = list(frames), 0
+
+    def read(self):
+        if self.i == len(self.frames):
+            return False, None
+        self.i += 1
+        return True, cv2.cvtColor(self.frames[self.i - 1], cv2.COLOR_GRAY2BGR)
+
+    def get(self, prop):
+        return 0.0
+
+    def release(self):
+        self.released = True
+
+
+def test_a_camera_that_stops_giving_frames_is_a_stream_error(model, camera_frames, tmp_path):
+    camera, decisions = _Camera(camera_frames[:5]), []
+    controller = DivaController(ValueModel.load(model))
+    with pytest.raises(StreamError, match="the stream failed after 5 frame"):
+        run_live(controller, camera, False, decisions.append, record=tmp_path / "seen")
+    assert camera.released and len(decisions) >= 1  # wall-clock time: at least the first frame
+    assert len(read_trajectory(tmp_path / "seen")) == len(decisions)
+    assert run_live(controller, _Camera(camera_frames[:5]), False, decisions.append, max_steps=1) == 1
+
+
+def test_unreadable_sources_are_one_line_errors(model, tmp_path, capsys):
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(b"not a video" * 100)
+    for source, what in ((str(junk), "video file"), ("rtsp://127.0.0.1:1/none", "stream")):
+        assert main(["-q", "live", "--model", str(model), "--source", source]) == 2
+        err = capsys.readouterr().err
+        assert (
+            err
+            == f"diva live: error: {source}: the {what} cannot be opened (not a video OpenCV can decode?)\n"
+        )
+
+
+def test_ctrl_c_stops_cleanly_and_keeps_the_record(model, camera_frames, tmp_path):
+    video = write_video(tmp_path / "run.mkv", camera_frames, 10.0)
+    record = tmp_path / "seen"
+    command = [sys.executable, "-m", "diva", "-q", "live", "--model", str(model), "--source", str(video)]
+    process = subprocess.Popen(
+        [*command, "--realtime", "--record", str(record)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    lines = [process.stdout.readline() for _ in range(3)]  # three decisions: 1 s of video time
+    time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 0, err
+    assert "stopped by Ctrl-C" in err and "Traceback" not in err
+    decided = len(lines) + len(out.splitlines())
+    assert 3 <= decided < 60
+    assert len(read_trajectory(record)) == decided

@@ -1,0 +1,315 @@
+"""Logs from where robots keep them: ROS 1 and ROS 2 bags, Minari datasets, videos.
+
+The bags are written with rosbags' own writers (tests/bag_writer.py) and the datasets
+with Minari's own API, then read back through diva.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import cv2
+import numpy as np
+import pytest
+
+from diva.cli import main
+from diva.experiments.recording import record_logs
+from diva.logs import LogError, read_trajectories
+from diva.model import ValueModel
+
+rosbags = pytest.importorskip("rosbags")
+minari = pytest.importorskip("minari")
+
+from diva import minari_logs, rosbag_logs  # noqa: E402
+from tests.bag_writer import write_bag  # noqa: E402
+
+BASE_NS = 1_700_000_000 * 10**9  # an epoch time, as a real robot's clock gives
+STEP_NS = 500_000_000
+
+
+@pytest.fixture(autouse=True)
+def minari_root(tmp_path, monkeypatch):
+    """Every test writes its Minari datasets in its own root, never in ~/.minari."""
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    return tmp_path / "minari"
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """One recording (three go-ahead runs of 16 steps with ground truth) stored five ways."""
+    root = tmp_path_factory.mktemp("recording")
+    record_logs(root / "folder", 3, 16, 7, protocol="go_ahead")
+    trajs = read_trajectories([root / "folder"])
+    videos = []
+    for i, t in enumerate(trajs):  # FFV1 is lossless: the video's frames are the folder's
+        path = root / f"run_{i}.mkv"
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 2.0, (320, 240), isColor=False)
+        for frame in t.frames:
+            writer.write(frame)
+        writer.release()
+        videos.append(path)
+    # one bag, the three runs separated by 10 s pauses: one trajectory per pause
+    frames = [f for t in trajs for f in t.frames]
+    stamps = [BASE_NS + i * 10 * 10**9 + k * STEP_NS for i, t in enumerate(trajs) for k in range(len(t))]
+    topic = {"/camera/image_raw": (frames, stamps)}
+    bags = {
+        "ros1": write_bag(root / "run.bag", topic, ros=1),
+        "ros2_sqlite3": write_bag(root / "run_db3", topic, ros=2, storage="sqlite3"),
+        "ros2_mcap": write_bag(root / "run_mcap", topic, ros=2, storage="mcap"),
+    }
+    return {"root": root, "trajs": trajs, "videos": videos, "bags": bags}
+
+
+def _same_frames(a, b) -> bool:
+    return len(a) == len(b) and all(np.array_equal(x.frames, y.frames) for x, y in zip(a, b, strict=True))
+
+
+# --------------------------------------------------------------------------------------------
+# the must-show: one recording, five storages, one model
+# --------------------------------------------------------------------------------------------
+def test_one_recording_stored_five_ways_trains_the_same_model(recording, minari_root, tmp_path):
+    root, trajs = recording["root"], recording["trajs"]
+    assert main(["-q", "export", str(root / "folder"), "--minari", "diva/follow-naive-v0"]) == 0
+    sources = {
+        "folder": [str(root / "folder")],
+        "video": [str(v) for v in recording["videos"]],
+        **{name: [str(bag), "--topic", "/camera/image_raw"] for name, bag in recording["bags"].items()},
+        "minari": ["diva/follow-naive-v0"],
+    }
+    weights = {}
+    for name, args in sources.items():
+        out = tmp_path / f"{name}.npz"
+        assert main(["-q", "train", *args, "--out", str(out)]) == 0, name
+        model = ValueModel.load(out)
+        settings = (model.features.params(), model.controller.params(), model.estimator.get_params())
+        weights[name] = (model.weights, model.intercept, settings)
+    for name, (w, b, settings) in weights.items():
+        assert np.array_equal(w, weights["folder"][0]), name  # equal frames give equal weights
+        assert b == weights["folder"][1] and settings == weights["folder"][2], name
+    for name in ("ros1", "ros2_sqlite3", "ros2_mcap"):
+        assert _same_frames(read_trajectories([recording["bags"][name]]), trajs)
+    assert _same_frames(read_trajectories(["diva/follow-naive-v0"]), trajs)
+
+
+# --------------------------------------------------------------------------------------------
+# ROS bags
+# --------------------------------------------------------------------------------------------
+def test_bags_are_resampled_to_the_control_rate_by_their_header_stamps(tmp_path):
+    rng = np.random.default_rng(0)
+    n = 100  # a 30 Hz camera with jitter, for 3.3 s
+    stamps = BASE_NS + (np.arange(n) * 1e9 / 30 + rng.uniform(-5e6, 5e6, n)).astype(np.int64)
+    stamps[0] = BASE_NS
+    frames = [np.full((240, 320), i, dtype=np.uint8) for i in range(n)]  # frame i shows the value i
+    shuffled = rng.permutation(n)  # the bag's order is not the stamps' order
+    bag = write_bag(tmp_path / "cam.bag", {"/cam": ([frames[i] for i in shuffled], list(stamps[shuffled]))})
+    (traj,) = rosbag_logs.read_bag(bag)
+    control = BASE_NS + STEP_NS * np.arange((stamps[-1] - BASE_NS) // STEP_NS + 1)
+    latest = [int(np.flatnonzero(stamps <= c)[-1]) for c in control]  # the latest frame at or before
+    assert [int(f[0, 0]) for f in traj.frames] == latest
+    assert np.allclose(traj.times, control * 1e-9)
+    assert (traj.actions == 0).all() and traj.meta["topic"] == "/cam" and traj.meta["rate_hz"] == 2.0
+    (fast,) = rosbag_logs.read_bag(bag, rate=10.0)
+    assert len(fast) == (stamps[-1] - BASE_NS) // (STEP_NS // 5) + 1
+
+
+def test_gaps_in_the_stamps_split_trajectories_and_lone_steps_are_skipped(tmp_path):
+    frames = [np.full((240, 320), i, dtype=np.uint8) for i in range(9)]
+    seconds = [0, 0.5, 1.0, 1.5, 5.0, 5.5, 6.0, 20.0, 20.1]  # runs of 4, 3 and one control step
+    bag = write_bag(tmp_path / "gaps.bag", {"/cam": (frames, [BASE_NS + int(s * 1e9) for s in seconds])})
+    with pytest.warns(UserWarning, match="segment 2 spans one control step"):
+        trajs = rosbag_logs.read_bag(bag)
+    assert [[int(f[0, 0]) for f in t.frames] for t in trajs] == [[0, 1, 2, 3], [4, 5, 6]]
+    assert [t.meta["segment"] for t in trajs] == [0, 1]
+    assert len(rosbag_logs.read_bag(bag, gap=20.0)) == 1  # a longer gap joins them
+
+
+@pytest.mark.parametrize("encoding", ["mono8", "rgb8", "bgr8", "png", "jpeg"])
+def test_image_encodings_and_compressed_images(tmp_path, encoding, recording):
+    frames = list(recording["trajs"][0].frames[:4])
+    stamps = [BASE_NS + k * STEP_NS for k in range(4)]
+    bag = write_bag(tmp_path / "cam", {"/img": (frames, stamps)}, ros=2, encoding=encoding)
+    (traj,) = rosbag_logs.read_bag(bag)
+    error = np.abs(traj.frames.astype(int) - np.stack(frames)).mean()
+    assert error == 0 if encoding != "jpeg" else error < 3  # JPEG is lossy: a measured bound
+
+
+def test_a_zero_header_stamp_falls_back_to_the_receive_time(tmp_path, monkeypatch):
+    from tests import bag_writer
+
+    real = bag_writer.image_message
+    monkeypatch.setattr(bag_writer, "image_message", lambda ts, f, s, e: real(ts, f, 0, e))
+    frames = [np.full((240, 320), i, dtype=np.uint8) for i in range(3)]
+    bag = write_bag(tmp_path / "zero.bag", {"/cam": (frames, [BASE_NS + k * STEP_NS for k in range(3)])})
+    (traj,) = rosbag_logs.read_bag(bag)
+    assert np.allclose(traj.times, (BASE_NS + STEP_NS * np.arange(3)) * 1e-9)
+
+
+def test_a_ros2_storage_file_alone_reads_as_its_bag(recording):
+    storage = next(recording["bags"]["ros2_sqlite3"].glob("*.db3"))
+    assert rosbag_logs.is_bag(storage)
+    assert _same_frames(read_trajectories([storage]), recording["trajs"])
+
+
+def test_bag_errors_name_the_file_and_the_topic(tmp_path, capsys):
+    frame = [np.zeros((240, 320), np.uint8)] * 2
+    stamps = [BASE_NS, BASE_NS + STEP_NS]
+    two = write_bag(tmp_path / "two.bag", {"/left": (frame, stamps), "/right": (frame, stamps)})
+    none = write_bag(tmp_path / "none.bag", {}, other_topics=("/chatter",))
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"#ROSBAG V2.0\n" + bytes(range(256)) * 4)
+    cases = [
+        ([str(two)], f"{two}: several image topics; choose one with --topic: /left, /right"),
+        ([str(two), "--topic", "/front"], f"{two}: no image topic '/front'; image topics: /left, /right"),
+        ([str(none)], f"{none}: no sensor_msgs/Image or CompressedImage topic (topics: /chatter)"),
+        ([str(junk)], f"{junk}: not a readable ROS bag"),
+    ]
+    for args, message in cases:
+        assert main(["-q", "train", *args, "--out", str(tmp_path / "m.npz")]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"diva train: error: {message}") and err.count("\n") == 1, err
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_a_non_8_bit_encoding_is_refused(tmp_path, monkeypatch):
+    from tests import bag_writer
+
+    real = bag_writer.image_message
+
+    def mono16(ts, frame, stamp, encoding):
+        message = real(ts, frame, stamp, encoding)
+        message.encoding = "mono16"
+        return message
+
+    monkeypatch.setattr(bag_writer, "image_message", mono16)
+    frames = [np.zeros((240, 320), np.uint8)] * 2
+    bag = write_bag(tmp_path / "deep.bag", {"/depth": (frames, [BASE_NS, BASE_NS + STEP_NS])})
+    with pytest.raises(LogError, match=r"deep.bag topic /depth message 0: image encoding 'mono16'"):
+        rosbag_logs.read_bag(bag)
+
+
+def test_bags_without_rosbags_installed_say_which_extra(tmp_path, monkeypatch, recording):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)  # import fails as if absent
+    with pytest.raises(
+        LogError, match=r"run.bag: reading ROS bags needs rosbags: pip install 'diva-rl\[ros\]'"
+    ):
+        read_trajectories([recording["bags"]["ros1"]])
+
+
+# --------------------------------------------------------------------------------------------
+# Minari
+# --------------------------------------------------------------------------------------------
+def test_minari_export_round_trips_and_holds_the_env_quantities(recording, minari_root):
+    from diva.logs import Trajectory
+
+    first = recording["trajs"][0]  # and a copy in which the leader leaves the view and comes back
+    visible = np.array([1, 1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 0, 1, 1, 1, 0], dtype=bool)
+    blinking = Trajectory(first.frames, first.actions, first.times, {**first.truth, "visible": visible})
+    trajs = [*recording["trajs"][1:], blinking]
+    path = minari_logs.export_dataset(trajs, "diva/naive-v0")
+    assert path == minari_root / "diva" / "naive-v0"
+    back = minari_logs.read_dataset("diva/naive-v0")
+    for a, b in zip(trajs, back, strict=True):
+        assert np.array_equal(a.frames, b.frames) and np.array_equal(a.actions, b.actions)
+        assert np.array_equal(a.times, b.times)
+        assert a.truth.keys() == b.truth.keys()
+        for key in a.truth:
+            assert np.array_equal(a.truth[key], b.truth[key], equal_nan=True), key
+        assert {k: v for k, v in b.meta.items() if k != "origin"} == a.meta
+    dataset = minari.load_dataset("diva/naive-v0")  # Minari's own reader
+    assert dataset.total_episodes == 3 and dataset.total_steps == sum(len(t) - 1 for t in trajs)
+    assert dataset.observation_space.shape == (240, 320, 1) and dataset.action_space.n == 4
+    episode = list(dataset.iterate_episodes())[-1]
+    assert episode.observations.shape == (16, 240, 320, 1) and episode.actions.shape == (15,)
+    assert list(episode.rewards) == [1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 0, 1, 1, 1, 0]  # visible after each step
+    assert not episode.terminations.any() and episode.truncations[-1] and not episode.truncations[:-1].any()
+    lost = [0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0]  # the env's rule: 3 unseen frames in a row
+    assert list(episode.infos["lost"]) == [bool(x) for x in lost]
+
+
+def test_minari_export_refuses_an_existing_id_and_leaves_nothing_when_it_fails(
+    recording, minari_root, monkeypatch
+):
+    trajs = recording["trajs"]
+    minari_logs.export_dataset(trajs[:1], "diva/naive-v0")
+    with pytest.raises(LogError, match="exists"):
+        minari_logs.export_dataset(trajs, "diva/naive-v0")
+    minari_logs.export_dataset(trajs, "diva/naive-v0", overwrite=True)
+    assert len(minari_logs.read_dataset("diva/naive-v0")) == 3
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", broken)
+    with pytest.raises(OSError, match="disk full"):
+        minari_logs.export_dataset(trajs[:1], "diva/naive-v0", overwrite=True)
+    assert len(minari_logs.read_dataset("diva/naive-v0")) == 3  # the old dataset stands
+    assert sorted(p.name for p in minari_root.iterdir()) == ["diva"]  # no staging debris
+    with pytest.raises(LogError, match="must look like 'namespace/name-v0'"):
+        minari_logs.export_dataset(trajs, "no version")
+
+
+def test_foreign_minari_datasets_read_as_naive_runs_and_bad_ones_are_refused(minari_root, capsys):
+    import gymnasium as gym
+    from minari.data_collector import EpisodeBuffer
+
+    rng = np.random.default_rng(0)
+
+    def make(dataset_id, observations, space):
+        steps = len(observations) - 1
+        episode = EpisodeBuffer(
+            id=0,
+            observations=observations,
+            actions=np.zeros(steps, dtype=np.int64),
+            rewards=[0.0] * steps,
+            terminations=[False] * steps,
+            truncations=[False] * (steps - 1) + [True],
+            infos={},
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            minari.create_dataset_from_buffers(
+                dataset_id, [episode], observation_space=space, action_space=gym.spaces.Discrete(2)
+            )
+
+    colour = rng.integers(0, 255, (5, 60, 80, 3), dtype=np.uint8)
+    make("other/colour-v0", colour, gym.spaces.Box(0, 255, (60, 80, 3), np.uint8))
+    with pytest.warns(UserWarning, match="resized"):
+        (traj,) = read_trajectories(["other/colour-v0"])
+    assert len(traj) == 5 and (traj.actions == 0).all() and traj.truth is None
+    make("other/vector-v0", rng.normal(size=(5, 4)).astype(np.float32), gym.spaces.Box(-1, 1, (4,)))
+    assert main(["-q", "train", "other/vector-v0", "--out", str(minari_root / "m.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "other/vector-v0 episode 0: observations must be 8-bit images" in err and err.count("\n") == 1
+    assert main(["-q", "train", "other/missing-v0", "--out", str(minari_root / "m.npz")]) == 2
+    assert "other/missing-v0: no such log folder, video, ROS bag or local Minari dataset" in (
+        capsys.readouterr().err
+    )
+
+
+def test_an_empty_minari_dataset_is_a_one_line_error(minari_root, capsys):
+    import gymnasium as gym
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        minari.create_dataset_from_buffers(
+            "other/empty-v0",
+            [],
+            observation_space=gym.spaces.Box(0, 255, (240, 320, 1), np.uint8),
+            action_space=gym.spaces.Discrete(4),
+        )
+    assert main(["-q", "train", "other/empty-v0", "--out", str(minari_root / "m.npz")]) == 2
+    assert (
+        capsys.readouterr().err == "diva train: error: other/empty-v0: the Minari dataset holds no episodes\n"
+    )
+
+
+def test_record_writes_a_minari_dataset_too(tmp_path, minari_root, capsys):
+    args = ["-q", "record", "--out", str(tmp_path / "logs"), "--trajectories", "1", "--steps", "4"]
+    assert main([*args, "--minari", "diva/recorded-v0"]) == 0
+    assert "as Minari dataset diva/recorded-v0" in capsys.readouterr().out
+    assert _same_frames(read_trajectories(["diva/recorded-v0"]), read_trajectories([tmp_path / "logs"]))
+    description = json.loads(minari.load_dataset("diva/recorded-v0").storage.metadata["description"])
+    assert sorted(t["protocol"] for t in description["trajectories"]) == ["go_ahead", "speed_mismatch"]
