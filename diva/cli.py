@@ -153,7 +153,8 @@ def _train_selected(args, trajs) -> int:
 
 
 def _train_paper(args, trajs) -> int:
-    """The paper's pipeline: FAST threshold 20 unless given, C by leave-one-out tau."""
+    """The paper's pipeline: the detector's default threshold unless given (FAST 20, the
+    fast-Hessian's 100), C by leave-one-out tau."""
     from diva.experiments.recording import irrelevant_views
     from diva.experiments.training import add_noise, train
     from diva.features import KeypointGrid
@@ -161,7 +162,7 @@ def _train_paper(args, trajs) -> int:
 
     if args.actions not in ("auto", "paper"):
         raise CommandError("the paper's pipeline has the paper's actions: drop --actions or --paper")
-    features = KeypointGrid(args.detector, args.block, 20 if args.threshold is None else args.threshold)
+    features = KeypointGrid(args.detector, args.block, args.threshold)
     if args.noisy_frames:
         irrelevant = read_trajectory(args.noisy_frames).frames
         trajs = add_noise(trajs, irrelevant)
@@ -331,12 +332,22 @@ def cmd_replay(args) -> int:
 
 
 def cmd_export(args) -> int:
+    from diva.logs import write_video
     from diva.minari_logs import export_dataset
 
+    if not (args.minari or args.video):
+        raise CommandError("give --minari ID, --video FILE or both")
+    _check_output(args.video, "--video", tuple(args.logs))
     trajs = _load_logs(args, args.logs)
-    path = export_dataset(trajs, args.minari, overwrite=args.overwrite, author=args.author)
-    steps = sum(len(t) - 1 for t in trajs)
-    print(f"wrote Minari dataset {args.minari} ({len(trajs)} episodes, {steps} steps) to {path}")
+    if args.video:
+        if len(trajs) != 1:
+            raise CommandError(f"--video writes one run; the logs hold {len(trajs)}")
+        write_video(trajs[0], args.video)
+        print(f"wrote {args.video} ({len(trajs[0])} frames at 2 fps, lossless)")
+    if args.minari:
+        path = export_dataset(trajs, args.minari, overwrite=args.overwrite, author=args.author)
+        steps = sum(len(t) - 1 for t in trajs)
+        print(f"wrote Minari dataset {args.minari} ({len(trajs)} episodes, {steps} steps) to {path}")
     return 0
 
 
@@ -572,7 +583,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detector", choices=DETECTORS, default="fast", help="other than fast: with --paper")
     p.add_argument("--block", type=int, choices=BLOCKS, default=4)
     p.add_argument(
-        "--threshold", type=_positive(int), help="FAST/ORB threshold (default: selected; 20 with --paper)"
+        "--threshold",
+        type=_positive(int),
+        help="detector threshold (default: selected; with --paper 20, or 100 for hessian)",
     )
     p.add_argument("--C", type=_positive(float), help="RankSVM C (default: selected)")
     p.add_argument(
@@ -623,11 +636,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=_path, help="CSV file (default: standard output)")
     p.set_defaults(func=cmd_replay)
 
-    p = sub.add_parser("export", help="write logs as a Minari dataset (offline RL)", parents=[bags])
+    p = sub.add_parser(
+        "export", help="write logs as a Minari dataset (offline RL) or a lossless video", parents=[bags]
+    )
     p.add_argument("logs", nargs="+", help=LOGS_HELP)
+    p.add_argument("--video", type=_path, help="write one run's frames as a lossless video (.mkv, .avi)")
     p.add_argument(
         "--minari",
-        required=True,
         metavar="ID",
         help="dataset id (namespace/name-v0), written under $MINARI_DATASETS_PATH or ~/.minari/datasets",
     )

@@ -7,19 +7,26 @@ default), ORB and SIFT instead:
 * ``"fast"``: ``cv2.FastFeatureDetector`` with ``threshold`` (default 20) and
   non-maximum suppression; corner keypoints, by far the cheapest;
 * ``"orb"``: ``cv2.ORB_create(nfeatures=1000)``: oriented FAST on an image pyramid;
-* ``"sift"``: ``cv2.SIFT_create()``: blob keypoints over scales (closest to SURF).
+* ``"sift"``: ``cv2.SIFT_create()``: blob keypoints over scales;
+* ``"hessian"``: SURF's own detector, the fast-Hessian (:mod:`diva.hessian`, on
+  scikit-image); ``threshold`` is OpenCV's ``hessianThreshold`` (default 100). About
+  130 times slower than FAST (``benchmarks/detectors.py``).
 
 Only keypoint locations are used (never descriptors), as in the paper.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import cv2
 import numpy as np
 
-DETECTORS = ("fast", "orb", "sift")
+DETECTORS = ("fast", "orb", "sift", "hessian")
+# a detector's threshold when none is given: FAST's and ORB's 20, SURF's hessianThreshold 100
+DEFAULT_THRESHOLDS = {"fast": 20, "orb": 20, "sift": 20, "hessian": 100}
 BLOCKS = (1, 2, 4, 16)
 FRAME_SHAPE = (240, 320)
 
@@ -31,11 +38,12 @@ class KeypointGrid:
     default block of 4 gives a 60 x 80 grid (4800 values flattened row-major).
     """
 
-    def __init__(self, detector: str = "fast", block: int = 4, threshold: int = 20) -> None:
+    def __init__(self, detector: str = "fast", block: int = 4, threshold: int | None = None) -> None:
         if detector not in DETECTORS:
             raise ValueError(f"detector must be one of {DETECTORS}, got {detector!r}")
         if block not in BLOCKS:
             raise ValueError(f"block must be one of {BLOCKS}, got {block!r}")
+        threshold = DEFAULT_THRESHOLDS[detector] if threshold is None else threshold
         if not (isinstance(threshold, (int, np.integer)) and 1 <= threshold <= 255):
             raise ValueError(f"threshold must be an integer in [1, 255], got {threshold!r}")
         self.detector = detector
@@ -52,12 +60,20 @@ class KeypointGrid:
         self.__dict__.update(state)
         self._impl = self._make_detector()
 
-    def _make_detector(self) -> Any:
+    def _make_detector(self) -> Callable[[np.ndarray], np.ndarray]:
+        """image (rows, columns) uint8 -> keypoint positions float64 (K, 2), (column, row)."""
+        if self.detector == "hessian":
+            from diva.hessian import fast_hessian_keypoints, hessian_determinants
+
+            hessian_determinants(np.zeros((9, 9), np.uint8))  # scikit-image is installed, or say so now
+            return partial(fast_hessian_keypoints, threshold=self.threshold)
         if self.detector == "fast":
-            return cv2.FastFeatureDetector_create(threshold=self.threshold, nonmaxSuppression=True)
-        if self.detector == "orb":
-            return cv2.ORB_create(nfeatures=1000, fastThreshold=self.threshold)
-        return cv2.SIFT_create()
+            impl = cv2.FastFeatureDetector_create(threshold=self.threshold, nonmaxSuppression=True)
+        elif self.detector == "orb":
+            impl = cv2.ORB_create(nfeatures=1000, fastThreshold=self.threshold)
+        else:
+            impl = cv2.SIFT_create()
+        return lambda image: _positions(impl.detect(image, None))
 
     @property
     def n_features(self) -> int:
@@ -69,8 +85,7 @@ class KeypointGrid:
 
     def keypoints(self, frame: np.ndarray) -> np.ndarray:
         """Keypoint positions, float (K, 2) as (column, row) in pixels."""
-        frame = check_frame(frame)
-        return _positions(self._impl.detect(frame, None))
+        return self._impl(check_frame(frame))
 
     def __call__(self, frame: np.ndarray) -> np.ndarray:
         return self.grid_of(self.keypoints(frame))
@@ -97,7 +112,7 @@ class KeypointGrid:
         height, width = FRAME_SHAPE
         size = (max(1, round(width * factor)), max(1, round(height * factor)))
         small = cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
-        pts = _positions(self._impl.detect(small, None))
+        pts = self._impl(small)
         # about the centre: the small image's centre lands on the frame's
         offset = np.array([(width - size[0]) / 2, (height - size[1]) / 2])
         return self.grid_of(pts + offset)

@@ -180,6 +180,31 @@ def write_trajectory(trajectory: Trajectory, path: str | os.PathLike, overwrite:
         return writer.close(trajectory.meta)
 
 
+VIDEO_SUFFIXES = (".mkv", ".avi")  # containers of the lossless FFV1 codec
+
+
+def write_video(trajectory: Trajectory, path: str | os.PathLike, fps: float = 1 / STEP_SECONDS) -> Path:
+    """Write a trajectory's frames as a lossless (FFV1) grey video at ``fps`` (default the
+    control rate, 2 Hz), atomically: read back, it gives the same frames."""
+    path = Path(path)
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise LogError(f"{path}: a lossless video is .mkv or .avi (FFV1), not {path.suffix or 'no suffix'!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"FFV1"), fps, FRAME_SHAPE[::-1], isColor=False)
+    try:
+        if not writer.isOpened():
+            raise LogError(f"{path}: OpenCV cannot write an FFV1 video here")
+        for frame in trajectory.frames:
+            writer.write(frame)
+        writer.release()
+        os.replace(tmp, path)
+    finally:
+        writer.release()
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def _json_default(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()

@@ -130,3 +130,15 @@ def test_naive_protocols_quick(tmp_path):
     assert [row["frames"] for row in data["chosen"].values()] == [32, 64, 64]
     assert len(data["evaluation"]) == 3 * 2 + 2  # three log sets x two action sets, and both Oracles
     assert "of Oracle" in stdout
+
+
+def test_detectors_quick(tmp_path):
+    pytest.importorskip("skimage")
+    stdout = quick_run("detectors.py", tmp_path)
+    data = json.loads((tmp_path / "runs" / "detectors_quick.json").read_text())
+    assert list(data["detectors"]) == ["fast", "hessian"]
+    for detector, threshold in (("fast", 20), ("hessian", 100)):
+        row = data["detectors"][detector]
+        assert row["threshold"] == threshold and -1 <= row["tau"] <= 1 and 0 <= row["accuracy"] <= 1
+        assert row["keypoints_per_frame"] > 0 and row["follow"]["episodes"] == 2
+    assert "time vs fast" in stdout and "x " in stdout.splitlines()[3]  # the ratio to FAST's time

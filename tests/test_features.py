@@ -31,7 +31,16 @@ def test_grid_shapes(block, shape):
     assert grid.shape == shape and grid.dtype == np.float32
 
 
-@pytest.mark.parametrize("detector", ["fast", "orb", "sift"])
+try:
+    import skimage  # noqa: F401 (the hessian extra)
+
+    no_skimage = False
+except ImportError:
+    no_skimage = True
+needs_skimage = pytest.mark.skipif(no_skimage, reason="the hessian detector needs scikit-image")
+
+
+@pytest.mark.parametrize("detector", ["fast", "orb", "sift", pytest.param("hessian", marks=needs_skimage)])
 def test_counts_sum_to_keypoints_and_sit_on_the_texture(detector):
     features = KeypointGrid(detector=detector)
     frame = textured_blob(240)
@@ -90,7 +99,8 @@ def test_bad_frames():
 def test_core_imports_neither_pymunk_nor_the_env():
     code = (
         "import sys; import diva.features, diva.ranking, diva.transition, diva.model, "
-        "diva.controller, diva.logs, diva.wrappers; "
+        "diva.controller, diva.logs, diva.wrappers, diva.rosbag_logs, diva.minari_logs, diva.live, "
+        "diva.hessian, diva.selection; "
         "bad = [m for m in ('pymunk', 'diva_gym', 'arena.sim', 'arena.world') if m in sys.modules]; "
         "print(bad); sys.exit(1 if bad else 0)"
     )
@@ -118,3 +128,43 @@ def test_farther_detects_anew_on_the_downscaled_frame():
     assert 0 < half.sum() < same.sum()  # the small squares lose corners
     with pytest.raises(ValueError, match="factor"):
         features.farther(frame, 1.5)
+
+
+@needs_skimage
+def test_fast_hessian_keypoints_are_the_scale_space_maxima_above_the_threshold():
+    from diva.hessian import FILTER_SIZES, fast_hessian_keypoints, hessian_determinants
+
+    image = cv2.GaussianBlur(np.random.default_rng(2).integers(0, 256, (96, 128)).astype(np.uint8), (7, 7), 2)
+    dets = hessian_determinants(image)
+    assert dets.shape == (len(FILTER_SIZES), 96, 128)
+    threshold = float(np.percentile(dets, 90))
+    expected = set()
+    for s in range(1, len(FILTER_SIZES) - 1):  # inner scales only, as SURF
+        for r in range(96):
+            for c in range(128):
+                around = dets[s - 1 : s + 2, max(r - 1, 0) : r + 2, max(c - 1, 0) : c + 2]
+                border = FILTER_SIZES[s] // 2 + 1
+                inside = border <= r < 96 - border and border <= c < 128 - border
+                if inside and dets[s, r, c] > threshold and dets[s, r, c] == around.max():
+                    expected.add((c, r))
+    found = {(int(c), int(r)) for c, r in fast_hessian_keypoints(image, threshold)}
+    assert found == expected and len(found) > 5
+
+
+@needs_skimage
+def test_fast_hessian_finds_a_blob_at_its_centre_and_its_threshold_prunes():
+    from diva.hessian import fast_hessian_keypoints
+
+    frame = np.full((240, 320), 40, dtype=np.uint8)
+    cv2.circle(frame, (200, 100), 9, 220, -1)
+    points = fast_hessian_keypoints(frame, 100)
+    assert len(points) >= 1 and np.abs(points - [200, 100]).max(axis=1).min() <= 1
+    assert len(fast_hessian_keypoints(frame, 10**9)) == 0
+    faint = KeypointGrid("hessian")(cv2.GaussianBlur(frame, (0, 0), 20) // 8 + 100)  # no contrast: none
+    assert faint.sum() == 0 and KeypointGrid("hessian").threshold == 100
+
+
+def test_the_hessian_detector_without_scikit_image_names_its_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "skimage.feature", None)
+    with pytest.raises(ImportError, match=r"pip install 'diva-rl\[hessian\]'"):
+        KeypointGrid("hessian")

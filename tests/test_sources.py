@@ -41,14 +41,10 @@ def recording(tmp_path_factory):
     root = tmp_path_factory.mktemp("recording")
     record_logs(root / "folder", 3, 16, 7, protocol="go_ahead")
     trajs = read_trajectories([root / "folder"])
-    videos = []
-    for i, t in enumerate(trajs):  # FFV1 is lossless: the video's frames are the folder's
-        path = root / f"run_{i}.mkv"
-        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 2.0, (320, 240), isColor=False)
-        for frame in t.frames:
-            writer.write(frame)
-        writer.release()
-        videos.append(path)
+    videos = []  # diva export --video writes FFV1, lossless: the videos' frames are the folder's
+    for i, run in enumerate(sorted((root / "folder").glob("traj_*"))):
+        assert main(["-q", "export", str(run), "--video", str(root / f"run_{i}.mkv")]) == 0
+        videos.append(root / f"run_{i}.mkv")
     # one bag, the three runs separated by 10 s pauses: one trajectory per pause
     frames = [f for t in trajs for f in t.frames]
     stamps = [BASE_NS + i * 10 * 10**9 + k * STEP_NS for i, t in enumerate(trajs) for k in range(len(t))]
@@ -313,3 +309,26 @@ def test_record_writes_a_minari_dataset_too(tmp_path, minari_root, capsys):
     assert _same_frames(read_trajectories(["diva/recorded-v0"]), read_trajectories([tmp_path / "logs"]))
     description = json.loads(minari.load_dataset("diva/recorded-v0").storage.metadata["description"])
     assert sorted(t["protocol"] for t in description["trajectories"]) == ["go_ahead", "speed_mismatch"]
+
+
+def test_export_video_writes_one_run_losslessly_and_refuses_the_rest(recording, tmp_path, capsys):
+    folder = recording["root"] / "folder"
+    video = recording["videos"][0]
+    (traj,) = read_trajectories([video])
+    assert np.array_equal(traj.frames, recording["trajs"][0].frames)
+    cap = cv2.VideoCapture(str(video))
+    assert cap.get(cv2.CAP_PROP_FPS) == 2.0  # the control rate
+    cap.release()
+    cases = [
+        (
+            ["export", str(folder), "--video", str(tmp_path / "all.mkv")],
+            "--video writes one run; the logs hold 3",
+        ),
+        (["export", str(folder / "traj_000"), "--video", str(tmp_path / "a.mp4")], "not '.mp4'"),
+        (["export", str(folder)], "give --minari ID, --video FILE or both"),
+    ]
+    for args, message in cases:
+        assert main(["-q", *args]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "all.mkv").exists() and not (tmp_path / "a.mp4").exists()

@@ -1,0 +1,122 @@
+"""The paper's detector beside FAST: SURF's fast-Hessian and FAST in the paper's pipeline.
+
+The paper counted SURF keypoints; the shipped features count FAST corners. On the
+paper's 11 x 128 go-ahead logs, each detector goes through the paper's pipeline (its
+default threshold, C by leave-one-out tau, the paper's controller), and is reported:
+
+* offline, leave one trajectory out: Kendall tau of V against -t and the forward
+  controller's accuracy against the ground truth on visible frames;
+* online: follow steps over the same seeded episodes as every other table;
+* keypoints per frame and the feature time per frame, as a ratio to FAST's in the same run.
+
+    python benchmarks/detectors.py [--episodes 100] [--detectors fast hessian]
+    python benchmarks/detectors.py --quick     # a smoke run (CI)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from diva.experiments.evaluation import EVAL_SEED, evaluate_policies, summarise
+from diva.experiments.policies import PolicySpec
+from diva.experiments.recording import record_logs
+from diva.experiments.training import leave_one_out, train
+from diva.features import DETECTORS, KeypointGrid
+from diva.fileio import write_json
+from diva.logs import read_trajectories
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def feature_cost(features: KeypointGrid, frames: np.ndarray, repeats: int = 3) -> tuple[float, float]:
+    """Keypoints per frame, and the median over ``repeats`` of the seconds per frame."""
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        X = features.transform(frames)
+        times.append((time.perf_counter() - started) / len(frames))
+    return float(X.sum(axis=1).mean()), float(np.median(times))
+
+
+def _with_ci(summary: dict) -> str:
+    lo, hi = summary["mean_ci"]
+    return f"{summary['mean']:>8.1f} [{lo:5.1f}, {hi:5.1f}]"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--detectors", nargs="+", choices=DETECTORS, default=["fast", "hessian"])
+    parser.add_argument("--out", help="report (default: results/detectors.json; --quick: runs/...)")
+    parser.add_argument("--quick", action="store_true", help="3 runs of 16 steps, 2 episodes")
+    args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = str(Path("runs") / "detectors_quick.json" if args.quick else RESULTS / "detectors.json")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    runs, steps = (3, 16) if args.quick else (11, 128)
+    episodes = 2 if args.quick else args.episodes
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        record_logs(tmp, runs, steps, seed=0, protocol="go_ahead")  # the paper's protocol
+        trajs = read_trajectories([tmp])
+    sample = np.concatenate([t.frames for t in trajs])[:64]
+    rows, specs = {}, []
+    for detector in args.detectors:
+        features = KeypointGrid(detector)
+        trained = train(trajs, "diva", features)
+        offline = leave_one_out(trajs, "diva", trained.value, features, modes=("forward",))
+        keypoints, seconds = feature_cost(features, sample)
+        rows[detector] = {
+            "threshold": features.threshold,
+            "C": trained.value,
+            "tau": float(np.mean(offline["tau"])),
+            "accuracy": float(np.nanmean([a for a in offline["accuracy"]["forward"] if a is not None])),
+            "keypoints_per_frame": keypoints,
+            "seconds_per_frame": seconds,
+        }
+        specs.append(PolicySpec.from_model(detector, trained.model))
+    specs.append(PolicySpec("Oracle", "oracle"))
+    results = evaluate_policies(specs, episodes, EVAL_SEED, workers=args.workers)
+    summary = {name: summarise(res) for name, res in results.items()}
+    base = rows[args.detectors[0]]["seconds_per_frame"]
+    print(f"{len(trajs)} go-ahead runs of {steps} steps; {episodes} episodes from seed {EVAL_SEED}")
+    print(
+        f"{'detector':<9} {'thr':>4} {'C':>7} {'tau':>5} {'acc':>5} {'kp/frame':>8} "
+        f"{'time vs ' + args.detectors[0]:>13} {'follow steps [95% CI]':>24}"
+    )
+    for detector, row in rows.items():
+        s = summary[detector]
+        row["follow"] = s
+        print(
+            f"{detector:<9} {row['threshold']:>4} {row['C']:>7.0e} {row['tau']:>5.2f} "
+            f"{row['accuracy']:>5.2f} {row['keypoints_per_frame']:>8.1f} "
+            f"{row['seconds_per_frame'] / base:>12.0f}x {_with_ci(s)}"
+        )
+    oracle = summary["Oracle"]
+    print(f"{'Oracle':<9} {'':>52} {_with_ci(oracle)}")
+    elapsed = time.perf_counter() - started
+    write_json(
+        Path(args.out),
+        {
+            "runs": len(trajs),
+            "steps": steps,
+            "episodes": episodes,
+            "eval_seed": EVAL_SEED,
+            "detectors": rows,
+            "oracle": oracle,
+            "seconds": elapsed,
+        },
+    )
+    print(f"wrote {args.out} ({elapsed:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
