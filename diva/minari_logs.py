@@ -8,9 +8,11 @@ is one episode of T observations and T - 1 steps, as the env would give it:
 * actions: (T - 1,) the action taken at each step, in ``Discrete(4)`` (the speed set);
 * rewards: the env's reward, 1.0 when the leader is visible in the step's next frame, from
   the log's ground truth; NaN for real logs, which have none;
-* terminations: False, truncations: True at the last step. A naive run is recorded for its
-  whole length: it does not stop when the env would end the episode (infos ``lost`` marks
-  the steps where the env's ``lost_after = 3`` rule would have ended it);
+* terminations: the env's, True for a step into a frame where the env's ``lost_after = 3``
+  rule ends the episode (three unseen frames in a row; infos ``lost`` marks those frames).
+  A naive run is recorded for its whole length, past such a step, so they may come before
+  the end: each transition is labelled as the env would label it. Real logs have none.
+  truncations: True at the last step unless it terminates;
 * infos, (T,) each: ``action`` (the action taken at every frame, the last one included),
   ``time_s``, and the ground-truth columns the log has (``visible``, ``bearing``,
   ``distance``, ``gt_action``).
@@ -142,14 +144,15 @@ def _episode(index: int, trajectory: Trajectory) -> Any:
     infos.update({c: np.asarray(v) for c, v in truth.items()})
     if "visible" in truth:
         infos["lost"] = _lost(np.asarray(truth["visible"], dtype=bool))
+    terminations = list(infos["lost"][1:]) if "lost" in infos else [False] * steps
     return EpisodeBuffer(
         id=index,
         seed=trajectory.meta.get("seed"),
         observations=trajectory.frames[:, :, :, None],
         actions=trajectory.actions[:-1].astype(np.int64),
         rewards=list(rewards),
-        terminations=[False] * steps,
-        truncations=[False] * (steps - 1) + [True],
+        terminations=[bool(t) for t in terminations],
+        truncations=[False] * (steps - 1) + [not terminations[-1]],
         infos=infos,
     )
 

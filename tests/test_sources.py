@@ -220,9 +220,12 @@ def test_minari_export_round_trips_and_holds_the_env_quantities(recording, minar
     episode = list(dataset.iterate_episodes())[-1]
     assert episode.observations.shape == (16, 240, 320, 1) and episode.actions.shape == (15,)
     assert list(episode.rewards) == [1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 0, 1, 1, 1, 0]  # visible after each step
-    assert not episode.terminations.any() and episode.truncations[-1] and not episode.truncations[:-1].any()
     lost = [0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0]  # the env's rule: 3 unseen frames in a row
     assert list(episode.infos["lost"]) == [bool(x) for x in lost]
+    assert list(episode.terminations) == [bool(x) for x in lost[1:]]  # the step into a lost frame
+    assert episode.truncations[-1] and not episode.truncations[:-1].any()
+    first = next(dataset.iterate_episodes())  # the leader always in view: no termination
+    assert not first.terminations.any() and first.truncations[-1]
 
 
 def test_minari_export_refuses_an_existing_id_and_leaves_nothing_when_it_fails(
