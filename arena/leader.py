@@ -69,10 +69,11 @@ class Braitenberg:
 LEADERS = {"go_ahead": GoAhead, "braitenberg": Braitenberg}
 
 
-def make_leader(leader: str | GoAhead | Braitenberg) -> GoAhead | Braitenberg:
+def make_leader(leader):
     """The leader controller called ``leader`` ("go_ahead" or "braitenberg"), or
-    ``leader`` itself when it already is a controller."""
-    if isinstance(leader, (GoAhead, Braitenberg)):
+    ``leader`` itself when it already is a controller (an object with ``reset()`` and
+    ``wheel_speeds(world, robot)``, as ``arena.docking.Parked``)."""
+    if callable(getattr(leader, "wheel_speeds", None)) and callable(getattr(leader, "reset", None)):
         return leader
     try:
         return LEADERS[leader]()

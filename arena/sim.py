@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +33,7 @@ class Arena:
     """
 
     def __init__(
-        self, config: ArenaConfig | None = None, leader: str | GoAhead | Braitenberg = "go_ahead"
+        self, config: ArenaConfig | None = None, leader: str | GoAhead | Braitenberg | Any = "go_ahead"
     ) -> None:
         self.config = config if config is not None else ArenaConfig()
         self.leader_policy = make_leader(leader)

@@ -40,20 +40,21 @@ PIPELINES = ("image", "features")
 DQN_BUFFER = 20_000  # frames; the default 1e6 would need over 100 GB of images
 
 
-def make_venv(pipeline: str, seed: int, max_steps: int | None = None):
-    """A one-env SB3 VecEnv of DiVAFollow-v0 with the pipeline's observation wrappers."""
+def make_venv(pipeline: str, seed: int, max_steps: int | None = None, env_id: str = "DiVAFollow-v0"):
+    """A one-env SB3 VecEnv of ``env_id`` with the pipeline's observation wrappers."""
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 
     import diva_gym  # noqa: F401
+    from diva.experiments.evaluation import TASK_ENV_KWARGS
     from diva.wrappers import KeypointFeatures
 
     def factory():
-        kwargs = {"leader": "braitenberg"}
+        kwargs = dict(TASK_ENV_KWARGS[env_id])
         if max_steps is not None:
             kwargs["max_episode_steps"] = max_steps
-        env = gym.make("DiVAFollow-v0", **kwargs)
+        env = gym.make(env_id, **kwargs)
         if pipeline == "image":
             env = gym.wrappers.ResizeObservation(env, (84, 84))
         elif pipeline == "features":
@@ -87,11 +88,20 @@ def make_agent(algo: str, pipeline: str, venv, seed: int, budget: int):
     )
 
 
-def evaluate_agent(agent, pipeline: str, episodes: int, seed: int, max_steps: int, adapter=None) -> dict:
-    """One path for every agent: seeded episodes, ``predict`` with deterministic actions."""
-    from diva.experiments.evaluation import EpisodeResult, summarise
+def evaluate_agent(
+    agent,
+    pipeline: str,
+    episodes: int,
+    seed: int,
+    max_steps: int,
+    adapter=None,
+    env_id: str = "DiVAFollow-v0",
+) -> dict:
+    """One path for every agent: seeded episodes, ``predict`` with deterministic actions;
+    the follow summary, or for DiVADock-v0 the docking summary."""
+    from diva.experiments.evaluation import EpisodeResult, summarise, summarise_docking
 
-    venv = make_venv(pipeline, seed, max_steps)
+    venv = make_venv(pipeline, seed, max_steps, env_id)
     results = []
     for i in range(episodes):
         venv.seed(seed + i)
@@ -112,14 +122,15 @@ def evaluate_agent(agent, pipeline: str, episodes: int, seed: int, max_steps: in
                 results.append(
                     EpisodeResult(
                         seed + i,
-                        int(info["follow_steps"]),
+                        int(info.get("follow_steps", 0)),
                         steps,
                         bool(info.get("TimeLimit.truncated", False)),
+                        bool(info.get("docked", False)),
                     )
                 )
                 break
     venv.close()
-    return summarise(results)
+    return summarise_docking(results) if env_id == "DiVADock-v0" else summarise(results)
 
 
 def diva_agents(quick: bool):

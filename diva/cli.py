@@ -74,6 +74,12 @@ def cmd_record(args) -> int:
 
     from diva.experiments.recording import record_logs
 
+    if args.task == "dock":
+        if args.protocol not in ("both", "undock"):
+            raise CommandError(
+                f"--protocol {args.protocol} is a follow protocol; --task dock records undock runs"
+            )
+        args.protocol = "undock"
     runs = args.trajectories * (2 if args.protocol == "both" else 1)
     with tqdm(total=runs, desc="recording", unit="traj", disable=args.quiet) as bar:
         mode = "append" if args.append else "overwrite" if args.overwrite else "new"
@@ -84,6 +90,7 @@ def cmd_record(args) -> int:
         "both": f"{args.trajectories} go-ahead and {args.trajectories} speed-mismatch",
         "go_ahead": f"{args.trajectories} go-ahead",
         "speed_mismatch": f"{args.trajectories} speed-mismatch",
+        "undock": f"{args.trajectories} undocking",
     }[args.protocol]
     print(f"wrote {what} trajectories of {args.steps} steps ({len(paths)} runs) to {args.out}")
     if args.minari:
@@ -219,6 +226,8 @@ def cmd_run(args) -> int:
     _check_output(args.json, "--json", model_files)
     _check_output(args.video, "--video", model_files)
     spec = _policy_spec(args)
+    if args.task == "dock":
+        return _run_docking(args, spec)
     env_kwargs = {"leader": args.leader, "layout": args.layout}
     with tqdm(total=args.episodes, desc=f"{spec.name} episodes", unit="ep", disable=args.quiet) as bar:
         results = evaluate_policies(
@@ -239,6 +248,39 @@ def cmd_run(args) -> int:
     if args.video:
         frames: list[np.ndarray] = []
         run_episode(spec, args.seed, env_kwargs, args.max_steps, frames_out=frames)
+        _write_video(Path(args.video), frames)
+        print(f"wrote {args.video} ({len(frames)} frames, episode seed {args.seed})")
+    return 0
+
+
+def _run_docking(args, spec) -> int:
+    """diva run --task dock: the share of seeded DiVADock-v0 episodes docked."""
+    from tqdm import tqdm
+
+    from diva.experiments.evaluation import DOCK_ENV, evaluate_policies, run_episode, summarise_docking
+
+    env_kwargs = {"layout": args.layout}
+    max_steps = min(args.max_steps, 200)  # DiVADock-v0's own time limit
+    with tqdm(total=args.episodes, desc=f"{spec.name} episodes", unit="ep", disable=args.quiet) as bar:
+        results = evaluate_policies(
+            [spec], args.episodes, args.seed, env_kwargs, max_steps, args.workers, bar.update, DOCK_ENV
+        )[spec.name]
+    s = summarise_docking(results)
+    lo, hi = s["docked_share_ci"]
+    to_dock = "-" if s["steps_to_dock_mean"] is None else f"{s['steps_to_dock_mean']:.1f}"
+    print(
+        f"{spec.name} (actions={spec.actions}) in {DOCK_ENV}: docked in {sum(s['docked'])} of "
+        f"{s['episodes']} episodes (seeds {args.seed}..{args.seed + args.episodes - 1}), "
+        f"{100 * s['docked_share']:.0f}% [95% CI {100 * lo:.0f}, {100 * hi:.0f}], "
+        f"{to_dock} steps to dock on average"
+    )
+    if args.json:
+        from diva.fileio import write_json
+
+        write_json(Path(args.json), {"controller": spec.name, "actions": spec.actions, "task": "dock", **s})
+    if args.video:
+        frames: list[np.ndarray] = []
+        run_episode(spec, args.seed, env_kwargs, max_steps, frames_out=frames, env_id=DOCK_ENV)
         _write_video(Path(args.video), frames)
         print(f"wrote {args.video} ({len(frames)} frames, episode seed {args.seed})")
     return 0
@@ -547,7 +589,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=RECORD_PROTOCOLS,
         default="both",
         help="go_ahead (the paper's), speed_mismatch (the leader slower or faster), or both "
-        "(default: --trajectories of each)",
+        "(default: --trajectories of each); undock for the docking task",
+    )
+    p.add_argument(
+        "--task",
+        choices=("follow", "dock"),
+        default="follow",
+        help="dock: naive undocking runs for DiVADock-v0 (the dock drives away, the robot holds still)",
     )
     p.set_defaults(func=cmd_record)
 
@@ -604,7 +652,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_non_negative(int), default=0)
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("run", help="run a controller in DiVAFollow-v0 for seeded episodes")
+    p = sub.add_parser("run", help="run a controller in DiVAFollow-v0 (or DiVADock-v0) for seeded episodes")
+    p.add_argument(
+        "--task", choices=("follow", "dock"), default="follow", help="dock: DiVADock-v0, the share docked"
+    )
     p.add_argument("--controller", choices=("diva", "go_ahead", "random", "oracle"), default="diva")
     p.add_argument("--model", help="a model from 'diva train' (for --controller diva)")
     p.add_argument(

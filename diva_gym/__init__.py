@@ -1,8 +1,8 @@
 """diva_gym: Gymnasium environments built on the arena.
 
-``import diva_gym`` registers ``DiVAFollow-v0``; ``gymnasium.make("diva_gym:DiVAFollow-v0")``
-works in a fresh interpreter too. Registering again (a second import, a spawned
-subprocess) is a no-op.
+``import diva_gym`` registers ``DiVAFollow-v0`` and ``DiVADock-v0``;
+``gymnasium.make("diva_gym:DiVAFollow-v0")`` works in a fresh interpreter too.
+Registering again (a second import, a spawned subprocess) is a no-op.
 """
 
 from __future__ import annotations
@@ -10,19 +10,23 @@ from __future__ import annotations
 import gymnasium as gym
 
 ENV_ID = "DiVAFollow-v0"
+DOCK_ENV_ID = "DiVADock-v0"
 __version__ = "0.1.0"  # the diva-rl distribution's version (tests/test_packaging.py)
+
+# id: (entry point, max_episode_steps)
+_ENVS = {
+    ENV_ID: ("diva_gym.follow_env:DiVAFollowEnv", 1000),
+    DOCK_ENV_ID: ("diva_gym.dock_env:DiVADockEnv", 200),
+}
 
 
 def register_envs() -> None:
-    """Register DiVAFollow-v0 once; safe to call any number of times."""
-    if ENV_ID not in gym.registry:
-        gym.register(
-            id=ENV_ID,
-            entry_point="diva_gym.follow_env:DiVAFollowEnv",
-            max_episode_steps=1000,
-        )
+    """Register DiVAFollow-v0 and DiVADock-v0 once; safe to call any number of times."""
+    for env_id, (entry_point, max_steps) in _ENVS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps)
 
 
 register_envs()
 
-__all__ = ["ENV_ID", "register_envs"]
+__all__ = ["DOCK_ENV_ID", "ENV_ID", "register_envs"]

@@ -2,25 +2,21 @@
 
 from __future__ import annotations
 
-from dataclasses import fields
 from typing import Any
 
-import gymnasium as gym
-import numpy as np
-from gymnasium import spaces
-
-from arena.actions import DEFAULT_ACTION_SET, action_set
+from arena.actions import DEFAULT_ACTION_SET
 from arena.calibration import DEFAULT_LOST_AFTER
 from arena.config import ArenaConfig, CameraConfig, DriftConfig, RobotConfig
 from arena.ground_truth import FollowTracker
 from arena.leader import LEADERS
 from arena.sim import Arena
+from diva_gym.arena_env import ArenaEnv, side_by_side
 
-_OVERRIDES = {"camera": CameraConfig, "robot": RobotConfig, "drift": DriftConfig}
 _RESET_OPTIONS = ("start_distance",)
+__all__ = ["DiVAFollowEnv", "side_by_side"]
 
 
-class DiVAFollowEnv(gym.Env):
+class DiVAFollowEnv(ArenaEnv):
     """
     ## Description
 
@@ -102,7 +98,7 @@ class DiVAFollowEnv(gym.Env):
     `ValueError` that names them.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 2}
+    env_id = "DiVAFollow-v0"
 
     def __init__(
         self,
@@ -118,38 +114,13 @@ class DiVAFollowEnv(gym.Env):
         start_distance: float = 0.8,
         **unknown: Any,
     ) -> None:
-        if unknown:
-            raise ValueError(f"DiVAFollow-v0 got unknown argument(s): {', '.join(sorted(unknown))}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
-            )
+        config = ArenaConfig(layout=layout, delta_px=delta_px, start_distance=start_distance)
+        overrides = {"camera": camera, "robot": robot, "drift": drift}
+        self._setup(render_mode, actions, unknown, config, overrides)
         if leader not in LEADERS:
             raise ValueError(f"leader must be one of {sorted(LEADERS)}, got {leader!r}")
-        self.actions = action_set(actions)
-        self.action_set_name = actions
-        self.render_mode = render_mode
-        config = ArenaConfig(layout=layout, delta_px=delta_px, start_distance=start_distance)
-        for name, value in (("camera", camera), ("robot", robot), ("drift", drift)):
-            if value is None:
-                continue
-            if isinstance(value, dict):
-                config = config.with_overrides({name: value})
-            elif isinstance(value, _OVERRIDES[name]):
-                config = config.with_overrides(
-                    {name: {f.name: getattr(value, f.name) for f in fields(value)}}
-                )
-            else:
-                raise ValueError(f"{name} must be a dict or a {_OVERRIDES[name].__name__}, got {value!r}")
-        self.config = config
         self.tracker = FollowTracker(lost_after)
-        self.arena = Arena(config, leader=leader)
-        cam = config.camera
-        self.observation_space = spaces.Box(0, 255, (cam.height, cam.width, 1), dtype=np.uint8)
-        self.action_space = spaces.Discrete(len(self.actions))
-        self._frame: np.ndarray | None = None
-        self._window = None
-        self._clock = None
+        self.arena = Arena(self.config, leader=leader)
 
     def _info(self, truth) -> dict[str, Any]:
         return {
@@ -162,12 +133,7 @@ class DiVAFollowEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        if options is not None and not isinstance(options, dict):
-            raise ValueError(f"reset options must be a dict, got {type(options).__name__}: {options!r}")
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(_RESET_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown reset option(s): {', '.join(unknown)}; known: {_RESET_OPTIONS}")
+        options = self._check_options(options, _RESET_OPTIONS)
         frame, truth = self.arena.reset(start_distance=options.get("start_distance"), rng=self.np_random)
         self.tracker.reset()
         self._frame = frame
@@ -176,66 +142,10 @@ class DiVAFollowEnv(gym.Env):
         return frame[:, :, None], self._info(truth)
 
     def step(self, action):
-        if self._frame is None:
-            raise RuntimeError("call reset() before step()")
-        plain = type(action) in (int, np.int64)  # the common case, checked without the space's overhead
-        if not (0 <= action < self.action_space.n if plain else self.action_space.contains(action)):
-            names = ", ".join(f"{a.name}={a.value}" for a in self.actions)
-            raise ValueError(f"action {action!r} is not in {self.action_space} ({names})")
-        frame, truth = self.arena.step(int(action))
+        frame, truth = self.arena.step(self._check_action(action))
         self._frame = frame
         terminated = self.tracker.update(truth.visible)
         reward = 1.0 if truth.visible else 0.0
         if self.render_mode == "human":
             self.render()
         return frame[:, :, None], reward, terminated, False, self._info(truth)
-
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode= to gymnasium.make")
-            return None
-        if self._frame is None:
-            raise RuntimeError("call reset() before render()")
-        picture = side_by_side(self.arena.top_down(), self._frame)
-        if self.render_mode == "rgb_array":
-            return picture
-        return self._show(picture)
-
-    def _show(self, picture: np.ndarray) -> None:
-        try:
-            import pygame  # only for render_mode="human"
-        except ImportError as exc:
-            raise gym.error.DependencyNotInstalled(
-                'render_mode="human" needs pygame, which is not installed: pip install "diva-rl[render]"'
-            ) from exc
-
-        if self._window is None:
-            pygame.init()
-            pygame.display.set_caption("DiVAFollow-v0")
-            self._window = pygame.display.set_mode((picture.shape[1], picture.shape[0]))
-            self._clock = pygame.time.Clock()
-        surface = pygame.surfarray.make_surface(np.transpose(picture, (1, 0, 2)))
-        self._window.blit(surface, (0, 0))
-        pygame.event.pump()
-        pygame.display.flip()
-        self._clock.tick(self.metadata["render_fps"])
-
-    def close(self) -> None:
-        if self._window is not None:
-            import pygame
-
-            pygame.display.quit()
-            pygame.quit()
-            self._window = None
-
-
-def side_by_side(top_down: np.ndarray, frame: np.ndarray) -> np.ndarray:
-    """The top-down RGB view and the grey camera frame, scaled to the same height."""
-    import cv2
-
-    h = top_down.shape[0]
-    scale = h / frame.shape[0]
-    camera = cv2.resize(frame, (int(round(frame.shape[1] * scale)), h), interpolation=cv2.INTER_NEAREST)
-    camera = np.repeat(camera[:, :, None], 3, axis=2)
-    gap = np.full((h, 6, 3), 255, dtype=np.uint8)
-    return np.ascontiguousarray(np.concatenate([top_down, gap, camera], axis=1))

@@ -142,3 +142,21 @@ def test_detectors_quick(tmp_path):
         assert row["threshold"] == threshold and -1 <= row["tau"] <= 1 and 0 <= row["accuracy"] <= 1
         assert row["keypoints_per_frame"] > 0 and row["follow"]["episodes"] == 2
     assert "time vs fast" in stdout and "x " in stdout.splitlines()[3]  # the ratio to FAST's time
+
+
+def test_docking_quick(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    stdout = quick_run("docking.py", tmp_path)
+    data = json.loads((tmp_path / "runs" / "docking_quick.json").read_text())
+    methods = [row["method"] for row in data["rows"]]
+    assert methods[:5] == [
+        f"DiVA (paper actions){' — shipped' if data['chosen']['actions'] == 'paper' else ''}",
+        f"DiVA (speed actions){' — shipped' if data['chosen']['actions'] == 'speed' else ''}",
+        "Oracle",
+        "GoAhead",
+        "Random",
+    ]
+    oracle = data["rows"][2]
+    assert oracle["docked_share"] == 1.0 and oracle["episodes"] == 4 and len(oracle["docked"]) == 4
+    assert data["pooled"][0]["method"] == "PPO (1 seeds)" and "docked [95% CI]" in stdout
+    assert (tmp_path / "runs" / "docking_quick.png").stat().st_size > 0

@@ -1,4 +1,4 @@
-"""Seeded evaluation episodes in DiVAFollow-v0 and their statistics."""
+"""Seeded evaluation episodes in DiVAFollow-v0 (or DiVADock-v0) and their statistics."""
 
 from __future__ import annotations
 
@@ -14,14 +14,21 @@ from diva.experiments.policies import PolicySpec
 EVAL_SEED = 10_000  # evaluation episodes use seeds EVAL_SEED, EVAL_SEED + 1, ...
 HELD_OUT_SEED = 20_000  # the headline numbers again, on seeds no choice was made on
 EVAL_MAX_STEPS = 300
+FOLLOW_ENV, DOCK_ENV = "DiVAFollow-v0", "DiVADock-v0"
+# each task's env arguments for evaluation, under those a caller gives
+TASK_ENV_KWARGS = {FOLLOW_ENV: {"leader": "braitenberg"}, DOCK_ENV: {}}
 
 
 @dataclass(frozen=True)
 class EpisodeResult:
+    """One episode: its seed, steps with the leader visible (follow), its length, whether
+    the time limit ended it, and whether it docked (dock)."""
+
     seed: int
     follow_steps: int
     steps: int
     truncated: bool
+    docked: bool = False
 
 
 def run_episode(
@@ -30,13 +37,14 @@ def run_episode(
     env_kwargs: dict | None = None,
     max_steps: int = EVAL_MAX_STEPS,
     frames_out: list | None = None,
+    env_id: str = FOLLOW_ENV,
 ) -> EpisodeResult:
-    """One episode of ``spec``'s policy with the Braitenberg leader, reset with ``seed``, in
-    the env of the spec's action set."""
-    kwargs = {"leader": "braitenberg", **(env_kwargs or {}), "actions": spec.actions}
+    """One episode of ``spec``'s policy in ``env_id`` (for following, with the Braitenberg
+    leader), reset with ``seed``, in the env of the spec's action set."""
+    kwargs = {**TASK_ENV_KWARGS[env_id], **(env_kwargs or {}), "actions": spec.actions}
     if frames_out is not None:
         kwargs["render_mode"] = "rgb_array"
-    env = _make_env(max_steps, kwargs)
+    env = _make_env(max_steps, kwargs, env_id)
     policy = spec.build()
     policy.reset(seed=seed)  # a random policy draws this episode's own actions
     obs, info = env.reset(seed=seed)
@@ -50,7 +58,13 @@ def run_episode(
             frames_out.append(env.render())
         if terminated or truncated:
             break
-    return EpisodeResult(seed, int(info["follow_steps"]), steps, bool(truncated and not terminated))
+    return EpisodeResult(
+        seed,
+        int(info.get("follow_steps", 0)),
+        steps,
+        bool(truncated and not terminated),
+        bool(info.get("docked", False)),
+    )
 
 
 _ENVS: dict = {}
@@ -65,30 +79,30 @@ def _close_envs() -> None:
     _ENVS.clear()
 
 
-def _make_env(max_steps: int, kwargs: dict):
-    """DiVAFollow-v0 with these arguments, made once per process and reused: a reset with a
+def _make_env(max_steps: int, kwargs: dict, env_id: str = FOLLOW_ENV):
+    """``env_id`` with these arguments, made once per process and reused: a reset with a
     seed starts the same episode in a reused env as in a new one (tested), and making one
     (the layout, its textures, the pymunk space) costs about 0.1 s."""
     import gymnasium as gym
 
     import diva_gym  # noqa: F401
 
-    key = (max_steps, tuple(sorted(kwargs.items(), key=lambda kv: kv[0])))
+    key = (env_id, max_steps, tuple(sorted(kwargs.items(), key=lambda kv: kv[0])))
     try:
         hash(key)
     except TypeError:  # an override given as a dict: not cached
-        return gym.make("DiVAFollow-v0", max_episode_steps=max_steps, **kwargs)
+        return gym.make(env_id, max_episode_steps=max_steps, **kwargs)
     if key not in _ENVS:
-        _ENVS[key] = gym.make("DiVAFollow-v0", max_episode_steps=max_steps, **kwargs)
+        _ENVS[key] = gym.make(env_id, max_episode_steps=max_steps, **kwargs)
     return _ENVS[key]
 
 
 def _run(args):
-    spec, seed, env_kwargs, max_steps = args
+    spec, seed, env_kwargs, max_steps, env_id = args
     import cv2
 
     cv2.setNumThreads(1)
-    return run_episode(spec, seed, env_kwargs, max_steps)
+    return run_episode(spec, seed, env_kwargs, max_steps, env_id=env_id)
 
 
 @dataclass(frozen=True)
@@ -132,14 +146,17 @@ class EpisodeRunner:
         seed: int = EVAL_SEED,
         env_kwargs: dict | None = None,
         max_steps: int = EVAL_MAX_STEPS,
+        env_id: str = FOLLOW_ENV,
     ) -> Batch:
-        """Every policy on the same seeded episodes; ``episodes`` is one count for all, or one
-        per spec (seeds always start at ``seed``)."""
+        """Every policy on the same seeded episodes of ``env_id``; ``episodes`` is one count
+        for all, or one per spec (seeds always start at ``seed``)."""
+        if env_id not in TASK_ENV_KWARGS:
+            raise ValueError(f"env_id must be one of {sorted(TASK_ENV_KWARGS)}, got {env_id!r}")
         counts = [episodes] * len(specs) if isinstance(episodes, int) else list(episodes)
         if len(counts) != len(specs):
             raise ValueError(f"episodes: {len(counts)} counts for {len(specs)} policies")
         tasks = [
-            (spec, seed + i, env_kwargs, max_steps)
+            (spec, seed + i, env_kwargs, max_steps, env_id)
             for spec, n in zip(specs, counts, strict=True)
             for i in range(n)
         ]
@@ -165,13 +182,16 @@ def evaluate_policies(
     max_steps: int = EVAL_MAX_STEPS,
     workers: int = 2,
     progress=None,
+    env_id: str = FOLLOW_ENV,
 ) -> dict[str, list[EpisodeResult]]:
-    """Every policy on the same seeded episodes; results by policy name, in seed order.
+    """Every policy on the same seeded episodes of ``env_id``; results by policy name, in
+    seed order.
 
     ``episodes`` is one count for all, or one per spec (seeds always start at ``seed``).
     """
     with EpisodeRunner(workers) as runner:
-        return runner.results(runner.submit(specs, episodes, seed, env_kwargs, max_steps), progress)
+        batch = runner.submit(specs, episodes, seed, env_kwargs, max_steps, env_id)
+        return runner.results(batch, progress)
 
 
 def bootstrap_ci(
@@ -198,4 +218,21 @@ def summarise(results: list[EpisodeResult], threshold: int = 60) -> dict:
         "share_over_60": float((steps > threshold).mean()),
         "truncated": int(sum(r.truncated for r in results)),
         "follow_steps": steps.astype(int).tolist(),
+    }
+
+
+def summarise_docking(results: list[EpisodeResult]) -> dict:
+    """The share of episodes that docked with its 95 % bootstrap interval, and the steps
+    the docked ones took (mean, median)."""
+    docked = np.array([r.docked for r in results], dtype=np.float64)
+    steps = np.array([r.steps for r in results if r.docked], dtype=np.float64)
+    return {
+        "episodes": len(docked),
+        "docked_share": float(docked.mean()),
+        "docked_share_ci": bootstrap_ci(docked, np.mean),
+        "steps_to_dock_mean": float(steps.mean()) if len(steps) else None,
+        "steps_to_dock_median": float(np.median(steps)) if len(steps) else None,
+        "truncated": int(sum(r.truncated for r in results)),
+        "docked": [bool(r.docked) for r in results],
+        "steps": [int(r.steps) for r in results],
     }

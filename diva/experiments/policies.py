@@ -78,7 +78,7 @@ class OraclePolicy:
             Action.STOP in self.actions
             and action == Action.AHEAD
             and info["visible"]
-            and info["leader_distance"] < self.stop_distance
+            and info.get("leader_distance", np.inf) < self.stop_distance  # docking: never waits
         ):
             return Action.STOP
         return action

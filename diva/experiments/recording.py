@@ -10,6 +10,12 @@ the leader, both drive straight ahead, and every later state is worse.
   the even runs, faster in the odd ones), so that the distance drifts too: the
   follower runs into a slower leader, or a faster one shrinks into the distance.
   These runs teach V that a leader too near or too far is worse than the start.
+
+And one for the docking task (§5, ``arena.docking``):
+
+* ``"undock"``: both robots start docked (the follower's camera 0.2 m behind the dock's
+  centre); the dock undocks, driving away on GoAhead with drift at half the nominal
+  speed, while the follower holds still (STOP): the dock shrinks and slides out of view.
 """
 
 from __future__ import annotations
@@ -23,15 +29,17 @@ from pathlib import Path
 import numpy as np
 
 from arena.actions import Action
-from arena.config import ArenaConfig
+from arena.config import MIN_START_DISTANCE, ArenaConfig
+from arena.docking import UNDOCK_SPEED_FACTOR, undock_arena, undock_curvature
 from arena.leader import GoAhead
 from arena.sim import Arena
 from diva.log_folder import debris, folder_lock, is_empty, next_index, replace_folder, staging_folder
 from diva.logs import STEP_SECONDS, TRUTH_COLUMNS, LogError, Trajectory, TrajectoryWriter
 
-PROTOCOLS = ("go_ahead", "speed_mismatch")
+FOLLOW_PROTOCOLS = ("go_ahead", "speed_mismatch")  # "both" records these two
+PROTOCOLS = (*FOLLOW_PROTOCOLS, "undock")
 RECORD_PROTOCOLS = ("both", *PROTOCOLS)  # what `diva record --protocol` takes; "both" is the default
-FOLDER_PREFIX = {"go_ahead": "traj", "speed_mismatch": "speed"}
+FOLDER_PREFIX = {"go_ahead": "traj", "speed_mismatch": "speed", "undock": "undock"}
 SPEED_MISMATCH = (0.2, 0.5)  # range of m in the leader's speed factor 1 -/+ m
 WRITE_MODES = ("new", "append", "overwrite")
 MAX_STEPS = 1_000_000  # a run's frames are streamed to disk (about 10 GB of PNG at most)
@@ -43,10 +51,39 @@ def speed_factor(seed: int, index: int) -> float:
     return 1.0 - m if index % 2 == 0 else 1.0 + m
 
 
+def undock_run(index_seed: int, steps: int, layout: str | None = "lab", curvature: float = 0.0):
+    """One naive undocking run (``arena.docking``), streamed as :func:`naive_run`: the
+    follower holds still (STOP) while the dock drives away from the docked pose along an
+    arc of ``curvature`` (1/m)."""
+    arena = undock_arena(layout, curvature)
+    cam = arena.config.camera
+    meta = {
+        "source": "sim",
+        "seed": index_seed,
+        "protocol": "undock",
+        "task": "dock",
+        "leader_policy": "go_ahead",
+        "leader_speed_factor": UNDOCK_SPEED_FACTOR,
+        "leader_curvature": float(curvature),
+        "follower_policy": "stop",
+        "layout": layout,
+        "camera": {"width": cam.width, "height": cam.height, "hfov": cam.hfov},
+        "notes": "DiVA docking run (paper §5): the robots start docked; the dock drives away, "
+        "the follower holds still",
+    }
+
+    def frames():
+        yield arena.reset(seed=index_seed, start_distance=MIN_START_DISTANCE)
+        for _ in range(steps - 1):
+            yield arena.step(Action.STOP)
+
+    return meta, frames(), Action.STOP
+
+
 def naive_run(index_seed: int, steps: int, layout: str | None = "lab", leader_speed_factor: float = 1.0):
-    """One naive run, streamed: its metadata and an iterator of its ``steps`` (frame,
-    ground truth) pairs, both robots on GoAhead, the leader at ``leader_speed_factor``
-    times the nominal speed (1.0: the paper's protocol)."""
+    """One naive run, streamed: its metadata, an iterator of its ``steps`` (frame, ground
+    truth) pairs and the follower's action, both robots on GoAhead, the leader at
+    ``leader_speed_factor`` times the nominal speed (1.0: the paper's protocol)."""
     arena = Arena(ArenaConfig(layout=layout), leader=GoAhead(leader_speed_factor))
     cam = arena.config.camera
     protocol = "go_ahead" if leader_speed_factor == 1.0 else "speed_mismatch"
@@ -68,7 +105,7 @@ def naive_run(index_seed: int, steps: int, layout: str | None = "lab", leader_sp
         for _ in range(steps - 1):
             yield arena.step(Action.AHEAD)
 
-    return meta, frames()
+    return meta, frames(), Action.AHEAD
 
 
 def _truth_row(gt) -> dict:
@@ -84,21 +121,32 @@ def record_go_ahead(
     index_seed: int, steps: int, layout: str | None = "lab", leader_speed_factor: float = 1.0
 ) -> Trajectory:
     """One naive trajectory in memory (:func:`naive_run`), with ground truth."""
-    meta, run = naive_run(index_seed, steps, layout, leader_speed_factor)
+    meta, run, action = naive_run(index_seed, steps, layout, leader_speed_factor)
     frames, truths = zip(*run, strict=True)
     rows = [_truth_row(gt) for gt in truths]
     truth = {c: np.array([r[c] for r in rows]) for c in TRUTH_COLUMNS}
-    return Trajectory(np.stack(frames), np.zeros(steps, dtype=int), None, truth, meta)
+    return Trajectory(np.stack(frames), np.full(steps, int(action)), None, truth, meta)
 
 
 def write_naive_run(
-    path: Path, index_seed: int, steps: int, layout: str | None = "lab", leader_speed_factor: float = 1.0
+    path: Path,
+    index_seed: int,
+    steps: int,
+    layout: str | None = "lab",
+    leader_speed_factor: float = 1.0,
+    protocol: str | None = None,
+    curvature: float = 0.0,
 ) -> Path:
-    """One naive run written as a log folder frame by frame: its frames are never all held."""
-    meta, run = naive_run(index_seed, steps, layout, leader_speed_factor)
+    """One naive run written as a log folder frame by frame: its frames are never all held.
+    ``protocol`` "undock" records :func:`undock_run` (its dock's arc ``curvature``, 1/m);
+    otherwise :func:`naive_run`."""
+    if protocol == "undock":
+        meta, run, action = undock_run(index_seed, steps, layout, curvature)
+    else:
+        meta, run, action = naive_run(index_seed, steps, layout, leader_speed_factor)
     with TrajectoryWriter(path, TRUTH_COLUMNS) as writer:
         for t, (frame, gt) in enumerate(run):
-            writer.append(frame, Action.AHEAD, t * STEP_SECONDS, _truth_row(gt))
+            writer.append(frame, action, t * STEP_SECONDS, _truth_row(gt))
         return writer.close(meta)
 
 
@@ -181,9 +229,9 @@ def _planned(
     ``existing`` holds (append) before any is written."""
     held = _recorded_seeds(existing) if existing is not None else set()
     plan = []
-    for name in PROTOCOLS if protocol == "both" else (protocol,):
+    for name in FOLLOW_PROTOCOLS if protocol == "both" else (protocol,):
         start = next_index(existing, FOLDER_PREFIX[name]) if existing is not None else 0
-        first_seed = seed if name == "go_ahead" else seed + trajectories
+        first_seed = seed + trajectories if name == "speed_mismatch" else seed
         for k in range(start, start + trajectories):
             if (name, first_seed + k) in held:
                 raise LogError(
@@ -197,10 +245,10 @@ def _record_into(target: Path, existing: Path | None, trajectories, steps, seed,
     """The runs, written into ``target``; numbered after those of ``existing`` (append)."""
     paths = []
     for name, k, run_seed in _planned(existing, trajectories, seed, protocol):
-        factor = 1.0 if name == "go_ahead" else speed_factor(seed, k)
-        paths.append(
-            write_naive_run(target / f"{FOLDER_PREFIX[name]}_{k:03d}", run_seed, steps, layout, factor)
-        )
+        factor = speed_factor(seed, k) if name == "speed_mismatch" else 1.0
+        curvature = undock_curvature(seed, k) if name == "undock" else 0.0
+        path = target / f"{FOLDER_PREFIX[name]}_{k:03d}"
+        paths.append(write_naive_run(path, run_seed, steps, layout, factor, name, curvature))
         if progress:
             progress(1)
     return paths

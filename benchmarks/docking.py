@@ -1,0 +1,236 @@
+"""DiVADock-v0, the paper's second task (§5): DiVA against Oracle, GoAhead, Random and SB3.
+
+DiVA learns from 11 naive undocking runs of 128 steps (1,408 frames, no reward): the
+robots start docked, the dock drives away, the robot holds still (``diva record --task
+dock``). The shipped pipeline is the follow task's, unchanged: FAST counts, RankSVM,
+the transition model and every setting chosen from the logs alone. The SB3 agents
+(PPO, DQN) get the env's reward (1 for docking) on DiVA's FAST counts (``features``)
+or on 84 x 84 frames, 4 stacked (``image``), at 1,408 steps (DiVA's data) and 14,080.
+Every controller runs the same 100 seeded episodes (seeds 10000.., at most 200 steps);
+the table gives the share docked with a 95 % bootstrap interval and the steps it took.
+
+    python benchmarks/docking.py                  # about 40 min on 2 cores
+    python benchmarks/docking.py --no-sb3         # DiVA and the baselines only (about 1 min)
+    python benchmarks/docking.py --quick          # a smoke run (CI)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # sb3_baselines, when run from elsewhere
+
+from diva.experiments.evaluation import DOCK_ENV, EVAL_SEED, evaluate_policies, summarise_docking  # noqa: E402
+from diva.experiments.policies import PolicySpec  # noqa: E402
+from diva.experiments.recording import record_logs  # noqa: E402
+from diva.experiments.shipped import select_models  # noqa: E402
+from diva.fileio import atomic_write, write_json  # noqa: E402
+from diva.logs import read_trajectories  # noqa: E402
+from diva.selection import SelectionGrid  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+MAX_STEPS = 200
+
+
+def diva_rows(runs: int, steps: int, grid: SelectionGrid, episodes: int, workers: int) -> tuple[list, dict]:
+    """Record the naive runs, train the shipped pipeline, evaluate it beside the baselines."""
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        record_logs(tmp, runs, steps, seed=0, protocol="undock")
+        trajs = read_trajectories([tmp])
+    shipped = select_models(trajs, grid)
+    train_s = time.perf_counter() - started
+    best = shipped.selection.best
+    chosen = {"actions": shipped.shipped, "threshold": best.threshold, "C": best.C, "wrap": best.wrap}
+    specs = [PolicySpec.from_model(f"DiVA ({a} actions)", m) for a, m in shipped.models.items()]
+    specs += [
+        PolicySpec("Oracle", "oracle"),
+        PolicySpec("GoAhead", "go_ahead"),
+        PolicySpec("Random", "random"),
+    ]
+    results = evaluate_policies(
+        specs, episodes, EVAL_SEED, max_steps=MAX_STEPS, workers=workers, env_id=DOCK_ENV
+    )
+    rows = []
+    for spec in specs:
+        is_diva = spec.kind == "diva"
+        shipped_set = is_diva and spec.actions == shipped.shipped
+        rows.append(
+            {
+                "method": spec.name + (" — shipped" if shipped_set else ""),
+                "observation": "camera (FAST counts)"
+                if is_diva
+                else "ground truth"
+                if spec.kind == "oracle"
+                else "-",
+                "env_steps": runs * steps if is_diva else 0,
+                "reward": False,
+                "seed": None,
+                **summarise_docking(results[spec.name]),
+                "train_s": train_s if is_diva else 0.0,
+            }
+        )
+    return rows, chosen
+
+
+def sb3_rows(budgets, algos, pipelines, seeds, episodes, models_dir: Path):
+    """Each SB3 configuration, trained on the env's reward and evaluated like DiVA."""
+    import torch
+    from sb3_baselines import evaluate_agent, make_agent, make_venv
+
+    torch.set_num_threads(1)
+    models_dir.mkdir(parents=True, exist_ok=True)
+    for budget in budgets:
+        for algo in algos:
+            for pipeline in pipelines:
+                for seed in seeds:
+                    venv = make_venv(pipeline, seed, MAX_STEPS, DOCK_ENV)
+                    agent = make_agent(algo, pipeline, venv, seed, budget)
+                    started = time.perf_counter()
+                    agent.learn(total_timesteps=budget)
+                    train_s = time.perf_counter() - started
+                    agent.save(models_dir / f"dock_{algo}_{pipeline}_{budget}_{seed}.zip")
+                    venv.close()
+                    s = evaluate_agent(agent, pipeline, episodes, EVAL_SEED, MAX_STEPS, env_id=DOCK_ENV)
+                    yield {
+                        "method": algo.upper(),
+                        "observation": pipeline,
+                        "env_steps": budget,
+                        "reward": True,
+                        "seed": seed,
+                        **s,
+                        "train_s": train_s,
+                    }
+
+
+def line(row: dict) -> str:
+    lo, hi = row["docked_share_ci"]
+    steps = row["steps_to_dock_mean"]
+    seed = "" if row["seed"] is None else f" seed {row['seed']}"
+    return (
+        f"{row['method'] + seed:<34} {row['observation']:<22} {row['env_steps']:>7} "
+        f"{100 * row['docked_share']:>6.0f}% [{100 * lo:3.0f}, {100 * hi:3.0f}] "
+        f"{'-' if steps is None else f'{steps:.1f}':>7}"
+    )
+
+
+def aggregate(rows: list[dict]) -> list[dict]:
+    """SB3 rows pooled over seeds (their episodes together), beside the single rows."""
+    from diva.experiments.evaluation import bootstrap_ci
+
+    pooled: dict[tuple, list[dict]] = {}
+    for row in rows:
+        if row["seed"] is not None:
+            pooled.setdefault((row["method"], row["observation"], row["env_steps"]), []).append(row)
+    out = []
+    for (method, observation, budget), group in pooled.items():
+        docked = np.concatenate([np.asarray(r["docked"], dtype=float) for r in group])
+        steps = [s for r in group for s, d in zip(r["steps"], r["docked"], strict=True) if d]
+        out.append(
+            {
+                "method": f"{method} ({len(group)} seeds)",
+                "observation": observation,
+                "env_steps": budget,
+                "reward": True,
+                "seed": None,
+                "episodes": len(docked),
+                "docked_share": float(docked.mean()),
+                "docked_share_ci": bootstrap_ci(docked, np.mean),
+                "steps_to_dock_mean": float(np.mean(steps)) if steps else None,
+                "train_s": float(np.mean([r["train_s"] for r in group])),
+            }
+        )
+    return out
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = [r for r in rows if r["seed"] is None]
+    fig, ax = plt.subplots(figsize=(8, 0.45 * len(shown) + 1.2))
+    y = np.arange(len(shown))[::-1]
+    share = np.array([100 * r["docked_share"] for r in shown])
+    ci = np.array([[100 * r["docked_share_ci"][0], 100 * r["docked_share_ci"][1]] for r in shown])
+    colours = [
+        "tab:blue" if not r["reward"] and r["env_steps"] else "tab:orange" if r["reward"] else "grey"
+        for r in shown
+    ]
+    ax.barh(y, share, xerr=np.abs(ci.T - share), color=colours, capsize=3)
+    labels = [f"{r['method']}, {r['observation']}, {r['env_steps']} steps" for r in shown]
+    ax.set_yticks(y, labels, fontsize=8)
+    ax.set_xlim(0, 105)
+    ax.set_xlabel("episodes docked (%), 100 seeded episodes, 95 % bootstrap CI")
+    ax.set_title("DiVADock-v0: DiVA (blue, no reward) against SB3 (orange, env reward)")
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.partial.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--budgets", type=int, nargs="+", default=[1408, 14080])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--algos", nargs="+", choices=("ppo", "dqn"), default=["ppo", "dqn"])
+    parser.add_argument(
+        "--pipelines", nargs="+", choices=("features", "image"), default=["features", "image"]
+    )
+    parser.add_argument("--no-sb3", action="store_true", help="DiVA and the baselines only")
+    parser.add_argument("--out", type=Path, help="results folder (default: results/; --quick: runs/)")
+    parser.add_argument(
+        "--quick", action="store_true", help="3 runs of 16 steps, 4 episodes, SB3 at 256 steps"
+    )
+    args = parser.parse_args(argv)
+    out = args.out or (Path("runs") if args.quick else RESULTS)
+    out.mkdir(parents=True, exist_ok=True)
+    tag = "docking_quick" if args.quick else "docking"
+    runs, steps = (3, 16) if args.quick else (11, 128)
+    grid = SelectionGrid(thresholds=(120,), Cs=(1e-6,), folds=2) if args.quick else SelectionGrid()
+    episodes = 4 if args.quick else args.episodes
+    if args.quick:
+        args.budgets, args.seeds, args.algos, args.pipelines = [256], [0], ["ppo"], ["features"]
+    started = time.perf_counter()
+    rows, chosen = diva_rows(runs, steps, grid, episodes, args.workers)
+    report = {
+        "episodes": episodes,
+        "eval_seed": EVAL_SEED,
+        "max_steps": MAX_STEPS,
+        "chosen": chosen,
+        "rows": rows,
+    }
+    print(f"{'controller':<34} {'observation':<22} {'steps':>7} {'docked [95% CI]':>17} {'to dock':>7}")
+    for row in rows:
+        print(line(row), flush=True)
+    if not args.no_sb3:
+        for row in sb3_rows(args.budgets, args.algos, args.pipelines, args.seeds, episodes, out / "models"):
+            rows.append(row)
+            print(line(row), flush=True)
+            write_json(out / f"{tag}.json", report)  # a cut-short run keeps what it measured
+        pooled = aggregate(rows)
+        report["pooled"] = pooled
+        for row in pooled:
+            print(line(row))
+    report["seconds"] = time.perf_counter() - started
+    write_json(out / f"{tag}.json", report)
+    table = [r for r in rows if r["seed"] is None] + report.get("pooled", [])
+    plot(table, out / f"{tag}.png")
+    text = "\n".join(line(r) for r in table)
+    atomic_write(out / f"{tag}.txt", lambda f: f.write((text + "\n").encode()))
+    print(f"wrote {out / tag}.json, .txt and .png ({report['seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
