@@ -17,6 +17,7 @@ the table gives the share docked with a 95 % bootstrap interval and the steps it
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 import time
@@ -121,16 +122,19 @@ def line(row: dict) -> str:
 
 
 def aggregate(rows: list[dict]) -> list[dict]:
-    """SB3 rows pooled over seeds (their episodes together), beside the single rows."""
-    from diva.experiments.evaluation import bootstrap_ci
+    """Each SB3 configuration over its seeds: rliable's mean (the share docked) over runs x
+    episodes with its 95 % stratified bootstrap interval (runs resampled per episode)."""
+    from diva.experiments.aggregate import aggregate_runs
 
-    pooled: dict[tuple, list[dict]] = {}
+    groups: dict[tuple, list[dict]] = {}
     for row in rows:
         if row["seed"] is not None:
-            pooled.setdefault((row["method"], row["observation"], row["env_steps"]), []).append(row)
+            groups.setdefault((row["method"], row["observation"], row["env_steps"]), []).append(row)
+    scores = {key: np.array([r["docked"] for r in group], dtype=float) for key, group in groups.items()}
+    named = aggregate_runs({" | ".join(map(str, k)): v for k, v in scores.items()}, "mean")
     out = []
-    for (method, observation, budget), group in pooled.items():
-        docked = np.concatenate([np.asarray(r["docked"], dtype=float) for r in group])
+    for (method, observation, budget), group in groups.items():
+        a = named[" | ".join(map(str, (method, observation, budget)))]
         steps = [s for r in group for s, d in zip(r["steps"], r["docked"], strict=True) if d]
         out.append(
             {
@@ -139,14 +143,23 @@ def aggregate(rows: list[dict]) -> list[dict]:
                 "env_steps": budget,
                 "reward": True,
                 "seed": None,
-                "episodes": len(docked),
-                "docked_share": float(docked.mean()),
-                "docked_share_ci": bootstrap_ci(docked, np.mean),
+                "episodes": a["runs"] * a["tasks"],
+                "docked_share": a["point"],
+                "docked_share_ci": (a["low"], a["high"]),
                 "steps_to_dock_mean": float(np.mean(steps)) if steps else None,
                 "train_s": float(np.mean([r["train_s"] for r in group])),
             }
         )
     return out
+
+
+def write_outputs(report: dict, out: Path, tag: str) -> None:
+    """The JSON, the table (.txt) and the figure (.png), each written atomically."""
+    write_json(out / f"{tag}.json", report)
+    table = [r for r in report["rows"] if r["seed"] is None] + report.get("pooled", [])
+    plot(table, out / f"{tag}.png")
+    text = "\n".join(line(r) for r in table)
+    atomic_write(out / f"{tag}.txt", lambda f: f.write((text + "\n").encode()))
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -192,7 +205,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--quick", action="store_true", help="3 runs of 16 steps, 4 episodes, SB3 at 256 steps"
     )
+    parser.add_argument(
+        "--rewrite", type=Path, help="recompute the table and figure of a finished run's JSON"
+    )
     args = parser.parse_args(argv)
+    if args.rewrite:
+        return rewrite(args.rewrite)
     out = args.out or (Path("runs") if args.quick else RESULTS)
     out.mkdir(parents=True, exist_ok=True)
     tag = "docking_quick" if args.quick else "docking"
@@ -223,12 +241,19 @@ def main(argv: list[str] | None = None) -> int:
         for row in pooled:
             print(line(row))
     report["seconds"] = time.perf_counter() - started
-    write_json(out / f"{tag}.json", report)
-    table = [r for r in rows if r["seed"] is None] + report.get("pooled", [])
-    plot(table, out / f"{tag}.png")
-    text = "\n".join(line(r) for r in table)
-    atomic_write(out / f"{tag}.txt", lambda f: f.write((text + "\n").encode()))
+    write_outputs(report, out, tag)
     print(f"wrote {out / tag}.json, .txt and .png ({report['seconds']:.0f} s)")
+    return 0
+
+
+def rewrite(path: Path) -> int:
+    """Recompute the pooled rows, the table and the figure of a finished run's JSON."""
+    report = json.loads(path.read_text())
+    if any(r["seed"] is not None for r in report["rows"]):
+        report["pooled"] = aggregate(report["rows"])
+    write_outputs(report, path.parent, path.stem)
+    for row in [r for r in report["rows"] if r["seed"] is None] + report.get("pooled", []):
+        print(line(row))
     return 0
 
 

@@ -13,7 +13,9 @@ Every agent, SB3 or not, is evaluated by one code path: ``predict(obs, state,
 episode_start, deterministic=True)`` on a one-env VecEnv of its pipeline, over the same
 seeded episodes as DiVA's evaluation (seeds 10000.., at most 300 steps), reporting the
 follow duration with a 95 % bootstrap interval and the share over 60 steps. DiVA,
-NOISY-DiVA, REG-DiVA, GoAhead and Oracle go through ``SB3Adapter``.
+NOISY-DiVA, REG-DiVA, GoAhead and Oracle go through ``SB3Adapter``. Across the seeds
+of an SB3 configuration, the table and the plot give rliable's interquartile mean and
+its stratified bootstrap interval (``diva.experiments.aggregate``, the rliable extra).
 
     python benchmarks/sb3_baselines.py --quick          # < 2 min: one small budget, one seed
     python benchmarks/sb3_baselines.py                  # budgets 1408 14080 140800, seeds 0 1 2
@@ -318,26 +320,41 @@ def _line(r: dict) -> str:
     )
 
 
+def seed_aggregates(rows: list[dict]) -> dict[tuple, dict]:
+    """rliable's IQM over seeds of each SB3 configuration's mean follow steps, with its 95 %
+    stratified bootstrap interval: {(method, observation, env steps): aggregate}."""
+    from diva.experiments.aggregate import aggregate_runs
+
+    groups: dict[tuple, list[float]] = {}
+    for r in rows:
+        if r["seed"] is not None:
+            groups.setdefault((r["method"], r["observation"], r["env_steps"]), []).append(r["mean"])
+    named = aggregate_runs({" | ".join(map(str, k)): v for k, v in groups.items() if len(v) > 1})
+    return {k: named[" | ".join(map(str, k))] for k, v in groups.items() if len(v) > 1}
+
+
 def markdown_table(report: dict) -> str:
     """One row per method, observation and budget. A single run shows its 95 % bootstrap
-    interval; several seeds show the mean over seeds and each seed's mean (their own
-    intervals are in the JSON)."""
+    interval over episodes; several seeds show rliable's IQM over seeds of their means with
+    its 95 % stratified bootstrap interval, and each seed's mean (their own intervals are
+    in the JSON)."""
     lines = [
-        "| method | observation | env steps of data | reward | mean follow steps | % over 60 | "
+        "| method | observation | env steps of data | reward | follow steps | % over 60 | "
         "training time (s) | seeds |",
         "|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[tuple, list[dict]] = {}
     for r in report["rows"]:
         groups.setdefault((r["method"], r["observation"], r["env_steps"], r["reward"]), []).append(r)
+    aggregates = seed_aggregates(report["rows"])
     for (method, obs, steps, reward), rs in sorted(groups.items(), key=lambda kv: (kv[0][3], kv[0][2])):
-        mean = np.mean([r["mean"] for r in rs])
         if len(rs) == 1:
             lo, hi = rs[0]["mean_ci"]
-            spread = f"{mean:.1f} (95% CI {lo:.1f}-{hi:.1f})"
+            spread = f"mean {rs[0]['mean']:.1f} (95% CI {lo:.1f}-{hi:.1f})"
         else:
+            a = aggregates[(method, obs, steps)]
             per_seed = " / ".join(f"{r['mean']:.1f}" for r in rs)
-            spread = f"{mean:.1f} (seeds: {per_seed})"
+            spread = f"IQM {a['point']:.1f} (95% CI {a['low']:.1f}-{a['high']:.1f}; seeds: {per_seed})"
         over = 100 * np.mean([r["share_over_60"] for r in rs])
         t = np.mean([r["train_s"] for r in rs])
         seeds = len(rs) if rs[0]["seed"] is not None else "-"
@@ -348,7 +365,9 @@ def markdown_table(report: dict) -> str:
     lines.append("")
     lines.append(
         f"{report['episodes']} seeded evaluation episodes per agent (seeds {report['eval_seed']}.., "
-        f"at most {report['max_steps']} steps). DiVA's training time includes recording its 1,408 frames."
+        f"at most {report['max_steps']} steps). DiVA's training time includes recording its 1,408 frames. "
+        "Across seeds: rliable's interquartile mean of the seeds' mean follow steps and its stratified "
+        "bootstrap interval (with 3 seeds the IQM is their mean, and the interval spans the seeds)."
     )
     lines += [f"Note: {n}." for n in report["notes"]]
     return "\n".join(lines) + "\n"
@@ -362,13 +381,21 @@ def plot(report: dict, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
     sb3 = [r for r in report["rows"] if r["reward"]]
+    aggregates = seed_aggregates(sb3)
     for (algo, obs), marker in zip(
         sorted({(r["method"], r["observation"]) for r in sb3}), "osd^v<>", strict=False
     ):
         rs = [r for r in sb3 if (r["method"], r["observation"]) == (algo, obs)]
         budgets = sorted({r["env_steps"] for r in rs})
-        means = [np.mean([r["mean"] for r in rs if r["env_steps"] == b]) for b in budgets]
-        ax.plot(budgets, means, marker=marker, label=f"{algo} ({obs})")
+        points = [aggregates.get((algo, obs, b)) for b in budgets]
+        iqm = [
+            p["point"] if p else np.mean([r["mean"] for r in rs if r["env_steps"] == b])
+            for p, b in zip(points, budgets, strict=True)
+        ]
+        low = [p["low"] if p else m for p, m in zip(points, iqm, strict=True)]
+        high = [p["high"] if p else m for p, m in zip(points, iqm, strict=True)]
+        yerr = [np.subtract(iqm, low), np.subtract(high, iqm)]
+        ax.errorbar(budgets, iqm, yerr=yerr, marker=marker, capsize=3, label=f"{algo} ({obs})")
     colours = {"DiVA": "tab:blue", "GoAhead": "tab:gray", "Oracle": "tab:green"}
     for r in report["rows"]:
         if r["method"] in colours:
@@ -377,7 +404,7 @@ def plot(report: dict, path: Path) -> None:
             )
     ax.set_xscale("log")
     ax.set_xlabel("environment steps of training data")
-    ax.set_ylabel("mean follow steps")
+    ax.set_ylabel("follow steps (IQM over seeds, rliable 95% CI)")
     ax.legend(fontsize=7)
     ax.set_title("SB3 agents on DiVAFollow-v0 against DiVA")
     fig.tight_layout()

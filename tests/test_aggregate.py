@@ -1,0 +1,60 @@
+"""diva.experiments.aggregate: rliable's IQM and stratified bootstrap across seeds."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+from scipy.stats import trim_mean
+
+from diva.experiments.aggregate import aggregate_runs
+
+rliable = pytest.importorskip("rliable")
+
+
+def test_iqm_and_mean_are_rliables_points_over_runs_and_tasks():
+    scores = np.random.default_rng(0).normal(50, 20, size=(3, 100))
+    out = aggregate_runs({"ppo": scores}, reps=2000)["ppo"]
+    assert out["point"] == pytest.approx(trim_mean(scores.ravel(), 0.25))
+    assert out["low"] < out["point"] < out["high"] and (out["runs"], out["tasks"]) == (3, 100)
+    mean = aggregate_runs({"ppo": scores}, "mean", reps=2000)["ppo"]
+    assert mean["point"] == pytest.approx(scores.mean())
+
+
+def test_the_bootstrap_resamples_runs_within_each_task():
+    # every run scores the same on each task: resampling runs changes nothing, so the
+    # interval is the point (a bootstrap over episodes would not be)
+    same = np.tile(np.arange(100.0), (3, 1))
+    out = aggregate_runs({"same": same}, "mean", reps=2000)["same"]
+    assert out["low"] == pytest.approx(out["point"]) == pytest.approx(out["high"])
+    spread = same + np.array([[-10.0], [0.0], [10.0]])
+    wide = aggregate_runs({"spread": spread}, "mean", reps=2000)["spread"]
+    assert wide["high"] - wide["low"] > 1  # about 2 sd of the mean of 100 draws of -10, 0, 10
+
+
+def test_seeded_and_one_task_per_run_accepted():
+    per_seed_means = np.array([93.7, 28.2, 79.2])
+    a = aggregate_runs({"x": per_seed_means}, reps=2000, seed=3)
+    assert a == aggregate_runs({"x": per_seed_means}, reps=2000, seed=3)
+    assert a["x"]["tasks"] == 1 and 28.2 <= a["x"]["low"] <= a["x"]["high"] <= 93.7
+
+
+@pytest.mark.parametrize(
+    ("scores", "metric", "message"),
+    [
+        ({"x": np.zeros((0, 3))}, "iqm", "finite"),
+        ({"x": [[1.0, np.nan]]}, "iqm", "finite"),
+        ({"x": np.zeros((2, 2, 2))}, "iqm", "runs, tasks"),
+        ({"x": [[1.0]]}, "median", "metric"),
+    ],
+)
+def test_bad_scores_name_the_configuration(scores, metric, message):
+    with pytest.raises(ValueError, match=message):
+        aggregate_runs(scores, metric)
+
+
+def test_without_rliable_it_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "rliable", None)
+    with pytest.raises(ImportError, match=r"pip install 'diva-rl\[rliable\]'"):
+        aggregate_runs({"x": [[1.0]]})
