@@ -20,6 +20,10 @@ its stratified bootstrap interval (``diva.experiments.aggregate``, the rliable e
     python benchmarks/sb3_baselines.py --quick          # < 2 min: one small budget, one seed
     python benchmarks/sb3_baselines.py                  # budgets 1408 14080 140800, seeds 0 1 2
 
+Every SB3 run is a Ray task (``--engine sequential`` without Ray, ``--address`` for an
+existing cluster); its row is written to OUT/runs/ as it finishes, and running the same
+command again skips the finished runs (``benchmarks/_sweep.py``).
+
 Models and large outputs go under benchmarks/results/models/ (ignored by git).
 Install first: pip install torch==2.13.0 && pip install -e '.[bench]'
 """
@@ -34,6 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _sweep, when run from elsewhere
+from _sweep import ENGINES, run_sweep  # noqa: E402
+
 RESULTS = Path(__file__).resolve().parent / "results"
 QUICK_OUT = Path("runs") / "sb3_quick"  # a smoke run never writes into the committed results
 BUDGETS = (1408, 14080, 140800)
@@ -42,8 +49,16 @@ PIPELINES = ("image", "features")
 DQN_BUFFER = 20_000  # frames; the default 1e6 would need over 100 GB of images
 
 
-def make_venv(pipeline: str, seed: int, max_steps: int | None = None, env_id: str = "DiVAFollow-v0"):
-    """A one-env SB3 VecEnv of ``env_id`` with the pipeline's observation wrappers."""
+def make_venv(
+    pipeline: str,
+    seed: int,
+    max_steps: int | None = None,
+    env_id: str = "DiVAFollow-v0",
+    actions: str = "paper",
+    wrap=None,
+):
+    """A one-env SB3 VecEnv of ``env_id`` (its ``actions`` set) with the pipeline's
+    observation wrappers; ``wrap(env)``, when given, wraps the camera env before them."""
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
@@ -53,10 +68,12 @@ def make_venv(pipeline: str, seed: int, max_steps: int | None = None, env_id: st
     from diva.wrappers import KeypointFeatures
 
     def factory():
-        kwargs = dict(TASK_ENV_KWARGS[env_id])
+        kwargs = {**TASK_ENV_KWARGS[env_id], "actions": actions}
         if max_steps is not None:
             kwargs["max_episode_steps"] = max_steps
         env = gym.make(env_id, **kwargs)
+        if wrap is not None:
+            env = wrap(env)
         if pipeline == "image":
             env = gym.wrappers.ResizeObservation(env, (84, 84))
         elif pipeline == "features":
@@ -98,12 +115,13 @@ def evaluate_agent(
     max_steps: int,
     adapter=None,
     env_id: str = "DiVAFollow-v0",
+    actions: str = "paper",
 ) -> dict:
     """One path for every agent: seeded episodes, ``predict`` with deterministic actions;
     the follow summary, or for DiVADock-v0 the docking summary."""
     from diva.experiments.evaluation import EpisodeResult, summarise, summarise_docking
 
-    venv = make_venv(pipeline, seed, max_steps, env_id)
+    venv = make_venv(pipeline, seed, max_steps, env_id, actions)
     results = []
     for i in range(episodes):
         venv.seed(seed + i)
@@ -160,6 +178,33 @@ def diva_agents(quick: bool):
         yield name, SB3Adapter(spec.build()), data_steps, seconds
 
 
+def train_and_evaluate(run: dict) -> dict:
+    """One SB3 run of the sweep: train, save the model, evaluate; returns its table row."""
+    import torch
+
+    from diva.experiments.evaluation import EVAL_SEED
+
+    torch.set_num_threads(1)
+    algo, pipeline, budget, seed = run["algo"], run["pipeline"], run["budget"], run["seed"]
+    venv = make_venv(pipeline, seed)
+    agent = make_agent(algo, pipeline, venv, seed, budget)
+    start = time.perf_counter()
+    agent.learn(total_timesteps=budget)
+    train_s = time.perf_counter() - start
+    agent.save(Path(run["models"]) / f"{algo}_{pipeline}_{budget}_{seed}.zip")
+    venv.close()
+    s = evaluate_agent(agent, pipeline, run["episodes"], EVAL_SEED, run["max_steps"])
+    return {
+        "method": algo.upper(),
+        "observation": pipeline,
+        "env_steps": budget,
+        "reward": True,
+        "seed": seed,
+        **_brief(s),
+        "train_s": train_s,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -185,6 +230,9 @@ def main() -> None:
     parser.add_argument(
         "--merge", type=Path, nargs="+", help="combine earlier runs' JSON files into one table"
     )
+    parser.add_argument("--engine", choices=ENGINES, default="ray", help="ray, or sequential without Ray")
+    parser.add_argument("--address", help="an existing Ray cluster (default: a local Ray on this machine)")
+    parser.add_argument("--num-cpus", type=int, help="local Ray: cores to use (default: all)")
     args = parser.parse_args()
     if args.out is None:
         args.out = QUICK_OUT if args.quick else RESULTS
@@ -239,31 +287,34 @@ def main() -> None:
         )
         print(_line(rows[-1]), flush=True)
         _save_rows(report, args.out, tag)
-    for budget in args.budgets:
-        for algo in args.algos:
-            for pipeline in args.pipelines:
-                for seed in args.seeds:
-                    venv = make_venv(pipeline, seed)
-                    agent = make_agent(algo, pipeline, venv, seed, budget)
-                    start = time.perf_counter()
-                    agent.learn(total_timesteps=budget)
-                    train_s = time.perf_counter() - start
-                    agent.save(models_dir / f"{algo}_{pipeline}_{budget}_{seed}.zip")
-                    venv.close()
-                    s = evaluate_agent(agent, pipeline, args.episodes, EVAL_SEED, args.max_steps)
-                    rows.append(
-                        {
-                            "method": algo.upper(),
-                            "observation": pipeline,
-                            "env_steps": budget,
-                            "reward": True,
-                            "seed": seed,
-                            **_brief(s),
-                            "train_s": train_s,
-                        }
-                    )
-                    print(_line(rows[-1]), flush=True)
-                    _save_rows(report, args.out, tag)  # a cut-short run keeps what it measured
+    runs = [
+        {
+            "id": f"{tag}_{algo}_{pipeline}_{budget}_s{seed}",
+            "algo": algo,
+            "pipeline": pipeline,
+            "budget": budget,
+            "seed": seed,
+            "episodes": args.episodes,
+            "max_steps": args.max_steps,
+            "models": str(models_dir.resolve()),
+        }
+        for budget in args.budgets
+        for algo in args.algos
+        for pipeline in args.pipelines
+        for seed in args.seeds
+    ]
+    # each run a Ray task (or one after the other), its row written as it finishes: a sweep
+    # cut short keeps what it measured, and running it again skips the finished runs
+    results = run_sweep(
+        runs,
+        train_and_evaluate,
+        args.out,
+        args.engine,
+        args.address,
+        args.num_cpus,
+        lambda run, row, skipped: print(_line(row) + (" (finished before)" if skipped else ""), flush=True),
+    )
+    rows += [{k: v for k, v in results[run["id"]].items() if k != "run"} for run in runs]
     write_report(report, args.out, tag)
     for n in notes:
         print("note:", n)

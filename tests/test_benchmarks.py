@@ -160,3 +160,22 @@ def test_docking_quick(tmp_path):
     assert oracle["docked_share"] == 1.0 and oracle["episodes"] == 4 and len(oracle["docked"]) == 4
     assert data["pooled"][0]["method"] == "PPO (1 seeds)" and "docked [95% CI]" in stdout
     assert (tmp_path / "runs" / "docking_quick.png").stat().st_size > 0
+
+
+def test_priming_quick_runs_through_a_local_ray(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("ray")
+    pytest.importorskip("rliable")
+    stdout = quick_run("priming.py", tmp_path)
+    out = tmp_path / "runs" / "priming_quick"
+    data = json.loads((out / "priming_paper.json").read_text())
+    assert data["runs"] == 6 and len(list((out / "runs").glob("*.json"))) == 6  # PPO x 3 rewards x 2 seeds
+    rows = data["rows"]
+    assert {r["reward"] for r in rows} == {"env", "shaping", "replace"}
+    assert {r["steps"] for r in rows} == {64, 128, 256} and all(r["seeds"] == 2 for r in rows)
+    assert all(r["iqm_ci"][0] <= r["iqm"] <= r["iqm_ci"][1] for r in rows)
+    assert "DiVA's own controller (paper actions)" in stdout and (out / "priming_paper.png").stat().st_size
+    again = subprocess.run(  # a second call resumes: every run is on disk, none is trained again
+        [sys.executable, str(BENCH / "priming.py"), "--quick"], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert again.returncode == 0 and again.stdout.count("finished before; skipped") == 6

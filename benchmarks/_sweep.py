@@ -1,0 +1,101 @@
+"""Sweeps of independent runs, on Ray or in this process, resumable after a crash.
+
+Each run is a dict of its settings with an ``id``; its result is written to
+``OUT/runs/ID.json`` (atomically) as soon as it finishes, by this process, so a sweep
+killed midway keeps every finished run, and a second call skips them. With
+``engine="ray"`` (the ``ray`` extra) each run is a Ray task: ``address`` connects to an
+existing cluster (``ray start --head`` on one machine, ``ray start --address ...`` on the
+others; the project must be installed on each), and with none a local Ray uses this
+machine's cores. ``engine="sequential"`` runs them one after the other, without Ray.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+ENGINES = ("ray", "sequential")
+BENCH = Path(__file__).resolve().parent
+
+
+def result_path(out: Path, run: dict) -> Path:
+    return out / "runs" / f"{run['id']}.json"
+
+
+def finished(out: Path, runs: Iterable[dict]) -> dict[str, dict]:
+    """The results already on disk, by run id (an unreadable file is run again)."""
+    done = {}
+    for run in runs:
+        path = result_path(out, run)
+        try:
+            done[run["id"]] = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+    return done
+
+
+def _save(out: Path, run: dict, result: dict) -> None:
+    from diva.fileio import write_json
+
+    path = result_path(out, run)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, {"run": run, **result})
+
+
+def run_sweep(
+    runs: list[dict],
+    run_one: Callable[[dict], dict],
+    out: Path,
+    engine: str = "ray",
+    address: str | None = None,
+    num_cpus: int | None = None,
+    progress: Callable[[dict, dict, bool], None] | None = None,
+) -> dict[str, dict]:
+    """Every run's result by id; ``progress(run, result, skipped)`` as each is known."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    ids = [run["id"] for run in runs]
+    if len(set(ids)) != len(ids):
+        raise ValueError("run ids must be unique")
+    results = finished(out, runs)
+    for run in runs:
+        if run["id"] in results and progress:
+            progress(run, results[run["id"]], True)
+    todo = [run for run in runs if run["id"] not in results]
+    if todo and engine == "sequential":
+        for run in todo:
+            result = run_one(run)
+            _save(out, run, result)
+            results[run["id"]] = {"run": run, **result}
+            if progress:
+                progress(run, result, False)
+    elif todo:
+        _run_on_ray(todo, run_one, out, address, num_cpus, results, progress)
+    return results
+
+
+def _run_on_ray(todo, run_one, out, address, num_cpus, results, progress) -> None:
+    try:
+        import ray
+    except ImportError:
+        sys.exit("the ray engine needs the ray extra: pip install 'diva-rl[ray]' (or --engine sequential)")
+    env = {"env_vars": {"PYTHONPATH": str(BENCH)}}  # the benchmarks' own modules, on every worker
+    if address:
+        ray.init(address=address, runtime_env=env, log_to_driver=False)
+    else:
+        ray.init(num_cpus=num_cpus, runtime_env=env, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(run_one)
+        pending = {remote.remote(run): run for run in todo}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            run = pending.pop(ready[0])
+            result = ray.get(ready[0])
+            _save(out, run, result)  # written by the driver: the results stay on this machine
+            results[run["id"]] = {"run": run, **result}
+            if progress:
+                progress(run, result, False)
+    finally:
+        ray.shutdown()
