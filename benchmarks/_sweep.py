@@ -1,7 +1,7 @@
 """Sweeps of independent runs, on Ray or in this process, resumable after a crash.
 
 Each run is a dict of its settings with an ``id``; its result is written to
-``OUT/runs/ID.json`` (atomically) as soon as it finishes, by this process, so a sweep
+``OUT/sweep/ID.json`` (atomically) as soon as it finishes, by this process, so a sweep
 killed midway keeps every finished run, and a second call skips them. With
 ``engine="ray"`` (the ``ray`` extra) each run is a Ray task: ``address`` connects to an
 existing cluster (``ray start --head`` on one machine, ``ray start --address ...`` on the
@@ -21,7 +21,7 @@ BENCH = Path(__file__).resolve().parent
 
 
 def result_path(out: Path, run: dict) -> Path:
-    return out / "runs" / f"{run['id']}.json"
+    return out / "sweep" / f"{run['id']}.json"
 
 
 def finished(out: Path, runs: Iterable[dict]) -> dict[str, dict]:

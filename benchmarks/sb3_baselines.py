@@ -21,7 +21,7 @@ its stratified bootstrap interval (``diva.experiments.aggregate``, the rliable e
     python benchmarks/sb3_baselines.py                  # budgets 1408 14080 140800, seeds 0 1 2
 
 Every SB3 run is a Ray task (``--engine sequential`` without Ray, ``--address`` for an
-existing cluster); its row is written to OUT/runs/ as it finishes, and running the same
+existing cluster); its row is written to OUT/sweep/ as it finishes, and running the same
 command again skips the finished runs (``benchmarks/_sweep.py``).
 
 Models and large outputs go under benchmarks/results/models/ (ignored by git).

@@ -169,7 +169,7 @@ def test_priming_quick_runs_through_a_local_ray(tmp_path):
     stdout = quick_run("priming.py", tmp_path)
     out = tmp_path / "runs" / "priming_quick"
     data = json.loads((out / "priming_paper.json").read_text())
-    assert data["runs"] == 6 and len(list((out / "runs").glob("*.json"))) == 6  # PPO x 3 rewards x 2 seeds
+    assert data["runs"] == 6 and len(list((out / "sweep").glob("*.json"))) == 6  # PPO x 3 rewards x 2 seeds
     rows = data["rows"]
     assert {r["reward"] for r in rows} == {"env", "shaping", "replace"}
     assert {r["steps"] for r in rows} == {64, 128, 256} and all(r["seeds"] == 2 for r in rows)

@@ -72,11 +72,11 @@ def test_a_ray_sweep_killed_midway_resumes_without_redoing_finished_runs(tmp_pat
         [sys.executable, str(script)], stdout=subprocess.PIPE, text=True, start_new_session=True
     )
     deadline = time.monotonic() + 120
-    while len(list((out / "runs").glob("*.json"))) < 2 and time.monotonic() < deadline:
+    while len(list((out / "sweep").glob("*.json"))) < 2 and time.monotonic() < deadline:
         time.sleep(0.1)
     os.killpg(process.pid, signal.SIGKILL)  # the driver and the Ray processes it started
     process.wait()
-    first = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
+    first = {p.name: p.stat().st_mtime_ns for p in (out / "sweep").glob("*.json")}
     assert 2 <= len(first) < 6
     again = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
@@ -84,10 +84,10 @@ def test_a_ray_sweep_killed_midway_resumes_without_redoing_finished_runs(tmp_pat
     assert lines[-1] == "done"
     skipped = {line.split()[0] for line in lines if line.endswith("skipped")}
     assert skipped == {name[:-5] for name in first}  # every finished run skipped, none redone
-    after = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "sweep").glob("*.json")}
     assert len(after) == 6 and all(after[name] == mtime for name, mtime in first.items())
     squares = {
         json.loads(p.read_text())["run"]["x"]: json.loads(p.read_text())["square"]
-        for p in (out / "runs").glob("*.json")
+        for p in (out / "sweep").glob("*.json")
     }
     assert squares == {x: x * x for x in range(6)}
