@@ -178,11 +178,14 @@ def plot(rows: list[dict], path: Path) -> None:
         for r in shown
     ]
     ax.barh(y, share, xerr=np.abs(ci.T - share), color=colours, capsize=3)
-    labels = [f"{r['method']}, {r['observation']}, {r['env_steps']} steps" for r in shown]
+    labels = [
+        f"{r['method']}, {r['observation']}, {r['env_steps']:,} steps" if r["env_steps"] else r["method"]
+        for r in shown
+    ]
     ax.set_yticks(y, labels, fontsize=8)
     ax.set_xlim(0, 105)
-    ax.set_xlabel("episodes docked (%), 100 seeded episodes, 95 % bootstrap CI")
-    ax.set_title("DiVADock-v0: DiVA (blue, no reward) against SB3 (orange, env reward)")
+    ax.set_xlabel("episodes docked (%), with 95 % CIs")
+    ax.set_title("DiVADock-v0 (blue: DiVA, no reward; orange: SB3)", fontsize=9, loc="right")
     fig.tight_layout()
     tmp = path.with_name(f".{path.stem}.partial.png")
     fig.savefig(tmp, dpi=110)

@@ -33,10 +33,19 @@ def test_the_bootstrap_resamples_runs_within_each_task():
     assert wide["high"] - wide["low"] > 1  # about 2 sd of the mean of 100 draws of -10, 0, 10
 
 
-def test_seeded_and_one_task_per_run_accepted():
+def test_seeded_whatever_numpys_global_state():
+    # rliable 1.2 resamples from np.random's global state; ours from its own seeded Generator
+    scores = {"x": np.random.default_rng(1).normal(size=(5, 50))}
+    np.random.seed(1)
+    a = aggregate_runs(scores, reps=2000, seed=3)
+    np.random.seed(2)
+    assert a == aggregate_runs(scores, reps=2000, seed=3)
+    assert a != aggregate_runs(scores, reps=2000, seed=4)
+
+
+def test_one_task_per_run_is_accepted():
     per_seed_means = np.array([93.7, 28.2, 79.2])
-    a = aggregate_runs({"x": per_seed_means}, reps=2000, seed=3)
-    assert a == aggregate_runs({"x": per_seed_means}, reps=2000, seed=3)
+    a = aggregate_runs({"x": per_seed_means}, reps=2000)
     assert a["x"]["tasks"] == 1 and 28.2 <= a["x"]["low"] <= a["x"]["high"] <= 93.7
 
 

@@ -11,12 +11,24 @@ Single controllers (DiVA, the Oracle) keep their per-episode bootstrap intervals
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping
 
 import numpy as np
 
 METRICS = ("iqm", "mean")
+
+
+def _seeded(library):
+    """rliable's StratifiedBootstrap drawing from its own seeded Generator: rliable 1.2 draws
+    the resampled runs from NumPy's global state (``np.random.choice``), whatever
+    ``random_state`` it is given, so its intervals would change from call to call."""
+
+    class SeededStratifiedBootstrap(library.StratifiedBootstrap):
+        def update_indices(self):
+            indices = self.generator.choice(self._num_items, self._args_shape, replace=True)
+            return (indices, *self._strata_indices)
+
+    return SeededStratifiedBootstrap
 
 
 def _rliable():
@@ -35,8 +47,9 @@ def aggregate_runs(
     level: float = 0.95,
 ) -> dict[str, dict[str, float]]:
     """The ``metric`` ("iqm" or "mean") of each configuration's scores, float (runs,
-    tasks), with its stratified bootstrap interval (``reps`` resamples, a seeded
-    generator): {name: {"point", "low", "high", "runs", "tasks"}}."""
+    tasks), with its stratified bootstrap interval (``reps`` resamples of the runs within
+    each task, percentile method, from a Generator seeded by ``seed`` and the
+    configuration's position): {name: {"point", "low", "high", "runs", "tasks"}}."""
     if metric not in METRICS:
         raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
     arrays = {}
@@ -51,17 +64,15 @@ def aggregate_runs(
         arrays[name] = array
     library, metrics = _rliable()
     aggregate = metrics.aggregate_iqm if metric == "iqm" else metrics.aggregate_mean
-    with warnings.catch_warnings():
-        # rliable hands arch a legacy RandomState (seeded: the same scores give the same
-        # interval), which arch 7 deprecates in favour of a Generator it cannot take yet
-        warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
-        points, intervals = library.get_interval_estimates(
-            arrays,
-            lambda x: np.array([aggregate(x)]),
-            reps=reps,
-            confidence_interval_size=level,
-            random_state=np.random.RandomState(seed),
-        )
+
+    def func(x):
+        return np.array([aggregate(x)])
+
+    points, intervals = {}, {}
+    for k, (name, array) in enumerate(arrays.items()):
+        bootstrap = _seeded(library)(array, seed=np.random.default_rng([seed, k]))
+        points[name] = func(array)
+        intervals[name] = bootstrap.conf_int(func, reps=reps, size=level, method="percentile")
     return {
         name: {
             "point": float(points[name][0]),
