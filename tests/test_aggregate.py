@@ -36,9 +36,9 @@ def test_the_bootstrap_resamples_runs_within_each_task():
 def test_seeded_whatever_numpys_global_state():
     # rliable 1.2 resamples from np.random's global state; ours from its own seeded Generator
     scores = {"x": np.random.default_rng(1).normal(size=(5, 50))}
-    np.random.seed(1)
+    np.random.seed(1)  # noqa: NPY002 (the global state rliable would draw from)
     a = aggregate_runs(scores, reps=2000, seed=3)
-    np.random.seed(2)
+    np.random.seed(2)  # noqa: NPY002
     assert a == aggregate_runs(scores, reps=2000, seed=3)
     assert a != aggregate_runs(scores, reps=2000, seed=4)
 
