@@ -8,6 +8,8 @@ the transition model and every setting chosen from the logs alone. The SB3 agent
 or on 84 x 84 frames, 4 stacked (``image``), at 1,408 steps (DiVA's data) and 14,080.
 Every controller runs the same 100 seeded episodes (seeds 10000.., at most 200 steps);
 the table gives the share docked with a 95 % bootstrap interval and the steps it took.
+The SB3 runs go through ``benchmarks/_sweep.py`` (Ray tasks, ``--engine sequential``
+without Ray, ``--address`` for a cluster), resumed after a crash.
 
     python benchmarks/docking.py                  # about 40 min on 2 cores
     python benchmarks/docking.py --no-sb3         # DiVA and the baselines only (about 1 min)
@@ -26,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # sb3_baselines, when run from elsewhere
+
+from _sweep import ENGINES, run_sweep  # noqa: E402
 
 from diva.experiments.evaluation import DOCK_ENV, EVAL_SEED, evaluate_policies, summarise_docking  # noqa: E402
 from diva.experiments.policies import PolicySpec  # noqa: E402
@@ -80,34 +84,27 @@ def diva_rows(runs: int, steps: int, grid: SelectionGrid, episodes: int, workers
     return rows, chosen
 
 
-def sb3_rows(budgets, algos, pipelines, seeds, episodes, models_dir: Path):
-    """Each SB3 configuration, trained on the env's reward and evaluated like DiVA."""
-    import torch
-    from sb3_baselines import evaluate_agent, make_agent, make_venv
-
-    torch.set_num_threads(1)
+def sb3_runs(budgets, algos, pipelines, seeds, episodes, models_dir: Path) -> list[dict]:
+    """The SB3 configurations, as runs of ``sb3_baselines.train_and_evaluate``."""
     models_dir.mkdir(parents=True, exist_ok=True)
-    for budget in budgets:
-        for algo in algos:
-            for pipeline in pipelines:
-                for seed in seeds:
-                    venv = make_venv(pipeline, seed, MAX_STEPS, DOCK_ENV)
-                    agent = make_agent(algo, pipeline, venv, seed, budget)
-                    started = time.perf_counter()
-                    agent.learn(total_timesteps=budget)
-                    train_s = time.perf_counter() - started
-                    agent.save(models_dir / f"dock_{algo}_{pipeline}_{budget}_{seed}.zip")
-                    venv.close()
-                    s = evaluate_agent(agent, pipeline, episodes, EVAL_SEED, MAX_STEPS, env_id=DOCK_ENV)
-                    yield {
-                        "method": algo.upper(),
-                        "observation": pipeline,
-                        "env_steps": budget,
-                        "reward": True,
-                        "seed": seed,
-                        **s,
-                        "train_s": train_s,
-                    }
+    return [
+        {
+            "id": f"dock_{algo}_{pipeline}_{budget}_s{seed}",
+            "env_id": DOCK_ENV,
+            "algo": algo,
+            "pipeline": pipeline,
+            "budget": budget,
+            "seed": seed,
+            "episodes": episodes,
+            "max_steps": MAX_STEPS,
+            "train_max_steps": MAX_STEPS,
+            "models": str(models_dir.resolve()),
+        }
+        for budget in budgets
+        for algo in algos
+        for pipeline in pipelines
+        for seed in seeds
+    ]
 
 
 def line(row: dict) -> str:
@@ -204,6 +201,9 @@ def main(argv: list[str] | None = None) -> int:
         "--pipelines", nargs="+", choices=("features", "image"), default=["features", "image"]
     )
     parser.add_argument("--no-sb3", action="store_true", help="DiVA and the baselines only")
+    parser.add_argument("--engine", choices=ENGINES, default="ray", help="ray, or sequential without Ray")
+    parser.add_argument("--address", help="an existing Ray cluster (default: a local Ray on this machine)")
+    parser.add_argument("--num-cpus", type=int, help="local Ray: cores to use (default: all)")
     parser.add_argument("--out", type=Path, help="results folder (default: results/; --quick: runs/)")
     parser.add_argument(
         "--quick", action="store_true", help="3 runs of 16 steps, 4 episodes, SB3 at 256 steps"
@@ -235,10 +235,23 @@ def main(argv: list[str] | None = None) -> int:
     for row in rows:
         print(line(row), flush=True)
     if not args.no_sb3:
-        for row in sb3_rows(args.budgets, args.algos, args.pipelines, args.seeds, episodes, out / "models"):
-            rows.append(row)
-            print(line(row), flush=True)
-            write_json(out / f"{tag}.json", report)  # a cut-short run keeps what it measured
+        from sb3_baselines import train_and_evaluate
+
+        runs = sb3_runs(args.budgets, args.algos, args.pipelines, args.seeds, episodes, out / "models")
+        # each run a Ray task (or one after the other), its row written to OUT/sweep/ as it
+        # finishes: the same command again skips the finished runs
+        results = run_sweep(
+            runs,
+            train_and_evaluate,
+            out,
+            args.engine,
+            args.address,
+            args.num_cpus,
+            lambda run, row, skipped: print(
+                line(row) + (" (finished before)" if skipped else ""), flush=True
+            ),
+        )
+        rows += [{k: v for k, v in results[run["id"]].items() if k != "run"} for run in runs]
         pooled = aggregate(rows)
         report["pooled"] = pooled
         for row in pooled:

@@ -179,28 +179,34 @@ def diva_agents(quick: bool):
 
 
 def train_and_evaluate(run: dict) -> dict:
-    """One SB3 run of the sweep: train, save the model, evaluate; returns its table row."""
+    """One SB3 run of a sweep: train, save the model, evaluate; returns its table row.
+
+    ``run``: algo, pipeline, budget, seed, episodes, max_steps (evaluation), models (a
+    folder); optionally env_id (DiVAFollow-v0 by default; DiVADock-v0 gives the docking
+    summary, every episode kept) and train_max_steps (the training env's time limit)."""
     import torch
 
     from diva.experiments.evaluation import EVAL_SEED
 
     torch.set_num_threads(1)
     algo, pipeline, budget, seed = run["algo"], run["pipeline"], run["budget"], run["seed"]
-    venv = make_venv(pipeline, seed)
+    env_id = run.get("env_id", "DiVAFollow-v0")
+    venv = make_venv(pipeline, seed, run.get("train_max_steps"), env_id)
     agent = make_agent(algo, pipeline, venv, seed, budget)
     start = time.perf_counter()
     agent.learn(total_timesteps=budget)
     train_s = time.perf_counter() - start
-    agent.save(Path(run["models"]) / f"{algo}_{pipeline}_{budget}_{seed}.zip")
+    prefix = "" if env_id == "DiVAFollow-v0" else "dock_"
+    agent.save(Path(run["models"]) / f"{prefix}{algo}_{pipeline}_{budget}_{seed}.zip")
     venv.close()
-    s = evaluate_agent(agent, pipeline, run["episodes"], EVAL_SEED, run["max_steps"])
+    s = evaluate_agent(agent, pipeline, run["episodes"], EVAL_SEED, run["max_steps"], env_id=env_id)
     return {
         "method": algo.upper(),
         "observation": pipeline,
         "env_steps": budget,
         "reward": True,
         "seed": seed,
-        **_brief(s),
+        **(_brief(s) if env_id == "DiVAFollow-v0" else s),
         "train_s": train_s,
     }
 

@@ -158,7 +158,7 @@ class TrajectoryWriter:
             "camera": {"width": FRAME_SHAPE[1], "height": FRAME_SHAPE[0]},
             **meta,
         }
-        (self.tmp / "meta.json").write_text(json.dumps(full, indent=2, default=_json_default))
+        (self.tmp / "meta.json").write_text(json.dumps(full, indent=2, default=json_default))
         if self.path.exists() and not self.overwrite:
             self.abort()
             raise LogError(f"{self.path}: appeared while it was written (pass overwrite=True to replace it)")
@@ -205,7 +205,8 @@ def write_video(trajectory: Trajectory, path: str | os.PathLike, fps: float = 1 
     return path
 
 
-def _json_default(value: Any) -> Any:
+def json_default(value: Any) -> Any:
+    """``json.dumps``'s ``default`` for metadata: NumPy scalars and arrays as Python values."""
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from arena.actions import Action
-from diva.logs import TRUTH_COLUMNS, LogError, Trajectory, fit_frame
+from diva.logs import TRUTH_COLUMNS, LogError, Trajectory, fit_frame, json_default
 
 DATASET_ID = re.compile(r"^([A-Za-z0-9_.-]+/)*[A-Za-z0-9_.]+(-[A-Za-z0-9_.]+)*-v[0-9]+$")
 ENV_ID = "diva_gym:DiVAFollow-v0"
@@ -218,7 +218,7 @@ def export_dataset(
                         "env": ENV_ID,
                         "trajectories": [t.meta for t in trajectories],
                     },
-                    default=_json_default,
+                    default=json_default,
                 ),
                 jpeg_encoding=False,
             )
@@ -235,11 +235,3 @@ def export_dataset(
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return target
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"meta value of type {type(value).__name__} is not JSON-serialisable")

@@ -61,6 +61,14 @@ class ArenaEnv(gym.Env):
         self._window = None
         self._clock = None
 
+    def _show(self, frame: np.ndarray) -> np.ndarray:
+        """Keep the new camera frame (for render) and draw it in "human" mode; returns the
+        observation, (240, 320, 1)."""
+        self._frame = frame
+        if self.render_mode == "human":
+            self.render()
+        return frame[:, :, None]
+
     def _check_options(self, options: dict[str, Any] | None, known: tuple[str, ...]) -> dict[str, Any]:
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"reset options must be a dict, got {type(options).__name__}: {options!r}")
@@ -88,9 +96,9 @@ class ArenaEnv(gym.Env):
         picture = side_by_side(self.arena.top_down(), self._frame)
         if self.render_mode == "rgb_array":
             return picture
-        return self._show(picture)
+        return self._draw(picture)
 
-    def _show(self, picture: np.ndarray) -> None:
+    def _draw(self, picture: np.ndarray) -> None:
         try:
             import pygame  # only for render_mode="human"
         except ImportError as exc:

@@ -144,20 +144,14 @@ class DiVADockEnv(ArenaEnv):
         frame, truth = place_for_docking(self.arena, self.np_random, self.start_distances, self.start_bearing)
         self.tracker.reset()
         self.docked = False
-        self._frame = frame
-        if self.render_mode == "human":
-            self.render()
-        return frame[:, :, None], self._info(truth)
+        return self._show(frame), self._info(truth)
 
     def step(self, action):
         frame, truth = self.arena.step(self._check_action(action))
-        self._frame = frame
         lost = self.tracker.update(truth.visible)
         self.docked = is_docked(truth)
-        if self.render_mode == "human":
-            self.render()
         reward = 1.0 if self.docked else 0.0
-        return frame[:, :, None], reward, self.docked or lost, False, self._info(truth)
+        return self._show(frame), reward, self.docked or lost, False, self._info(truth)
 
 
 def _distances(value) -> tuple[float, float]:

@@ -136,16 +136,10 @@ class DiVAFollowEnv(ArenaEnv):
         options = self._check_options(options, _RESET_OPTIONS)
         frame, truth = self.arena.reset(start_distance=options.get("start_distance"), rng=self.np_random)
         self.tracker.reset()
-        self._frame = frame
-        if self.render_mode == "human":
-            self.render()
-        return frame[:, :, None], self._info(truth)
+        return self._show(frame), self._info(truth)
 
     def step(self, action):
         frame, truth = self.arena.step(self._check_action(action))
-        self._frame = frame
         terminated = self.tracker.update(truth.visible)
         reward = 1.0 if truth.visible else 0.0
-        if self.render_mode == "human":
-            self.render()
-        return frame[:, :, None], reward, terminated, False, self._info(truth)
+        return self._show(frame), reward, terminated, False, self._info(truth)
