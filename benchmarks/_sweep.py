@@ -20,6 +20,13 @@ ENGINES = ("ray", "sequential")
 BENCH = Path(__file__).resolve().parent
 
 
+def add_sweep_arguments(parser) -> None:
+    """--engine, --address and --num-cpus, as every sweep takes them."""
+    parser.add_argument("--engine", choices=ENGINES, default="ray", help="ray, or sequential without Ray")
+    parser.add_argument("--address", help="an existing Ray cluster (default: a local Ray on this machine)")
+    parser.add_argument("--num-cpus", type=int, help="local Ray: cores to use (default: all)")
+
+
 def result_path(out: Path, run: dict) -> Path:
     return out / "sweep" / f"{run['id']}.json"
 

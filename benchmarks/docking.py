@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # sb3_baselines, when run from elsewhere
 
-from _sweep import ENGINES, run_sweep  # noqa: E402
+from _sweep import add_sweep_arguments, run_sweep  # noqa: E402
 
 from diva.experiments.evaluation import DOCK_ENV, EVAL_SEED, evaluate_policies, summarise_docking  # noqa: E402
 from diva.experiments.policies import PolicySpec  # noqa: E402
@@ -128,10 +128,10 @@ def aggregate(rows: list[dict]) -> list[dict]:
         if row["seed"] is not None:
             groups.setdefault((row["method"], row["observation"], row["env_steps"]), []).append(row)
     scores = {key: np.array([r["docked"] for r in group], dtype=float) for key, group in groups.items()}
-    named = aggregate_runs({" | ".join(map(str, k)): v for k, v in scores.items()}, "mean")
+    aggregates = aggregate_runs(scores, "mean")
     out = []
     for (method, observation, budget), group in groups.items():
-        a = named[" | ".join(map(str, (method, observation, budget)))]
+        a = aggregates[(method, observation, budget)]
         steps = [s for r in group for s, d in zip(r["steps"], r["docked"], strict=True) if d]
         out.append(
             {
@@ -201,9 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         "--pipelines", nargs="+", choices=("features", "image"), default=["features", "image"]
     )
     parser.add_argument("--no-sb3", action="store_true", help="DiVA and the baselines only")
-    parser.add_argument("--engine", choices=ENGINES, default="ray", help="ray, or sequential without Ray")
-    parser.add_argument("--address", help="an existing Ray cluster (default: a local Ray on this machine)")
-    parser.add_argument("--num-cpus", type=int, help="local Ray: cores to use (default: all)")
+    add_sweep_arguments(parser)
     parser.add_argument("--out", type=Path, help="results folder (default: results/; --quick: runs/)")
     parser.add_argument(
         "--quick", action="store_true", help="3 runs of 16 steps, 4 episodes, SB3 at 256 steps"

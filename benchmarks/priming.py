@@ -32,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _sweep import ENGINES, run_sweep  # noqa: E402
+from _sweep import add_sweep_arguments, run_sweep  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "priming"
 REWARDS = ("env", "shaping", "replace")
@@ -215,9 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--actions", choices=("paper", "speed"), default="paper")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--max-steps", type=int, default=EVAL_MAX_STEPS)
-    parser.add_argument("--engine", choices=ENGINES, default="ray")
-    parser.add_argument("--address", help="an existing Ray cluster (default: a local Ray on this machine)")
-    parser.add_argument("--num-cpus", type=int, help="local Ray: cores to use (default: all)")
+    add_sweep_arguments(parser)
     parser.add_argument(
         "--out", type=Path, help="results folder (default: results/priming; --quick: runs/...)"
     )

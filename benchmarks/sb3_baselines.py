@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _sweep, when run from elsewhere
-from _sweep import ENGINES, run_sweep  # noqa: E402
+from _sweep import add_sweep_arguments, run_sweep  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 QUICK_OUT = Path("runs") / "sb3_quick"  # a smoke run never writes into the committed results
@@ -236,9 +236,7 @@ def main() -> None:
     parser.add_argument(
         "--merge", type=Path, nargs="+", help="combine earlier runs' JSON files into one table"
     )
-    parser.add_argument("--engine", choices=ENGINES, default="ray", help="ray, or sequential without Ray")
-    parser.add_argument("--address", help="an existing Ray cluster (default: a local Ray on this machine)")
-    parser.add_argument("--num-cpus", type=int, help="local Ray: cores to use (default: all)")
+    add_sweep_arguments(parser)
     args = parser.parse_args()
     if args.out is None:
         args.out = QUICK_OUT if args.quick else RESULTS
@@ -386,8 +384,7 @@ def seed_aggregates(rows: list[dict]) -> dict[tuple, dict]:
     for r in rows:
         if r["seed"] is not None:
             groups.setdefault((r["method"], r["observation"], r["env_steps"]), []).append(r["mean"])
-    named = aggregate_runs({" | ".join(map(str, k)): v for k, v in groups.items() if len(v) > 1})
-    return {k: named[" | ".join(map(str, k))] for k, v in groups.items() if len(v) > 1}
+    return aggregate_runs({k: v for k, v in groups.items() if len(v) > 1})
 
 
 def markdown_table(report: dict) -> str:

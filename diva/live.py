@@ -15,7 +15,6 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import cv2
@@ -135,11 +134,3 @@ def _close(writer: TrajectoryWriter, meta: dict[str, Any], rate: float) -> None:
         writer.abort()
         return
     writer.close({"source": "real", "recorded_by": "diva live", "rate_hz": rate, **meta})
-
-
-def decide_video(controller: DivaController, path: str | Path, rate: float = 2.0) -> list[Decision]:
-    """The decisions :func:`run_live` makes on a video file, as a list."""
-    capture, is_file = open_source(str(path))
-    decisions: list[Decision] = []
-    run_live(controller, capture, is_file, decisions.append, rate)
-    return decisions

@@ -400,21 +400,23 @@ def read_trajectories(
     paths: list[str | os.PathLike],
     strict: bool = False,
     topic: str | None = None,
-    rate: float = 2.0,
-    gap: float = 1.0,
+    rate: float | None = None,
+    gap: float | None = None,
 ) -> list[Trajectory]:
     """Read several logs; a folder holding log folders stands for all of them (sorted).
 
     A ROS bag gives one trajectory per pause in its stamps (:func:`diva.rosbag_logs.read_bag`
-    with ``topic``, ``rate`` in Hz and ``gap`` in s); a Minari dataset (its folder, or a
-    local dataset id) one per episode (:func:`diva.minari_logs.read_dataset`).
+    with ``topic``, ``rate`` in Hz and ``gap`` in s, its defaults when None); a Minari
+    dataset (its folder, or a local dataset id) one per episode (:func:`diva.minari_logs.read_dataset`).
     """
     from diva import minari_logs, rosbag_logs
 
     out: list[Trajectory] = []
     for p in map(Path, paths):
         if rosbag_logs.is_bag(p):
-            out += rosbag_logs.read_bag(p, topic, rate, gap, strict)
+            rate_hz = rosbag_logs.DEFAULT_RATE_HZ if rate is None else rate
+            gap_s = rosbag_logs.DEFAULT_GAP_S if gap is None else gap
+            out += rosbag_logs.read_bag(p, topic, rate_hz, gap_s, strict)
             continue
         if minari_logs.is_dataset(p):
             out += minari_logs.read_dataset(p)

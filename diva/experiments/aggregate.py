@@ -11,7 +11,7 @@ Single controllers (DiVA, the Oracle) keep their per-episode bootstrap intervals
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Hashable, Mapping
 
 import numpy as np
 
@@ -40,12 +40,12 @@ def _rliable():
 
 
 def aggregate_runs(
-    scores: Mapping[str, np.ndarray],
+    scores: Mapping[Hashable, np.ndarray],
     metric: str = "iqm",
     reps: int = 20_000,
     seed: int = 0,
     level: float = 0.95,
-) -> dict[str, dict[str, float]]:
+) -> dict[Hashable, dict[str, float]]:
     """The ``metric`` ("iqm" or "mean") of each configuration's scores, float (runs,
     tasks), with its stratified bootstrap interval (``reps`` resamples of the runs within
     each task, percentile method, from a Generator seeded by ``seed`` and the
