@@ -403,7 +403,7 @@ def read_trajectories(
     rate: float | None = None,
     gap: float | None = None,
 ) -> list[Trajectory]:
-    """Read several logs; a folder holding log folders stands for all of them (sorted).
+    """Read several logs; a folder of runs (log folders, ROS bags) stands for all of them, by name.
 
     A ROS bag gives one trajectory per pause in its stamps (:func:`diva.rosbag_logs.read_bag`
     with ``topic``, ``rate`` in Hz and ``gap`` in s, its defaults when None); a Minari
@@ -421,15 +421,29 @@ def read_trajectories(
         if minari_logs.is_dataset(p):
             out += minari_logs.read_dataset(p)
             continue
-        if p.is_dir() and not (p / "steps.csv").exists() and not (p / "meta.json").exists():
-            subs = sorted(d for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
-            for left in sorted(p.glob(".*.partial")):
-                warnings.warn(f"{left}: left by an interrupted write; skipped", stacklevel=2)
-            if subs and all((d / "steps.csv").exists() for d in subs):
-                out += [read_trajectory(d, strict) for d in subs]
-                continue
+        runs = _runs_in(p)
+        if runs:
+            out += read_trajectories(runs, strict, topic, rate, gap)
+            continue
         out.append(read_trajectory(p, strict))
     return out
+
+
+def _runs_in(folder: Path) -> list[Path]:
+    """The runs a folder of runs holds, sorted by name: its log folders, ROS 1 bag files and
+    ROS 2 bag folders, when every folder in it is one of these; else [] (it is one run)."""
+    from diva.rosbag_logs import is_bag
+
+    if not folder.is_dir() or (folder / "steps.csv").exists() or (folder / "meta.json").exists():
+        return []
+    for left in sorted(folder.glob(".*.partial")):
+        warnings.warn(f"{left}: left by an interrupted write; skipped", stacklevel=3)
+    visible = [c for c in folder.iterdir() if not c.name.startswith(".")]
+    subs = [d for d in visible if d.is_dir()]
+    runs = subs + [f for f in visible if f.is_file() and f.suffix == ".bag"]
+    if runs and all((d / "steps.csv").exists() or is_bag(d) for d in subs):
+        return sorted(runs)
+    return []
 
 
 # --------------------------------------------------------------------------------------------

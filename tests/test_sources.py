@@ -147,6 +147,24 @@ def test_a_ros2_storage_file_alone_reads_as_its_bag(recording):
     assert _same_frames(read_trajectories([storage]), recording["trajs"])
 
 
+def test_a_folder_of_bags_and_log_folders_reads_as_all_of_them_by_name(recording, tmp_path):
+    import shutil
+
+    root, bags, trajs = tmp_path / "robot_runs", recording["bags"], recording["trajs"]
+    root.mkdir()
+    shutil.copy(bags["ros1"], root / "b_morning.bag")
+    shutil.copytree(bags["ros2_mcap"], root / "a_ros2")
+    shutil.copytree(sorted((recording["root"] / "folder").glob("traj_*"))[0], root / "c_log")
+    read = read_trajectories([root], topic="/camera/image_raw")
+    assert _same_frames(read, [*trajs, *trajs, trajs[0]])  # a_ros2's three, b_morning's three, c_log
+    assert [t.meta.get("origin", "").endswith("b_morning.bag") for t in read] == [False] * 3 + [True] * 3 + [
+        False
+    ]
+    (root / "notes").mkdir()  # a folder that is no run: the folder is not a folder of runs
+    with pytest.raises(LogError, match="robot_runs: holds neither"):
+        read_trajectories([root])
+
+
 def test_bag_errors_name_the_file_and_the_topic(tmp_path, capsys):
     frame = [np.zeros((240, 320), np.uint8)] * 2
     stamps = [BASE_NS, BASE_NS + STEP_NS]
