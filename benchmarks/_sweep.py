@@ -31,16 +31,24 @@ def result_path(out: Path, run: dict) -> Path:
     return out / "sweep" / f"{run['id']}.json"
 
 
+def _read(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):  # missing, or torn by a kill: the run counts as not done
+        return None
+
+
 def finished(out: Path, runs: Iterable[dict]) -> dict[str, dict]:
     """The results already on disk, by run id (an unreadable file is run again)."""
-    done = {}
-    for run in runs:
-        path = result_path(out, run)
-        try:
-            done[run["id"]] = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue
-    return done
+    done = {run["id"]: _read(result_path(out, run)) for run in runs}
+    return {run_id: result for run_id, result in done.items() if result is not None}
+
+
+def saved(out: Path, prefix: str = "") -> dict[str, dict]:
+    """Every readable result in ``out/sweep`` whose id starts with ``prefix``, by id: what
+    this and earlier sweeps into the same folder finished, whatever their plans."""
+    done = {path.stem: _read(path) for path in sorted((out / "sweep").glob(f"{prefix}*.json"))}
+    return {run_id: result for run_id, result in done.items() if result is not None}
 
 
 def _save(out: Path, run: dict, result: dict) -> None:

@@ -23,6 +23,7 @@ results are written as runs finish and a second call resumes, skipping them.
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import tempfile
 import time
@@ -32,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _sweep import add_sweep_arguments, run_sweep  # noqa: E402
+from _sweep import add_sweep_arguments, run_sweep, saved  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "priming"
 REWARDS = ("env", "shaping", "replace")
@@ -177,16 +178,27 @@ def plot(rows: list[dict], diva: dict, path: Path) -> None:
     panels = sorted({(r["pipeline"], r["algo"]) for r in rows})
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
     colours = {"env": "tab:gray", "shaping": "tab:blue", "replace": "tab:orange"}
+    budgets = sorted({r["budget"] for r in rows}, reverse=True)
+    styles = dict(zip(budgets, ("-", "--", ":", "-."), strict=False))
     for ax, (pipeline, algo) in zip(axes[0], panels, strict=True):
-        for reward in REWARDS:
+        for reward, budget in itertools.product(REWARDS, budgets):
+            key = (pipeline, algo, reward, budget)
             rs = sorted(
-                (r for r in rows if (r["pipeline"], r["algo"], r["reward"]) == (pipeline, algo, reward)),
+                (r for r in rows if (r["pipeline"], r["algo"], r["reward"], r["budget"]) == key),
                 key=lambda r: r["steps"],
             )
             if not rs:
                 continue
             x = [r["steps"] for r in rs]
-            ax.plot(x, [r["iqm"] for r in rs], marker="o", color=colours[reward], label=reward)
+            label = reward if len(budgets) == 1 else f"{reward}, {budget:,} run"
+            ax.plot(
+                x,
+                [r["iqm"] for r in rs],
+                marker="o",
+                ls=styles.get(budget, "-"),
+                color=colours[reward],
+                label=label,
+            )
             ax.fill_between(
                 x,
                 [r["iqm_ci"][0] for r in rs],
@@ -247,12 +259,13 @@ def main(argv: list[str] | None = None) -> int:
         state = "finished before; skipped" if skipped else f"{result['seconds']:.0f} s"
         print(f"{run['id']}: {final['mean']:.1f} follow steps at {final['steps']} ({state})", flush=True)
 
-    results = run_sweep(runs, run_one, out, args.engine, args.address, args.num_cpus, progress)
-    rows = summarise_sweep({k: v for k, v in results.items() if k in {r["id"] for r in runs}})
+    run_sweep(runs, run_one, out, args.engine, args.address, args.num_cpus, progress)
+    every = saved(out, f"{args.actions}_")  # this sweep's runs and earlier sweeps' into ``out``
+    rows = summarise_sweep(every)
     for row in rows:
         print(line(row))
     tag = f"priming_{args.actions}"
-    write_json(out / f"{tag}.json", {"diva": model_info["diva"], "rows": rows, "runs": len(runs)})
+    write_json(out / f"{tag}.json", {"diva": model_info["diva"], "rows": rows, "runs": len(every)})
     plot(rows, model_info["diva"], out / f"{tag}.png")
     print(f"wrote {out / tag}.json and .png")
     return 0

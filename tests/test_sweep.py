@@ -15,7 +15,7 @@ import pytest
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 sys.path.insert(0, str(BENCH))
 
-from _sweep import result_path, run_sweep  # noqa: E402
+from _sweep import result_path, run_sweep, saved  # noqa: E402
 
 SCRIPT = """
 import sys, time
@@ -61,6 +61,20 @@ def test_sequential_sweep_writes_each_result_and_resumes(tmp_path):
         run_sweep(runs + runs[:1], run_one, tmp_path, "sequential")
     with pytest.raises(ValueError, match="engine"):
         run_sweep(runs, run_one, tmp_path, "threads")
+
+
+def test_saved_gathers_every_finished_run_of_earlier_sweeps_by_prefix(tmp_path):
+    run_sweep([{"id": f"a_{x}", "x": x} for x in range(3)], _square, tmp_path, "sequential")
+    run_sweep([{"id": "a_9", "x": 9}, {"id": "b_1", "x": 1}], _square, tmp_path, "sequential")
+    (tmp_path / "sweep" / "a_torn.json").write_text("{cut")
+    assert {k: v["square"] for k, v in saved(tmp_path, "a_").items()} == {
+        "a_0": 0,
+        "a_1": 1,
+        "a_2": 4,
+        "a_9": 81,
+    }
+    assert sorted(saved(tmp_path)) == ["a_0", "a_1", "a_2", "a_9", "b_1"]
+    assert saved(tmp_path / "nowhere") == {}
 
 
 def test_a_ray_sweep_killed_midway_resumes_without_redoing_finished_runs(tmp_path):
