@@ -211,7 +211,7 @@ def plot(rows: list[dict], diva: dict, path: Path) -> None:
         ax.set_title(f"{algo} on {pipeline}", fontsize=9)
         ax.set_xlabel("env steps")
     axes[0][0].set_ylabel("follow steps (IQM, rliable 95% CI)")
-    axes[0][0].legend(fontsize=7)
+    axes[0][0].legend(fontsize=7, handlelength=3.5)
     fig.tight_layout()
     atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
     plt.close(fig)
