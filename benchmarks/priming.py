@@ -16,8 +16,13 @@ the seeds with rliable (IQM over seeds x episodes, stratified bootstrap 95 % CI)
 run is a Ray task (``--engine sequential`` without Ray; ``--address`` for a cluster);
 results are written as runs finish and a second call resumes, skipping them.
 
-    python benchmarks/priming.py --budgets 14080 --pipelines features   # ~1 h on 2 cores
-    python benchmarks/priming.py --quick                                # CI: < 2 min, local Ray
+    python benchmarks/priming.py --budgets 14080 --pipelines features      # 30 runs, 40 min on 2 cores
+    python benchmarks/priming.py --budgets 140800 --algos dqn --rewards env shaping   # 10 runs, 50 min
+    python benchmarks/priming.py --pipelines image --algos dqn             # 15 runs, about 6 min each
+    python benchmarks/priming.py --actions speed                           # 30 runs, about 1.5 min each
+    python benchmarks/priming.py --quick                                   # CI: < 2 min, local Ray
+
+Sweeps into the same folder add up: the table and figure hold every finished run there.
 """
 
 from __future__ import annotations
@@ -158,6 +163,15 @@ def summarise_sweep(results: dict[str, dict]) -> list[dict]:
     return rows
 
 
+def controller_iqm(diva: dict) -> dict:
+    """DiVA's own controller on the agents' scale: the IQM of its episodes' follow steps,
+    with a stratified bootstrap CI over the episodes (it has one run: no seeds to resample)."""
+    from diva.experiments.aggregate import aggregate_runs
+
+    a = aggregate_runs({"x": np.asarray(diva["follow_steps"], dtype=float)[:, None]})["x"]
+    return {"iqm": a["point"], "iqm_ci": (a["low"], a["high"]), "mean": diva["mean"]}
+
+
 def line(row: dict) -> str:
     lo, hi = row["iqm_ci"]
     means = " / ".join(f"{m:.1f}" for m in row["seed_means"])
@@ -167,7 +181,7 @@ def line(row: dict) -> str:
     )
 
 
-def plot(rows: list[dict], diva: dict, path: Path) -> None:
+def plot(rows: list[dict], diva_iqm: dict, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -206,7 +220,7 @@ def plot(rows: list[dict], diva: dict, path: Path) -> None:
                 color=colours[reward],
                 alpha=0.2,
             )
-        ax.axhline(diva["mean"], color="tab:green", ls="--", lw=1, label="DiVA's own controller")
+        ax.axhline(diva_iqm["iqm"], color="tab:green", ls="--", lw=1, label="DiVA's own controller")
         ax.set_xscale("log")
         ax.set_title(f"{algo} on {pipeline}", fontsize=9)
         ax.set_xlabel("env steps")
@@ -265,8 +279,12 @@ def main(argv: list[str] | None = None) -> int:
     for row in rows:
         print(line(row))
     tag = f"priming_{args.actions}"
-    write_json(out / f"{tag}.json", {"diva": model_info["diva"], "rows": rows, "runs": len(every)})
-    plot(rows, model_info["diva"], out / f"{tag}.png")
+    diva_iqm = controller_iqm(model_info["diva"])
+    lo, hi = diva_iqm["iqm_ci"]
+    print(f"DiVA's own controller: IQM {diva_iqm['iqm']:.1f} [{lo:.1f}, {hi:.1f}] over its episodes")
+    summary = {"diva": model_info["diva"], "diva_iqm": diva_iqm, "rows": rows, "runs": len(every)}
+    write_json(out / f"{tag}.json", summary)
+    plot(rows, diva_iqm, out / f"{tag}.png")
     print(f"wrote {out / tag}.json and .png")
     return 0
 

@@ -7,7 +7,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy.stats import trim_mean
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -174,8 +176,22 @@ def test_priming_quick_runs_through_a_local_ray(tmp_path):
     assert {r["reward"] for r in rows} == {"env", "shaping", "replace"}
     assert {r["steps"] for r in rows} == {64, 128, 256} and all(r["seeds"] == 2 for r in rows)
     assert all(r["iqm_ci"][0] <= r["iqm"] <= r["iqm_ci"][1] for r in rows)
+    own = data["diva_iqm"]  # DiVA's controller on the agents' scale: the IQM of its episodes
+    assert own["iqm"] == pytest.approx(trim_mean(data["diva"]["follow_steps"], 0.25))
+    assert own["iqm_ci"][0] <= own["iqm"] <= own["iqm_ci"][1] and own["mean"] == data["diva"]["mean"]
     assert "DiVA's own controller (paper actions)" in stdout and (out / "priming_paper.png").stat().st_size
     again = subprocess.run(  # a second call resumes: every run is on disk, none is trained again
         [sys.executable, str(BENCH / "priming.py"), "--quick"], capture_output=True, text=True, cwd=tmp_path
     )
     assert again.returncode == 0 and again.stdout.count("finished before; skipped") == 6
+
+
+def test_priming_puts_divas_own_controller_on_the_agents_iqm_scale():
+    pytest.importorskip("rliable")
+    sys.path.insert(0, str(BENCH))
+    from priming import controller_iqm
+
+    episodes = [1, 2, 3, 4, 100, 200, 300, 400]  # the IQM drops the two shortest and the two longest
+    own = controller_iqm({"follow_steps": episodes, "mean": float(np.mean(episodes))})
+    assert own["iqm"] == pytest.approx(76.75) and own["mean"] == pytest.approx(126.25)
+    assert own["iqm_ci"][0] < own["iqm"] < own["iqm_ci"][1]  # resampled over the episodes
