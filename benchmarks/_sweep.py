@@ -38,17 +38,20 @@ def _read(path: Path) -> dict | None:
         return None
 
 
+def _readable(paths: dict[str, Path]) -> dict[str, dict]:
+    results = {run_id: _read(path) for run_id, path in paths.items()}
+    return {run_id: result for run_id, result in results.items() if result is not None}
+
+
 def finished(out: Path, runs: Iterable[dict]) -> dict[str, dict]:
     """The results already on disk, by run id (an unreadable file is run again)."""
-    done = {run["id"]: _read(result_path(out, run)) for run in runs}
-    return {run_id: result for run_id, result in done.items() if result is not None}
+    return _readable({run["id"]: result_path(out, run) for run in runs})
 
 
 def saved(out: Path, prefix: str = "") -> dict[str, dict]:
     """Every readable result in ``out/sweep`` whose id starts with ``prefix``, by id: what
     this and earlier sweeps into the same folder finished, whatever their plans."""
-    done = {path.stem: _read(path) for path in sorted((out / "sweep").glob(f"{prefix}*.json"))}
-    return {run_id: result for run_id, result in done.items() if result is not None}
+    return _readable({path.stem: path for path in sorted((out / "sweep").glob(f"{prefix}*.json"))})
 
 
 def _save(out: Path, run: dict, result: dict) -> None:

@@ -22,11 +22,11 @@ from typing import Any
 import cv2
 import numpy as np
 
-from diva.logs import LogError, Trajectory, fit_frame
+from diva.logs import STEP_SECONDS, LogError, Trajectory, fit_frame
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 ROS2_STORAGE = (".db3", ".mcap")
-DEFAULT_RATE_HZ = 2.0
+DEFAULT_RATE_HZ = 1 / STEP_SECONDS  # the control rate every log is recorded at
 DEFAULT_GAP_S = 1.0
 # raw encodings of 8-bit images: channels, and the OpenCV conversion to BGR
 _ENCODINGS = {
