@@ -20,6 +20,7 @@ results are written as runs finish and a second call resumes, skipping them.
     python benchmarks/priming.py --budgets 140800 --algos dqn --rewards env shaping   # 10 runs, 50 min
     python benchmarks/priming.py --budgets 140800 --pipelines features  # the other 20, 107 min
     python benchmarks/priming.py --pipelines image --algos dqn             # 15 runs, about 6 min each
+    python benchmarks/priming.py --pipelines image --algos ppo             # 15 runs, about 5 min each
     python benchmarks/priming.py --actions speed                           # 30 runs, about 1.5 min each
     python benchmarks/priming.py --quick                                   # CI: < 2 min, local Ray
 
