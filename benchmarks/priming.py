@@ -80,16 +80,6 @@ def prepare_model(out: Path, actions: str, quick: bool) -> dict:
     return info
 
 
-def load_model(model_file: bytes):
-    """The DiVA model from the bytes of its ``.npz`` (every field validated on load)."""
-    from diva.model import ValueModel
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "diva.npz"
-        path.write_bytes(model_file)
-        return ValueModel.load(path)
-
-
 def run_one(run: dict, model_file: bytes) -> dict:
     """Train one agent with checkpoints; each checkpoint evaluated on the plain env.
     ``model_file``: the bytes of the DiVA model's ``.npz``, sent to every worker."""
@@ -97,12 +87,13 @@ def run_one(run: dict, model_file: bytes) -> dict:
     from sb3_baselines import _brief, evaluate_agent, make_agent, make_venv
 
     from diva.experiments.evaluation import EVAL_SEED
+    from diva.model import ValueModel
     from diva.wrappers import DivaReward, ValueScale
 
     torch.set_num_threads(1)
     wrap = None
     if run["reward"] != "env":
-        model = load_model(model_file)
+        model = ValueModel.from_bytes(model_file, run["model"])
         scale = ValueScale(**run["scale"])
         wrap = lambda env: DivaReward(env, model, scale, run["reward"])  # noqa: E731
     venv = make_venv(run["pipeline"], run["seed"], None, "DiVAFollow-v0", run["actions"], wrap)

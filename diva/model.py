@@ -109,7 +109,22 @@ class ValueModel:
         file and the field. ``features``, when given, must match the file's feature settings.
         """
         npz = model_path(path)
-        meta, arrays = read_model_file(npz)
+        return cls._from_contents(npz, *read_model_file(npz), features)
+
+    @classmethod
+    def from_bytes(
+        cls, data: bytes, name: str = "model.npz", features: KeypointGrid | None = None
+    ) -> ValueModel:
+        """Read a model from the bytes of its version-3 ``.npz`` (``Path(f).read_bytes()``,
+        or a model sent to another machine by value), validated as :meth:`load` validates a
+        file; ``name`` stands for the file in the errors."""
+        npz = Path(name)
+        return cls._from_contents(npz, *read_model_file(npz, data), features)
+
+    @classmethod
+    def _from_contents(
+        cls, npz: Path, meta: dict[str, Any], arrays: dict[str, np.ndarray], features: KeypointGrid | None
+    ) -> ValueModel:
         source = npz if meta["version"] == VERSION else npz.with_suffix(".json")
         stored = _features_of(meta, source)
         if features is not None and features.params() != stored.params():

@@ -72,15 +72,20 @@ def write_model_file(path: Path, arrays: dict[str, np.ndarray], metadata: dict[s
     atomic_write(path.with_suffix(".json"), lambda f: f.write(text.encode()))
 
 
-def read_model_file(npz: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+def read_model_file(npz: Path, data: bytes | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The metadata and the arrays of a model file of any readable version.
 
-    Raises :class:`ModelFileError` naming the file and the field for anything else.
+    ``data``, when given, is the whole ``.npz`` file as bytes (a model sent over a network,
+    a model in a dataset), read instead of the file ``npz``, which then only names it in
+    errors; it must be version 3, since versions 1 and 2 keep their metadata in a second
+    file. Raises :class:`ModelFileError` naming the file and the field for anything else.
     """
-    if not npz.is_file():
+    if data is None and not npz.is_file():
         raise ModelFileError(f"{npz}: no such model file")
+    if data is not None and not isinstance(data, (bytes, bytearray, memoryview)):
+        raise TypeError(f"{npz}: data must be bytes, got {type(data).__name__}")
     try:
-        with zipfile.ZipFile(npz) as archive:
+        with zipfile.ZipFile(npz if data is None else io.BytesIO(data)) as archive:
             names = {n.removesuffix(".npy") for n in archive.namelist()}
             missing = set(ARRAYS) - names
             if missing:
@@ -109,6 +114,11 @@ def read_model_file(npz: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta = _parse_metadata(text, npz)
         if meta.get("version") != VERSION:
             raise ModelFileError(f"{npz}: field 'version' must be {VERSION} in a single-file model")
+    elif data is not None:
+        raise ModelFileError(
+            f"{npz}: field 'metadata' is missing: a model read from bytes must be version {VERSION} "
+            "(versions 1 and 2 keep their metadata in the .json beside; load those from disk)"
+        )
     else:  # versions 1 and 2: the metadata in the .json beside
         meta_path = npz.with_suffix(".json")
         if not meta_path.is_file():

@@ -156,6 +156,43 @@ def test_truncated_files_are_refused(tmp_path, cut):
         ValueModel.load(path)
 
 
+def test_from_bytes_is_load_without_a_file(tmp_path):
+    """A model read from its bytes (as the priming sweep sends it to Ray workers) is the
+    model read from its file; the same validation refuses damaged bytes, naming ``name``."""
+    from diva.controller import ControllerSettings
+    from diva.transition import TransitionModel
+
+    controller = ControllerSettings("speed", "forward", 0.0, TransitionModel(64, wrap=False, scale=1.1))
+    path = saved(tmp_path, controller=controller)
+    reference = ValueModel.load(path)
+    model = ValueModel.from_bytes(path.read_bytes(), "diva_speed.npz")
+    np.testing.assert_array_equal(model.weights, reference.weights)
+    assert model.features == reference.features and model.controller == reference.controller
+    assert model.estimator.get_params() == reference.estimator.get_params()
+    with pytest.raises(ModelFileError, match="block"):
+        ValueModel.from_bytes(path.read_bytes(), features=KeypointGrid(block=4))
+    good = path.read_bytes()
+    for cut in (0, 100, -22):
+        with pytest.raises(ModelFileError, match=r"^diva_speed\.npz: "):
+            ValueModel.from_bytes(good[:cut], "diva_speed.npz")
+    weights = reference.weights.copy()
+    weights[7] += 1e-9
+    rewrite(path, sign=False, weights=weights)  # a valid file but for its old checksum
+    with pytest.raises(ModelFileError, match=r"^model\.npz: field 'sha256'"):
+        ValueModel.from_bytes(path.read_bytes())
+    with pytest.raises(TypeError, match="bytes"):
+        ValueModel.from_bytes(str(path))  # a path is for load()
+
+
+def test_from_bytes_refuses_the_pair_format(tmp_path):
+    """Versions 1-2 keep their metadata in a second file, which bytes cannot bring."""
+    path = saved(tmp_path)
+    meta, arrays = members(path)
+    np.savez(path, **arrays)
+    with pytest.raises(ModelFileError, match=r"m\.npz: field 'metadata' is missing.*version 3"):
+        ValueModel.from_bytes(path.read_bytes(), "m.npz")
+
+
 def test_random_byte_flips_never_crash_and_never_load_changed(tmp_path):
     """Each of 200 seeded bit flips gives a ModelFileError naming the file, or (a byte the
     zip and npy formats ignore) the very same model."""
