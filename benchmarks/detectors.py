@@ -7,7 +7,8 @@ default threshold, C by leave-one-out tau, the paper's controller), and is repor
 * offline, leave one trajectory out: Kendall tau of V against -t and the forward
   controller's accuracy against the ground truth on visible frames;
 * online: follow steps over the same seeded episodes as every other table;
-* keypoints per frame and the feature time per frame, as a ratio to FAST's in the same run.
+* keypoints per frame and the feature time per frame, as a ratio to FAST's in the same run:
+  the median over 5 repeats that time the detectors in turns on the same 64 frames.
 
     python benchmarks/detectors.py [--episodes 100] [--detectors fast hessian]
     python benchmarks/detectors.py --quick     # a smoke run (CI)
@@ -34,14 +35,25 @@ from diva.logs import read_trajectories
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def feature_cost(features: KeypointGrid, frames: np.ndarray, repeats: int = 3) -> tuple[float, float]:
-    """Keypoints per frame, and the median over ``repeats`` of the seconds per frame."""
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        X = features.transform(frames)
-        times.append((time.perf_counter() - started) / len(frames))
-    return float(X.sum(axis=1).mean()), float(np.median(times))
+def feature_costs(
+    detectors: list[KeypointGrid], frames: np.ndarray, repeats: int = 5
+) -> list[tuple[float, float, float]]:
+    """Per detector: keypoints per frame, the median over ``repeats`` of the seconds per
+    frame, and the median of the per-repeat ratios of its time to the first detector's.
+    Each repeat times every detector once, in turns, so that a change of the machine's
+    load during the run weighs on all of them alike."""
+    times = np.empty((repeats, len(detectors)))
+    keypoints = [float(features.transform(frames).sum(axis=1).mean()) for features in detectors]
+    for r in range(repeats):
+        for d, features in enumerate(detectors):
+            started = time.perf_counter()
+            features.transform(frames)
+            times[r, d] = (time.perf_counter() - started) / len(frames)
+    ratios = times / times[:, :1]
+    return [
+        (keypoints[d], float(np.median(times[:, d])), float(np.median(ratios[:, d])))
+        for d in range(len(detectors))
+    ]
 
 
 def _with_ci(summary: dict) -> str:
@@ -68,11 +80,11 @@ def main(argv: list[str] | None = None) -> int:
         trajs = read_trajectories([tmp])
     sample = np.concatenate([t.frames for t in trajs])[:64]
     rows, specs = {}, []
-    for detector in args.detectors:
-        features = KeypointGrid(detector)
+    grids = [KeypointGrid(detector) for detector in args.detectors]
+    costs = feature_costs(grids, sample)
+    for detector, features, (keypoints, seconds, ratio) in zip(args.detectors, grids, costs, strict=True):
         trained = train(trajs, "diva", features)
         offline = leave_one_out(trajs, "diva", trained.value, features, modes=("forward",))
-        keypoints, seconds = feature_cost(features, sample)
         rows[detector] = {
             "threshold": features.threshold,
             "C": trained.value,
@@ -80,12 +92,12 @@ def main(argv: list[str] | None = None) -> int:
             "accuracy": float(np.nanmean([a for a in offline["accuracy"]["forward"] if a is not None])),
             "keypoints_per_frame": keypoints,
             "seconds_per_frame": seconds,
+            f"time_vs_{args.detectors[0]}": ratio,
         }
         specs.append(PolicySpec.from_model(detector, trained.model))
     specs.append(PolicySpec("Oracle", "oracle"))
     results = evaluate_policies(specs, episodes, EVAL_SEED, workers=args.workers)
     summary = {name: summarise(res) for name, res in results.items()}
-    base = rows[args.detectors[0]]["seconds_per_frame"]
     print(f"{len(trajs)} go-ahead runs of {steps} steps; {episodes} episodes from seed {EVAL_SEED}")
     print(
         f"{'detector':<9} {'thr':>4} {'C':>7} {'tau':>5} {'acc':>5} {'kp/frame':>8} "
@@ -97,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{detector:<9} {row['threshold']:>4} {row['C']:>7.0e} {row['tau']:>5.2f} "
             f"{row['accuracy']:>5.2f} {row['keypoints_per_frame']:>8.1f} "
-            f"{row['seconds_per_frame'] / base:>12.0f}x {_with_ci(s)}"
+            f"{row['time_vs_' + args.detectors[0]]:>12.0f}x {_with_ci(s)}"
         )
     oracle = summary["Oracle"]
     print(f"{'Oracle':<9} {'':>52} {_with_ci(oracle)}")

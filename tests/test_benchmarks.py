@@ -146,7 +146,9 @@ def test_detectors_quick(tmp_path):
         row = data["detectors"][detector]
         assert row["threshold"] == threshold and -1 <= row["tau"] <= 1 and 0 <= row["accuracy"] <= 1
         assert row["keypoints_per_frame"] > 0 and row["follow"]["episodes"] == 2
-    assert "time vs fast" in stdout and "x " in stdout.splitlines()[3]  # the ratio to FAST's time
+    assert data["detectors"]["fast"]["time_vs_fast"] == 1.0  # each repeat's ratio to itself
+    ratio = data["detectors"]["hessian"]["time_vs_fast"]
+    assert ratio > 1 and f"{ratio:>12.0f}x " in stdout.splitlines()[3]  # the printed ratio
 
 
 def test_docking_quick(tmp_path):
