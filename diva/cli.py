@@ -338,7 +338,7 @@ def _model_files(model: str | None) -> tuple[str, ...]:
 def cmd_replay(args) -> int:
     import io
 
-    from arena.actions import action_set
+    from arena.actions import Action, action_set
     from diva.experiments.training import replay
     from diva.fileio import atomic_write
     from diva.model import ValueModel
@@ -350,7 +350,7 @@ def cmd_replay(args) -> int:
     out = io.StringIO() if args.out else sys.stdout  # written whole, atomically, at the end
     writer = csv.writer(out)
     writer.writerow(["trajectory", "t", "action", *columns, "gt_action", "visible"])
-    agree = seen = 0
+    agree = heading = seen = 0  # heading: STOP counts as AHEAD (neither turns)
     for i, traj in enumerate(trajs):
         actions, values = replay(model, traj, args.mode, args.margin)
         truth = traj.truth or {}
@@ -361,13 +361,17 @@ def cmd_replay(args) -> int:
             if gt != "" and vis == 1:
                 seen += 1
                 agree += int(actions[t]) == gt
+                heading += int(actions[t]) == gt or (actions[t] == Action.STOP and gt == Action.AHEAD)
     if args.out:  # only a complete replay replaces the file: an error or Ctrl-C leaves it as it was
         target = Path(args.out)
         target.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(target, lambda f: f.write(out.getvalue().encode()))
     if seen:
+        # the ground truth's action says where to turn, never when to wait
+        stop = f"; counting STOP as AHEAD: {heading}/{seen} ({heading / seen:.2f})"
         print(
-            f"policy agrees with the ground truth on {agree}/{seen} visible frames ({agree / seen:.2f})",
+            f"policy agrees with the ground truth on {agree}/{seen} visible frames ({agree / seen:.2f})"
+            f"{stop if model.controller.actions == 'speed' else ''}",
             file=sys.stderr,
         )
     return 0

@@ -267,6 +267,22 @@ def test_replay_gives_actions_values_and_ground_truth(logs, model, tmp_path, cap
     assert "agrees with the ground truth" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("actions", ["paper", "speed"])
+def test_replay_counts_agreement_with_the_ground_truth(logs, tmp_path, capsys, actions):
+    model = tmp_path / "model.npz"
+    assert main(["-q", "train", str(logs), "--out", str(model), "--actions", actions]) == 0
+    out = tmp_path / "replay.csv"
+    runs = [str(logs / name) for name in ("traj_000", "speed_001")]
+    assert main(["-q", "replay", *runs, "--model", str(model), "--out", str(out)]) == 0
+    seen = [r for r in csv.DictReader(out.open()) if r["visible"] == "1"]
+    agree = sum(r["action"] == r["gt_action"] for r in seen)
+    message = capsys.readouterr().err
+    assert seen and f"agrees with the ground truth on {agree}/{len(seen)} visible frames" in message
+    # the ground truth never says STOP: for the speed set, STOP is also counted as AHEAD
+    heading = agree + sum(r["action"] == "3" and r["gt_action"] == "0" for r in seen)
+    assert (f"counting STOP as AHEAD: {heading}/{len(seen)}" in message) == (actions == "speed")
+
+
 def test_evaluate_writes_results_and_figures(logs, tmp_path, capsys):
     out = tmp_path / "eval"
     assert (
