@@ -80,9 +80,10 @@ def prepare_model(out: Path, actions: str, quick: bool) -> dict:
     return info
 
 
-def run_one(run: dict, model_file: bytes) -> dict:
+def run_one(run: dict, model_file: bytes | None = None) -> dict:
     """Train one agent with checkpoints; each checkpoint evaluated on the plain env.
-    ``model_file``: the bytes of the DiVA model's ``.npz``, sent to every worker."""
+    ``model_file``: the bytes of the DiVA model's ``.npz``, sent to every worker (None
+    when the sweep has env-reward runs only)."""
     import torch
     from sb3_baselines import _brief, evaluate_agent, make_agent, make_venv
 
@@ -277,7 +278,9 @@ def main(argv: list[str] | None = None) -> int:
         state = "finished before; skipped" if skipped else f"{result['seconds']:.0f} s"
         print(f"{run['id']}: {final['mean']:.1f} follow steps at {final['steps']} ({state})", flush=True)
 
-    model_file = (out / Path(model_info["model"]).name).read_bytes()  # by value: any node
+    # the model goes to the runs by value (any node), and only to sweeps with a DiVA reward
+    model_runs = [run for run in runs if run["reward"] != "env"]
+    model_file = (out / model_runs[0]["model"]).read_bytes() if model_runs else None
     run_sweep(runs, run_one, out, args.engine, args.address, args.num_cpus, progress, model_file)
     every = saved(out, f"{args.actions}_")  # this sweep's runs and earlier sweeps' into ``out``
     rows = summarise_sweep(every)
