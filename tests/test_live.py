@@ -166,6 +166,10 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_record(model, camera_frames, tmp_pat
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a shell without job control starts background jobs with SIGINT ignored, and Python
+        # then never raises KeyboardInterrupt: give the child the default Ctrl-C whatever
+        # way the test suite was started
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     lines = [process.stdout.readline() for _ in range(3)]  # three decisions: 1 s of video time
     time.sleep(0.2)
