@@ -24,7 +24,7 @@ results are written as runs finish and a second call resumes, skipping them.
     python benchmarks/priming.py --actions speed                           # 30 runs, about 1.5 min each
     python benchmarks/priming.py --actions speed --budgets 140800          # 30 runs, about 8 min each
     python benchmarks/priming.py --budgets 140800 --pipelines image --algos ppo --rewards replace
-                                                          # 5 runs, about 57 min each (2 run so far)
+                                                          # 5 runs, about 57 min each (2 of them run so far)
     python benchmarks/priming.py --quick                                   # CI: < 2 min, local Ray
 
 Sweeps into the same folder add up: the table and figure hold every finished run there.
