@@ -25,7 +25,7 @@ _LAZY = {
 }
 
 __all__ = ["Action", *_LAZY]
-__version__ = "0.1.0"  # the diva-rl distribution's version (tests/test_packaging.py)
+__version__ = "0.2.0"  # the diva-rl distribution's version (tests/test_packaging.py)
 
 
 def __getattr__(name: str) -> Any:

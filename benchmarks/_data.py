@@ -6,7 +6,7 @@ import numpy as np
 
 from arena.actions import Action
 from arena.sim import Arena
-from diva.features import KeypointGrid
+from diva.method.features import KeypointGrid
 
 
 def go_ahead_frames(trajectories: int, steps: int, seed: int = 0) -> list[np.ndarray]:

@@ -22,13 +22,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _data import go_ahead_frames  # noqa: E402
 
-from diva.controller import DivaController  # noqa: E402
-from diva.features import KeypointGrid  # noqa: E402
-from diva.logs import Trajectory, training_set  # noqa: E402
-from diva.model import ValueModel  # noqa: E402
-from diva.ranking import RankSVM  # noqa: E402
-from diva.selection import SCALE_SEARCH  # noqa: E402
-from diva.transition import TransitionModel  # noqa: E402
+from diva.method.controller import DivaController  # noqa: E402
+from diva.method.features import KeypointGrid  # noqa: E402
+from diva.method.model import ValueModel  # noqa: E402
+from diva.method.ranking import RankSVM  # noqa: E402
+from diva.method.selection import SCALE_SEARCH  # noqa: E402
+from diva.method.training_data import training_set  # noqa: E402
+from diva.method.transition import TransitionModel  # noqa: E402
+from diva.sources.trajectory import Trajectory  # noqa: E402
 
 
 def rate(fn, frames, repeats):

@@ -24,13 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from diva.experiments.evaluation import EVAL_SEED, evaluate_policies, summarise
+from diva.experiments.evaluation import evaluate_policies, summarise
 from diva.experiments.policies import PolicySpec
+from diva.experiments.protocol import EVAL_SEED
 from diva.experiments.recording import record_logs
 from diva.experiments.training import leave_one_out, train
-from diva.features import DETECTORS, KeypointGrid
 from diva.fileio import write_json
-from diva.logs import read_trajectories
+from diva.method.features import DETECTORS, KeypointGrid
+from diva.sources.read import read_trajectories
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -78,41 +79,12 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         record_logs(tmp, runs, steps, seed=0, protocol="go_ahead")  # the paper's protocol
         trajs = read_trajectories([tmp])
-    sample = np.concatenate([t.frames for t in trajs])[:64]
-    rows, specs = {}, []
-    grids = [KeypointGrid(detector) for detector in args.detectors]
-    costs = feature_costs(grids, sample)
-    for detector, features, (keypoints, seconds, ratio) in zip(args.detectors, grids, costs, strict=True):
-        trained = train(trajs, "diva", features)
-        offline = leave_one_out(trajs, "diva", trained.value, features, modes=("forward",))
-        rows[detector] = {
-            "threshold": features.threshold,
-            "C": trained.value,
-            "tau": float(np.mean(offline["tau"])),
-            "accuracy": float(np.nanmean([a for a in offline["accuracy"]["forward"] if a is not None])),
-            "keypoints_per_frame": keypoints,
-            "seconds_per_frame": seconds,
-            f"time_vs_{args.detectors[0]}": ratio,
-        }
-        specs.append(PolicySpec.from_model(detector, trained.model))
+    rows, specs = _detector_rows(trajs, args.detectors)
     specs.append(PolicySpec("Oracle", "oracle"))
     results = evaluate_policies(specs, episodes, EVAL_SEED, workers=args.workers)
     summary = {name: summarise(res) for name, res in results.items()}
     print(f"{len(trajs)} go-ahead runs of {steps} steps; {episodes} episodes from seed {EVAL_SEED}")
-    print(
-        f"{'detector':<9} {'thr':>4} {'C':>7} {'tau':>5} {'acc':>5} {'kp/frame':>8} "
-        f"{'time vs ' + args.detectors[0]:>13} {'follow steps [95% CI]':>24}"
-    )
-    for detector, row in rows.items():
-        s = summary[detector]
-        row["follow"] = s
-        print(
-            f"{detector:<9} {row['threshold']:>4} {row['C']:>7.0e} {row['tau']:>5.2f} "
-            f"{row['accuracy']:>5.2f} {row['keypoints_per_frame']:>8.1f} "
-            f"{row['time_vs_' + args.detectors[0]]:>12.0f}x {_with_ci(s)}"
-        )
-    oracle = summary["Oracle"]
-    print(f"{'Oracle':<9} {'':>52} {_with_ci(oracle)}")
+    _print_table(rows, summary, args.detectors[0])
     elapsed = time.perf_counter() - started
     write_json(
         Path(args.out),
@@ -122,12 +94,50 @@ def main(argv: list[str] | None = None) -> int:
             "episodes": episodes,
             "eval_seed": EVAL_SEED,
             "detectors": rows,
-            "oracle": oracle,
+            "oracle": summary["Oracle"],
             "seconds": elapsed,
         },
     )
     print(f"wrote {args.out} ({elapsed:.0f} s)")
     return 0
+
+
+def _detector_rows(trajs, detectors: list[str]) -> tuple[dict, list]:
+    """Each detector's paper-pipeline model: its settings, offline scores and cost, and its policy."""
+    sample = np.concatenate([t.frames for t in trajs])[:64]
+    rows, specs = {}, []
+    grids = [KeypointGrid(detector) for detector in detectors]
+    costs = feature_costs(grids, sample)
+    for detector, features, (keypoints, seconds, ratio) in zip(detectors, grids, costs, strict=True):
+        trained = train(trajs, "diva", features)
+        offline = leave_one_out(trajs, "diva", trained.value, features, modes=("forward",))
+        rows[detector] = {
+            "threshold": features.threshold,
+            "C": trained.value,
+            "tau": float(np.mean(offline["tau"])),
+            "accuracy": float(np.nanmean([a for a in offline["accuracy"]["forward"] if a is not None])),
+            "keypoints_per_frame": keypoints,
+            "seconds_per_frame": seconds,
+            f"time_vs_{detectors[0]}": ratio,
+        }
+        specs.append(PolicySpec.from_model(detector, trained.model))
+    return rows, specs
+
+
+def _print_table(rows: dict, summary: dict, first: str) -> None:
+    print(
+        f"{'detector':<9} {'thr':>4} {'C':>7} {'tau':>5} {'acc':>5} {'kp/frame':>8} "
+        f"{'time vs ' + first:>13} {'follow steps [95% CI]':>24}"
+    )
+    for detector, row in rows.items():
+        s = summary[detector]
+        row["follow"] = s
+        print(
+            f"{detector:<9} {row['threshold']:>4} {row['C']:>7.0e} {row['tau']:>5.2f} "
+            f"{row['accuracy']:>5.2f} {row['keypoints_per_frame']:>8.1f} "
+            f"{row['time_vs_' + first]:>12.0f}x {_with_ci(s)}"
+        )
+    print(f"{'Oracle':<9} {'':>52} {_with_ci(summary['Oracle'])}")
 
 
 if __name__ == "__main__":

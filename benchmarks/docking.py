@@ -31,13 +31,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # sb3_baselines, when 
 
 from _sweep import add_sweep_arguments, result_of, run_sweep  # noqa: E402
 
-from diva.experiments.evaluation import DOCK_ENV, EVAL_SEED, evaluate_policies, summarise_docking  # noqa: E402
+from diva.experiments.evaluation import evaluate_policies, summarise_docking  # noqa: E402
 from diva.experiments.policies import PolicySpec  # noqa: E402
+from diva.experiments.protocol import DOCK_ENV, EVAL_SEED  # noqa: E402
 from diva.experiments.recording import record_logs  # noqa: E402
 from diva.experiments.shipped import select_models  # noqa: E402
 from diva.fileio import atomic_write, write_json  # noqa: E402
-from diva.logs import read_trajectories  # noqa: E402
-from diva.selection import SelectionGrid  # noqa: E402
+from diva.method.selection import SelectionGrid  # noqa: E402
+from diva.sources.read import read_trajectories  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MAX_STEPS = 200
@@ -189,7 +190,7 @@ def plot(rows: list[dict], path: Path) -> None:
     tmp.replace(path)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
@@ -208,7 +209,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--rewrite", type=Path, help="recompute the table and figure of a finished run's JSON"
     )
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     if args.rewrite:
         return rewrite(args.rewrite)
     out = args.out or (Path("runs") if args.quick else RESULTS)
@@ -232,31 +237,32 @@ def main(argv: list[str] | None = None) -> int:
     for row in rows:
         print(line(row), flush=True)
     if not args.no_sb3:
-        from sb3_baselines import train_and_evaluate
-
-        runs = sb3_runs(args.budgets, args.algos, args.pipelines, args.seeds, episodes)
-        # each run a Ray task (or one after the other), its row written to OUT/sweep/ as it
-        # finishes: the same command again skips the finished runs
-        results = run_sweep(
-            runs,
-            train_and_evaluate,
-            out,
-            args.engine,
-            args.address,
-            args.num_cpus,
-            lambda run, row, skipped: print(
-                line(row) + (" (finished before)" if skipped else ""), flush=True
-            ),
-        )
-        rows += [result_of(results[run["id"]]) for run in runs]
-        pooled = aggregate(rows)
-        report["pooled"] = pooled
-        for row in pooled:
+        rows += _sb3_rows(args, out, episodes)
+        report["pooled"] = aggregate(rows)
+        for row in report["pooled"]:
             print(line(row))
     report["seconds"] = time.perf_counter() - started
     write_outputs(report, out, tag)
     print(f"wrote {out / tag}.json, .txt and .png ({report['seconds']:.0f} s)")
     return 0
+
+
+def _sb3_rows(args, out: Path, episodes: int) -> list[dict]:
+    """The SB3 runs, each a Ray task (or one after the other), its row written to OUT/sweep/
+    as it finishes: the same command again skips the finished runs."""
+    from sb3_baselines import train_and_evaluate
+
+    runs = sb3_runs(args.budgets, args.algos, args.pipelines, args.seeds, episodes)
+    results = run_sweep(
+        runs,
+        train_and_evaluate,
+        out,
+        args.engine,
+        args.address,
+        args.num_cpus,
+        lambda run, row, skipped: print(line(row) + (" (finished before)" if skipped else ""), flush=True),
+    )
+    return [result_of(results[run["id"]]) for run in runs]
 
 
 def rewrite(path: Path) -> int:

@@ -21,13 +21,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from diva.experiments.evaluation import EVAL_SEED, evaluate_policies, summarise
+from diva.experiments.evaluation import evaluate_policies, summarise
 from diva.experiments.policies import PolicySpec
+from diva.experiments.protocol import EVAL_SEED
 from diva.experiments.recording import record_logs
 from diva.experiments.shipped import select_models
 from diva.fileio import write_json
-from diva.logs import read_trajectories
-from diva.selection import SelectionGrid
+from diva.method.selection import SelectionGrid
+from diva.sources.read import read_trajectories
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -65,6 +66,27 @@ def main(argv: list[str] | None = None) -> int:
     grid = SelectionGrid(thresholds=(120,), Cs=(1e-6,), folds=2) if args.quick else SelectionGrid()
     episodes = 2 if args.quick else args.episodes
     started = time.perf_counter()
+    chosen, specs = _chosen_models(trajectories, steps, grid)
+    specs += [PolicySpec("Oracle | paper", "oracle"), PolicySpec("Oracle | speed", "oracle", actions="speed")]
+    results = evaluate_policies(specs, episodes, EVAL_SEED, workers=args.workers)
+    summary = {name: summarise(res) for name, res in results.items()}
+    _print_table(chosen, summary)
+    write_json(
+        Path(args.out),
+        {
+            "episodes": episodes,
+            "eval_seed": EVAL_SEED,
+            "chosen": chosen,
+            "evaluation": summary,
+            "seconds": time.perf_counter() - started,
+        },
+    )
+    print(f"wrote {args.out} ({time.perf_counter() - started:.0f} s)")
+    return 0
+
+
+def _chosen_models(trajectories: int, steps: int, grid: SelectionGrid) -> tuple[dict, list]:
+    """For each set of naive logs, what the selection chose, and a policy of each action set."""
     specs, chosen = [], {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, trajs in _log_sets(Path(tmp), trajectories, steps).items():
@@ -79,9 +101,10 @@ def main(argv: list[str] | None = None) -> int:
                 "by_action_set": {a: shipped.selection.best_of(a).as_dict() for a in shipped.models},
             }
             specs += [PolicySpec.from_model(f"{name} | {a}", m) for a, m in shipped.models.items()]
-    specs += [PolicySpec("Oracle | paper", "oracle"), PolicySpec("Oracle | speed", "oracle", actions="speed")]
-    results = evaluate_policies(specs, episodes, EVAL_SEED, workers=args.workers)
-    summary = {name: summarise(res) for name, res in results.items()}
+    return chosen, specs
+
+
+def _print_table(chosen: dict, summary: dict) -> None:
     oracle = {a: summary[f"Oracle | {a}"]["mean"] for a in ("paper", "speed")}
     print(
         f"{'naive logs':<40} {'frames':>6} {'threshold':>9} {'actions':>8} "
@@ -101,18 +124,6 @@ def main(argv: list[str] | None = None) -> int:
             f"{'Oracle':<40} {'':>6} {'':>9} {actions:>8} {s['mean']:>8.1f} [{s['mean_ci'][0]:5.1f}, "
             f"{s['mean_ci'][1]:5.1f}]"
         )
-    write_json(
-        Path(args.out),
-        {
-            "episodes": episodes,
-            "eval_seed": EVAL_SEED,
-            "chosen": chosen,
-            "evaluation": summary,
-            "seconds": time.perf_counter() - started,
-        },
-    )
-    print(f"wrote {args.out} ({time.perf_counter() - started:.0f} s)")
-    return 0
 
 
 if __name__ == "__main__":

@@ -21,8 +21,8 @@ import numpy as np
 
 from diva.experiments.recording import irrelevant_views, protocol_of, record_logs
 from diva.experiments.training import add_noise, leave_one_out, train
-from diva.features import KeypointGrid
-from diva.logs import read_trajectories
+from diva.method.features import KeypointGrid
+from diva.sources.read import read_trajectories
 
 
 def _row(label: str, res: dict, cos: float | None = None) -> str:

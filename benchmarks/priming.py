@@ -3,7 +3,7 @@ added, and with DiVA's value as the only reward (no env reward), on DiVAFollow-v
 
 The value model is the shipped pipeline's (``diva train`` on 11 go-ahead and 11
 speed-mismatch naive runs, no reward), for the sweep's action set; its scale comes from
-the same logs (``diva.wrappers.ValueScale``). Rewards (``diva.wrappers.DivaReward``):
+the same logs (``diva.rl.wrappers.ValueScale``). Rewards (``diva.rl.wrappers.DivaReward``):
 
 * ``env``: the env's follow reward (1 a step with the leader in view);
 * ``shaping``: the env reward + γ·Φ(s') − Φ(s), Φ = normalised V / (1 − γ);
@@ -56,14 +56,15 @@ CHECKPOINT_FRACTIONS = (0.25, 0.5, 1.0)
 def prepare_model(out: Path, actions: str, quick: bool) -> dict:
     """Record the naive runs, train the shipped pipeline, save the model of ``actions`` and
     its value scale; returns where they are and DiVA's own follow steps."""
-    from diva.experiments.evaluation import EVAL_SEED, evaluate_policies, summarise
+    from diva.experiments.evaluation import evaluate_policies, summarise
     from diva.experiments.policies import PolicySpec
+    from diva.experiments.protocol import EVAL_SEED
     from diva.experiments.recording import record_logs
     from diva.experiments.shipped import select_models
     from diva.fileio import write_json
-    from diva.logs import read_trajectories
-    from diva.selection import SelectionGrid
-    from diva.wrappers import ValueScale
+    from diva.method.selection import SelectionGrid
+    from diva.rl.wrappers import ValueScale
+    from diva.sources.read import read_trajectories
 
     path = out / f"diva_{actions}.npz"
     runs, steps = (2, 16) if quick else (11, 128)
@@ -89,9 +90,9 @@ def run_one(run: dict, model_file: bytes | None = None) -> dict:
     import torch
     from sb3_baselines import _brief, evaluate_agent, make_agent, make_venv
 
-    from diva.experiments.evaluation import EVAL_SEED
-    from diva.model import ValueModel
-    from diva.wrappers import DivaReward, ValueScale
+    from diva.experiments.protocol import EVAL_SEED
+    from diva.method.model import ValueModel
+    from diva.rl.wrappers import DivaReward, ValueScale
 
     torch.set_num_threads(1)
     wrap = None

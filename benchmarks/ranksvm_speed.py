@@ -8,7 +8,7 @@ in a fresh child process. Then our fit time as T grows to 1024 (about 5.8 millio
 pairs), where the pairs can no longer be materialised. Last, the selection's whole
 C grid (and the weakly regularised C = 1e-3 beyond it) at T = 128 and T = 1024:
 each C fitted from zero, beside the same grid fitted in increasing order with
-``warm_start=True`` (what ``diva.selection`` does). Medians over repeats.
+``warm_start=True`` (what ``diva.method.selection`` does). Medians over repeats.
 
     python benchmarks/ranksvm_speed.py
 """
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _data import go_ahead_features  # noqa: E402
 
-from diva.ranking import PairStructure, RankSVM, rank_objective  # noqa: E402
+from diva.method.ranking import PairStructure, RankSVM, rank_objective  # noqa: E402
 
 
 def materialise(X, y, groups):
@@ -101,17 +101,23 @@ def main() -> None:
         keep = -y_all < T
         return X_all[keep], y_all[keep], g_all[keep]
 
-    X, y, groups = subset(128)
+    pairs_report(*subset(128), args.C, args.repeats)
+    growth_report(subset, K, args.C, args.repeats, T_max)
+    grid_report(subset, sorted(args.grid), args.repeats, T_max)
+
+
+def pairs_report(X, y, groups, C: float, repeats: int) -> None:
+    """RankSVM beside LinearSVC on the materialised pairs, at T = 128: time, memory, objective."""
     pairs = PairStructure(y, groups)
-    print(f"\nT = 128: {pairs.n_pairs} within-trajectory pairs, C = {args.C:g}, squared hinge")
+    print(f"\nT = 128: {pairs.n_pairs} within-trajectory pairs, C = {C:g}, squared hinge")
     results = {}
     for kind, tol in (("linearsvc", 1e-6), ("ranksvm", 1e-6)):
-        runs = [fit_in_child(kind, X, y, groups, args.C, tol) for _ in range(args.repeats)]
+        runs = [fit_in_child(kind, X, y, groups, C, tol) for _ in range(repeats)]
         w = runs[-1][2]
         results[kind] = (
             statistics.median(r[0] for r in runs),
             statistics.median(r[1] for r in runs),
-            rank_objective(w, sp.csr_matrix(X, dtype=np.float64), pairs, args.C, "squared_hinge"),
+            rank_objective(w, sp.csr_matrix(X, dtype=np.float64), pairs, C, "squared_hinge"),
             statistics.median(r[3] for r in runs),
         )
     (t_svc, m_svc, o_svc, solver_svc), (t_us, m_us, o_us, _) = results["linearsvc"], results["ranksvm"]
@@ -128,7 +134,10 @@ def main() -> None:
     )
     print(f"target >= 20x faster at equal objective: {t_svc / t_us >= 20 and o_us <= o_svc * (1 + 1e-4)}")
 
-    print(f"\nRankSVM fit time as T grows (K = {K}, C = {args.C:g}, median of {args.repeats})")
+
+def growth_report(subset, K: int, C: float, repeats: int, T_max: int) -> None:
+    """RankSVM's fit time as the runs grow from T = 128 to ``T_max``."""
+    print(f"\nRankSVM fit time as T grows (K = {K}, C = {C:g}, median of {repeats})")
     print(f"{'T':>6} {'pairs':>10} {'fit s':>8} {'iters':>6} {'vs T=128':>9}")
     base = None
     T = 128
@@ -136,9 +145,9 @@ def main() -> None:
         X, y, groups = subset(T)
         Xs = sp.csr_matrix(X, dtype=np.float64)
         times = []
-        for _ in range(args.repeats):
+        for _ in range(repeats):
             start = time.perf_counter()
-            model = RankSVM(C=args.C).fit(Xs, y, groups)
+            model = RankSVM(C=C).fit(Xs, y, groups)
             times.append(time.perf_counter() - start)
         med = statistics.median(times)
         base = base or med
@@ -146,7 +155,6 @@ def main() -> None:
         last = med
         T *= 2
     print(f"target T = 1024 under 5 s: {T_max >= 1024 and last < 5}")
-    grid_report(subset, sorted(args.grid), args.repeats, T_max)
 
 
 def grid_report(subset, grid: list[float], repeats: int, T_max: int) -> None:

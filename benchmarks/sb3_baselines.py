@@ -6,7 +6,7 @@ observation pipelines:
 
 * ``image``: the camera resized to 84 x 84 (``ResizeObservation``), a 4-frame stack
   (``VecFrameStack``), ``CnnPolicy``;
-* ``features``: DiVA's own 4800 FAST counts (``diva.wrappers.KeypointFeatures``),
+* ``features``: DiVA's own 4800 FAST counts (``diva.rl.wrappers.KeypointFeatures``),
   ``MlpPolicy``, so that both sides see the same state.
 
 Every agent, SB3 or not, is evaluated by one code path: ``predict(obs, state,
@@ -66,7 +66,7 @@ def make_venv(
 
     import diva_gym  # noqa: F401
     from diva.experiments.evaluation import TASK_ENV_KWARGS
-    from diva.wrappers import KeypointFeatures
+    from diva.rl.wrappers import KeypointFeatures
 
     def factory():
         kwargs = {**TASK_ENV_KWARGS[env_id], "actions": actions}
@@ -188,7 +188,7 @@ def train_and_evaluate(run: dict) -> dict:
     kept) and train_max_steps (the training env's time limit)."""
     import torch
 
-    from diva.experiments.evaluation import EVAL_SEED
+    from diva.experiments.protocol import EVAL_SEED
 
     torch.set_num_threads(1)
     algo, pipeline, budget, seed = run["algo"], run["pipeline"], run["budget"], run["seed"]
@@ -215,7 +215,7 @@ def train_and_evaluate(run: dict) -> dict:
     }
 
 
-def main() -> None:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--quick", action="store_true", help="one small budget, one seed, few episodes (< 2 min)"
@@ -241,7 +241,11 @@ def main() -> None:
         "--merge", type=Path, nargs="+", help="combine earlier runs' JSON files into one table"
     )
     add_sweep_arguments(parser)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = _parser().parse_args()
     if args.out is None:
         args.out = QUICK_OUT if args.quick else RESULTS
     if args.merge:
@@ -260,10 +264,9 @@ def main() -> None:
     torch.set_num_threads(1)
     if args.quick:
         args.budgets, args.seeds, args.episodes, args.max_steps = [256], [0], 3, 60
-    from diva.experiments.evaluation import EVAL_SEED
+    from diva.experiments.protocol import EVAL_SEED
 
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = []
     notes = []
     if len(args.seeds) < 3:
         notes.append(
@@ -271,29 +274,41 @@ def main() -> None:
             f"{', '.join(map(str, args.budgets))} (asked: at least 3)"
         )
     tag = args.tag or ("quick" if args.quick else "full")
-    report = {
-        "episodes": args.episodes,
-        "max_steps": args.max_steps,
-        "eval_seed": EVAL_SEED,
-        "notes": notes,
-        "rows": rows,
-    }
-    references = [] if args.no_reference else diva_agents(args.quick)
-    for name, adapter, data_steps, train_time in references:
+    report = {"episodes": args.episodes, "max_steps": args.max_steps, "eval_seed": EVAL_SEED}
+    report.update(notes=notes, rows=[])
+    if not args.no_reference:
+        _reference_rows(args, report, tag)
+    report["rows"] += _sweep_rows(args, tag)
+    write_report(report, args.out, tag)
+    for n in notes:
+        print("note:", n)
+    print(f"wrote {args.out / f'sb3_baselines_{tag}.md'} and the plot")
+
+
+def _reference_rows(args, report: dict, tag: str) -> None:
+    """The DiVA, GoAhead and Oracle rows, each saved in the report as it is measured."""
+    from diva.experiments.protocol import EVAL_SEED
+
+    for name, adapter, data_steps, train_time in diva_agents(args.quick):
         s = evaluate_agent(adapter, "camera", args.episodes, EVAL_SEED, args.max_steps, adapter=adapter)
-        rows.append(
-            {
-                "method": name,
-                "observation": "camera (FAST counts)" if data_steps else "camera / ground truth",
-                "env_steps": data_steps,
-                "reward": False,
-                "seed": None,
-                **_brief(s),
-                "train_s": train_time,
-            }
-        )
-        print(_line(rows[-1]), flush=True)
+        row = {
+            "method": name,
+            "observation": "camera (FAST counts)" if data_steps else "camera / ground truth",
+            "env_steps": data_steps,
+            "reward": False,
+            "seed": None,
+            **_brief(s),
+            "train_s": train_time,
+        }
+        report["rows"].append(row)
+        print(_line(row), flush=True)
         _save_rows(report, args.out, tag)
+
+
+def _sweep_rows(args, tag: str) -> list[dict]:
+    """The SB3 runs: each a Ray task (or one after the other), its row written as it
+    finishes, so a sweep cut short keeps what it measured and running it again skips the
+    finished runs."""
     runs = [
         {
             "id": f"{tag}_{algo}_{pipeline}_{budget}_s{seed}",
@@ -309,8 +324,6 @@ def main() -> None:
         for pipeline in args.pipelines
         for seed in args.seeds
     ]
-    # each run a Ray task (or one after the other), its row written as it finishes: a sweep
-    # cut short keeps what it measured, and running it again skips the finished runs
     results = run_sweep(
         runs,
         train_and_evaluate,
@@ -320,11 +333,7 @@ def main() -> None:
         args.num_cpus,
         lambda run, row, skipped: print(_line(row) + (" (finished before)" if skipped else ""), flush=True),
     )
-    rows += [result_of(results[run["id"]]) for run in runs]
-    write_report(report, args.out, tag)
-    for n in notes:
-        print("note:", n)
-    print(f"wrote {args.out / f'sb3_baselines_{tag}.md'} and the plot")
+    return [result_of(results[run["id"]]) for run in runs]
 
 
 def coverage_notes(rows: list[dict]) -> list[str]:

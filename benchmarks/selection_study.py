@@ -26,13 +26,15 @@ import numpy as np
 from scipy.stats import spearmanr
 from tqdm import tqdm
 
-from diva.experiments.evaluation import EVAL_MAX_STEPS, EVAL_SEED, evaluate_policies, summarise
+from diva.experiments.evaluation import evaluate_policies, summarise
 from diva.experiments.policies import PolicySpec
+from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED
 from diva.experiments.recording import record_logs
-from diva.features import KeypointGrid
 from diva.fileio import write_json
-from diva.logs import read_trajectories, training_set
-from diva.selection import SelectionGrid, fit_candidate, select_pipeline
+from diva.method.features import KeypointGrid
+from diva.method.selection import SelectionGrid, fit_candidate, select_pipeline
+from diva.method.training_data import training_set
+from diva.sources.read import read_trajectories
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -8,4 +8,4 @@ camera logs. ``diva.experiments`` and the ``diva`` command use the simulator.
 from arena.actions import Action
 
 __all__ = ["Action"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"

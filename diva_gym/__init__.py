@@ -11,7 +11,7 @@ import gymnasium as gym
 
 ENV_ID = "DiVAFollow-v0"
 DOCK_ENV_ID = "DiVADock-v0"
-__version__ = "0.1.0"  # the diva-rl distribution's version (tests/test_packaging.py)
+__version__ = "0.2.0"  # the diva-rl distribution's version (tests/test_packaging.py)
 
 # id: (entry point, max_episode_steps)
 _ENVS = {

@@ -47,7 +47,7 @@ class DiVAFollowEnv(ArenaEnv):
     ## Observation Space
 
     `Box(0, 255, (240, 320, 1), uint8)`: the follower's camera frame (rows, columns,
-    one channel), with lens blur and sensor noise. `diva.wrappers.KeypointFeatures`
+    one channel), with lens blur and sensor noise. `diva.rl.wrappers.KeypointFeatures`
     turns it into DiVA's 4800 keypoint counts.
 
     ## Rewards

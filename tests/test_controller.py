@@ -1,4 +1,4 @@
-"""diva.controller: decisions from shifted views, with no hardware."""
+"""diva.method.controller: decisions from shifted views, with no hardware."""
 
 from __future__ import annotations
 
@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from arena.actions import Action
-from diva.controller import ControllerSettings, DivaController
-from diva.features import KeypointGrid
-from diva.model import ValueModel
-from diva.ranking import RankSVM
-from diva.transition import TransitionModel
+from diva.method.controller import DivaController
+from diva.method.features import KeypointGrid
+from diva.method.model import ValueModel
+from diva.method.ranking import RankSVM
+from diva.method.settings import ControllerSettings
+from diva.method.transition import TransitionModel
 from tests.test_features import textured_blob
 
 
@@ -61,7 +62,7 @@ def test_forward_mode_predicts_from_the_current_view():
 def test_modes_agree_after_ahead():
     """After AHEAD both modes value each action's view shifted by l(AHEAD, a): the paper's
     Eq. (4), computed here from shifted frames, without the controller's pulled-back weights."""
-    from diva.transition import shift, shift_pixels
+    from diva.method.transition import shift, shift_pixels
 
     model = centre_loving_model()
     w = model.weight_grid
@@ -92,7 +93,7 @@ def test_margin_holds_ahead_unless_the_turn_is_clearly_better():
 
 def test_candidates_equal_values_of_shifted_frames():
     """Shifting the grid is the same as shifting the image, away from the seam."""
-    from diva.transition import shift
+    from diva.method.transition import shift
 
     model = centre_loving_model()
     frame = textured_blob(200)
@@ -199,7 +200,7 @@ def test_controller_settings_round_trip_and_refuse_unknown_fields():
 
 
 def test_scale_search_values_a_view_at_its_best_zoom():
-    from diva.transition import zoom
+    from diva.method.transition import zoom
 
     model = centre_loving_model()
     plain = DivaController(model, actions="paper", transition=TransitionModel(), margin=0.0)

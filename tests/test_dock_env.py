@@ -17,10 +17,11 @@ from arena.actions import Action
 from arena.docking import DOCK_BEARING, DOCK_DISTANCE, is_docked, undock_curvature
 from arena.ground_truth import GroundTruth
 from diva.cli import main
-from diva.experiments.evaluation import DOCK_ENV, EVAL_SEED, evaluate_policies, summarise_docking
+from diva.experiments.evaluation import evaluate_policies, summarise_docking
 from diva.experiments.policies import PolicySpec
+from diva.experiments.protocol import DOCK_ENV, EVAL_SEED
 from diva.experiments.recording import record_logs
-from diva.logs import read_trajectories
+from diva.sources.read import read_trajectories
 from diva_gym.dock_env import DiVADockEnv
 
 INFO_KEYS = {"visible", "dock_bearing", "dock_distance", "docked", "gt_action"}
@@ -183,7 +184,7 @@ def test_record_task_dock_from_the_command_line(tmp_path, capsys):
 
 def test_diva_docks_from_naive_undocking_runs_alone(tmp_path):
     from diva.experiments.shipped import select_models
-    from diva.selection import SelectionGrid
+    from diva.method.selection import SelectionGrid
 
     record_logs(tmp_path / "dock", 4, 64, seed=0, protocol="undock")  # a small recording
     trajs = read_trajectories([tmp_path / "dock"])

@@ -18,7 +18,7 @@ from diva.experiments.recording import (
     speed_factor,
 )
 from diva.experiments.training import add_noise, train, weight_regions
-from diva.features import KeypointGrid
+from diva.method.features import KeypointGrid
 
 
 def test_go_ahead_recording_has_ground_truth_and_loses_the_leader():
@@ -181,8 +181,8 @@ def test_experiment_config_validates():
 
 def test_shipped_models_and_iterative_diva(tmp_path):
     from diva.experiments.shipped import iterate, select_models
-    from diva.logs import read_trajectories
-    from diva.selection import SelectionGrid
+    from diva.method.selection import SelectionGrid
+    from diva.sources.read import read_trajectories
 
     record_logs(tmp_path, trajectories=2, steps=16, protocol="both")
     trajs = read_trajectories([tmp_path])
@@ -203,7 +203,7 @@ def test_a_streamed_recording_equals_the_in_memory_one(tmp_path):
     """record_logs writes each run frame by frame (write_naive_run, never holding its frames);
     the files are the very bytes of write_trajectory(record_go_ahead(...))."""
     from diva.experiments.recording import write_naive_run
-    from diva.logs import write_trajectory
+    from diva.sources.log_folder import write_trajectory
 
     streamed = write_naive_run(tmp_path / "streamed", 4, 9, "lab", 0.7)
     held = write_trajectory(record_go_ahead(4, 9, "lab", 0.7), tmp_path / "held")

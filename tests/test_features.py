@@ -1,4 +1,4 @@
-"""diva.features: keypoint-count grids."""
+"""diva.method.features: keypoint-count grids."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from diva.features import KeypointGrid
+from diva.method.features import KeypointGrid
 
 
 def textured_blob(col: int, row: int = 120, size: int = 40) -> np.ndarray:
@@ -97,12 +97,19 @@ def test_bad_frames():
 
 
 def test_core_imports_neither_pymunk_nor_the_env():
+    """Every module of the method, the sources, the RL wrappers and the live loop runs on a
+    real robot's logs: importing them all loads neither the simulator nor the env."""
     code = (
-        "import sys; import diva.features, diva.ranking, diva.transition, diva.model, "
-        "diva.controller, diva.logs, diva.wrappers, diva.rosbag_logs, diva.minari_logs, diva.live, "
-        "diva.hessian, diva.selection; "
-        "bad = [m for m in ('pymunk', 'diva_gym', 'arena.sim', 'arena.world') if m in sys.modules]; "
-        "print(bad); sys.exit(1 if bad else 0)"
+        "import importlib, pkgutil, sys\n"
+        "import diva.method, diva.sources, diva.rl\n"
+        "names = ['diva.robot.live']\n"
+        "for package in (diva.method, diva.sources, diva.rl):\n"
+        "    names += [m.name for m in pkgutil.iter_modules(package.__path__, package.__name__ + '.')]\n"
+        "for name in names:\n"
+        "    importlib.import_module(name)\n"
+        "assert len(names) > 15, names\n"
+        "bad = [m for m in ('pymunk', 'diva_gym', 'arena.sim', 'arena.world') if m in sys.modules]\n"
+        "print(bad); sys.exit(1 if bad else 0)\n"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -132,7 +139,7 @@ def test_farther_detects_anew_on_the_downscaled_frame():
 
 @needs_skimage
 def test_fast_hessian_keypoints_are_the_scale_space_maxima_above_the_threshold():
-    from diva.hessian import FILTER_SIZES, fast_hessian_keypoints, hessian_determinants
+    from diva.method.hessian import FILTER_SIZES, fast_hessian_keypoints, hessian_determinants
 
     image = cv2.GaussianBlur(np.random.default_rng(2).integers(0, 256, (96, 128)).astype(np.uint8), (7, 7), 2)
     dets = hessian_determinants(image)
@@ -153,7 +160,7 @@ def test_fast_hessian_keypoints_are_the_scale_space_maxima_above_the_threshold()
 
 @needs_skimage
 def test_fast_hessian_finds_a_blob_at_its_centre_and_its_threshold_prunes():
-    from diva.hessian import fast_hessian_keypoints
+    from diva.method.hessian import fast_hessian_keypoints
 
     frame = np.full((240, 320), 40, dtype=np.uint8)
     cv2.circle(frame, (200, 100), 9, 220, -1)

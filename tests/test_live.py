@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from diva.cli import main
-from diva.controller import DivaController
-from diva.live import StreamError, run_live
-from diva.logs import read_trajectory
-from diva.model import ValueModel
+from diva.method.controller import DivaController
+from diva.method.model import ValueModel
+from diva.robot.live import StreamError, run_live
+from diva.sources.read import read_trajectory
 
 
 @pytest.fixture(scope="module")

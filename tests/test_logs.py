@@ -10,16 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from diva.features import KeypointGrid
-from diva.logs import (
-    LogError,
-    Trajectory,
-    prepend_irrelevant,
-    read_trajectories,
-    read_trajectory,
-    training_set,
-    write_trajectory,
-)
+from diva.experiments.training import prepend_irrelevant
+from diva.method.features import KeypointGrid
+from diva.method.training_data import training_set
+from diva.sources.log_folder import write_trajectory
+from diva.sources.read import read_trajectories, read_trajectory
+from diva.sources.trajectory import LogError, Trajectory
 
 
 def small_trajectory(n: int = 5, truth: bool = True) -> Trajectory:
@@ -285,7 +281,7 @@ def test_deeply_nested_meta_json_is_refused_not_a_crash(tmp_path):
 
 
 def test_the_writer_leaves_nothing_when_its_block_fails(tmp_path):
-    from diva.logs import TrajectoryWriter
+    from diva.sources.log_folder import TrajectoryWriter
 
     with pytest.raises(RuntimeError), TrajectoryWriter(tmp_path / "log", ("visible",)) as writer:
         writer.append(np.zeros((240, 320), dtype=np.uint8), 0, 0.0, {"visible": True})

@@ -1,4 +1,4 @@
-"""diva.model: ValueModel values and safe persistence (diva.model_file)."""
+"""diva.method.model: ValueModel values and safe persistence (diva.method.model_file)."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from diva.features import KeypointGrid
-from diva.model import ModelFileError, ValueModel
-from diva.model_file import checksum
-from diva.ranking import RankSVM, RegressionValue
+from diva.method.features import KeypointGrid
+from diva.method.model import ModelFileError, ValueModel
+from diva.method.model_file import checksum
+from diva.method.ranking import RankSVM, RegressionValue
 from tests.test_features import textured_blob
 
 
@@ -159,8 +159,8 @@ def test_truncated_files_are_refused(tmp_path, cut):
 def test_from_bytes_is_load_without_a_file(tmp_path):
     """A model read from its bytes (as the priming sweep sends it to Ray workers) is the
     model read from its file; the same validation refuses damaged bytes, naming ``name``."""
-    from diva.controller import ControllerSettings
-    from diva.transition import TransitionModel
+    from diva.method.settings import ControllerSettings
+    from diva.method.transition import TransitionModel
 
     controller = ControllerSettings("speed", "forward", 0.0, TransitionModel(64, wrap=False, scale=1.1))
     path = saved(tmp_path, controller=controller)
@@ -358,7 +358,7 @@ def test_any_metadata_value_gives_a_model_or_a_model_file_error(tmp_path_factory
 
 
 def test_pairs_of_versions_1_and_2_still_load_and_are_validated(tmp_path):
-    from diva.controller import ControllerSettings
+    from diva.method.settings import ControllerSettings
 
     path = saved(tmp_path)
     meta, arrays = members(path)
@@ -386,8 +386,8 @@ def test_pairs_of_versions_1_and_2_still_load_and_are_validated(tmp_path):
 
 
 def test_controller_settings_are_saved_with_the_model(tmp_path):
-    from diva.controller import ControllerSettings
-    from diva.transition import TransitionModel
+    from diva.method.settings import ControllerSettings
+    from diva.method.transition import TransitionModel
 
     controller = ControllerSettings("speed", "forward", 0.0, TransitionModel(64, wrap=False, scale=1.1))
     path = saved(tmp_path, controller=controller)
@@ -421,3 +421,23 @@ def test_a_huge_integer_in_the_metadata_is_a_model_file_error(tmp_path):
     np.savez(path, **arrays, metadata=np.array(text), sha256=np.array(checksum(arrays, text)))
     with pytest.raises(ModelFileError, match="not valid JSON"):
         ValueModel.load(path)
+
+
+def test_a_model_written_before_the_rooms_loads_and_decides_as_it_did():
+    """tests/data/model_before_rooms.npz was written by diva 0.1.0 (a6dac47), before diva/
+    moved into rooms; the values and decisions below were computed by that release."""
+    from diva.method.controller import DivaController
+
+    model = ValueModel.load(Path(__file__).parent / "data" / "model_before_rooms.npz")
+    assert model.controller.actions == "paper" and model.features.threshold == 40
+    rng = np.random.default_rng(7)
+    frames = rng.integers(0, 256, size=(6, 240, 320), dtype=np.uint8)
+    frames[:, :, :160] //= 4
+    then = [0.00327403936807227, -0.012159813683618174, 0.004809807494651349, 0.009271236504808687]
+    then += [-0.0002929956883046686, 0.008682585012446628]
+    np.testing.assert_allclose(model.values(frames), then, rtol=1e-12, atol=0)
+    controller = DivaController(model)
+    assert [int(controller.act(f)) for f in frames] == [1] * 6
+    np.testing.assert_allclose(
+        controller.last_values, [0.01793210194236727, 0.13289383948643796, -0.004722957674511789], rtol=1e-12
+    )

@@ -1,4 +1,4 @@
-"""diva.ranking: RankSVM, RegressionValue, model selection."""
+"""diva.method.ranking: RankSVM, RegressionValue, model selection."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.model_selection import GridSearchCV, GroupKFold
 from sklearn.svm import LinearSVC
 
-from diva.ranking import (
+from diva.method.ranking import (
     PairStructure,
     RankSVM,
     RegressionValue,

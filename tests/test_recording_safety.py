@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from diva.cli import main
-from diva.log_folder import debris, folder_lock
-from diva.logs import read_trajectories
+from diva.sources.read import read_trajectories
+from diva.sources.runs_folder import debris, folder_lock
 
 
 def recorded(folder: Path) -> dict[str, int]:
@@ -150,7 +150,7 @@ def test_readers_skip_and_report_what_a_killed_writer_left(tmp_path):
 def test_a_killed_train_leaves_the_old_model_or_the_new_one(tmp_path):
     """diva train writes one model file atomically: SIGKILL at seeded moments, then the
     model loads and is the old one or the new one."""
-    from diva.model import ValueModel
+    from diva.method.model import ValueModel
 
     logs = tmp_path / "logs"
     assert record(logs, "--trajectories", "2", "--steps", "12") == 0

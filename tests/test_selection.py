@@ -1,4 +1,4 @@
-"""diva.selection: choosing the pipeline from the logs alone."""
+"""diva.method.selection: choosing the pipeline from the logs alone."""
 
 from __future__ import annotations
 
@@ -10,18 +10,19 @@ import numpy as np
 import pytest
 
 from arena.actions import Action
-from diva.controller import DivaController
 from diva.experiments.recording import record_logs
-from diva.features import KeypointGrid
-from diva.logs import LogError, Trajectory, read_trajectories
-from diva.selection import (
+from diva.method.controller import DivaController
+from diva.method.features import KeypointGrid
+from diva.method.selection import (
     SelectionGrid,
     displaced_views,
     displacement_accuracy,
     fold_of_runs,
     select_pipeline,
 )
-from diva.transition import TransitionModel, shift, zoom
+from diva.method.transition import TransitionModel, shift, zoom
+from diva.sources.read import read_trajectories
+from diva.sources.trajectory import LogError, Trajectory
 from tests.test_controller import centre_loving_model
 from tests.test_features import textured_blob
 

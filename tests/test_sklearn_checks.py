@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
-from diva.ranking import RankSVM, RegressionValue
+from diva.method.ranking import RankSVM, RegressionValue
 
 NEEDS_GROUPS = "fits or scores without groups, which pairs need (pairs never cross trajectories)"
 

@@ -15,13 +15,14 @@ import pytest
 
 from diva.cli import main
 from diva.experiments.recording import record_logs
-from diva.logs import LogError, read_trajectories
-from diva.model import ValueModel
+from diva.method.model import ValueModel
+from diva.sources.read import read_trajectories
+from diva.sources.trajectory import LogError
 
 rosbags = pytest.importorskip("rosbags")
 minari = pytest.importorskip("minari")
 
-from diva import minari_logs, rosbag_logs  # noqa: E402
+from diva.sources import minari_datasets, ros_bags  # noqa: E402
 from tests.bag_writer import write_bag  # noqa: E402
 
 BASE_NS = 1_700_000_000 * 10**9  # an epoch time, as a real robot's clock gives
@@ -99,13 +100,13 @@ def test_bags_are_resampled_to_the_control_rate_by_their_header_stamps(tmp_path)
     frames = [np.full((240, 320), i, dtype=np.uint8) for i in range(n)]  # frame i shows the value i
     shuffled = rng.permutation(n)  # the bag's order is not the stamps' order
     bag = write_bag(tmp_path / "cam.bag", {"/cam": ([frames[i] for i in shuffled], list(stamps[shuffled]))})
-    (traj,) = rosbag_logs.read_bag(bag)
+    (traj,) = ros_bags.read_bag(bag)
     control = BASE_NS + STEP_NS * np.arange((stamps[-1] - BASE_NS) // STEP_NS + 1)
     latest = [int(np.flatnonzero(stamps <= c)[-1]) for c in control]  # the latest frame at or before
     assert [int(f[0, 0]) for f in traj.frames] == latest
     assert np.allclose(traj.times, control * 1e-9)
     assert (traj.actions == 0).all() and traj.meta["topic"] == "/cam" and traj.meta["rate_hz"] == 2.0
-    (fast,) = rosbag_logs.read_bag(bag, rate=10.0)
+    (fast,) = ros_bags.read_bag(bag, rate=10.0)
     assert len(fast) == (stamps[-1] - BASE_NS) // (STEP_NS // 5) + 1
 
 
@@ -114,10 +115,10 @@ def test_gaps_in_the_stamps_split_trajectories_and_lone_steps_are_skipped(tmp_pa
     seconds = [0, 0.5, 1.0, 1.5, 5.0, 5.5, 6.0, 20.0, 20.1]  # runs of 4, 3 and one control step
     bag = write_bag(tmp_path / "gaps.bag", {"/cam": (frames, [BASE_NS + int(s * 1e9) for s in seconds])})
     with pytest.warns(UserWarning, match="segment 2 spans one control step"):
-        trajs = rosbag_logs.read_bag(bag)
+        trajs = ros_bags.read_bag(bag)
     assert [[int(f[0, 0]) for f in t.frames] for t in trajs] == [[0, 1, 2, 3], [4, 5, 6]]
     assert [t.meta["segment"] for t in trajs] == [0, 1]
-    assert len(rosbag_logs.read_bag(bag, gap=20.0)) == 1  # a longer gap joins them
+    assert len(ros_bags.read_bag(bag, gap=20.0)) == 1  # a longer gap joins them
 
 
 @pytest.mark.parametrize("encoding", ["mono8", "rgb8", "bgr8", "png", "jpeg"])
@@ -125,7 +126,7 @@ def test_image_encodings_and_compressed_images(tmp_path, encoding, recording):
     frames = list(recording["trajs"][0].frames[:4])
     stamps = [BASE_NS + k * STEP_NS for k in range(4)]
     bag = write_bag(tmp_path / "cam", {"/img": (frames, stamps)}, ros=2, encoding=encoding)
-    (traj,) = rosbag_logs.read_bag(bag)
+    (traj,) = ros_bags.read_bag(bag)
     error = np.abs(traj.frames.astype(int) - np.stack(frames)).mean()
     assert error == 0 if encoding != "jpeg" else error < 3  # JPEG is lossy: a measured bound
 
@@ -137,13 +138,13 @@ def test_a_zero_header_stamp_falls_back_to_the_receive_time(tmp_path, monkeypatc
     monkeypatch.setattr(bag_writer, "image_message", lambda ts, f, s, e: real(ts, f, 0, e))
     frames = [np.full((240, 320), i, dtype=np.uint8) for i in range(3)]
     bag = write_bag(tmp_path / "zero.bag", {"/cam": (frames, [BASE_NS + k * STEP_NS for k in range(3)])})
-    (traj,) = rosbag_logs.read_bag(bag)
+    (traj,) = ros_bags.read_bag(bag)
     assert np.allclose(traj.times, (BASE_NS + STEP_NS * np.arange(3)) * 1e-9)
 
 
 def test_a_ros2_storage_file_alone_reads_as_its_bag(recording):
     storage = next(recording["bags"]["ros2_sqlite3"].glob("*.db3"))
-    assert rosbag_logs.is_bag(storage)
+    assert ros_bags.is_bag(storage)
     assert _same_frames(read_trajectories([storage]), recording["trajs"])
 
 
@@ -199,7 +200,7 @@ def test_a_non_8_bit_encoding_is_refused(tmp_path, monkeypatch):
     frames = [np.zeros((240, 320), np.uint8)] * 2
     bag = write_bag(tmp_path / "deep.bag", {"/depth": (frames, [BASE_NS, BASE_NS + STEP_NS])})
     with pytest.raises(LogError, match=r"deep.bag topic /depth message 0: image encoding 'mono16'"):
-        rosbag_logs.read_bag(bag)
+        ros_bags.read_bag(bag)
 
 
 def test_bags_without_rosbags_installed_say_which_extra(tmp_path, monkeypatch, recording):
@@ -216,15 +217,15 @@ def test_bags_without_rosbags_installed_say_which_extra(tmp_path, monkeypatch, r
 # Minari
 # --------------------------------------------------------------------------------------------
 def test_minari_export_round_trips_and_holds_the_env_quantities(recording, minari_root):
-    from diva.logs import Trajectory
+    from diva.sources.trajectory import Trajectory
 
     first = recording["trajs"][0]  # and a copy in which the leader leaves the view and comes back
     visible = np.array([1, 1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 0, 1, 1, 1, 0], dtype=bool)
     blinking = Trajectory(first.frames, first.actions, first.times, {**first.truth, "visible": visible})
     trajs = [*recording["trajs"][1:], blinking]
-    path = minari_logs.export_dataset(trajs, "diva/naive-v0")
+    path = minari_datasets.export_dataset(trajs, "diva/naive-v0")
     assert path == minari_root / "diva" / "naive-v0"
-    back = minari_logs.read_dataset("diva/naive-v0")
+    back = minari_datasets.read_dataset("diva/naive-v0")
     for a, b in zip(trajs, back, strict=True):
         assert np.array_equal(a.frames, b.frames) and np.array_equal(a.actions, b.actions)
         assert np.array_equal(a.times, b.times)
@@ -250,22 +251,22 @@ def test_minari_export_refuses_an_existing_id_and_leaves_nothing_when_it_fails(
     recording, minari_root, monkeypatch
 ):
     trajs = recording["trajs"]
-    minari_logs.export_dataset(trajs[:1], "diva/naive-v0")
+    minari_datasets.export_dataset(trajs[:1], "diva/naive-v0")
     with pytest.raises(LogError, match="exists"):
-        minari_logs.export_dataset(trajs, "diva/naive-v0")
-    minari_logs.export_dataset(trajs, "diva/naive-v0", overwrite=True)
-    assert len(minari_logs.read_dataset("diva/naive-v0")) == 3
+        minari_datasets.export_dataset(trajs, "diva/naive-v0")
+    minari_datasets.export_dataset(trajs, "diva/naive-v0", overwrite=True)
+    assert len(minari_datasets.read_dataset("diva/naive-v0")) == 3
 
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
     monkeypatch.setattr(minari, "create_dataset_from_buffers", broken)
     with pytest.raises(OSError, match="disk full"):
-        minari_logs.export_dataset(trajs[:1], "diva/naive-v0", overwrite=True)
-    assert len(minari_logs.read_dataset("diva/naive-v0")) == 3  # the old dataset stands
+        minari_datasets.export_dataset(trajs[:1], "diva/naive-v0", overwrite=True)
+    assert len(minari_datasets.read_dataset("diva/naive-v0")) == 3  # the old dataset stands
     assert sorted(p.name for p in minari_root.iterdir()) == ["diva"]  # no staging debris
     with pytest.raises(LogError, match="must look like 'namespace/name-v0'"):
-        minari_logs.export_dataset(trajs, "no version")
+        minari_datasets.export_dataset(trajs, "no version")
 
 
 def test_foreign_minari_datasets_read_as_naive_runs_and_bad_ones_are_refused(minari_root, capsys):

@@ -1,4 +1,4 @@
-"""diva.transition: Table 3, the shifts, the looming zoom and the transition model."""
+"""diva.method.transition: Table 3, the shifts, the looming zoom and the transition model."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from arena.actions import Action
-from diva.transition import TransitionModel, grid_columns, shift, shift_pixels, shift_units, zoom
+from diva.method.transition import TransitionModel, grid_columns, shift, shift_pixels, shift_units, zoom
 
 A, R, L, S = Action.AHEAD, Action.RIGHT, Action.LEFT, Action.STOP
 
@@ -154,7 +154,7 @@ def test_transition_model_validates_its_fields(kwargs, field):
 
 
 def test_zoom_transpose_is_the_adjoint_of_zoom():
-    from diva.transition import zoom_transpose
+    from diva.method.transition import zoom_transpose
 
     rng = np.random.default_rng(5)
     for scale in (0.5, 0.7, 1.0, 1.3):

@@ -1,4 +1,4 @@
-"""diva.wrappers: the keypoint-feature observation wrapper."""
+"""diva.rl.wrappers: the keypoint-feature observation wrapper."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from diva.features import KeypointGrid
-from diva.wrappers import KeypointFeatures
+from diva.method.features import KeypointGrid
+from diva.rl.wrappers import KeypointFeatures
 from tests.test_features import textured_blob
 
 
@@ -81,7 +81,7 @@ def value_model():
 
     from diva.experiments.recording import record_logs
     from diva.experiments.training import train
-    from diva.logs import read_trajectories
+    from diva.sources.read import read_trajectories
 
     with tempfile.TemporaryDirectory() as tmp:
         record_logs(tmp, 3, 24, seed=1, protocol="go_ahead")
@@ -101,7 +101,7 @@ def _rollout(env, actions, seed=10000):
 
 
 def test_value_scale_comes_from_the_runs_starts_and_ends(value_model):
-    from diva.wrappers import ValueScale
+    from diva.rl.wrappers import ValueScale
 
     model, trajs = value_model
     scale = ValueScale.from_trajectories(model, trajs)
@@ -116,7 +116,7 @@ def test_value_scale_comes_from_the_runs_starts_and_ends(value_model):
 
 
 def test_shaping_adds_the_potential_difference_and_telescopes(value_model):
-    from diva.wrappers import DivaReward, ValueScale
+    from diva.rl.wrappers import DivaReward, ValueScale
 
     model, trajs = value_model
     scale = ValueScale.from_trajectories(model, trajs)
@@ -140,7 +140,7 @@ def test_shaping_adds_the_potential_difference_and_telescopes(value_model):
 
 
 def test_replace_gives_the_normalised_value_and_no_env_reward(value_model):
-    from diva.wrappers import DivaReward, ValueScale
+    from diva.rl.wrappers import DivaReward, ValueScale
 
     model, trajs = value_model
     scale = ValueScale.from_trajectories(model, trajs)
@@ -167,7 +167,7 @@ def test_replace_gives_the_normalised_value_and_no_env_reward(value_model):
     ],
 )
 def test_diva_reward_refuses_bad_settings(value_model, kwargs, field):
-    from diva.wrappers import DivaReward, ValueScale
+    from diva.rl.wrappers import DivaReward, ValueScale
 
     model, trajs = value_model
     settings = {

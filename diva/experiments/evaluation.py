@@ -10,11 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from diva.experiments.policies import PolicySpec
+from diva.experiments.protocol import DOCK_ENV, EVAL_MAX_STEPS, EVAL_SEED, FOLLOW_ENV
 
-EVAL_SEED = 10_000  # evaluation episodes use seeds EVAL_SEED, EVAL_SEED + 1, ...
-HELD_OUT_SEED = 20_000  # the headline numbers again, on seeds no choice was made on
-EVAL_MAX_STEPS = 300
-FOLLOW_ENV, DOCK_ENV = "DiVAFollow-v0", "DiVADock-v0"
 # each task's env arguments for evaluation, under those a caller gives
 TASK_ENV_KWARGS = {FOLLOW_ENV: {"leader": "braitenberg"}, DOCK_ENV: {}}
 

@@ -21,24 +21,19 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from diva.controller import DEFAULT_MARGIN, DEFAULT_MODE
 from diva.experiments import figures
-from diva.experiments.evaluation import (
-    EVAL_MAX_STEPS,
-    EVAL_SEED,
-    HELD_OUT_SEED,
-    EpisodeRunner,
-    bootstrap_ci,
-    summarise,
-)
+from diva.experiments.evaluation import EpisodeRunner, bootstrap_ci, summarise
 from diva.experiments.policies import PolicySpec
+from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED, HELD_OUT_SEED
 from diva.experiments.recording import irrelevant_views, protocol_of, record_logs
 from diva.experiments.shipped import ShippedModels, iterate, select_models
 from diva.experiments.training import add_noise, leave_one_out, train, weight_regions
-from diva.features import KeypointGrid
 from diva.fileio import write_json
-from diva.logs import LogError, read_trajectories
-from diva.selection import SelectionGrid
+from diva.method.features import KeypointGrid
+from diva.method.selection import SelectionGrid
+from diva.method.settings import DEFAULT_MARGIN, DEFAULT_MODE
+from diva.sources.read import read_trajectories
+from diva.sources.trajectory import LogError
 
 
 @dataclass(frozen=True)

@@ -13,10 +13,11 @@ from typing import Any
 import numpy as np
 
 from arena.actions import DEFAULT_ACTION_SET, Action, action_set
-from diva.controller import ControllerSettings, DivaController
-from diva.features import KeypointGrid
-from diva.model import ValueModel
-from diva.ranking import RankSVM, RegressionValue
+from diva.method.controller import DivaController
+from diva.method.features import KeypointGrid
+from diva.method.model import ValueModel
+from diva.method.ranking import RankSVM, RegressionValue
+from diva.method.settings import ControllerSettings
 
 KINDS = ("diva", "go_ahead", "random", "oracle")
 # The STOP-Oracle waits when the leader is closer than this (m, from the camera) and straight ahead.

@@ -33,16 +33,14 @@ from arena.config import MIN_START_DISTANCE, ArenaConfig
 from arena.docking import UNDOCK_SPEED_FACTOR, undock_arena, undock_curvature
 from arena.leader import GoAhead
 from arena.sim import Arena
-from diva.log_folder import debris, folder_lock, is_empty, next_index, replace_folder, staging_folder
-from diva.logs import STEP_SECONDS, TRUTH_COLUMNS, LogError, Trajectory, TrajectoryWriter
+from diva.experiments.protocol import FOLLOW_PROTOCOLS, MAX_STEPS, RECORD_PROTOCOLS
+from diva.sources.log_folder import TrajectoryWriter
+from diva.sources.runs_folder import debris, folder_lock, is_empty, next_index, replace_folder, staging_folder
+from diva.sources.trajectory import STEP_SECONDS, TRUTH_COLUMNS, LogError, Trajectory
 
-FOLLOW_PROTOCOLS = ("go_ahead", "speed_mismatch")  # "both" records these two
-PROTOCOLS = (*FOLLOW_PROTOCOLS, "undock")
-RECORD_PROTOCOLS = ("both", *PROTOCOLS)  # what `diva record --protocol` takes; "both" is the default
 FOLDER_PREFIX = {"go_ahead": "traj", "speed_mismatch": "speed", "undock": "undock"}
 SPEED_MISMATCH = (0.2, 0.5)  # range of m in the leader's speed factor 1 -/+ m
 WRITE_MODES = ("new", "append", "overwrite")
-MAX_STEPS = 1_000_000  # a run's frames are streamed to disk (about 10 GB of PNG at most)
 
 
 def speed_factor(seed: int, index: int) -> float:

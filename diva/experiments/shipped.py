@@ -1,6 +1,6 @@
 """The shipped pipeline in the simulated lab: every choice from the logs alone.
 
-Its models are chosen by :func:`diva.selection.select_pipeline` on the naive logs
+Its models are chosen by :func:`diva.method.selection.select_pipeline` on the naive logs
 (go-ahead and speed-mismatch runs): the best candidate of each action set, and the
 one the criterion ranks first over both (what ``diva train`` ships). Iterative DiVA
 (paper §5) refits the shipped settings on the logs plus the controller's own runs
@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 from diva.experiments.policies import PolicySpec
 from diva.experiments.recording import record_closed_loop
-from diva.logs import Trajectory
-from diva.model import ValueModel
-from diva.selection import PipelineSelection, SelectionGrid, fit_candidate, select_pipeline
+from diva.method.model import ValueModel
+from diva.method.selection import PipelineSelection, SelectionGrid, fit_candidate, select_pipeline
+from diva.sources.trajectory import Trajectory
 
 ITERATE_SEED = 30_000  # the closed-loop runs of iterative DiVA: seeds 30000, 30001, ...
 

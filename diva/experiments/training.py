@@ -9,11 +9,12 @@ import scipy.sparse as sp
 from scipy.stats import kendalltau
 
 from arena.actions import Action
-from diva.controller import DivaController
-from diva.features import KeypointGrid
-from diva.logs import Trajectory, prepend_irrelevant, training_set
-from diva.model import ValueModel
-from diva.ranking import RankSVM, RegressionValue, Selection, select_regularization
+from diva.method.controller import DivaController
+from diva.method.features import FRAME_SHAPE, KeypointGrid
+from diva.method.model import ValueModel
+from diva.method.ranking import RankSVM, RegressionValue, Selection, select_regularization
+from diva.method.training_data import training_set
+from diva.sources.trajectory import STEP_SECONDS, LogError, Trajectory
 
 METHODS = ("diva", "reg")
 C_GRID = (1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3)
@@ -26,6 +27,39 @@ def make_estimator(method: str, value: float | None = None):
     if method == "reg":
         return RegressionValue() if value is None else RegressionValue(alpha=value)
     raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+
+
+def prepend_irrelevant(trajectory: Trajectory, irrelevant: np.ndarray) -> Trajectory:
+    """NOISY-DiVA (§4.4): put irrelevant frames (walls, the experimenter's feet) first.
+
+    ``irrelevant``: uint8 (K, 240, 320), recorded before the follower really
+    starts to follow. They take the earliest, best ranks, so they are noise for
+    the learner. Actions are AHEAD; ground truth, where known, says not visible.
+    """
+    irrelevant = np.asarray(irrelevant)
+    if irrelevant.ndim != 3 or irrelevant.shape[1:] != FRAME_SHAPE or irrelevant.dtype != np.uint8:
+        raise LogError(
+            f"irrelevant frames must be uint8 (K, 240, 320), got {irrelevant.dtype} {irrelevant.shape}"
+        )
+    k = len(irrelevant)
+    truth = None
+    if trajectory.truth is not None:
+        pad = {
+            "visible": False,
+            "bearing": np.nan,
+            "distance": np.nan,
+            "gt_action": int(Action.AHEAD),
+        }
+        truth = {c: np.concatenate([np.full(k, pad[c]), v]) for c, v in trajectory.truth.items()}
+    times = np.concatenate([trajectory.times[0] + (np.arange(k) - k) * STEP_SECONDS, trajectory.times])
+    meta = {**trajectory.meta, "noisy_prefix": k}
+    return Trajectory(
+        np.concatenate([irrelevant, trajectory.frames]),
+        np.concatenate([np.zeros(k, dtype=int), trajectory.actions]),
+        times,
+        truth,
+        meta,
+    )
 
 
 def add_noise(trajectories: list[Trajectory], irrelevant: np.ndarray) -> list[Trajectory]:

@@ -42,12 +42,14 @@ import scipy.sparse as sp
 from scipy.stats import kendalltau
 
 from arena.actions import ACTION_SETS, Action, action_set
-from diva.controller import ControllerSettings, DivaController
-from diva.features import BLOCKS, KeypointGrid
-from diva.logs import LogError, Trajectory, training_set
-from diva.model import ValueModel
-from diva.ranking import RankSVM
-from diva.transition import TransitionModel, grid_columns, shift, zoom
+from diva.errors import LogError
+from diva.method.controller import DivaController
+from diva.method.features import BLOCKS, KeypointGrid
+from diva.method.model import ValueModel
+from diva.method.ranking import RankSVM
+from diva.method.settings import ControllerSettings
+from diva.method.training_data import Run, training_set
+from diva.method.transition import TransitionModel, grid_columns, shift, zoom
 
 # The looming of one forward step, used by the shipped transition model: an object at
 # the naive runs' start distance (0.7 m from the camera in the simulated protocol) seen
@@ -225,7 +227,7 @@ def fold_of_runs(n_runs: int, folds: int) -> np.ndarray:
 
 
 def select_pipeline(
-    trajectories: list[Trajectory],
+    trajectories: list[Run],
     actions: str = "auto",
     grid: SelectionGrid | None = None,
     progress: Callable[[int], None] | None = None,
@@ -275,7 +277,7 @@ def select_pipeline(
 
 
 def fit_candidate(
-    trajectories: list[Trajectory],
+    trajectories: list[Run],
     candidate: Candidate,
     actions: str,
     grid: SelectionGrid,

@@ -19,7 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from diva.fileio import replace_folder
-from diva.logs import LogError
+from diva.sources.trajectory import LogError
 
 __all__ = ["debris", "folder_lock", "is_empty", "next_index", "replace_folder", "staging_folder"]
 

@@ -1,7 +1,7 @@
 """The DiVA controller: pick the action whose predicted view has the best value.
 
 Each action's next view is predicted from the current one by a
-:class:`~diva.transition.TransitionModel` (shifts for turns, a looming zoom for
+:class:`~diva.method.transition.TransitionModel` (shifts for turns, a looming zoom for
 forward motion, the unchanged view for STOP). The predictions are linear maps of
 the feature grid, so the controller pulls the value's weights back through each
 of them once, at construction: a decision then costs one feature extraction and
@@ -18,92 +18,21 @@ zoom, and a scale search would make them equal.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from dataclasses import replace
 
 import numpy as np
 
-from arena.actions import ACTION_SETS, DEFAULT_ACTION_SET, Action, action_set
-from diva.transition import TransitionModel, grid_columns, shift_pixels, zoom_transpose
-from diva.validation import finite_number
+from arena.actions import Action, action_set
+from diva.method.model import ValueModel
+from diva.method.settings import (
+    DEFAULT_MARGIN,
+    DEFAULT_MODE,
+    MODES,
+    ControllerSettings,
+)
+from diva.method.transition import TransitionModel, grid_columns, shift_pixels, zoom_transpose
 
-if TYPE_CHECKING:
-    from diva.model import ValueModel
-
-MODES = ("delayed", "forward")
-# The paper pipeline's controller: the best configuration the paper experiment measured
-# (diva evaluate; README "Results"). The forward mode follows the Braitenberg leader far
-# longer than the paper's delayed mode; a 5 % hysteresis margin measured best among 0, 0.05
-# and 0.1. Models trained by the log-selected pipeline record their own settings (margin 0).
-DEFAULT_MODE = "forward"
-DEFAULT_MARGIN = 0.05
-ACTIONS = ACTION_SETS[DEFAULT_ACTION_SET]
-
-
-@dataclass(frozen=True)
-class ControllerSettings:
-    """How a value model is turned into decisions; saved with the model.
-
-    actions: the action set ("paper": AHEAD, RIGHT, LEFT; "speed": and STOP).
-    mode: "forward" predicts each action's view from the current one; "delayed" is the
-        paper's Eq. (4), shifting by l(a_{t-1}, a) under the continuity assumption.
-    margin: hysteresis; another action is chosen over AHEAD only when its value beats
-        AHEAD's by more than ``margin * |V(AHEAD) - b|`` (b: the model's intercept, which
-        carries no ranking information).
-    transition: the transition model that predicts the candidate views.
-    scales: the scale search; each candidate view is valued at the best of these zooms
-        of it (``(1.0,)``: no search). Only with actions without STOP.
-    """
-
-    actions: str = DEFAULT_ACTION_SET
-    mode: str = DEFAULT_MODE
-    margin: float = DEFAULT_MARGIN
-    transition: TransitionModel = field(default_factory=TransitionModel)
-    scales: tuple[float, ...] = (1.0,)
-
-    def __post_init__(self) -> None:
-        action_set(self.actions)  # refuses an unknown set, naming it
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        if not (finite_number(self.margin) and self.margin >= 0):
-            raise ValueError(f"margin must be a non-negative number, got {self.margin!r}")
-        if not isinstance(self.transition, TransitionModel):
-            raise ValueError(f"transition must be a TransitionModel, got {self.transition!r}")
-        if self.mode == "delayed" and self.transition.scale != 1.0:
-            raise ValueError("the delayed mode predicts shifts only: it needs transition.scale = 1")
-        if not (
-            isinstance(self.scales, tuple)
-            and self.scales
-            and all(finite_number(k) and 0.2 <= k <= 2.0 for k in self.scales)
-        ):
-            raise ValueError(f"scales must be a non-empty tuple of numbers in [0.2, 2], got {self.scales!r}")
-        if self.scales != (1.0,) and Action.STOP in action_set(self.actions):
-            raise ValueError(
-                "scales: a scale search would give AHEAD and STOP the same value; no search with STOP"
-            )
-
-    def params(self) -> dict[str, Any]:
-        return {
-            "actions": self.actions,
-            "mode": self.mode,
-            "margin": float(self.margin),
-            "transition": self.transition.params(),
-            "scales": [float(k) for k in self.scales],
-        }
-
-    @classmethod
-    def from_params(cls, params: dict[str, Any]) -> ControllerSettings:
-        """The settings from :meth:`params`; a bad or unknown field raises a ``ValueError``."""
-        params = dict(params)
-        transition = params.pop("transition", {})
-        if not isinstance(transition, dict):
-            raise ValueError(f"field 'transition' must be an object, got {transition!r}")
-        if isinstance(params.get("scales"), list):
-            params["scales"] = tuple(params["scales"])
-        try:
-            return cls(**params, transition=TransitionModel(**transition))
-        except TypeError as exc:
-            raise ValueError(f"unknown controller field ({exc})") from None
+__all__ = ["DEFAULT_MARGIN", "DEFAULT_MODE", "MODES", "ControllerSettings", "DivaController"]
 
 
 class DivaController:

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from arena.actions import Action
-from diva.logs import TRUTH_COLUMNS, LogError, Trajectory, fit_frame, json_default
+from diva.sources.trajectory import TRUTH_COLUMNS, LogError, Trajectory, fit_frame, json_default
 
 DATASET_ID = re.compile(r"^([A-Za-z0-9_.-]+/)*[A-Za-z0-9_.]+(-[A-Za-z0-9_.]+)*-v[0-9]+$")
 ENV_ID = "diva_gym:DiVAFollow-v0"

@@ -27,7 +27,7 @@ from functools import lru_cache
 import numpy as np
 
 from arena.actions import Action
-from diva.validation import finite_number
+from diva.method.validation import finite_number
 
 # Each action's heading change in units of one turn step: l(a, a') = u(a') - u(a) (Table 3).
 _TURN_UNITS = {Action.AHEAD: 0, Action.RIGHT: 1, Action.LEFT: -1, Action.STOP: 0}

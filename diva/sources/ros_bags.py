@@ -22,7 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from diva.logs import CONTROL_RATE_HZ, LogError, Trajectory, fit_frame
+from diva.sources.trajectory import CONTROL_RATE_HZ, LogError, Trajectory, fit_frame
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 ROS2_STORAGE = (".db3", ".mcap")

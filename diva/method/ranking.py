@@ -32,7 +32,7 @@ from sklearn.base import BaseEstimator
 from sklearn.linear_model import Ridge
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
-from diva.validation import finite_number
+from diva.method.validation import finite_number
 
 LOSSES = ("squared_hinge", "hinge")
 

@@ -8,7 +8,7 @@ default), ORB and SIFT instead:
   non-maximum suppression; corner keypoints, by far the cheapest;
 * ``"orb"``: ``cv2.ORB_create(nfeatures=1000)``: oriented FAST on an image pyramid;
 * ``"sift"``: ``cv2.SIFT_create()``: blob keypoints over scales;
-* ``"hessian"``: SURF's own detector, the fast-Hessian (:mod:`diva.hessian`, on
+* ``"hessian"``: SURF's own detector, the fast-Hessian (:mod:`diva.method.hessian`, on
   scikit-image); ``threshold`` is OpenCV's ``hessianThreshold`` (default 100). About
   130 times slower than FAST (``benchmarks/detectors.py``).
 
@@ -63,7 +63,7 @@ class KeypointGrid:
     def _make_detector(self) -> Callable[[np.ndarray], np.ndarray]:
         """image (rows, columns) uint8 -> keypoint positions float64 (K, 2), (column, row)."""
         if self.detector == "hessian":
-            from diva.hessian import fast_hessian_keypoints, hessian_determinants
+            from diva.method.hessian import fast_hessian_keypoints, hessian_determinants
 
             hessian_determinants(np.zeros((9, 9), np.uint8))  # scikit-image is installed, or say so now
             return partial(fast_hessian_keypoints, threshold=self.threshold)

@@ -21,8 +21,9 @@ import cv2
 import numpy as np
 
 from arena.actions import Action
-from diva.controller import DivaController
-from diva.logs import LogError, TrajectoryWriter, fit_frame
+from diva.method.controller import DivaController
+from diva.sources.log_folder import TrajectoryWriter
+from diva.sources.trajectory import LogError, fit_frame
 
 
 class StreamError(RuntimeError):

@@ -1,6 +1,6 @@
 """A value model: features plus a fitted value estimator, with safe persistence.
 
-On disk a model is one ``NAME.npz`` written atomically (``diva.model_file``): the
+On disk a model is one ``NAME.npz`` written atomically (``diva.method.model_file``): the
 weights, the metadata (format, feature settings, estimator and its parameters, the
 controller's settings: action set, mode, margin and transition model) and a checksum
 of both, with a readable ``NAME.json`` copy of the metadata beside it. Nothing loaded
@@ -17,9 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from diva.controller import ControllerSettings
-from diva.features import KeypointGrid
-from diva.model_file import (
+from diva.method.features import KeypointGrid
+from diva.method.model_file import (
     FORMAT,
     READABLE_VERSIONS,
     VERSION,
@@ -28,7 +27,8 @@ from diva.model_file import (
     read_model_file,
     write_model_file,
 )
-from diva.ranking import RankSVM, RegressionValue
+from diva.method.ranking import RankSVM, RegressionValue
+from diva.method.settings import ControllerSettings
 
 ESTIMATORS = {"RankSVM": RankSVM, "RegressionValue": RegressionValue}
 __all__ = ["FORMAT", "READABLE_VERSIONS", "VERSION", "ModelFileError", "ValueModel"]

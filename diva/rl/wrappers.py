@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from diva.features import KeypointGrid
-from diva.validation import finite_number
+from diva.method.features import KeypointGrid
+from diva.method.validation import finite_number
 
 
 class KeypointFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
@@ -71,7 +71,7 @@ class ValueScale:
 class DivaReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """DiVA's value as a reward for RL (the paper's "prime the pump of reinforcement learning").
 
-    ``model``: a :class:`diva.model.ValueModel`; ``scale``: a :class:`ValueScale` from the
+    ``model``: a :class:`diva.method.model.ValueModel`; ``scale``: a :class:`ValueScale` from the
     naive logs it was trained on. The potential Φ(s) = normalised(V(s)) / (1 − γ) is on the
     scale of the env's value: a reward of 1 a step (the leader in view) is worth 1 / (1 − γ)
     to a robot that follows for ever, and nothing once it is lost, as normalised(V) is about

@@ -1,0 +1,66 @@
+"""The ``diva`` command (also ``python -m diva``): one module per subcommand, each adding its
+own sub-parser beside its handler; this module only assembles them and runs one.
+
+An error prints one line (``diva SUBCOMMAND: error: ...``) and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from diva.cli import evaluate, export, live, record, replay, run, train
+from diva.cli.common import CommandError, Parser, SubcommandAdder, source_options
+
+__all__ = ["CommandError", "build_parser", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from diva import __version__
+
+    parser = Parser(prog="diva", description="Direct Value Learning for a robot follower.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    # -q is accepted after the subcommand too; SUPPRESS keeps the subcommand from resetting it
+    quiet = Parser(add_help=False)
+    quiet.add_argument(
+        "-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars"
+    )
+    sub = SubcommandAdder(parser.add_subparsers(dest="command", required=True, parser_class=Parser), quiet)
+    sources = source_options()
+    record.add_parser(sub)
+    train.add_parser(sub, sources)
+    run.add_parser(sub)
+    replay.add_parser(sub, sources)
+    export.add_parser(sub, sources)
+    live.add_parser(sub)
+    evaluate.add_parsers(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    prefix = f"diva {args.command}"  # the prefix argparse gives the subcommand's usage errors
+    warnings.formatwarning = lambda message, *args, **kwargs: f"{prefix}: warning: {message}\n"
+    from diva.errors import LogError
+    from diva.method.model_file import ModelFileError
+
+    try:
+        return args.func(args)
+    except BrokenPipeError:  # the reader went away (e.g. "| head"): stop quietly, as Unix tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+    except (CommandError, LogError, ModelFileError, ValueError, OSError, RuntimeError) as exc:
+        print(f"{prefix}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("diva: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,222 @@
+"""What every ``diva`` subcommand shares: the parser (one-line usage errors, defaults in
+``--help``), argument types, the source options, and the checks of outputs made before
+any work.
+
+This module and the command modules import nothing heavy at their top: ``diva --help``
+builds every parser without loading NumPy's stack, scikit-learn or the simulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+MAX_EPISODES = 100_000  # per command: the seeded tasks are listed before the first one runs
+
+LOGS_HELP = (
+    "log folders, a folder of log folders, image folders, videos, ROS bags (.bag, ROS 2 bag folders) "
+    "or Minari datasets (a folder or a local id)"
+)
+
+
+class CommandError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """``--help`` shows each option's default (but not None or False, and not twice), and
+    the description and epilog as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (
+            "default" in text
+            or default is None
+            or default is False
+            or default == argparse.SUPPRESS
+            or not action.option_strings
+        ):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit status 2), not the usage block."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        action = super().add_argument(*args, **kwargs)
+        if not action.help and not (
+            action.default is None or action.default is False or action.default == argparse.SUPPRESS
+        ):
+            action.help = "default: %(default)s"  # argparse prints no help line for an empty help
+        return action
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+class SubcommandAdder:
+    """``add_subparsers()``'s adder, giving every subcommand the shared options (``-q``)."""
+
+    def __init__(self, subparsers, *parents: argparse.ArgumentParser) -> None:
+        self.subparsers, self.parents = subparsers, list(parents)
+
+    def add_parser(self, name: str, **kwargs) -> argparse.ArgumentParser:
+        parents = [*self.parents, *kwargs.pop("parents", [])]
+        return self.subparsers.add_parser(name, parents=parents, **kwargs)
+
+
+# --------------------------------------------------------------------------------------------
+# argument types
+# --------------------------------------------------------------------------------------------
+def number(kind, positive: bool):
+    """An argparse type: a number of ``kind`` that is positive, or else non-negative."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not (value > 0 if positive else value >= 0):
+            raise argparse.ArgumentTypeError(f"must be {'positive' if positive else '>= 0'}, got {text}")
+        return value
+
+    return parse
+
+
+def positive(kind):
+    return number(kind, positive=True)
+
+
+def non_negative(kind):
+    return number(kind, positive=False)
+
+
+def bounded(low: int, high: int):
+    """An argparse type: an integer in [low, high]."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in [{low}, {high}], got {text}")
+        return value
+
+    return parse
+
+
+def layout(text: str) -> str | None:
+    """A layout name, or None for "random"."""
+    from arena.layout import LAYOUT_NAMES
+
+    if text == "random":
+        return None
+    if text not in LAYOUT_NAMES:
+        raise argparse.ArgumentTypeError(f"unknown layout {text!r}; known: {sorted(LAYOUT_NAMES)} or random")
+    return text
+
+
+def path(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path")
+    return text
+
+
+def add_layout(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--layout", type=layout, default="lab", help="lab, empty, or random (drawn from the seed)"
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# sources and outputs
+# --------------------------------------------------------------------------------------------
+def source_options() -> argparse.ArgumentParser:
+    """The options of commands that read logs (a parent parser)."""
+    from diva.sources.ros_bags import DEFAULT_GAP_S
+    from diva.sources.trajectory import CONTROL_RATE_HZ
+
+    parent = Parser(add_help=False)
+    group = parent.add_argument_group("ROS bags")
+    group.add_argument("--topic", help="the image topic (default: the bag's only one)")
+    group.add_argument(
+        "--rate",
+        type=positive(float),
+        default=CONTROL_RATE_HZ,
+        help="control rate in Hz: frames resampled to it",
+    )
+    group.add_argument(
+        "--gap",
+        type=positive(float),
+        default=DEFAULT_GAP_S,
+        help="seconds without a frame that start a new trajectory",
+    )
+    return parent
+
+
+def load_logs(args, paths: list[str]):
+    """The trajectories of ``paths`` read with the source options of ``args``."""
+    from diva.sources.minari_datasets import is_dataset
+    from diva.sources.read import read_trajectories
+
+    for p in paths:
+        if not Path(p).exists() and not is_dataset(p):
+            raise CommandError(f"{p}: no such log folder, video, ROS bag or local Minari dataset")
+    return read_trajectories(paths, topic=args.topic, rate=args.rate, gap=args.gap)
+
+
+def check_output(target_path: str | None, option: str, inputs: tuple[str, ...] = ()) -> None:
+    """Refuse, before any work, an output that cannot be written or that would land on or
+    inside one of the inputs."""
+    if target_path is None:
+        return
+    target = Path(target_path)
+    if target.is_dir() or str(target_path).endswith(("/", os.sep)):
+        raise CommandError(f"{option} {target_path}: is a folder, not a file")
+    for given in inputs:
+        source = Path(given).resolve()
+        if target.resolve() == source or source in target.resolve().parents:
+            raise CommandError(f"{option} {target_path}: would write over the input {given}")
+    folder = target.resolve().parent
+    while not folder.exists():
+        folder = folder.parent
+    if not (folder.is_dir() and os.access(folder, os.W_OK)):
+        raise CommandError(f"{option} {target_path}: {folder} is not a writable folder")
+
+
+def model_files(model: str | None) -> tuple[str, ...]:
+    """The files a ``--model`` path stands for (``m`` is ``m.npz`` and its ``.json`` copy)."""
+    if model is None:
+        return ()
+    from diva.method.model_file import model_path
+
+    npz = model_path(model)
+    return (model, str(npz), str(npz.with_suffix(".json")))
+
+
+def write_mp4(path: Path, frames: list, fps: float | None = None) -> None:
+    """An MP4 at ``fps`` frames per second (default: the env's ``render_fps``, real time)."""
+    import cv2
+    import numpy as np
+
+    from diva_gym.follow_env import DiVAFollowEnv
+
+    fps = DiVAFollowEnv.metadata["render_fps"] if fps is None else fps
+    path.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames[0].shape[:2]
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    if not writer.isOpened():
+        raise CommandError(f"{path}: cannot open an MP4 writer")
+    for frame in frames:
+        writer.write(np.ascontiguousarray(frame[:, :, ::-1]))
+    writer.release()
+    tmp.replace(path)

@@ -1,0 +1,60 @@
+"""``diva live``: decide from a camera, video or stream, one JSON decision per line on stdout."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from diva.cli.common import CommandError, check_output, model_files, path, positive
+
+
+def add_parser(sub) -> None:
+    from diva.sources.trajectory import CONTROL_RATE_HZ
+
+    p = sub.add_parser(
+        "live", help="drive from a camera, video or stream: one JSON decision per line on stdout"
+    )
+    p.add_argument("--model", required=True, help="a model from 'diva train'")
+    p.add_argument("--source", required=True, help="camera index (0), video file or stream URL")
+    p.add_argument("--rate", type=positive(float), default=CONTROL_RATE_HZ, help="decisions per second (Hz)")
+    p.add_argument("--record", type=path, help="write the decided frames and actions as a log folder")
+    p.add_argument("--max-steps", type=positive(int), help="stop after this many decisions")
+    p.add_argument("--realtime", action="store_true", help="read a video file at its own speed, as a camera")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import json
+
+    from diva.method.controller import DivaController
+    from diva.method.model import ValueModel
+    from diva.robot.live import StreamError, open_source, run_live
+
+    check_output(args.record, "--record", (args.source, *model_files(args.model)))
+    if args.record and Path(args.record).exists():
+        raise CommandError(f"--record {args.record}: already exists")
+    controller = DivaController(ValueModel.load(args.model))
+    capture, is_file = open_source(args.source)
+
+    def emit(decision) -> None:
+        print(json.dumps(decision.as_json()), flush=True)  # one line per decision, at once
+
+    meta = {"origin": args.source, "model": str(args.model)}
+    try:
+        n = run_live(
+            controller, capture, is_file, emit, args.rate, args.record, args.max_steps, args.realtime, meta
+        )
+    except StreamError as exc:
+        raise CommandError(f"{args.source}: {exc}") from None
+    except KeyboardInterrupt:
+        print(f"diva live: stopped by Ctrl-C{_recorded(args.record)}", file=sys.stderr)
+        return 0
+    print(
+        f"diva live: {args.source}: end of stream after {n} decisions{_recorded(args.record)}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _recorded(record: str | None) -> str:
+    return f"; what it saw is in {record}" if record and Path(record).exists() else ""

@@ -1,0 +1,72 @@
+"""``diva replay``: a controller run offline over logs, frame by frame, as CSV."""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+from diva.cli.common import LOGS_HELP, check_output, load_logs, model_files, non_negative, path
+
+
+def add_parser(sub, sources) -> None:
+    from diva.method.settings import MODES
+
+    p = sub.add_parser(
+        "replay", help="run a controller offline over logs, frame by frame (CSV)", parents=[sources]
+    )
+    p.add_argument("logs", nargs="+", help=LOGS_HELP)
+    p.add_argument("--model", required=True, help="a model from 'diva train'")
+    p.add_argument("--mode", choices=MODES, help="override the model's controller mode")
+    p.add_argument("--margin", type=non_negative(float), help="override the model's margin")
+    p.add_argument("--out", type=path, help="CSV file (default: standard output)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import io
+
+    from diva.fileio import atomic_write
+    from diva.method.model import ValueModel
+
+    check_output(args.out, "--out", (*args.logs, *model_files(args.model)))
+    model = ValueModel.load(args.model)
+    trajs = load_logs(args, args.logs)
+    out = io.StringIO() if args.out else sys.stdout  # written whole, atomically, at the end
+    agree, heading, seen = _write_rows(csv.writer(out), model, trajs, args)
+    if args.out:  # only a complete replay replaces the file: an error or Ctrl-C leaves it as it was
+        target = Path(args.out)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(target, lambda f: f.write(out.getvalue().encode()))
+    if seen:
+        # the ground truth's action says where to turn, never when to wait
+        stop = f"; counting STOP as AHEAD: {heading}/{seen} ({heading / seen:.2f})"
+        print(
+            f"policy agrees with the ground truth on {agree}/{seen} visible frames ({agree / seen:.2f})"
+            f"{stop if model.controller.actions == 'speed' else ''}",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _write_rows(writer, model, trajs, args) -> tuple[int, int, int]:
+    """One CSV row a frame; returns the visible frames on which the policy agrees with the
+    ground truth's action, on which it agrees counting STOP as AHEAD, and their number."""
+    from arena.actions import Action, action_set
+    from diva.experiments.training import replay
+
+    columns = [f"v_{a.name.lower()}" for a in action_set(model.controller.actions)]
+    writer.writerow(["trajectory", "t", "action", *columns, "gt_action", "visible"])
+    agree = heading = seen = 0  # heading: STOP counts as AHEAD (neither turns)
+    for i, traj in enumerate(trajs):
+        actions, values = replay(model, traj, args.mode, args.margin)
+        truth = traj.truth or {}
+        for t in range(len(traj)):
+            gt = int(truth["gt_action"][t]) if "gt_action" in truth else ""
+            vis = int(bool(truth["visible"][t])) if "visible" in truth else ""
+            writer.writerow([i, t, int(actions[t]), *(f"{v:.6g}" for v in values[t]), gt, vis])
+            if gt != "" and vis == 1:
+                seen += 1
+                agree += int(actions[t]) == gt
+                heading += int(actions[t]) == gt or (actions[t] == Action.STOP and gt == Action.AHEAD)
+    return agree, heading, seen

@@ -1,0 +1,1 @@
+"""Running a model on a robot's camera: the live loop (:mod:`~diva.robot.live`)."""

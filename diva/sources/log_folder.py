@@ -1,0 +1,204 @@
+"""One log folder: a trajectory as a real robot can record it, written safely.
+
+A log folder holds::
+
+    frames/000000.png ...   8-bit monochrome frames
+    steps.csv               t, action, time_s [, visible, bearing, distance, gt_action]
+    meta.json               format, version, source (sim or real), camera, seed, leader, notes
+
+:class:`TrajectoryWriter` writes a temporary folder and renames it when complete, so an
+interrupted recording never leaves a half trajectory that looks whole.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from arena.actions import Action
+from diva.fileio import read_format_json, replace_folder
+from diva.method.features import FRAME_SHAPE
+from diva.sources.images import read_image
+from diva.sources.trajectory import TRUTH_COLUMNS, LogError, Trajectory, json_default, stack_frames
+
+FORMAT = "diva-trajectory"
+VERSION = 1
+STEP_COLUMNS = ("t", "action", "time_s")
+
+
+def is_log_folder(path: Path) -> bool:
+    """A folder that holds a ``steps.csv`` or a ``meta.json``: a log folder (or a broken one)."""
+    return path.is_dir() and ((path / "steps.csv").is_file() or (path / "meta.json").is_file())
+
+
+class TrajectoryWriter:
+    """Write a log folder step by step, so that a long recording never holds its frames.
+
+    Everything goes to a temporary folder beside ``path`` (``.NAME.*.partial``) that
+    :meth:`close` renames into place once ``meta.json`` is written; leaving the ``with``
+    block by an exception deletes it. ``truth_columns``: the ground-truth columns each
+    :meth:`append` gives (a subset of ``TRUTH_COLUMNS``, in that order).
+    """
+
+    def __init__(
+        self, path: str | os.PathLike, truth_columns: tuple[str, ...] = (), overwrite: bool = False
+    ) -> None:
+        self.path = Path(path)
+        self.overwrite = overwrite
+        if self.path.exists() and not overwrite:
+            raise LogError(f"{self.path}: already exists (pass overwrite=True to replace it)")
+        unknown = [c for c in truth_columns if c not in TRUTH_COLUMNS]
+        if unknown:
+            raise LogError(f"unknown ground-truth column {unknown[0]!r}; known: {TRUTH_COLUMNS}")
+        self.columns = list(STEP_COLUMNS) + [c for c in TRUTH_COLUMNS if c in truth_columns]
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(
+            tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent)
+        )
+        (self.tmp / "frames").mkdir()
+        self._steps = open(self.tmp / "steps.csv", "w", newline="")  # noqa: SIM115 (closed by close/abort)
+        self._csv = csv.writer(self._steps)
+        self._csv.writerow(self.columns)
+        self.count = 0
+
+    def __enter__(self) -> TrajectoryWriter:
+        return self
+
+    def __exit__(self, kind, exc, traceback) -> None:
+        if kind is not None or self.tmp.exists():
+            self.abort()
+
+    def append(self, frame: np.ndarray, action: int, time_s: float, truth: dict | None = None) -> None:
+        """One step: its uint8 (240, 320) frame, the action taken, its time, its ground truth."""
+        frame = np.asarray(frame)
+        if frame.shape != FRAME_SHAPE or frame.dtype != np.uint8:
+            raise LogError(f"frames must be uint8 of shape (240, 320), got {frame.dtype} {frame.shape}")
+        if int(action) not in [a.value for a in Action]:
+            raise LogError(f"actions must be among {[a.value for a in Action]}, got {action!r}")
+        name = self.tmp / "frames" / f"{self.count:06d}.png"
+        if not cv2.imwrite(str(name), frame):
+            raise LogError(f"{name}: could not be written")
+        row = [self.count, int(action), f"{float(time_s):.17g}"]  # exact: real clocks are epoch times
+        for c in self.columns[3:]:
+            v = (truth or {})[c]
+            row.append(int(bool(v)) if c == "visible" else int(v) if c == "gt_action" else f"{float(v):.9g}")
+        self._csv.writerow(row)
+        self.count += 1
+
+    def close(self, meta: dict[str, Any]) -> Path:
+        """Write meta.json and rename the complete folder into place; returns its path."""
+        if self.count == 0:
+            raise LogError(f"{self.path}: no steps were written (an empty trajectory)")
+        self._steps.close()
+        full = {
+            "format": FORMAT,
+            "version": VERSION,
+            "source": "real",
+            "camera": {"width": FRAME_SHAPE[1], "height": FRAME_SHAPE[0]},
+            **meta,
+        }
+        (self.tmp / "meta.json").write_text(json.dumps(full, indent=2, default=json_default))
+        if self.path.exists() and not self.overwrite:
+            self.abort()
+            raise LogError(f"{self.path}: appeared while it was written (pass overwrite=True to replace it)")
+        replace_folder(self.tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        self._steps.close()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def write_trajectory(trajectory: Trajectory, path: str | os.PathLike, overwrite: bool = False) -> Path:
+    """Write ``trajectory`` as a log folder at ``path``, atomically (:class:`TrajectoryWriter`)."""
+    truth = trajectory.truth or {}
+    with TrajectoryWriter(path, tuple(truth), overwrite) as writer:
+        for i in range(len(trajectory)):
+            step_truth = {c: truth[c][i] for c in truth}
+            writer.append(trajectory.frames[i], trajectory.actions[i], trajectory.times[i], step_truth)
+        return writer.close(trajectory.meta)
+
+
+# --------------------------------------------------------------------------------------------
+# reading
+# --------------------------------------------------------------------------------------------
+def _visible(text: str) -> bool:
+    if text not in ("0", "1"):
+        raise ValueError(f"column 'visible' must be 0 or 1, got {text!r}")
+    return text == "1"
+
+
+def _check_columns(steps_path: Path, times: np.ndarray, truth: dict[str, np.ndarray]) -> None:
+    """Every column in its range, or a LogError naming the column and the first bad row."""
+    # times may be negative (the NOISY lesion's frames come before the run starts); an
+    # unknown bearing or distance is NaN (the irrelevant frames show no leader)
+    in_range = {
+        "time_s": np.isfinite,
+        "bearing": lambda v: np.isnan(v) | (np.abs(v) <= np.pi),
+        "distance": lambda v: np.isnan(v) | (v >= 0) & np.isfinite(v),
+        "gt_action": lambda v: np.isin(v, [a.value for a in Action]),
+    }
+    for column, values in {"time_s": times, **truth}.items():
+        ok = in_range[column](values) if column in in_range else np.ones(len(values), dtype=bool)
+        if not ok.all():
+            row = int(np.flatnonzero(~ok)[0])
+            raise LogError(f"{steps_path}: column {column!r} out of range at row {row}: {values[row]!r}")
+    if (np.diff(times) < 0).any():
+        row = int(np.flatnonzero(np.diff(times) < 0)[0]) + 1
+        raise LogError(f"{steps_path}: column 'time_s' goes back in time at row {row}")
+
+
+def read_log_folder(path: Path, strict: bool = False) -> Trajectory:
+    """Read a log folder; a file or a field out of its range raises a LogError naming it."""
+    meta_path, steps_path = path / "meta.json", path / "steps.csv"
+    for p in (meta_path, steps_path):
+        if not p.is_file():
+            raise LogError(f"{p}: missing from the log folder")
+    meta = read_format_json(meta_path, FORMAT, VERSION, LogError)
+    try:
+        with open(steps_path, newline="", encoding="utf-8-sig") as f:  # a BOM is allowed
+            reader = csv.DictReader(f)
+            header = reader.fieldnames or []
+            missing = [c for c in STEP_COLUMNS if c not in header]
+            if missing:
+                raise LogError(f"{steps_path}: missing column(s) {', '.join(missing)}")
+            rows = list(reader)
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise LogError(f"{steps_path}: not a UTF-8 CSV file ({exc})") from None
+    if not rows:
+        raise LogError(f"{steps_path}: no steps (an empty trajectory)")
+    truth_cols = [c for c in TRUTH_COLUMNS if c in header]
+    try:
+        t = np.array([int(r["t"]) for r in rows])
+        actions = np.array([int(r["action"]) for r in rows])
+        times = np.array([float(r["time_s"]) for r in rows])
+        truth = {}
+        for c in truth_cols:
+            cast = _visible if c == "visible" else int if c == "gt_action" else float
+            truth[c] = np.array([cast(r[c]) for r in rows])
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise LogError(f"{steps_path}: bad value ({exc})") from None
+    if not np.array_equal(t, np.arange(len(rows))):
+        raise LogError(f"{steps_path}: column 't' must count 0, 1, 2, ...")
+    _check_columns(steps_path, times, truth)
+    frames_dir = path / "frames"
+    extra = len(list(frames_dir.glob("*.png"))) - len(rows)
+    if extra > 0:
+        message = f"{path}: frames/ holds {extra} frame(s) beyond the last step of steps.csv; not read"
+        if strict:
+            raise LogError(message + " (strict)")
+        warnings.warn(message, stacklevel=3)
+    frames = stack_frames([read_image(frames_dir / f"{i:06d}.png", strict) for i in range(len(rows))], path)
+    try:
+        return Trajectory(frames, actions, times, truth or None, meta)
+    except LogError as exc:
+        raise LogError(f"{path}: {exc}") from None
