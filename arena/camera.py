@@ -80,49 +80,18 @@ class Camera:
         self.config = camera
         self.robot = robot
         self.layout = layout
-        w, h = camera.width, camera.height
-        f = camera.focal_px
-        self.focal = f
-        parts: dict[str, np.ndarray] = {}
-        walls = layout.wall_segments()
-        for i, (a, b) in enumerate(walls):
-            parts[f"wall{i}"] = wall_texture(texture_rng, float(np.linalg.norm(b - a)), layout.wall_height)
-        for i, box in enumerate(layout.boxes):
-            corners = box.corners()
-            for j in range(4):
-                length = float(np.linalg.norm(corners[(j + 1) % 4] - corners[j]))
-                parts[f"box{i}_{j}"] = box_texture(texture_rng, length, box.height)
-        parts["leg_table"] = leg_texture(60)
-        parts["leg_chair"] = leg_texture(35)
-        for i in range(len(layout.walkers)):
-            parts[f"walker{i}"] = trouser_texture(texture_rng)
-        parts["leader"] = leader_texture(robot.size, robot.body_height)
-        floor = floor_texture(texture_rng, layout.width, layout.depth)
-        self.atlas: Atlas = build_atlas(parts, floor)
+        self.focal = camera.focal_px
+        self.atlas: Atlas = _lab_atlas(layout, robot, texture_rng)
+        self._static = _static_segments(layout, self.atlas.surface_columns)
+        self._init_billboards()
+        self._init_rays()
+        self._init_noise(noise_rng_seed)
 
-        static: list[Segments] = []
-        cols = self.atlas.surface_columns
-        static.append(
-            Segments(
-                walls[:, 0].copy(),
-                walls[:, 1] - walls[:, 0],
-                np.full(4, layout.wall_height),
-                np.array([cols[f"wall{i}"] for i in range(4)], dtype=float),
-                np.full(4, PX_PER_M),
-            )
-        )
-        for i, box in enumerate(layout.boxes):
-            c = box.corners()
-            static.append(
-                Segments(
-                    c,
-                    np.roll(c, -1, axis=0) - c,
-                    np.full(4, box.height),
-                    np.array([cols[f"box{i}_{j}"] for j in range(4)], dtype=float),
-                    np.full(4, PX_PER_M),
-                )
-            )
-        self._static = Segments.concat(static)
+    def _init_billboards(self) -> None:
+        """The posts' and the walkers' legs (billboards that face the eye) and the leader's
+        four faces, in one segment buffer after the static surfaces; ``scene`` only
+        rewrites the rows that move."""
+        layout, robot, cols, st = self.layout, self.robot, self.atlas.surface_columns, self._static
         posts = layout.posts
         self._post_centres = np.array([[p.x, p.y] for p in posts]).reshape(-1, 2)
         self._post_radius = np.array([p.radius for p in posts], dtype=float)
@@ -133,17 +102,13 @@ class Camera:
         self._walker_u0 = np.array([cols[f"walker{i}"] for i in range(len(layout.walkers))], dtype=float)
         self._walker_radius = np.array([wk.leg_radius for wk in layout.walkers], dtype=float)
         self._walker_height = np.array([wk.leg_height for wk in layout.walkers], dtype=float)
-        # One buffer for static surfaces, billboards (posts, then walker legs) and the leader's
-        # four faces; ``scene`` only rewrites the rows that move.
-        n_legs = 2 * len(layout.walkers)
         board_radius = np.concatenate([self._post_radius, np.repeat(self._walker_radius, 2)])
         self._billboard_radius = board_radius
         board_height = np.concatenate([self._post_height, np.repeat(self._walker_height, 2)])
         board_u0 = np.concatenate([self._post_u0, np.repeat(self._walker_u0, 2)])
-        n_board = len(self._post_centres) + n_legs
+        n_board = len(self._post_centres) + 2 * len(layout.walkers)
         half = robot.size / 2
         self._leader_local = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
-        st = self._static
         self._scene_buf = Segments(
             np.concatenate([st.start, np.zeros((n_board + 4, 2))]),
             np.concatenate([st.extent, np.zeros((n_board + 4, 2))]),
@@ -157,26 +122,31 @@ class Camera:
             *(getattr(self._scene_buf, name)[:n_seen] for name in Segments.__dataclass_fields__)
         )
 
+    def _init_rays(self) -> None:
+        """Each column's ray slope and each row's image y; the floor rows' depth and lateral
+        offset (atlas pixels), column-major (W, H_floor) as the kernel draws the frame column
+        by column; the atlas transposed; the blur taps; the frame buffer."""
+        w, h, f = self.config.width, self.config.height, self.focal
         self._k = ((np.arange(w) + 0.5 - w / 2) / f).astype(np.float64)  # rightward slope per column
         self._y = (np.arange(h) + 0.5 - h / 2).astype(np.float32)  # rows below the horizon are > 0
-        cam_h = camera.mount_height
+        cam_h = self.config.mount_height
         lower = self._y > 0
         depth = np.zeros(h, dtype=np.float32)
         depth[lower] = cam_h * f / self._y[lower]
-        # The floor rows, below the horizon, are the last ones. Their per-pixel depth and
-        # lateral offset (atlas pixels) are kept column-major, (W, H_floor), as the kernel
-        # draws the frame column by column.
+        # the floor rows, below the horizon, are the last ones
         floor_t = depth[lower][:, None] * FLOOR_PX_PER_M * np.ones((1, w))
         floor_a = depth[lower][:, None] * FLOOR_PX_PER_M * self._k[None, :]
         self._floor_t = np.ascontiguousarray(floor_t.astype(np.float32).T)
         self._floor_a = np.ascontiguousarray(floor_a.astype(np.float32).T)
         self._atlas_columns = np.ascontiguousarray(self.atlas.image.T)
         self._surface_alpha = np.float32(SURFACE_ROWS - cam_h * PX_PER_M)
-        self._blur_taps = gaussian_taps(camera.blur_sigma)
+        self._blur_taps = gaussian_taps(self.config.blur_sigma)
         self._columns = np.empty((w, h), dtype=np.uint8)  # the frame, column-major
-        # Sensor noise: a seeded buffer of signed noise, read at a random offset each frame.
-        noise_rng = np.random.default_rng(noise_rng_seed)
-        n = noise_rng.normal(0.0, camera.noise_std, size=4 * w * h + 1)
+
+    def _init_noise(self, seed: int) -> None:
+        """Sensor noise: a seeded buffer of signed noise, read at a random offset each frame."""
+        size = 4 * self.config.width * self.config.height + 1
+        n = np.random.default_rng(seed).normal(0.0, self.config.noise_std, size=size)
         n = np.clip(np.rint(n), -40, 40)
         self._noise_pos = np.maximum(n, 0).astype(np.uint8)
         self._noise_neg = np.maximum(-n, 0).astype(np.uint8)
@@ -223,26 +193,21 @@ class Camera:
         fx0, fy0 = self.atlas.floor_origin
         ceiling_u, ceiling_v = self.atlas.ceiling
         render_columns(
-            seg.start,
-            seg.extent,
-            seg.height,
-            seg.u0,
-            seg.u_scale,
+            (seg.start, seg.extent, seg.height, seg.u0, seg.u_scale),
             pose,
             self._k,
             self._y,
-            cam.mount_height,
-            self.focal,
-            PX_PER_M / self.focal,
-            self._surface_alpha,
+            (cam.mount_height, self.focal, PX_PER_M / self.focal, self._surface_alpha),
             self._floor_t,
             self._floor_a,
-            math.cos(heading),
-            math.sin(heading),
-            fx0 + x * FLOOR_PX_PER_M,
-            fy0 + y * FLOOR_PX_PER_M,
-            ceiling_u,
-            ceiling_v,
+            (
+                math.cos(heading),
+                math.sin(heading),
+                fx0 + x * FLOOR_PX_PER_M,
+                fy0 + y * FLOOR_PX_PER_M,
+                ceiling_u,
+                ceiling_v,
+            ),
             self._atlas_columns,
             self._blur_taps,
             self._columns,
@@ -254,3 +219,50 @@ class Camera:
             cv2.add(frame, self._noise_pos[offset : offset + size].reshape(frame.shape), dst=frame)
             cv2.subtract(frame, self._noise_neg[offset : offset + size].reshape(frame.shape), dst=frame)
         return frame
+
+
+def _lab_atlas(layout: Layout, robot: RobotConfig, texture_rng: np.random.Generator) -> Atlas:
+    """The texture atlas of a layout: its walls, box faces, legs, walkers, the leader and
+    the floor, drawn from ``texture_rng`` in that order."""
+    parts: dict[str, np.ndarray] = {}
+    walls = layout.wall_segments()
+    for i, (a, b) in enumerate(walls):
+        parts[f"wall{i}"] = wall_texture(texture_rng, float(np.linalg.norm(b - a)), layout.wall_height)
+    for i, box in enumerate(layout.boxes):
+        corners = box.corners()
+        for j in range(4):
+            length = float(np.linalg.norm(corners[(j + 1) % 4] - corners[j]))
+            parts[f"box{i}_{j}"] = box_texture(texture_rng, length, box.height)
+    parts["leg_table"] = leg_texture(60)
+    parts["leg_chair"] = leg_texture(35)
+    for i in range(len(layout.walkers)):
+        parts[f"walker{i}"] = trouser_texture(texture_rng)
+    parts["leader"] = leader_texture(robot.size, robot.body_height)
+    floor = floor_texture(texture_rng, layout.width, layout.depth)
+    return build_atlas(parts, floor)
+
+
+def _static_segments(layout: Layout, cols: dict) -> Segments:
+    """The walls' and the boxes' faces as floor segments; ``cols``: the atlas's surface columns."""
+    walls = layout.wall_segments()
+    static = [
+        Segments(
+            walls[:, 0].copy(),
+            walls[:, 1] - walls[:, 0],
+            np.full(4, layout.wall_height),
+            np.array([cols[f"wall{i}"] for i in range(4)], dtype=float),
+            np.full(4, PX_PER_M),
+        )
+    ]
+    for i, box in enumerate(layout.boxes):
+        c = box.corners()
+        static.append(
+            Segments(
+                c,
+                np.roll(c, -1, axis=0) - c,
+                np.full(4, box.height),
+                np.array([cols[f"box{i}_{j}"] for j in range(4)], dtype=float),
+                np.full(4, PX_PER_M),
+            )
+        )
+    return Segments.concat(static)

@@ -39,11 +39,7 @@ _TOP_EPS = 0.5  # pixels: ... and rise at least this much above the nearer one
 
 @compile_kernel
 def surface_layers(
-    start: np.ndarray,
-    extent: np.ndarray,
-    height: np.ndarray,
-    u0: np.ndarray,
-    u_scale: np.ndarray,
+    surfaces: tuple,
     pose: np.ndarray,
     slopes: np.ndarray,
     rows_y: np.ndarray,
@@ -53,28 +49,40 @@ def surface_layers(
     """Each column's visible surfaces: up to ``LAYERS`` of them, nearest first.
 
     Shapes and units:
-      start, extent: (N, 2) m, each surface's floor segment as start and start-to-end vector;
-      height: (N,) m; u0: (N,) atlas column of the segment's start; u_scale: (N,) atlas
-      columns per metre along it;
+      surfaces: (start, extent, height, u0, u_scale): start, extent (N, 2) m, each surface's
+      floor segment as start and start-to-end vector; height (N,) m; u0 (N,) atlas column of
+      the segment's start; u_scale (N,) atlas columns per metre along it;
       pose: (3,) the camera's x (m), y (m) and heading (rad);
       slopes: (W,) each column's rightward ray slope (x - cx) / f, evenly spaced, ascending;
       rows_y: (H,) float32, each row's image y below the horizon (px), ascending;
       mount_height: m; focal: px.
 
-    Returns, each (LAYERS, W): depth t (m), top and bottom image y (px; +inf and -inf where
-    a column has no such layer) and atlas column u; and (LAYERS,) the first and one past
-    the last row any column of each layer covers.
+    Returns the layers, a tuple of (LAYERS, W) arrays: depth t (m), top and bottom image y
+    (px; +inf and -inf where a column has no such layer) and atlas column u; and two
+    (LAYERS,) arrays: the first and one past the last row any column of each layer covers.
     """
+    start, extent, height, u0, u_scale = surfaces
+    hit_count, hit_seg, hit_t, hit_s, seg_len = _ray_hits(start, extent, pose, slopes)
+    layers = _nearest_layers(hit_count, hit_seg, hit_t, hit_s, seg_len, surfaces, mount_height, focal)
+    band_start, band_end = _layer_bands(layers[1], layers[2], rows_y)
+    return layers[0], layers[1], layers[2], layers[3], band_start, band_end
+
+
+@compile_kernel
+def _ray_hits(start: np.ndarray, extent: np.ndarray, pose: np.ndarray, slopes: np.ndarray):
+    """Every ray-segment hit, segment by segment: per column its number of hits (W,), and
+    for each hit its segment, depth t (m) and position s (0..1) along the segment (W, N);
+    and each segment's length (N,) m.
+
+    A segment wholly behind the camera or wholly outside one side of the view is culled;
+    the others only need the columns between the slopes of their end points (the whole
+    width when one is behind)."""
     n_seg = start.shape[0]
     width = slopes.shape[0]
     eye_x, eye_y, heading = pose[0], pose[1], pose[2]
     fwd_x, fwd_y = math.cos(heading), math.sin(heading)
     right_x, right_y = math.sin(heading), -math.cos(heading)
     kmax = slopes[width - 1] * 1.05
-
-    # Every ray-segment hit, segment by segment. A segment wholly behind the camera or
-    # wholly outside one side of the view is culled; the others only need the columns
-    # between the slopes of their end points (the whole width when one is behind).
     cx = 0.5 * (width - 1)
     per_slope = (width - 1) / (slopes[width - 1] - slopes[0])  # columns per unit of slope
     hit_count = np.zeros(width, dtype=np.int64)
@@ -93,9 +101,7 @@ def surface_layers(
         ahead = d0 > 0 and d1 > 0
         if max(d0, d1) <= NEAR:
             continue
-        if ahead and l0 > kmax * d0 and l1 > kmax * d1:
-            continue
-        if ahead and l0 < -kmax * d0 and l1 < -kmax * d1:
+        if ahead and (l0 > kmax * d0 and l1 > kmax * d1 or l0 < -kmax * d0 and l1 < -kmax * d1):
             continue
         seg_len[i] = math.sqrt(ex * ex + ey * ey)
         c_lo, c_hi = 0, width - 1
@@ -112,17 +118,23 @@ def surface_layers(
             s = (qx * dy - qy * dx) / denom  # position along the segment, 0..1
             if s >= 0.0 and s <= 1.0 and t > NEAR:
                 n = hit_count[c]
-                hit_seg[c, n] = i
-                hit_t[c, n] = t
-                hit_s[c, n] = s
+                hit_seg[c, n], hit_t[c, n], hit_s[c, n] = i, t, s
                 hit_count[c] = n + 1
+    return hit_count, hit_seg, hit_t, hit_s, seg_len
 
-    # Per column and layer: depth, top and bottom image rows, atlas column.
+
+@compile_kernel
+def _nearest_layers(hit_count, hit_seg, hit_t, hit_s, seg_len, surfaces: tuple, mount_height, focal):
+    """Per column and layer, from :func:`_ray_hits`' hits: depth, top and bottom image rows,
+    atlas column, each (LAYERS, W). A layer is the nearest hit farther than the layer in
+    front of it whose top rises above that layer's top."""
+    _, _, height, u0, u_scale = surfaces
+    width = hit_count.shape[0]
     layer_t = np.zeros((LAYERS, width))
     layer_top = np.full((LAYERS, width), np.inf)
     layer_bottom = np.full((LAYERS, width), -np.inf)
     layer_u = np.zeros((LAYERS, width))
-    top_col = np.empty(max(n_seg, 1))
+    top_col = np.empty(hit_seg.shape[1])
     for c in range(width):
         n_hits = hit_count[c]
         for h in range(n_hits):
@@ -148,15 +160,20 @@ def surface_layers(
             layer_u[layer, c] = u0[i] + hit_s[c, best_h] * seg_len[i] * u_scale[i]
             limit_t = best
             limit_top = top_col[best_h]
+    return layer_t, layer_top, layer_bottom, layer_u
 
-    # The band of rows each layer can cover, over all columns.
+
+@compile_kernel
+def _layer_bands(layer_top: np.ndarray, layer_bottom: np.ndarray, rows_y: np.ndarray):
+    """The band of rows each layer can cover, over all columns: its first row and one past
+    its last, each (LAYERS,)."""
     n_rows = rows_y.shape[0]
     band_start = np.zeros(LAYERS, dtype=np.int64)
     band_end = np.zeros(LAYERS, dtype=np.int64)
     for layer in range(LAYERS):
         min_top = np.inf
         max_bottom = -np.inf
-        for c in range(width):
+        for c in range(layer_top.shape[1]):
             min_top = min(min_top, layer_top[layer, c])
             max_bottom = max(max_bottom, layer_bottom[layer, c])
         r0 = 0
@@ -166,18 +183,13 @@ def surface_layers(
         while r1 < n_rows and rows_y[r1] <= max_bottom:
             r1 += 1
         band_start[layer], band_end[layer] = r0, r1
-    return layer_t, layer_top, layer_bottom, layer_u, band_start, band_end
+    return band_start, band_end
 
 
 @compile_kernel
 def paint_column(
     c: int,
-    layer_t: np.ndarray,
-    layer_top: np.ndarray,
-    layer_bottom: np.ndarray,
-    layer_u: np.ndarray,
-    band_start: np.ndarray,
-    band_end: np.ndarray,
+    layers: tuple,
     rows_y: np.ndarray,
     surface_rows_per_depth: float,
     surface_alpha: np.float32,
@@ -189,11 +201,12 @@ def paint_column(
     first, each only over the rows it covers; other rows keep what they held (floor and
     ceiling).
 
-    The layers are :func:`surface_layers`'s; surface_rows_per_depth: atlas rows per image
-    row per metre of depth; surface_alpha: atlas row of the horizon at depth 0;
+    layers: what :func:`surface_layers` returns; surface_rows_per_depth: atlas rows per
+    image row per metre of depth; surface_alpha: atlas row of the horizon at depth 0;
     atlas_columns, atlas_rows: the atlas's size. A texel is
     :func:`arena.imaging.texel_index` of the float32 atlas column and row.
     """
+    layer_t, layer_top, layer_bottom, layer_u, band_start, band_end = layers
     for layer in range(LAYERS - 1, -1, -1):
         r0, r1 = band_start[layer], band_end[layer]
         lo = np.float32(layer_top[layer, c])
@@ -222,26 +235,14 @@ def paint_column(
 
 @compile_kernel
 def render_columns(
-    start: np.ndarray,
-    extent: np.ndarray,
-    height: np.ndarray,
-    u0: np.ndarray,
-    u_scale: np.ndarray,
+    surfaces: tuple,
     pose: np.ndarray,
     slopes: np.ndarray,
     rows_y: np.ndarray,
-    mount_height: float,
-    focal: float,
-    surface_rows_per_depth: float,
-    surface_alpha: np.float32,
+    optics: tuple,
     floor_t: np.ndarray,
     floor_a: np.ndarray,
-    cos_heading: float,
-    sin_heading: float,
-    floor_u0: float,
-    floor_v0: float,
-    ceiling_u: float,
-    ceiling_v: float,
+    floor_view: tuple,
     atlas_columns: np.ndarray,
     blur_taps: np.ndarray,
     columns: np.ndarray,
@@ -252,16 +253,19 @@ def render_columns(
     (:func:`arena.imaging.floor_and_ceiling_column`), the surfaces' over them
     (:func:`paint_column`), then the atlas sampled and blurred along the column
     (:func:`arena.imaging.sample_and_blur_column`), all while the column is in cache;
-    then the blur across columns. Arguments are those of :func:`surface_layers`,
-    :func:`paint_column` and :func:`arena.imaging.floor_and_ceiling`; atlas_columns is
-    the (columns, rows) uint8 atlas transposed; blur_taps (3,) int64 in 1/256.
+    then the blur across columns. surfaces, pose, slopes, rows_y: as :func:`surface_layers`;
+    optics: (mount_height m, focal px, surface_rows_per_depth, surface_alpha float32), as
+    :func:`surface_layers` and :func:`paint_column`; floor_t, floor_a and floor_view (cos and
+    sin of the heading, floor_u0, floor_v0, ceiling_u, ceiling_v): as
+    :func:`arena.imaging.floor_and_ceiling`; atlas_columns: the (columns, rows) uint8 atlas
+    transposed; blur_taps: (3,) int64 in 1/256.
     """
+    mount_height, focal, surface_rows_per_depth, surface_alpha = optics
+    cos_heading, sin_heading, floor_u0, floor_v0, ceiling_u, ceiling_v = floor_view
     width, height_px = columns.shape
     n_columns, n_rows = atlas_columns.shape
     flat = atlas_columns.reshape(-1)
-    layer_t, layer_top, layer_bottom, layer_u, band_start, band_end = surface_layers(
-        start, extent, height, u0, u_scale, pose, slopes, rows_y, mount_height, focal
-    )
+    layers = surface_layers(surfaces, pose, slopes, rows_y, mount_height, focal)
     cu, su, gu, gv, ceiling = floor_parameters(
         cos_heading, sin_heading, floor_u0, floor_v0, ceiling_u, ceiling_v, n_columns, n_rows
     )
@@ -271,21 +275,7 @@ def render_columns(
     along = np.empty((width, height_px), dtype=np.uint16)
     for c in range(width):
         floor_and_ceiling_column(floor_t[c], floor_a[c], cu, su, gu, gv, ceiling, n_columns, n_rows, texels)
-        paint_column(
-            c,
-            layer_t,
-            layer_top,
-            layer_bottom,
-            layer_u,
-            band_start,
-            band_end,
-            rows_y,
-            surface_rows_per_depth,
-            surface_alpha,
-            n_columns,
-            n_rows,
-            texels,
-        )
+        paint_column(c, layers, rows_y, surface_rows_per_depth, surface_alpha, n_columns, n_rows, texels)
         sample_and_blur_column(flat, texels, side, centre, sampled, along[c])
     blur_across_columns(along, side, centre, columns)
 

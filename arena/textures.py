@@ -60,62 +60,81 @@ def wall_texture(rng: np.random.Generator, length_m: float, height_m: float) -> 
     _rect(img, 0, floor_row - 10, w, floor_row, 70)  # skirting board
     x = int(rng.integers(10, 60))
     while x < w - 40:
-        kind = rng.choice(
-            ["poster", "shelf", "door", "board", "socket", "gap"],
-            p=[0.3, 0.25, 0.1, 0.1, 0.1, 0.15],
-        )
+        kind = rng.choice(list(_WALL_ITEMS), p=[0.3, 0.25, 0.1, 0.1, 0.1, 0.15])
         width = int(rng.integers(40, 130))
-        if kind == "poster":
-            y1 = floor_row - int(rng.uniform(0.9, 1.4) * PX_PER_M)
-            y0 = y1 - int(rng.integers(40, 90))
-            _rect(img, x, y0, x + width, y1, rng.uniform(30, 240))
-            for _ in range(int(rng.integers(3, 9))):  # figures and text blocks on the poster
-                px = x + int(rng.integers(2, max(width - 10, 3)))
-                py = y0 + int(rng.integers(2, max(y1 - y0 - 8, 3)))
-                _rect(
-                    img,
-                    px,
-                    py,
-                    px + int(rng.integers(4, 24)),
-                    py + int(rng.integers(3, 14)),
-                    rng.uniform(0, 255),
-                )
-        elif kind == "shelf":
-            for level in range(int(rng.integers(2, 5))):
-                base = floor_row - 15 - level * int(rng.integers(30, 40))
-                _rect(img, x, base, x + width, base + 3, 50)
-                bx = x
-                while bx < x + width - 3:
-                    bw = int(rng.integers(2, 7))
-                    _rect(
-                        img,
-                        bx,
-                        base - int(rng.integers(15, 27)),
-                        bx + bw,
-                        base,
-                        rng.uniform(20, 230),
-                    )
-                    bx += bw + int(rng.integers(0, 2))
-        elif kind == "door":
-            width = 90
-            _rect(img, x, floor_row - 205, x + width, floor_row, rng.uniform(90, 120))
-            _rect(img, x + 6, floor_row - 199, x + width - 6, floor_row - 110, rng.uniform(110, 140))
-            _rect(img, x + width - 14, floor_row - 105, x + width - 6, floor_row - 100, 230)
-        elif kind == "board":
-            _rect(img, x, floor_row - 180, x + width + 60, floor_row - 90, 235)
-            for _ in range(int(rng.integers(5, 15))):
-                px = x + int(rng.integers(5, width + 50))
-                py = floor_row - 175 + int(rng.integers(0, 80))
-                _rect(img, px, py, px + int(rng.integers(6, 30)), py + 2, 40)
-            width += 60
-        elif kind == "socket":
-            width = 14
-            _rect(img, x, floor_row - 35, x + width, floor_row - 25, 235)
-            _rect(img, x + 4, floor_row - 32, x + 6, floor_row - 28, 30)
+        width = _WALL_ITEMS[kind](img, rng, x, width, floor_row)
         x += width + int(rng.integers(10, 80))
     img += _grain(rng, img.shape, 4.0)
     img[:top] = CEILING_VALUE
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _poster(img: np.ndarray, rng: np.random.Generator, x: int, width: int, floor_row: int) -> int:
+    """A poster with figures and text blocks on it; each wall item returns its width (px)."""
+    y1 = floor_row - int(rng.uniform(0.9, 1.4) * PX_PER_M)
+    y0 = y1 - int(rng.integers(40, 90))
+    _rect(img, x, y0, x + width, y1, rng.uniform(30, 240))
+    for _ in range(int(rng.integers(3, 9))):
+        px = x + int(rng.integers(2, max(width - 10, 3)))
+        py = y0 + int(rng.integers(2, max(y1 - y0 - 8, 3)))
+        _rect(img, px, py, px + int(rng.integers(4, 24)), py + int(rng.integers(3, 14)), rng.uniform(0, 255))
+    return width
+
+
+def _shelf(img: np.ndarray, rng: np.random.Generator, x: int, width: int, floor_row: int) -> int:
+    """Two to four shelves of books."""
+    for level in range(int(rng.integers(2, 5))):
+        base = floor_row - 15 - level * int(rng.integers(30, 40))
+        _rect(img, x, base, x + width, base + 3, 50)
+        bx = x
+        while bx < x + width - 3:
+            bw = int(rng.integers(2, 7))
+            _rect(img, bx, base - int(rng.integers(15, 27)), bx + bw, base, rng.uniform(20, 230))
+            bx += bw + int(rng.integers(0, 2))
+    return width
+
+
+def _door(img: np.ndarray, rng: np.random.Generator, x: int, width: int, floor_row: int) -> int:
+    """A door with its panel and handle, 90 px wide."""
+    width = 90
+    _rect(img, x, floor_row - 205, x + width, floor_row, rng.uniform(90, 120))
+    _rect(img, x + 6, floor_row - 199, x + width - 6, floor_row - 110, rng.uniform(110, 140))
+    _rect(img, x + width - 14, floor_row - 105, x + width - 6, floor_row - 100, 230)
+    return width
+
+
+def _board(img: np.ndarray, rng: np.random.Generator, x: int, width: int, floor_row: int) -> int:
+    """A whiteboard with lines of writing, 60 px wider than drawn."""
+    _rect(img, x, floor_row - 180, x + width + 60, floor_row - 90, 235)
+    for _ in range(int(rng.integers(5, 15))):
+        px = x + int(rng.integers(5, width + 50))
+        py = floor_row - 175 + int(rng.integers(0, 80))
+        _rect(img, px, py, px + int(rng.integers(6, 30)), py + 2, 40)
+    return width + 60
+
+
+def _socket(img: np.ndarray, rng: np.random.Generator, x: int, width: int, floor_row: int) -> int:
+    """A wall socket, 14 px wide."""
+    width = 14
+    _rect(img, x, floor_row - 35, x + width, floor_row - 25, 235)
+    _rect(img, x + 4, floor_row - 32, x + 6, floor_row - 28, 30)
+    return width
+
+
+def _gap(img: np.ndarray, rng: np.random.Generator, x: int, width: int, floor_row: int) -> int:
+    """Bare wall."""
+    return width
+
+
+# what a wall holds, in the order of their probabilities in wall_texture
+_WALL_ITEMS = {
+    "poster": _poster,
+    "shelf": _shelf,
+    "door": _door,
+    "board": _board,
+    "socket": _socket,
+    "gap": _gap,
+}
 
 
 def box_texture(rng: np.random.Generator, length_m: float, height_m: float) -> np.ndarray:

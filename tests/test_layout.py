@@ -1,4 +1,4 @@
-"""The house: imports run one way between rooms.
+"""The house: imports run one way between rooms, and every function reads at once.
 
 The rooms, from the bottom: ``arena`` <- ``diva_gym`` <- ``diva`` (its face, ``errors``,
 ``fileio``) <- ``diva.method`` <- ``diva.sources``, ``diva.rl`` <- ``diva.robot`` <-
@@ -17,6 +17,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("arena", "diva", "diva_gym", "benchmarks")
+MAX_FUNCTION_LINES = 60
 # (room, floor): a room imports only from its own room and from lower floors
 ROOMS = (
     ("arena", 0),
@@ -132,6 +133,31 @@ def test_the_checks_see_a_planted_back_arrow_and_circle(tmp_path, monkeypatch):
     assert len(bad) == 1 and "diva.method.bad (diva.method) imports diva.sources.good" in bad[0]
     with pytest.raises(AssertionError):
         test_no_import_circles_between_modules()
+
+
+def long_functions() -> list[tuple[int, str]]:
+    rows = []
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    lines = node.end_lineno - node.lineno + 1
+                    if lines > MAX_FUNCTION_LINES:
+                        rows.append((lines, f"{path.relative_to(ROOT)}:{node.lineno} {node.name}"))
+    return sorted(rows, reverse=True)
+
+
+def test_every_function_reads_at_once():
+    assert long_functions() == []
+
+
+def test_the_length_count_sees_a_planted_long_function(tmp_path, monkeypatch):
+    (tmp_path / "arena").mkdir()
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
+    (tmp_path / "arena" / "long.py").write_text(f"def long():\n{body}")  # 61 lines
+    (tmp_path / "arena" / "short.py").write_text("def short():\n" + body[: -len("    x59 = 59\n")])
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    assert long_functions() == [(61, "arena/long.py:1 long")]
 
 
 def test_the_design_notes_draw_these_rooms_in_this_order():
