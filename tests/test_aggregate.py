@@ -67,3 +67,22 @@ def test_without_rliable_it_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "rliable", None)
     with pytest.raises(ImportError, match=r"pip install 'diva-rl\[rliable\]'"):
         aggregate_runs({"x": [[1.0]]})
+
+
+def test_the_fast_iqm_is_rliables_to_the_last_bit():
+    from rliable import library, metrics
+
+    from diva.experiments.aggregate import _seeded, interquartile_mean
+
+    rng = np.random.default_rng(5)
+    for shape in ((1, 1), (2, 3), (5, 7), (3, 100), (10, 1)):
+        scores = rng.normal(50, 20, size=shape).round(1)
+        assert interquartile_mean(scores) == metrics.aggregate_iqm(scores)
+    # and the interval: rliable's own IQM through the same seeded bootstrap gives the same bounds
+    scores = rng.normal(50, 20, size=(5, 40))
+    ours = aggregate_runs({"x": scores}, reps=500, seed=2)["x"]
+    bootstrap = _seeded(library)(scores, seed=np.random.default_rng([2, 0]))
+    low, high = bootstrap.conf_int(
+        lambda x: np.array([metrics.aggregate_iqm(x)]), reps=500, size=0.95, method="percentile"
+    )
+    assert (ours["low"], ours["high"]) == (float(low[0]), float(high[0]))

@@ -39,6 +39,16 @@ def _rliable():
     return library, metrics
 
 
+def interquartile_mean(scores: np.ndarray) -> float:
+    """The 25 % trimmed mean of all scores: rliable's ``aggregate_iqm`` (SciPy's
+    ``trim_mean(scores, 0.25, axis=None)``) operation for operation, without the overhead
+    of SciPy's array-API dispatch, which made a 20,000-resample bootstrap take 20 s."""
+    flat = np.ravel(np.asarray(scores, dtype=np.float64))
+    low = int(0.25 * flat.size)
+    high = flat.size - low
+    return float(np.mean(np.partition(flat, (low, high - 1))[low:high]))
+
+
 def aggregate_runs(
     scores: Mapping[Hashable, np.ndarray],
     metric: str = "iqm",
@@ -62,8 +72,8 @@ def aggregate_runs(
                 f"scores of {name!r} must be a finite (runs, tasks) array, got shape {array.shape}"
             )
         arrays[name] = array
-    library, metrics = _rliable()
-    aggregate = metrics.aggregate_iqm if metric == "iqm" else metrics.aggregate_mean
+    library, _ = _rliable()
+    aggregate = interquartile_mean if metric == "iqm" else np.mean
 
     def func(x):
         return np.array([aggregate(x)])
