@@ -354,3 +354,103 @@ def test_export_video_writes_one_run_losslessly_and_refuses_the_rest(recording, 
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
     assert not (tmp_path / "all.mkv").exists() and not (tmp_path / "a.mp4").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# every source at the control rate, frames of any shape
+# --------------------------------------------------------------------------------------------
+def _held(frames, seconds: np.ndarray) -> list:
+    """A camera's view at each time of ``seconds`` when it shows control frame k from 0.5 k -
+    0.25 s to 0.5 k + 0.25 s: whatever the frame rate, the frame at or just before each
+    control time (0.5 k) shows frame k."""
+    return [frames[int(k)] for k in np.rint(2 * seconds).astype(int)]
+
+
+def test_one_run_at_any_frame_rate_gives_the_same_steps_and_model(recording, tmp_path, capsys):
+    """A 25 fps and a 10 fps video, an image folder with its times at 20 Hz, a 30 Hz bag and
+    the 2 Hz log folder of one run: the same frames at the control rate, the same model."""
+    run = sorted((recording["root"] / "folder").glob("traj_*"))[0]
+    frames = read_trajectories([run])[0].frames
+    last = 0.5 * (len(frames) - 1)
+    sources = {"log folder": run}
+    for fps in (25, 10):
+        seconds = np.arange(int(np.ceil(last * fps)) + 1) / fps
+        sources[f"{fps} fps video"] = tmp_path / f"run{fps}.mkv"
+        writer = cv2.VideoWriter(
+            str(sources[f"{fps} fps video"]), cv2.VideoWriter_fourcc(*"FFV1"), fps, (320, 240), False
+        )
+        for frame in _held(frames, seconds):
+            writer.write(frame)
+        writer.release()
+    seconds = np.arange(int(last * 20) + 1) / 20
+    seconds[1:-1] += 0.002 * np.sin(np.arange(1, len(seconds) - 1))  # a jittery clock, ends exact
+    images = tmp_path / "images"
+    images.mkdir()
+    for i, frame in enumerate(_held(frames, seconds)):
+        cv2.imwrite(str(images / f"img{i}.png"), frame)
+    (images / "steps.csv").write_text("time_s\n" + "".join(f"{float(t)!r}\n" for t in 100.0 + seconds))
+    sources["20 Hz image folder"] = images
+    stamps = np.arange(int(last * 30) + 1) / 30
+    sources["30 Hz bag"] = write_bag(
+        tmp_path / "run30.bag",
+        {"/cam": (_held(frames, stamps), [BASE_NS + int(round(s * 1e9)) for s in stamps])},
+    )
+    weights = {}
+    for name, source in sources.items():
+        (traj,) = read_trajectories([source])
+        assert np.array_equal(traj.frames, frames), name
+        assert np.allclose(traj.times - traj.times[0], 0.5 * np.arange(len(frames))), name
+        assert main(["train", str(source), "--out", str(tmp_path / "m.npz")]) == 0, name
+        err = capsys.readouterr().err
+        assert f"-> {len(frames)} steps at 2 Hz" in err, (name, err)
+        weights[name] = ValueModel.load(tmp_path / "m.npz").weights
+    for name, w in weights.items():
+        assert np.array_equal(w, weights["log folder"]), name
+    assert "frames at 25 fps -> 16 steps" in describe(sources["25 fps video"])
+
+
+def describe(source) -> str:
+    from diva.cli.common import describe_source
+
+    return describe_source(str(source), read_trajectories([source]), 2.0)
+
+
+def test_an_image_folder_without_times_takes_fps_or_one_image_a_step(tmp_path):
+    from diva.sources.read import SourceOptions
+
+    folder = tmp_path / "images"
+    folder.mkdir()
+    for i in range(20):
+        cv2.imwrite(str(folder / f"{i}.png"), np.full((240, 320), i, np.uint8))
+    (plain,) = read_trajectories([folder])
+    assert [int(f[0, 0]) for f in plain.frames] == list(range(20)) and plain.times[1] == 0.5
+    (at_10,) = read_trajectories([folder], options=SourceOptions(fps=10.0))  # 2 s of images
+    assert [int(f[0, 0]) for f in at_10.frames] == [0, 5, 10, 15]
+
+
+def test_frames_of_another_shape_are_cropped_or_padded_not_squashed(tmp_path):
+    from diva.sources.read import SourceOptions
+
+    rng = np.random.default_rng(1)
+    wide = rng.integers(0, 256, (272, 640), dtype=np.uint8)  # 640x272: 2.35:1
+    folder = tmp_path / "wide"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "0.png"), wide)
+    cv2.imwrite(str(folder / "1.png"), wide)
+    with pytest.warns(UserWarning, match=r"640x272 centre-cropped to 363x272 \(4:3\) and resized to 320x240"):
+        (cropped,) = read_trajectories([folder])
+    # by hand: 272 rows give 362.7 columns of 4:3; keep 363 about the centre (139 .. 501)
+    expected = cv2.resize(wide[:, 138:501], (320, 240), interpolation=cv2.INTER_AREA)
+    assert np.array_equal(cropped.frames[0], expected)
+    with pytest.warns(UserWarning, match=r"640x272 padded to 640x480 \(4:3\)"):
+        (padded,) = read_trajectories([folder], options=SourceOptions(fit="pad"))
+    by_hand = np.vstack([np.repeat(wide[:1], 104, axis=0), wide, np.repeat(wide[-1:], 104, axis=0)])
+    assert np.array_equal(padded.frames[0], cv2.resize(by_hand, (320, 240), interpolation=cv2.INTER_AREA))
+    tall = rng.integers(0, 256, (480, 300), dtype=np.uint8)
+    cv2.imwrite(str(folder / "0.png"), tall)
+    cv2.imwrite(str(folder / "1.png"), tall)
+    with pytest.warns(UserWarning, match=r"300x480 centre-cropped to 300x225"):
+        (narrow,) = read_trajectories([folder])
+    assert np.array_equal(
+        narrow.frames[0], cv2.resize(tall[127:352], (320, 240), interpolation=cv2.INTER_AREA)
+    )

@@ -145,32 +145,72 @@ def source_options() -> argparse.ArgumentParser:
     from diva.sources.trajectory import CONTROL_RATE_HZ
 
     parent = Parser(add_help=False)
-    group = parent.add_argument_group("ROS bags")
-    group.add_argument("--topic", help="the image topic (default: the bag's only one)")
+    group = parent.add_argument_group("sources (log folders, image folders, videos, ROS bags, Minari)")
     group.add_argument(
         "--rate",
         type=positive(float),
         default=CONTROL_RATE_HZ,
-        help="control rate in Hz: frames resampled to it",
+        help="control rate in Hz: every source is resampled to it by its frame times (each control "
+        "time gets the latest frame at or before it)",
     )
+    group.add_argument(
+        "--fps", type=positive(float), help="the frame rate of image folders without a steps.csv of times"
+    )
+    group.add_argument(
+        "--fit",
+        choices=("crop", "pad"),
+        default="crop",
+        help="frames whose aspect ratio is not 4:3 are centre-cropped or padded to 4:3, then resized",
+    )
+    group.add_argument("--topic", help="a ROS bag's image topic (default: the bag's only one)")
     group.add_argument(
         "--gap",
         type=positive(float),
         default=DEFAULT_GAP_S,
-        help="seconds without a frame that start a new trajectory",
+        help="seconds without a frame that start a new trajectory in a ROS bag",
     )
     return parent
 
 
+def source_settings(args):
+    """The :class:`~diva.sources.read.SourceOptions` of the source options in ``args``."""
+    from diva.sources.read import SourceOptions
+
+    try:
+        return SourceOptions(rate=args.rate, fit=args.fit, fps=args.fps, topic=args.topic, gap=args.gap)
+    except ValueError as exc:
+        raise CommandError(f"--rate/--fps: {exc}") from None
+
+
 def load_logs(args, paths: list[str]):
-    """The trajectories of ``paths`` read with the source options of ``args``."""
+    """The trajectories of ``paths`` read with the source options of ``args``; one line on
+    standard error for each path says what it held and what was kept."""
+    import sys
+
     from diva.sources.minari_datasets import is_dataset
     from diva.sources.read import read_trajectories
 
     for p in paths:
         if not Path(p).exists() and not is_dataset(p):
             raise CommandError(f"{p}: no such log folder, video, ROS bag or local Minari dataset")
-    return read_trajectories(paths, topic=args.topic, rate=args.rate, gap=args.gap)
+    options = source_settings(args)
+    out = []
+    for p in paths:
+        trajs = read_trajectories([p], options=options)
+        if not args.quiet:
+            print(describe_source(p, trajs, options.rate), file=sys.stderr)
+        out += trajs
+    return out
+
+
+def describe_source(path: str, trajs: list, rate: float) -> str:
+    """``PATH: N runs, F frames at X fps -> S steps at R Hz``."""
+    frames = sum(t.meta.get("source_frames", len(t)) for t in trajs)
+    rates = sorted(t.meta["source_fps"] for t in trajs if t.meta.get("source_fps"))
+    fps = f"at {rates[len(rates) // 2]:.3g} fps" if rates else "with no times (one a control step)"
+    kept = sum(len(t) for t in trajs)
+    runs = f"{len(trajs)} run{'s' if len(trajs) != 1 else ''}"
+    return f"{path}: {runs}, {frames} frames {fps} -> {kept} steps at {rate:g} Hz"
 
 
 def check_output(target_path: str | None, option: str, inputs: tuple[str, ...] = ()) -> None:
@@ -220,3 +260,16 @@ def write_mp4(path: Path, frames: list, fps: float | None = None) -> None:
         writer.write(np.ascontiguousarray(frame[:, :, ::-1]))
     writer.release()
     tmp.replace(path)
+
+
+def warn_blind(blind: int, decisions: int) -> None:
+    """One warning when some decisions were blind (every candidate valued the same)."""
+    import warnings
+
+    if blind:
+        warnings.warn(
+            f"{blind} of {decisions} decisions were blind: every action had the same value, so the "
+            "model saw nothing to choose by and drove AHEAD (no texture it knows: check the camera, "
+            "or train with a lower --threshold)",
+            stacklevel=2,
+        )

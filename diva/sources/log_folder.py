@@ -28,7 +28,14 @@ from arena.actions import Action
 from diva.fileio import read_format_json, replace_folder
 from diva.method.features import FRAME_SHAPE
 from diva.sources.images import read_image
-from diva.sources.trajectory import TRUTH_COLUMNS, LogError, Trajectory, json_default, stack_frames
+from diva.sources.trajectory import (
+    TRUTH_COLUMNS,
+    LogError,
+    Trajectory,
+    check_columns,
+    json_default,
+    stack_frames,
+)
 
 FORMAT = "diva-trajectory"
 VERSION = 1
@@ -36,8 +43,12 @@ STEP_COLUMNS = ("t", "action", "time_s")
 
 
 def is_log_folder(path: Path) -> bool:
-    """A folder that holds a ``steps.csv`` or a ``meta.json``: a log folder (or a broken one)."""
-    return path.is_dir() and ((path / "steps.csv").is_file() or (path / "meta.json").is_file())
+    """A folder that holds a ``meta.json``, or a ``steps.csv`` and a ``frames/`` folder: a
+    log folder (or a broken one). A folder of images with a ``steps.csv`` of their times
+    beside them is an image folder."""
+    if not path.is_dir():
+        return False
+    return (path / "meta.json").is_file() or ((path / "steps.csv").is_file() and (path / "frames").is_dir())
 
 
 class TrajectoryWriter:
@@ -137,27 +148,7 @@ def _visible(text: str) -> bool:
     return text == "1"
 
 
-def _check_columns(steps_path: Path, times: np.ndarray, truth: dict[str, np.ndarray]) -> None:
-    """Every column in its range, or a LogError naming the column and the first bad row."""
-    # times may be negative (the NOISY lesion's frames come before the run starts); an
-    # unknown bearing or distance is NaN (the irrelevant frames show no leader)
-    in_range = {
-        "time_s": np.isfinite,
-        "bearing": lambda v: np.isnan(v) | (np.abs(v) <= np.pi),
-        "distance": lambda v: np.isnan(v) | (v >= 0) & np.isfinite(v),
-        "gt_action": lambda v: np.isin(v, [a.value for a in Action]),
-    }
-    for column, values in {"time_s": times, **truth}.items():
-        ok = in_range[column](values) if column in in_range else np.ones(len(values), dtype=bool)
-        if not ok.all():
-            row = int(np.flatnonzero(~ok)[0])
-            raise LogError(f"{steps_path}: column {column!r} out of range at row {row}: {values[row]!r}")
-    if (np.diff(times) < 0).any():
-        row = int(np.flatnonzero(np.diff(times) < 0)[0]) + 1
-        raise LogError(f"{steps_path}: column 'time_s' goes back in time at row {row}")
-
-
-def read_log_folder(path: Path, strict: bool = False) -> Trajectory:
+def read_log_folder(path: Path, strict: bool = False, fit: str = "crop") -> Trajectory:
     """Read a log folder; a file or a field out of its range raises a LogError naming it."""
     meta_path, steps_path = path / "meta.json", path / "steps.csv"
     for p in (meta_path, steps_path):
@@ -189,7 +180,7 @@ def read_log_folder(path: Path, strict: bool = False) -> Trajectory:
         raise LogError(f"{steps_path}: bad value ({exc})") from None
     if not np.array_equal(t, np.arange(len(rows))):
         raise LogError(f"{steps_path}: column 't' must count 0, 1, 2, ...")
-    _check_columns(steps_path, times, truth)
+    check_columns(steps_path, times, truth)
     frames_dir = path / "frames"
     extra = len(list(frames_dir.glob("*.png"))) - len(rows)
     if extra > 0:
@@ -197,7 +188,9 @@ def read_log_folder(path: Path, strict: bool = False) -> Trajectory:
         if strict:
             raise LogError(message + " (strict)")
         warnings.warn(message, stacklevel=3)
-    frames = stack_frames([read_image(frames_dir / f"{i:06d}.png", strict) for i in range(len(rows))], path)
+    frames = stack_frames(
+        [read_image(frames_dir / f"{i:06d}.png", strict, fit) for i in range(len(rows))], path
+    )
     try:
         return Trajectory(frames, actions, times, truth or None, meta)
     except LogError as exc:

@@ -38,7 +38,15 @@ from typing import Any
 import numpy as np
 
 from arena.actions import Action
-from diva.sources.trajectory import TRUTH_COLUMNS, LogError, Trajectory, fit_frame, json_default
+from diva.sources.trajectory import (
+    TRUTH_COLUMNS,
+    LogError,
+    Trajectory,
+    check_columns,
+    fit_frame,
+    json_default,
+    stack_frames,
+)
 
 DATASET_ID = re.compile(r"^([A-Za-z0-9_.-]+/)*[A-Za-z0-9_.]+(-[A-Za-z0-9_.]+)*-v[0-9]+$")
 ENV_ID = "diva_gym:DiVAFollow-v0"
@@ -71,8 +79,9 @@ def is_dataset(path: str | os.PathLike) -> bool:
     return not path.exists() and bool(DATASET_ID.match(str(path))) and is_dataset(datasets_root() / path)
 
 
-def read_dataset(path: str | os.PathLike) -> list[Trajectory]:
-    """The episodes of a Minari dataset (a folder or a local id) as trajectories."""
+def read_dataset(path: str | os.PathLike, fit: str = "crop") -> list[Trajectory]:
+    """The episodes of a Minari dataset (a folder or a local id) as trajectories; images of
+    another shape are fitted to 320 x 240 as :func:`~diva.sources.trajectory.fit_frame` says."""
     path = Path(path)
     folder = path if path.is_dir() else datasets_root() / path
     data = folder if folder.name == "data" and not (folder / "data").is_dir() else folder / "data"
@@ -86,7 +95,7 @@ def read_dataset(path: str | os.PathLike) -> list[Trajectory]:
     if not episodes:
         raise LogError(f"{path}: the Minari dataset holds no episodes")
     metas = _exported_metas(description, len(episodes))
-    return [_trajectory(e, metas[i], f"{path} episode {e.id}") for i, e in enumerate(episodes)]
+    return [_trajectory(e, metas[i], f"{path} episode {e.id}", fit) for i, e in enumerate(episodes)]
 
 
 def _exported_metas(description: str, n: int) -> list[dict]:
@@ -101,21 +110,21 @@ def _exported_metas(description: str, n: int) -> list[dict]:
     return [{"source": "real"} for _ in range(n)]
 
 
-def _trajectory(episode: Any, meta: dict, where: str) -> Trajectory:
+def _trajectory(episode: Any, meta: dict, where: str, fit: str) -> Trajectory:
     observations = np.asarray(episode.observations)
     if observations.ndim not in (3, 4) or observations.dtype != np.uint8:
         raise LogError(
             f"{where}: observations must be 8-bit images, got {observations.dtype} {observations.shape}"
         )
+    if observations.ndim == 4 and observations.shape[3] not in (1, 3):
+        raise LogError(f"{where}: observations of {observations.shape[3]} channels (grey or RGB only)")
     if observations.ndim == 4 and observations.shape[3] == 1:
         observations = observations[:, :, :, 0]
-    elif observations.ndim == 4 and observations.shape[3] == 3:  # Gymnasium's images are RGB
+    elif observations.ndim == 4:  # Gymnasium's images are RGB
         observations = observations[:, :, :, ::-1]
-    fitted = [fit_frame(o, f"{where} observation {i}", False) for i, o in enumerate(observations)]
-    frames = np.stack([frame for frame, _ in fitted])
-    resized = sorted({size for _, size in fitted if size})
-    if resized:
-        warnings.warn(f"{where}: observations of size {', '.join(resized)} resized to 320x240", stacklevel=3)
+    frames = stack_frames(
+        [fit_frame(o, f"{where} observation {i}", False, fit) for i, o in enumerate(observations)], where
+    )
     infos = episode.infos or {}
     n = len(frames)
     actions = np.asarray(infos["action"]) if "action" in infos else np.full(n, int(Action.AHEAD))
@@ -123,6 +132,12 @@ def _trajectory(episode: Any, meta: dict, where: str) -> Trajectory:
     truth = {c: np.asarray(infos[c]) for c in TRUTH_COLUMNS if c in infos}
     if "visible" in truth:
         truth["visible"] = truth["visible"].astype(bool)
+    if times is not None or truth:
+        check_columns(
+            where,
+            times if times is not None else np.zeros(n),
+            {k: v for k, v in truth.items() if k != "visible"},
+        )
     try:
         return Trajectory(frames, actions, times, truth or None, {**meta, "origin": where})
     except LogError as exc:

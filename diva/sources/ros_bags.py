@@ -22,7 +22,17 @@ from typing import Any
 import cv2
 import numpy as np
 
-from diva.sources.trajectory import CONTROL_RATE_HZ, LogError, Trajectory, fit_frame
+from diva.sources.images import decode_image
+from diva.sources.trajectory import (
+    CONTROL_RATE_HZ,
+    MAX_FRAME_PIXELS,
+    LogError,
+    Trajectory,
+    check_rate,
+    control_picks,
+    fit_frame,
+    warn_resized,
+)
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 ROS2_STORAGE = (".db3", ".mcap")
@@ -54,16 +64,17 @@ def read_bag(
     rate: float = CONTROL_RATE_HZ,
     gap: float = DEFAULT_GAP_S,
     strict: bool = False,
+    fit: str = "crop",
 ) -> list[Trajectory]:
     """The trajectories of one bag: uint8 (T, 240, 320) frames at ``rate`` Hz.
 
     ``topic``: the image topic; it may be omitted when the bag has one. ``gap``: seconds
     without a frame that split the recording into trajectories. Frames of another size are
-    resized to 320 x 240 with a warning, or refused when ``strict``.
+    fitted to 320 x 240 (``fit``, :func:`~diva.sources.trajectory.fit_frame`) with a
+    warning, or refused when ``strict``.
     """
     path = Path(path)
-    if not (rate > 0 and np.isfinite(rate)):
-        raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
+    rate = check_rate(rate)
     if not (gap > 0 and np.isfinite(gap)):
         raise ValueError(f"gap must be a positive number of seconds, got {gap!r}")
     with _open(path) as reader:
@@ -73,21 +84,18 @@ def read_bag(
         if len(stamps) == 0:
             raise LogError(f"{where}: holds no messages")
         order = np.argsort(stamps, kind="stable")
-        segments = _segments(stamps[order], round(1e9 / rate), round(gap * 1e9))
-        wanted = {int(order[i]) for times_ns, picks in segments for i in picks}
-        frames = dict(_decode(reader, connection, wanted, where, strict))
-    resized = [size for _, size in frames.values() if size]
-    if resized:
-        sizes = ", ".join(sorted(set(resized)))
-        warnings.warn(f"{where}: {len(resized)} frame(s) of size {sizes} resized to 320x240", stacklevel=2)
+        segments = _segments(stamps[order], round(1e9 / rate), round(gap * 1e9), where)
+        wanted = {int(order[i]) for _, picks, _ in segments for i in picks}
+        frames = dict(_decode(reader, connection, wanted, where, strict, fit))
+    warn_resized(where, [size for _, size in frames.values() if size], stacklevel=2)
     trajectories = []
-    for k, (times_ns, picks) in enumerate(segments):
+    for k, (times_ns, picks, n_frames) in enumerate(segments):
         if len(picks) < 2:
             warnings.warn(f"{where}: segment {k} spans one control step; skipped", stacklevel=2)
             continue
         stack = np.stack([frames[int(order[i])][0] for i in picks])
         meta = {"source": "real", "origin": str(path), "topic": connection.topic, "rate_hz": rate}
-        meta["segment"] = k
+        meta.update(segment=k, source_frames=n_frames, source_fps=_fps(stamps))
         trajectories.append(Trajectory(stack, np.zeros(len(stack), dtype=int), times_ns * 1e-9, meta=meta))
     if not trajectories:
         raise LogError(f"{where}: no segment spans two control steps at {rate:g} Hz")
@@ -138,41 +146,55 @@ def _stamp(reader: Any, connection: Any, received_ns: int, raw: bytes) -> int:
     return ns if ns > 0 else int(received_ns)
 
 
-def _segments(stamps_ns: np.ndarray, period_ns: int, gap_ns: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def _segments(
+    stamps_ns: np.ndarray, period_ns: int, gap_ns: int, where: str
+) -> list[tuple[np.ndarray, np.ndarray, int]]:
     """Split sorted stamps at gaps longer than ``gap_ns``; in each segment, the control
-    times (ns) every ``period_ns`` from its first stamp and the index (into the sorted
-    stamps) of the latest frame at or before each."""
+    times (ns), the index (into the sorted stamps) of the frame each gets
+    (:func:`~diva.sources.trajectory.control_picks`), and the segment's number of frames."""
     breaks = np.flatnonzero(np.diff(stamps_ns) > gap_ns) + 1
     out = []
     for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, len(stamps_ns)], strict=True):
-        start, end = stamps_ns[lo], stamps_ns[hi - 1]
-        times = start + period_ns * np.arange((end - start) // period_ns + 1, dtype=np.int64)
-        picks = lo + np.searchsorted(stamps_ns[lo:hi], times, side="right") - 1
-        out.append((times, picks))
+        times, picks = control_picks(stamps_ns[lo:hi], period_ns, where)
+        out.append((times, lo + picks, int(hi - lo)))
     return out
 
 
+def _fps(stamps_ns: np.ndarray) -> float | None:
+    """The median frame rate of a topic's stamps (Hz), None for a single frame."""
+    intervals = np.diff(np.sort(stamps_ns))
+    intervals = intervals[intervals > 0]
+    return float(1e9 / np.median(intervals)) if len(intervals) else None
+
+
 def _decode(
-    reader: Any, connection: Any, wanted: set[int], where: str, strict: bool
+    reader: Any, connection: Any, wanted: set[int], where: str, strict: bool, fit: str
 ) -> Iterator[tuple[int, tuple[np.ndarray, str | None]]]:
     for i, (c, _, raw) in enumerate(reader.messages([connection])):
         if i in wanted:
-            image = _image(reader.deserialize(raw, c.msgtype), c.msgtype, f"{where} message {i}")
-            yield i, fit_frame(image, f"{where} message {i}", strict)
+            image = image_of_message(reader.deserialize(raw, c.msgtype), c.msgtype, f"{where} message {i}")
+            yield i, fit_frame(image, f"{where} message {i}", strict, fit)
 
 
-def _image(message: Any, msgtype: str, where: str) -> np.ndarray:
-    data = np.asarray(message.data, dtype=np.uint8)
+def image_of_message(message: Any, msgtype: str, where: str) -> np.ndarray:
+    """The image of a ``sensor_msgs/Image`` (8-bit encodings) or ``CompressedImage``, as
+    OpenCV holds it (grey or BGR), from a bag's message or a live ROS one: the fields and
+    types of ``msgtype``, its ``data`` as bytes or a uint8 array."""
+    raw = message.data
+    data = (
+        np.frombuffer(raw, dtype=np.uint8)
+        if isinstance(raw, (bytes, bytearray))
+        else np.asarray(raw, np.uint8)
+    )
     if msgtype.endswith("CompressedImage"):
-        image = cv2.imdecode(data, cv2.IMREAD_COLOR)
-        if image is None:
-            raise LogError(f"{where}: compressed image ({message.format!r}) cannot be decoded")
-        return image
+        return decode_image(data, f"{where} (a {message.format!r} CompressedImage)")
     if message.encoding not in _ENCODINGS:
         known = ", ".join(_ENCODINGS)
         raise LogError(f"{where}: image encoding {message.encoding!r} is not 8-bit (known: {known})")
     channels, conversion = _ENCODINGS[message.encoding]
     height, width, step = int(message.height), int(message.width), int(message.step)
+    if min(height, width) <= 0 or height * width > MAX_FRAME_PIXELS:
+        raise LogError(f"{where}: an image of {width}x{height} pixels (1 to {MAX_FRAME_PIXELS:,})")
     if step < width * channels or data.size < height * step:
         raise LogError(f"{where}: {data.size} bytes cannot hold {width}x{height} {message.encoding}")
     image = data[: height * step].reshape(height, step)[:, : width * channels].reshape(height, width, -1)

@@ -3,6 +3,7 @@ control rate, and the one way a frame of any size and colour becomes a DiVA fram
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,18 +15,6 @@ import numpy as np
 from arena.actions import Action
 from diva.errors import LogError
 from diva.method.features import FRAME_SHAPE
-
-__all__ = [
-    "CONTROL_RATE_HZ",
-    "STEP_SECONDS",
-    "TRUTH_COLUMNS",
-    "LogError",
-    "Trajectory",
-    "fit_frame",
-    "json_default",
-    "stack_frames",
-    "warn_resized",
-]
 
 TRUTH_COLUMNS = ("visible", "bearing", "distance", "gt_action")
 STEP_SECONDS = 0.5  # one control step: every log is recorded at this period
@@ -78,34 +67,154 @@ class Trajectory:
         return len(self.frames)
 
 
-def fit_frame(frame: np.ndarray, where: str, strict: bool) -> tuple[np.ndarray, str | None]:
-    """The frame as grey 320 x 240, and its original size when it had to be resized."""
+FITS = ("crop", "pad")  # how a frame of another aspect ratio becomes 4:3
+MAX_RATE_HZ = 1000.0  # a control rate above any camera's frame rate only repeats frames
+MAX_CONTROL_STEPS = 1_000_000  # control steps of one trajectory (about 10 GB of frames at most)
+MAX_SPAN_S = 1e8  # seconds a trajectory's frame times may span (three years)
+MAX_FRAME_PIXELS = 40_000_000  # a frame larger than this (about 7300 x 5500) is refused unread
+
+
+def fit_frame(
+    frame: np.ndarray, where: str, strict: bool, fit: str = "crop"
+) -> tuple[np.ndarray, str | None]:
+    """The frame as grey 320 x 240, and what was done to it when it was not that already.
+
+    A frame of another aspect ratio than 4:3 is centre-cropped to 4:3 (``fit="crop"``) or
+    padded to it by repeating its edge rows or columns (``fit="pad"``, no new corners), then
+    resized; it is never squashed. With ``strict``, any other size is a LogError.
+    """
     if frame.ndim == 3:
         frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
     if frame.dtype != np.uint8:
         raise LogError(f"{where}: frames must be 8-bit, got {frame.dtype}")
-    if frame.shape != FRAME_SHAPE:
-        if strict:
-            raise LogError(f"{where}: frame is {frame.shape[1]}x{frame.shape[0]}, expected 320x240 (strict)")
-        size = f"{frame.shape[1]}x{frame.shape[0]}"
-        return cv2.resize(frame, (FRAME_SHAPE[1], FRAME_SHAPE[0]), interpolation=cv2.INTER_AREA), size
-    return frame, None
+    if frame.shape == FRAME_SHAPE:
+        return frame, None
+    height, width = frame.shape
+    size = f"{width}x{height}"
+    if strict:
+        raise LogError(f"{where}: frame is {size}, expected 320x240 (strict)")
+    if fit not in FITS:
+        raise ValueError(f"fit must be one of {FITS}, got {fit!r}")
+    if min(height, width) == 0:
+        raise LogError(f"{where}: frame is {size}: it holds no pixel")
+    done = f"{size} resized to 320x240"
+    if width * 3 != height * 4:
+        frame, done = _to_four_thirds(frame, fit)
+    return cv2.resize(frame, (FRAME_SHAPE[1], FRAME_SHAPE[0]), interpolation=cv2.INTER_AREA), done
+
+
+def _to_four_thirds(frame: np.ndarray, fit: str) -> tuple[np.ndarray, str]:
+    """The frame cropped about its centre, or padded on both sides, to a 4:3 aspect ratio."""
+    height, width = frame.shape
+    if fit == "crop":
+        if width * 3 > height * 4:  # wider than 4:3: keep the centre columns
+            keep = max(1, round(height * 4 / 3))
+            left = (width - keep) // 2
+            out = frame[:, left : left + keep]
+        else:
+            keep = max(1, round(width * 3 / 4))
+            top = (height - keep) // 2
+            out = frame[top : top + keep]
+        what = "centre-cropped"
+    else:
+        target_w, target_h = max(width, round(height * 4 / 3)), max(height, round(width * 3 / 4))
+        dx, dy = target_w - width, target_h - height
+        out = cv2.copyMakeBorder(frame, dy // 2, dy - dy // 2, dx // 2, dx - dx // 2, cv2.BORDER_REPLICATE)
+        what = "padded"
+    return out, f"{width}x{height} {what} to {out.shape[1]}x{out.shape[0]} (4:3) and resized to 320x240"
 
 
 def warn_resized(where: Path | str, resized: list[str], stacklevel: int = 4) -> None:
-    """One warning per source for the frames resized to 320 x 240 (``resized``: their sizes)."""
+    """One warning per source for the frames fitted to 320 x 240 (``resized``: what was done)."""
     if resized:
-        sizes = ", ".join(sorted(set(resized)))
-        warnings.warn(
-            f"{where}: {len(resized)} frame(s) of size {sizes} resized to 320x240", stacklevel=stacklevel
-        )
+        done = "; ".join(sorted(set(resized)))
+        warnings.warn(f"{where}: {len(resized)} frame(s): {done}", stacklevel=stacklevel)
 
 
 def stack_frames(read: list[tuple[np.ndarray, str | None]], where: Path) -> np.ndarray:
     """The frames of :func:`fit_frame`'s results as one (T, 240, 320) stack, with one
-    warning for those that were resized."""
+    warning for those that were fitted."""
     warn_resized(where, [size for _, size in read if size])
     return np.stack([frame for frame, _ in read])
+
+
+def check_columns(where: Path | str, times: np.ndarray, truth: dict[str, np.ndarray]) -> None:
+    """Every column of a log in its range, whatever the source (a steps.csv, a Minari
+    dataset's infos), or a LogError naming the column and the first bad row."""
+    # times may be negative (the NOISY lesion's frames come before the run starts); an
+    # unknown bearing or distance is NaN (the irrelevant frames show no leader)
+    in_range = {
+        "time_s": np.isfinite,
+        "bearing": lambda v: np.isnan(v) | (np.abs(v) <= np.pi),
+        "distance": lambda v: np.isnan(v) | (v >= 0) & np.isfinite(v),
+        "gt_action": lambda v: np.isin(v, [a.value for a in Action]),
+    }
+    for column, values in {"time_s": times, **truth}.items():
+        ok = in_range[column](values) if column in in_range else np.ones(len(values), dtype=bool)
+        if not ok.all():
+            row = int(np.flatnonzero(~ok)[0])
+            raise LogError(f"{where}: column {column!r} out of range at row {row}: {values[row]!r}")
+    if (np.diff(times) < 0).any():
+        row = int(np.flatnonzero(np.diff(times) < 0)[0]) + 1
+        raise LogError(f"{where}: column 'time_s' goes back in time at row {row}")
+
+
+def check_rate(rate: float, name: str = "rate") -> float:
+    """A control rate in Hz: a finite number in (0, MAX_RATE_HZ]."""
+    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):
+        raise ValueError(f"{name} must be a number of Hz in (0, {MAX_RATE_HZ:g}], got {rate!r}")
+    return float(rate)
+
+
+def control_picks(stamps_ns: np.ndarray, period_ns: int, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The control times (ns) every ``period_ns`` from the first stamp to the last, and for
+    each the index of the latest frame stamped at or before it; ``stamps_ns``: sorted int64.
+
+    A source whose frames come no faster than the control rate (a median interval of at
+    least 0.9 periods) keeps every frame at its own stamp instead: a log already at the
+    control rate, with a clock's jitter, is not thinned or padded by the rule."""
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    if len(stamps_ns) < 2 or np.median(np.diff(stamps_ns)) >= 0.9 * period_ns:
+        return stamps_ns.copy(), np.arange(len(stamps_ns))
+    span = int(stamps_ns[-1] - stamps_ns[0])
+    steps = span // period_ns + 1
+    if steps > MAX_CONTROL_STEPS:
+        raise LogError(
+            f"{where}: {span / 1e9:.1f} s at {1e9 / period_ns:g} Hz would be {steps:,} control steps "
+            f"(at most {MAX_CONTROL_STEPS:,}): lower --rate"
+        )
+    times = stamps_ns[0] + period_ns * np.arange(steps, dtype=np.int64)
+    return times, np.searchsorted(stamps_ns, times, side="right") - 1
+
+
+def at_control_rate(trajectory: Trajectory, rate: float, where: str) -> Trajectory:
+    """The trajectory resampled to ``rate`` Hz by its frame times (:func:`control_picks`):
+    its frames, actions and ground truth at each control time. ``meta`` records the
+    source's frames and median frame rate, and the rate."""
+    rate = check_rate(rate)
+    times = trajectory.times
+    span = float(times[-1] - times[0]) if np.isfinite(times).all() else float("nan")
+    if not 0 <= span <= MAX_SPAN_S or (np.diff(times) < 0).any():
+        raise LogError(
+            f"{where}: the frame times must rise over at most {MAX_SPAN_S:g} s (they span {span:g} s)"
+        )
+    stamps = np.round((times - times[0]) * 1e9).astype(np.int64)
+    control, picks = control_picks(stamps, round(1e9 / rate), where)
+    interval = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+    meta = {
+        **trajectory.meta,
+        "source_frames": len(trajectory),
+        "source_fps": 1.0 / interval if interval > 0 else None,
+        "rate_hz": rate,
+    }
+    if len(picks) == len(trajectory) and (control == stamps).all():  # kept whole, times exact
+        return Trajectory(trajectory.frames, trajectory.actions, times, trajectory.truth, meta)
+    truth = (
+        None if trajectory.truth is None else {k: np.asarray(v)[picks] for k, v in trajectory.truth.items()}
+    )
+    return Trajectory(
+        trajectory.frames[picks], trajectory.actions[picks], times[0] + control * 1e-9, truth, meta
+    )
 
 
 def json_default(value: Any) -> Any:

@@ -1,5 +1,6 @@
-"""Videos: any video OpenCV can decode, read as a naive run, and trajectories written as
-lossless (FFV1) videos that read back to the same frames."""
+"""Videos: any video OpenCV can decode, read as a naive run at the control rate by the
+video's own frame times, and trajectories written as lossless (FFV1) videos that read
+back to the same frames."""
 
 from __future__ import annotations
 
@@ -11,40 +12,89 @@ import cv2
 import numpy as np
 
 from diva.method.features import FRAME_SHAPE
-from diva.sources.trajectory import CONTROL_RATE_HZ, LogError, Trajectory, fit_frame, stack_frames
+from diva.sources.trajectory import (
+    CONTROL_RATE_HZ,
+    LogError,
+    Trajectory,
+    check_rate,
+    control_picks,
+    fit_frame,
+    stack_frames,
+)
 
 VIDEO_SUFFIXES = (".mkv", ".avi")  # containers of the lossless FFV1 codec
 
 
-def read_video(path: Path, strict: bool = False) -> Trajectory:
-    """A video file as one go-ahead trajectory (every action AHEAD, no ground truth)."""
-    frames = read_video_frames(path, strict)
-    return Trajectory(frames, np.zeros(len(frames), dtype=int), meta={"source": "real", "origin": str(path)})
-
-
-def read_video_frames(path: Path, strict: bool) -> np.ndarray:
-    """Every frame of a video, grey 320 x 240: uint8 (T, 240, 320)."""
-    capture = cv2.VideoCapture(str(path))
-    frames = []
-    try:
-        declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
-        while True:
-            ok, frame = capture.read()
-            if not ok:
-                break
-            frames.append(fit_frame(frame, f"{path} frame {len(frames)}", strict))
-    finally:
-        capture.release()
-    if not frames:
+def read_video(
+    path: Path, strict: bool = False, rate: float = CONTROL_RATE_HZ, fit: str = "crop"
+) -> Trajectory:
+    """A video file as one go-ahead trajectory (every action AHEAD, no ground truth) at
+    ``rate`` Hz: each control time gets the latest frame at or before it, by the frames'
+    own timestamps (:func:`~diva.sources.trajectory.control_picks`). Two passes: the
+    first reads the times, the second decodes only the frames kept."""
+    rate = check_rate(rate)
+    stamps_ns, declared = _frame_times(path)
+    if len(stamps_ns) == 0:
         raise LogError(
             f"{path}: not a log folder nor a video OpenCV can decode (an unreadable, empty or unknown file)"
         )
-    if declared > len(frames):
-        message = f"{path}: the video ends early: {len(frames)} of its {declared} frames could be decoded"
+    if declared > len(stamps_ns):
+        message = f"{path}: the video ends early: {len(stamps_ns)} of its {declared} frames could be decoded"
         if strict:
             raise LogError(message + " (strict)")
         warnings.warn(message, stacklevel=3)
-    return stack_frames(frames, path)
+    control, picks = control_picks(stamps_ns - stamps_ns[0], round(1e9 / rate), str(path))
+    frames = _decode(path, picks, strict, fit)
+    interval = float(np.median(np.diff(stamps_ns))) * 1e-9 if len(stamps_ns) > 1 else 0.0
+    meta = {
+        "source": "real",
+        "origin": str(path),
+        "source_frames": len(stamps_ns),
+        "source_fps": 1.0 / interval if interval > 0 else None,
+        "rate_hz": rate,
+    }
+    return Trajectory(frames, np.zeros(len(frames), dtype=int), control * 1e-9, meta=meta)
+
+
+def _frame_times(path: Path) -> tuple[np.ndarray, int]:
+    """Each frame's time (int64 ns, from the start) and the frame count the file declares.
+    The container's timestamps, or the frame index over the declared rate where they do not
+    rise, or the control rate where the file declares none."""
+    capture = cv2.VideoCapture(str(path))
+    stamps = []
+    try:
+        declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
+        while capture.grab():
+            stamps.append(capture.get(cv2.CAP_PROP_POS_MSEC))
+    finally:
+        capture.release()
+    ms = np.asarray(stamps, dtype=np.float64)
+    if len(ms) > 1 and not (np.diff(ms) > 0).all():
+        ms = np.arange(len(ms)) * 1e3 / (fps if 0 < fps < 1e4 else CONTROL_RATE_HZ)
+    return np.round(ms * 1e6).astype(np.int64), declared
+
+
+def _decode(path: Path, picks: np.ndarray, strict: bool, fit: str) -> np.ndarray:
+    """The frames at ``picks`` (sorted, repeats allowed), grey 320 x 240."""
+    capture = cv2.VideoCapture(str(path))
+    wanted = set(int(i) for i in picks)
+    frames: dict[int, tuple[np.ndarray, str | None]] = {}
+    try:
+        index = 0
+        while index <= picks[-1] and capture.grab():
+            if index in wanted:
+                ok, frame = capture.retrieve()
+                if not ok:
+                    raise LogError(f"{path} frame {index}: cannot be decoded")
+                frames[index] = fit_frame(frame, f"{path} frame {index}", strict, fit)
+            index += 1
+    finally:
+        capture.release()
+    missing = wanted - set(frames)
+    if missing:
+        raise LogError(f"{path}: frame {min(missing)} could be read once but not twice (a changing file?)")
+    return stack_frames([frames[int(i)] for i in picks], path)
 
 
 def write_video(trajectory: Trajectory, path: str | os.PathLike, fps: float = CONTROL_RATE_HZ) -> Path:
