@@ -246,24 +246,28 @@ def test_run_reports_follow_durations_and_writes_a_video(model, tmp_path, capsys
 
 
 def test_replay_gives_actions_values_and_ground_truth(logs, model, tmp_path, capsys):
+    from diva.method.controller import DivaController
+    from diva.method.model import ValueModel
+    from diva.sources.read import read_trajectory
+
     out = tmp_path / "replay.csv"
     assert main(["-q", "replay", str(logs / "traj_000"), "--model", str(model), "--out", str(out)]) == 0
     rows = list(csv.DictReader(out.open()))
-    assert len(rows) == 12
-    speed = json.loads(model.with_suffix(".json").read_text())["controller"]["actions"] == "speed"
-    assert set(rows[0]) == {
-        "trajectory",
-        "t",
-        "action",
-        "v_ahead",
-        "v_right",
-        "v_left",
-        *(["v_stop"] if speed else []),
-        "gt_action",
-        "visible",
-    }
-    assert all(r["action"] in {"0", "1", "2", "3"} and r["gt_action"] in {"0", "1", "2"} for r in rows)
-    assert np.isfinite([float(r["v_right"]) for r in rows]).all()
+    loaded = ValueModel.load(model)
+    names = [f"v_{a.name.lower()}" for a in DivaController(loaded).actions]
+    assert list(rows[0]) == ["trajectory", "t", "action", *names, "blind", "gt_action", "visible"]
+    # each row is what the controller decides on that frame, after a reset at the run's start
+    log = read_trajectory(logs / "traj_000")
+    controller = DivaController(loaded)
+    assert len(rows) == len(log) == 12
+    for t, (row, frame) in enumerate(zip(rows, log.frames, strict=True)):
+        action = controller.act(frame)
+        assert (int(row["t"]), int(row["action"])) == (t, int(action))
+        assert [float(row[n]) for n in names] == pytest.approx(controller.last_values, rel=1e-5)
+        assert (
+            int(row["gt_action"]) == log.truth["gt_action"][t]
+            and int(row["visible"]) == log.truth["visible"][t]
+        )
     assert "agrees with the ground truth" in capsys.readouterr().err
 
 
@@ -510,3 +514,65 @@ def test_an_output_on_the_model_named_without_its_suffix_is_refused(model, capsy
     assert "would write over the input" in capsys.readouterr().err
     assert main(["-q", "train", str(model.parent), "--out", str(model.parent) + "/"]) == 2
     assert "is a folder" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------
+# one run is enough; every setting has a flag
+# --------------------------------------------------------------------------------------------
+def test_one_video_trains_with_no_flags_and_says_what_it_did(logs, tmp_path, capsys):
+    from diva.method.model import ValueModel
+
+    assert main(["-q", "export", str(logs / "traj_000"), "--video", str(tmp_path / "run.mkv")]) == 0
+    capsys.readouterr()
+    assert main(["train", str(tmp_path / "run.mkv"), "--out", str(tmp_path / "m.npz")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 2 and out.startswith("one run: nothing can be held out")
+    assert "actions=speed, FAST threshold=120, C=1e-07, wrap=False" in out
+    model = ValueModel.load(tmp_path / "m.npz")
+    notes = json.loads((tmp_path / "m.json").read_text())["notes"]
+    assert notes["selection"] is None and notes["not_selected"] == "one run: nothing could be held out"
+    assert (model.controller.actions, model.features.threshold, model.estimator.C) == ("speed", 120, 1e-7)
+    assert model.controller.transition.wrap is False
+    assert main(["-q", "train", str(tmp_path / "run.mkv"), "--actions", "paper", "--C", "1e-5", "--out",
+                 str(tmp_path / "p.npz")]) == 0  # fmt: skip
+    paper = ValueModel.load(tmp_path / "p.npz")  # the paper set's own defaults for what was left open
+    assert paper.controller.transition.wrap is True and paper.controller.scales == (1.0, 0.7, 0.5)
+    assert paper.estimator.C == 1e-5 and paper.features.threshold == 120
+
+
+def test_with_every_setting_given_no_selection_runs(logs, tmp_path, monkeypatch, capsys):
+    import diva.method.selection as selection
+    from diva.method.model import ValueModel
+
+    def never(*args, **kwargs):
+        raise AssertionError("the criterion ran")
+
+    monkeypatch.setattr(selection, "displacement_accuracy", never)
+    monkeypatch.setattr(selection, "select_pipeline", never)
+    given = ["--actions", "paper", "--threshold", "60", "--C", "1e-6", "--no-wrap", "--scale-search"]
+    assert main(["-q", "train", str(logs), *given, "--out", str(tmp_path / "g.npz")]) == 0
+    assert "no selection (every setting was given)" in capsys.readouterr().out
+    model = ValueModel.load(tmp_path / "g.npz")
+    assert model.controller.scales == (1.0, 0.7, 0.5) and model.controller.transition.wrap is False
+    # the same settings fitted by hand: RankSVM on all runs' FAST-60 counts
+    from diva.method.features import KeypointGrid
+    from diva.method.ranking import RankSVM
+    from diva.method.training_data import training_set
+    from diva.sources.read import read_trajectories
+
+    X, y, groups = training_set(read_trajectories([logs]), KeypointGrid("fast", 4, 60))
+    np.testing.assert_allclose(model.weights, RankSVM(C=1e-6).fit(X, y, groups).coef_, rtol=1e-9, atol=1e-15)
+    with pytest.raises(AssertionError, match="the criterion ran"):  # one setting open: it runs
+        main(["-q", "train", str(logs), *given[:-1], "--out", str(tmp_path / "h.npz")])
+
+
+def test_train_warns_when_the_model_is_blind(tmp_path, capsys):
+    folder = tmp_path / "grey"
+    folder.mkdir()
+    for i in range(6):
+        cv2.imwrite(str(folder / f"{i}.png"), np.full((240, 320), 128, np.uint8))
+    with pytest.warns(UserWarning) as warned:
+        assert main(["-q", "train", str(folder), "--out", str(tmp_path / "m.npz")]) == 0
+    messages = [str(w.message) for w in warned]
+    assert any("100% of the frames have no FAST keypoint at threshold 120" in m for m in messages)
+    assert any("every weight of the model is zero" in m for m in messages)

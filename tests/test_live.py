@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import cv2
 import gymnasium as gym
@@ -180,3 +181,35 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_record(model, camera_frames, tmp_pat
     decided = len(lines) + len(out.splitlines())
     assert 3 <= decided < 60
     assert len(read_trajectory(record)) == decided
+
+
+def test_frames_without_texture_are_blind_decisions_and_the_lab_gives_none(
+    model, camera_frames, tmp_path, capsys
+):
+    flat = write_video(tmp_path / "flat.mkv", np.full((40, 240, 320), 90, np.uint8), 10.0)
+    with pytest.warns(UserWarning, match="8 of 8 decisions were blind"):
+        assert main(["-q", "live", "--model", str(model), "--source", str(flat)]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(lines) == 8 and all(d["blind"] for d in lines) and {d["action"] for d in lines} == {"AHEAD"}
+    assert len({v for d in lines for v in d["values"].values()}) == 1  # one value for every action
+    lab = write_video(tmp_path / "lab.mkv", camera_frames[:40], 10.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning at all
+        assert main(["-q", "live", "--model", str(model), "--source", str(lab)]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(lines) == 8 and not any(d["blind"] for d in lines)
+
+
+def test_replay_marks_blind_frames_in_its_csv(model, camera_frames, tmp_path, capsys):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, frame in enumerate([camera_frames[0], np.full((240, 320), 90, np.uint8), camera_frames[1]]):
+        cv2.imwrite(str(folder / f"{i}.png"), frame)
+    with pytest.warns(UserWarning, match="1 of 3 decisions were blind"):
+        assert (
+            main(["-q", "replay", str(folder), "--model", str(model), "--out", str(tmp_path / "r.csv")]) == 0
+        )
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "r.csv").open()))
+    assert [r["blind"] for r in rows] == ["0", "1", "0"]

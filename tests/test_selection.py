@@ -192,3 +192,32 @@ def test_too_few_runs_are_refused():
         select_pipeline(
             [Trajectory(frames, np.zeros(5, int)), Trajectory(frames[:1], np.zeros(1, int))], "auto", SMALL
         )
+
+
+def test_what_the_criterion_meant_in_the_lab_is_the_committed_study():
+    """The figures that ``diva train`` prints beside its accuracy, and the settings that one run
+    trains with, are those of the committed study (benchmarks/selection_study.py)."""
+    import json
+    from pathlib import Path
+
+    from diva.method import selection
+
+    root = Path(__file__).resolve().parents[1]
+    study = json.loads((root / "benchmarks" / "results" / "selection_study.json").read_text())
+    results = json.loads((root / "docs" / "results" / "results.json").read_text())
+    rows = [(r["accuracy"], r["online"]["mean"]) for v in study["by_action_set"].values() for r in v["rows"]]
+    for low, high, median in selection.ACCURACY_BANDS:
+        steps = [m for a, m in rows if low <= a < high or (high == 1.0 and a == 1.0)]
+        assert round(float(np.median(steps)), 1) == median, (low, high)
+    assert round(results["evaluation"]["GoAhead"]["mean"], 1) == selection.LAB_GO_AHEAD_STEPS
+    for actions, (accuracy, steps) in selection.LAB_CHOSEN.items():
+        chosen = study["by_action_set"][actions]["chosen_by_accuracy"]
+        assert (round(chosen["accuracy"], 3), round(chosen["online_mean"], 1)) == (accuracy, steps)
+    best = study["selection"]["best"]
+    assert study["selection"]["actions"] == selection.SINGLE_RUN["actions"]
+    assert (best["threshold"], best["C"]) == (selection.SINGLE_RUN["threshold"], selection.SINGLE_RUN["C"])
+    for actions, (wrap, scales) in selection.SINGLE_RUN_CONTROLLER.items():
+        chosen = study["by_action_set"][actions]["chosen_by_accuracy"]
+        assert (chosen["wrap"], tuple(chosen["scales"])) == (wrap, scales), actions
+    text = selection.explain_accuracy(0.549, "speed")
+    assert "settings scoring 0.5-0.7 followed a leader for a median of 53 steps" in text

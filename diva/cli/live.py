@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from diva.cli.common import CommandError, check_output, model_files, path, positive
+from diva.cli.common import CommandError, check_output, model_files, path, positive, warn_blind
 
 
 def add_parser(sub) -> None:
@@ -20,6 +20,12 @@ def add_parser(sub) -> None:
     p.add_argument("--record", type=path, help="write the decided frames and actions as a log folder")
     p.add_argument("--max-steps", type=positive(int), help="stop after this many decisions")
     p.add_argument("--realtime", action="store_true", help="read a video file at its own speed, as a camera")
+    p.add_argument(
+        "--fit",
+        choices=("crop", "pad"),
+        default="crop",
+        help="frames whose aspect ratio is not 4:3 are centre-cropped or padded to 4:3, then resized",
+    )
     p.set_defaults(func=run)
 
 
@@ -36,19 +42,36 @@ def run(args) -> int:
     controller = DivaController(ValueModel.load(args.model))
     capture, is_file = open_source(args.source)
 
+    blind = []
+
     def emit(decision) -> None:
+        blind.append(decision.blind)
         print(json.dumps(decision.as_json()), flush=True)  # one line per decision, at once
 
     meta = {"origin": args.source, "model": str(args.model)}
     try:
         n = run_live(
-            controller, capture, is_file, emit, args.rate, args.record, args.max_steps, args.realtime, meta
+            controller,
+            capture,
+            is_file,
+            emit,
+            args.rate,
+            args.record,
+            args.max_steps,
+            args.realtime,
+            meta,
+            args.fit,
         )
     except StreamError as exc:
+        warn_blind(sum(blind), len(blind))
         raise CommandError(f"{args.source}: {exc}") from None
     except KeyboardInterrupt:
+        warn_blind(sum(blind), len(blind))
         print(f"diva live: stopped by Ctrl-C{_recorded(args.record)}", file=sys.stderr)
         return 0
+    warn_blind(sum(blind), n)
+    if n == 0:
+        raise CommandError(f"{args.source}: no frame could be decoded: not a video, camera or stream")
     print(
         f"diva live: {args.source}: end of stream after {n} decisions{_recorded(args.record)}",
         file=sys.stderr,

@@ -6,7 +6,7 @@ import csv
 import sys
 from pathlib import Path
 
-from diva.cli.common import LOGS_HELP, check_output, load_logs, model_files, non_negative, path
+from diva.cli.common import LOGS_HELP, check_output, load_logs, model_files, non_negative, path, warn_blind
 
 
 def add_parser(sub, sources) -> None:
@@ -33,11 +33,12 @@ def run(args) -> int:
     model = ValueModel.load(args.model)
     trajs = load_logs(args, args.logs)
     out = io.StringIO() if args.out else sys.stdout  # written whole, atomically, at the end
-    agree, heading, seen = _write_rows(csv.writer(out), model, trajs, args)
+    agree, heading, seen, blind, rows = _write_rows(csv.writer(out), model, trajs, args)
     if args.out:  # only a complete replay replaces the file: an error or Ctrl-C leaves it as it was
         target = Path(args.out)
         target.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(target, lambda f: f.write(out.getvalue().encode()))
+    warn_blind(blind, rows)
     if seen:
         # the ground truth's action says where to turn, never when to wait
         stop = f"; counting STOP as AHEAD: {heading}/{seen} ({heading / seen:.2f})"
@@ -49,24 +50,29 @@ def run(args) -> int:
     return 0
 
 
-def _write_rows(writer, model, trajs, args) -> tuple[int, int, int]:
+def _write_rows(writer, model, trajs, args) -> tuple[int, int, int, int, int]:
     """One CSV row a frame; returns the visible frames on which the policy agrees with the
-    ground truth's action, on which it agrees counting STOP as AHEAD, and their number."""
+    ground truth's action, on which it agrees counting STOP as AHEAD, their number, the
+    blind decisions (every candidate valued the same) and the rows written."""
     from arena.actions import Action, action_set
     from diva.experiments.training import replay
+    from diva.method.controller import is_blind
 
     columns = [f"v_{a.name.lower()}" for a in action_set(model.controller.actions)]
-    writer.writerow(["trajectory", "t", "action", *columns, "gt_action", "visible"])
-    agree = heading = seen = 0  # heading: STOP counts as AHEAD (neither turns)
+    writer.writerow(["trajectory", "t", "action", *columns, "blind", "gt_action", "visible"])
+    agree = heading = seen = blind = rows = 0  # heading: STOP counts as AHEAD (neither turns)
     for i, traj in enumerate(trajs):
         actions, values = replay(model, traj, args.mode, args.margin)
         truth = traj.truth or {}
         for t in range(len(traj)):
             gt = int(truth["gt_action"][t]) if "gt_action" in truth else ""
             vis = int(bool(truth["visible"][t])) if "visible" in truth else ""
-            writer.writerow([i, t, int(actions[t]), *(f"{v:.6g}" for v in values[t]), gt, vis])
+            no_view = is_blind(values[t])
+            blind += no_view
+            rows += 1
+            writer.writerow([i, t, int(actions[t]), *(f"{v:.6g}" for v in values[t]), int(no_view), gt, vis])
             if gt != "" and vis == 1:
                 seen += 1
                 agree += int(actions[t]) == gt
                 heading += int(actions[t]) == gt or (actions[t] == Action.STOP and gt == Action.AHEAD)
-    return agree, heading, seen
+    return agree, heading, seen, blind, rows

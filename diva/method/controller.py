@@ -32,7 +32,15 @@ from diva.method.settings import (
 )
 from diva.method.transition import TransitionModel, grid_columns, shift_pixels, zoom_transpose
 
-__all__ = ["DEFAULT_MARGIN", "DEFAULT_MODE", "MODES", "ControllerSettings", "DivaController"]
+__all__ = ["DEFAULT_MARGIN", "DEFAULT_MODE", "MODES", "ControllerSettings", "DivaController", "is_blind"]
+
+
+def is_blind(values) -> bool:
+    """Whether the candidate values of one decision are all equal, so that the model saw
+    nothing to choose by (a frame without texture, or features it gives no weight) and the
+    decision is AHEAD by default."""
+    values = np.asarray(values, dtype=np.float64)
+    return bool(len(values) and (values == values[0]).all())
 
 
 class DivaController:

@@ -60,6 +60,7 @@ SHIFT_STEPS = (1.0, 1.5, 2.0)  # displacements by this many turn steps, either w
 NEAR_FACTORS = (1.5, 2.0)  # "seen nearer": the start view's grid zoomed by these
 FAR_FACTORS = (1.5, 2.0)  # "seen farther": the start frame downscaled by these
 Views = list[tuple[str, np.ndarray, tuple[Action, ...]]]
+MAX_C = 1e12  # beyond, the squared hinge's C overflows the solver's arithmetic
 
 
 @dataclass(frozen=True)
@@ -150,13 +151,15 @@ class Candidate:
 @dataclass
 class PipelineSelection:
     """What :func:`select_pipeline` found: the chosen action set, every scored candidate
-    (by action set, in grid order), the best, and the model fitted with it on all runs."""
+    (by action set, in grid order), the best, the model fitted with it on all runs, and
+    the share of the runs' frames in which its features find no keypoint."""
 
     actions: str
     grid: SelectionGrid
     candidates: dict[str, list[Candidate]]
     best: Candidate
     model: ValueModel
+    blind_share: float = 0.0
 
     def best_of(self, actions: str) -> Candidate:
         """The best candidate of one action set for the chosen value (its threshold and C):
@@ -272,8 +275,10 @@ def select_pipeline(
         for name, cands in scored.items()
     }
     chosen = max(at_value, key=lambda name: at_value[name].accuracy) if actions == "auto" else actions
-    model = fit_candidate(trajectories, at_value[chosen], chosen, grid)
-    return PipelineSelection(chosen, grid, scored, at_value[chosen], model)
+    best = at_value[chosen]
+    settings = Settings(chosen, best.threshold, best.C, best.wrap, best.scales)
+    model, X = fit_settings(trajectories, settings, grid)
+    return PipelineSelection(chosen, grid, scored, best, model, keypointless_share(X))
 
 
 def fit_candidate(
@@ -285,11 +290,100 @@ def fit_candidate(
 ) -> ValueModel:
     """The model of ``candidate`` for ``actions``, fitted on all ``trajectories``; ``data``
     is their ``training_set`` for the candidate's features when already at hand."""
-    features = KeypointGrid(grid.detector, grid.block, candidate.threshold)
+    settings = Settings(actions, candidate.threshold, candidate.C, candidate.wrap, candidate.scales)
+    return fit_settings(trajectories, settings, grid, data)[0]
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Every setting the selection chooses: the action set, the FAST threshold, RankSVM's C,
+    the transition model's wrap and the scale search (``(1.0,)``: none)."""
+
+    actions: str
+    threshold: int
+    C: float
+    wrap: bool
+    scales: tuple[float, ...] = (1.0,)
+
+    def __post_init__(self) -> None:
+        action_set(self.actions)
+        KeypointGrid("fast", 4, self.threshold)  # validates the threshold
+        if not (isinstance(self.C, (int, float)) and math.isfinite(self.C) and 0 < self.C <= MAX_C):
+            raise ValueError(f"C must be a number in (0, {MAX_C:g}], got {self.C!r}")
+        ControllerSettings(actions=self.actions, scales=self.scales)  # refuses a search with STOP
+
+    def describe(self) -> str:
+        search = "" if Action.STOP in action_set(self.actions) else f", scale search={self.scales != (1.0,)}"
+        return (
+            f"actions={self.actions}, FAST threshold={self.threshold}, C={self.C:g}, wrap={self.wrap}{search}"
+        )
+
+
+# What one run trains with when settings are left open: nothing can be held out, so each
+# takes the value the selection chooses most often (benchmarks/results/selection_study.json,
+# naive_protocols.json, docs/results/results.json: the speed set, FAST threshold 120 and
+# C = 1e-7 in every shipped choice; no wrap for the speed set, wrap and the scale search for
+# the paper's set, as the study chose for each).
+SINGLE_RUN = {"actions": "speed", "threshold": 120, "C": 1e-7}
+SINGLE_RUN_CONTROLLER = {"speed": (False, (1.0,)), "paper": (True, SCALE_SEARCH)}
+
+
+def single_run_settings(
+    actions: str | None, threshold: int | None, C: float | None, wrap: bool | None, search: bool | None
+) -> Settings:
+    """The settings of one run: those given, and :data:`SINGLE_RUN` for the others."""
+    actions = actions if actions not in (None, "auto") else SINGLE_RUN["actions"]
+    default_wrap, default_scales = SINGLE_RUN_CONTROLLER[actions]
+    scales = default_scales if search is None else (SCALE_SEARCH if search else (1.0,))
+    return Settings(
+        actions,
+        SINGLE_RUN["threshold"] if threshold is None else threshold,
+        SINGLE_RUN["C"] if C is None else C,
+        default_wrap if wrap is None else bool(wrap),
+        scales,
+    )
+
+
+def fit_settings(
+    trajectories: list[Run], settings: Settings, grid: SelectionGrid, data: tuple | None = None
+) -> tuple[ValueModel, np.ndarray]:
+    """The model of ``settings`` fitted on all ``trajectories`` (no selection, no criterion),
+    and its training features X (N, n_features); ``data`` is their ``training_set`` for
+    the settings' features when already at hand. ``grid`` gives the detector, the block and
+    the transition model's shift and looming."""
+    features = KeypointGrid(grid.detector, grid.block, settings.threshold)
     X, y, groups = data if data is not None else training_set(trajectories, features)
-    estimator = RankSVM(C=candidate.C).fit(sp.csr_matrix(X, dtype=np.float64), y, groups)
-    return ValueModel(
-        features, estimator, controller_settings(actions, candidate.wrap, candidate.scales, grid)
+    estimator = RankSVM(C=settings.C).fit(sp.csr_matrix(X, dtype=np.float64), y, groups)
+    controller = controller_settings(settings.actions, settings.wrap, settings.scales, grid)
+    return ValueModel(features, estimator, controller), X
+
+
+def keypointless_share(X) -> float:
+    """The share of rows of a feature matrix (N, n_features) with no keypoint at all."""
+    X = sp.csr_matrix(X)
+    return float(np.mean(np.diff(X.indptr) == 0)) if X.shape[0] else 0.0
+
+
+# What the criterion meant in the simulated lab: benchmarks/selection_study.py scored every
+# candidate of the grid on 22 naive runs and ran it for 100 Braitenberg episodes (seeds
+# 10000..); tests/test_selection.py checks these figures against
+# benchmarks/results/selection_study.json and docs/results/results.json.
+ACCURACY_BANDS = ((0.0, 0.5, 34.0), (0.5, 0.7, 53.4), (0.7, 0.85, 94.1), (0.85, 1.0, 113.7))
+LAB_GO_AHEAD_STEPS = 35.6  # driving straight ahead, on the same seeds
+LAB_CHOSEN = {"speed": (0.931, 190.2), "paper": (0.882, 121.9)}  # (accuracy, follow steps)
+
+
+def explain_accuracy(accuracy: float, actions: str) -> str:
+    """What a held-out displacement accuracy meant in the simulated lab, in two lines."""
+    bands = "; ".join(f"{lo:g}-{hi:g}: {steps:.0f}" for lo, hi, steps in ACCURACY_BANDS)
+    band = next((b for b in ACCURACY_BANDS if b[0] <= accuracy < b[1]), ACCURACY_BANDS[-1])
+    chosen_accuracy, chosen_steps = LAB_CHOSEN.get(actions, LAB_CHOSEN["speed"])
+    return (
+        f"held-out displacement accuracy {accuracy:.3f}: the share of displaced start views (shifted, "
+        "nearer, farther) that the controller undoes.\n"
+        f"In the simulated lab, settings scoring {band[0]:g}-{band[1]:g} followed a leader for a median of "
+        f"{band[2]:.0f} steps (by score, {bands}; driving straight ahead: {LAB_GO_AHEAD_STEPS:.0f}); the "
+        f"shipped {actions} choice scored {chosen_accuracy:.2f} and followed {chosen_steps:.0f}."
     )
 
 

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from arena.actions import Action
-from diva.method.controller import DivaController
+from diva.method.controller import DivaController, is_blind
 from diva.sources.log_folder import TrajectoryWriter
 from diva.sources.trajectory import LogError, fit_frame
 
@@ -33,15 +33,28 @@ class StreamError(RuntimeError):
 @dataclass(frozen=True)
 class Decision:
     """One control step: its index ``t``, the source time ``time_s`` (s) of the frame it
-    decided on, the chosen ``action`` and the candidate ``values`` (action name: V)."""
+    decided on, the chosen ``action`` and the candidate ``values`` (action name: V).
+    ``blind``: every candidate had the same value, so the model saw nothing to choose by
+    (a frame without texture, or features the model gives no weight) and the action is
+    AHEAD by default."""
 
     t: int
     time_s: float
     action: Action
     values: dict[str, float]
 
+    @property
+    def blind(self) -> bool:
+        return is_blind(list(self.values.values()))
+
     def as_json(self) -> dict[str, Any]:
-        return {"t": self.t, "time_s": self.time_s, "action": self.action.name, "values": self.values}
+        return {
+            "t": self.t,
+            "time_s": self.time_s,
+            "action": self.action.name,
+            "values": self.values,
+            "blind": self.blind,
+        }
 
 
 def open_source(source: str) -> tuple[Any, bool]:
@@ -85,11 +98,14 @@ def run_live(
     max_steps: int | None = None,
     realtime: bool = False,
     meta: dict[str, Any] | None = None,
+    fit: str = "crop",
 ) -> int:
     """Decide at ``rate`` Hz until the stream ends (or ``max_steps`` decisions); returns
-    the number of decisions. A file that ends before its declared frame count, or a camera
-    or stream that stops giving frames, raises StreamError after the decisions made so far
-    are emitted and recorded; Ctrl-C (KeyboardInterrupt) likewise stops after recording."""
+    the number of decisions. Frames of another shape are fitted as ``fit`` says
+    (:func:`~diva.sources.trajectory.fit_frame`). A file that ends before its declared
+    frame count, or a camera or stream that stops giving frames, raises StreamError after
+    the decisions made so far are emitted and recorded; Ctrl-C (KeyboardInterrupt)
+    likewise stops after recording."""
     if not (rate > 0 and np.isfinite(rate)):
         raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
     writer = TrajectoryWriter(record) if record is not None else None
@@ -106,7 +122,7 @@ def run_live(
             frames_read += 1
             if now + 1e-9 < decided / rate:  # not yet the next control time
                 continue
-            grey, _ = fit_frame(frame, f"frame {frames_read - 1}", strict=False)
+            grey, _ = fit_frame(frame, f"frame {frames_read - 1}", strict=False, fit=fit)
             action = controller.act(grey)
             values = {
                 a.name: float(v) for a, v in zip(controller.actions, controller.last_values, strict=True)
