@@ -31,6 +31,17 @@ ACTION_SETS: dict[str, tuple[Action, ...]] = {
 }
 DEFAULT_ACTION_SET = "paper"
 
+# Each action as a velocity command, in units of the robot's forward speed and turn rate:
+# (linear, angular), angular counter-clockwise (left) positive. A turn is an arc at the
+# forward speed; STOP holds still. The simulated robot's units are
+# ``arena.config.ArenaConfig``'s ``robot.speed`` (m/s) and ``turn_rate`` (rad/s).
+VELOCITY_UNITS: dict[Action, tuple[int, int]] = {
+    Action.AHEAD: (1, 0),
+    Action.RIGHT: (1, -1),
+    Action.LEFT: (1, 1),
+    Action.STOP: (0, 0),
+}
+
 
 def action_set(name: str) -> tuple[Action, ...]:
     """The actions of the set called ``name`` ("paper" or "speed"), in Action order."""

@@ -171,6 +171,11 @@ class ArenaConfig:
         """Heading change (rad) of one RIGHT or LEFT step: atan(delta_px / f)."""
         return math.atan(self.delta_px / self.camera.focal_px)
 
+    @property
+    def turn_rate(self) -> float:
+        """The turn rate (rad/s) of a RIGHT or LEFT step: its turn angle over the step."""
+        return self.turn_angle / self.step_seconds
+
     def with_overrides(self, overrides: dict[str, Any] | None) -> ArenaConfig:
         """A copy with fields replaced; nested ``camera``/``robot``/``drift`` take dicts.
 

@@ -48,7 +48,7 @@ class Arena:
         # difference that turns the robot by cfg.turn_angle over the step. Derived once; the
         # config is frozen.
         speed = cfg.robot.speed
-        turn = (cfg.turn_angle / cfg.step_seconds) * cfg.robot.wheel_base / 2
+        turn = cfg.turn_rate * cfg.robot.wheel_base / 2
         self._wheel_speeds = {
             int(Action.AHEAD): (speed, speed),
             int(Action.RIGHT): (speed + turn, speed - turn),

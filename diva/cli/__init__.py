@@ -10,7 +10,7 @@ import argparse
 import os
 import sys
 
-from diva.cli import evaluate, export, live, record, replay, run, train
+from diva.cli import evaluate, export, live, record, replay, ros, run, train
 from diva.cli.common import CommandError, Parser, SubcommandAdder, source_options
 
 __all__ = ["CommandError", "build_parser", "main"]
@@ -21,11 +21,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = Parser(prog="diva", description="Direct Value Learning for a robot follower.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bars or notes on standard error"
+    )
     # -q is accepted after the subcommand too; SUPPRESS keeps the subcommand from resetting it
     quiet = Parser(add_help=False)
     quiet.add_argument(
-        "-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars"
+        "-q",
+        "--quiet",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="no progress bars or notes on standard error",
     )
     sub = SubcommandAdder(parser.add_subparsers(dest="command", required=True, parser_class=Parser), quiet)
     sources = source_options()
@@ -35,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_parser(sub, sources)
     export.add_parser(sub, sources)
     live.add_parser(sub)
+    ros.add_parsers(sub)
     evaluate.add_parsers(sub)
     return parser
 

@@ -1,0 +1,173 @@
+"""``diva ros`` (a ROS 1 node that drives a robot with a model) and ``diva sim-ros`` (the
+simulated lab as a ROS robot)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from diva.cli.common import (
+    CommandError,
+    add_layout,
+    bounded,
+    check_output,
+    model_files,
+    non_negative,
+    path,
+    positive,
+    warn_blind,
+)
+
+
+def add_parsers(sub) -> None:
+    from arena.config import ArenaConfig
+
+    lab = ArenaConfig()
+    speeds = speed_options(lab.robot.speed, lab.turn_rate)
+    p = sub.add_parser(
+        "ros",
+        help="a ROS 1 node: camera frames in, geometry_msgs/Twist out, at the control rate",
+        parents=[speeds],
+    )
+    p.add_argument("--model", required=True, help="a model from 'diva train'")
+    p.add_argument(
+        "--image", default="/camera/image_raw", help="the sensor_msgs/Image or CompressedImage topic"
+    )
+    p.add_argument("--cmd", default="/cmd_vel", help="the geometry_msgs/Twist topic")
+    p.add_argument("--rate", type=positive(float), default=2.0, help="decisions per second (Hz)")
+    p.add_argument(
+        "--timeout",
+        type=positive(float),
+        default=1.0,
+        help="seconds without a frame after which it stops the robot",
+    )
+    p.add_argument(
+        "--fit", choices=("crop", "pad"), default="crop", help="frames not 4:3 are cropped or padded"
+    )
+    p.add_argument("--record", type=path, help="write the decided frames and actions as a log folder")
+    p.add_argument("--max-steps", type=positive(int), help="stop after this many decisions")
+    p.set_defaults(func=run_node)
+    _add_sim_parser(sub, speeds)
+
+
+def speed_options(linear: float, angular: float):
+    """The robot's speeds, shared by the node and the sim (a parent parser)."""
+    from diva.cli.common import Parser
+
+    parent = Parser(add_help=False)
+    group = parent.add_argument_group("the robot's speeds (each action is a multiple of them)")
+    group.add_argument(
+        "--linear",
+        type=positive(float),
+        default=linear,
+        help="forward speed (m/s) of AHEAD and of the turns' arcs",
+    )
+    group.add_argument(
+        "--angular", type=positive(float), default=angular, help="turn rate (rad/s) of RIGHT and LEFT"
+    )
+    return parent
+
+
+def _add_sim_parser(sub, speeds) -> None:
+    from arena.actions import ACTION_SETS
+    from diva.cli.common import MAX_EPISODES
+    from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED
+
+    p = sub.add_parser(
+        "sim-ros",
+        help="the simulated lab as a ROS robot: camera out, /cmd_vel in, in lock-step (for tests and demos)",
+        parents=[speeds],
+    )
+    p.add_argument("--episodes", type=bounded(1, MAX_EPISODES), default=5, help="seeded episodes to run")
+    p.add_argument("--seed", type=non_negative(int), default=EVAL_SEED, help="seed of the first episode")
+    p.add_argument("--max-steps", type=positive(int), default=EVAL_MAX_STEPS, help="time limit of an episode")
+    p.add_argument("--actions", choices=tuple(ACTION_SETS), default="speed", help="the robot's action set")
+    p.add_argument(
+        "--leader", choices=("braitenberg", "go_ahead"), default="braitenberg", help="the leader's policy"
+    )
+    add_layout(p)
+    p.add_argument("--image", default="/camera/image_raw", help="the camera topic it publishes")
+    p.add_argument("--cmd", default="/cmd_vel", help="the command topic it takes")
+    p.add_argument(
+        "--truth", default="/diva_sim/ground_truth", help="the ground-truth topic (evaluation only)"
+    )
+    p.add_argument(
+        "--cmd-timeout",
+        type=positive(float),
+        default=2.0,
+        help="seconds without a command after which it stops",
+    )
+    p.add_argument("--wait", type=positive(float), default=60.0, help="seconds to wait for a node to connect")
+    p.set_defaults(func=run_sim)
+
+
+def run_node(args) -> int:
+    from diva.method.controller import DivaController
+    from diva.method.model import ValueModel
+    from diva.robot.ros_node import NodeSettings, Speeds, Stopped, import_ros
+    from diva.robot.ros_node import run_node as drive
+
+    import_ros()  # says how to install ROS before anything else
+    check_output(args.record, "--record", model_files(args.model))
+    if args.record and Path(args.record).exists():
+        raise CommandError(f"--record {args.record}: already exists")
+    speeds = Speeds(args.linear, args.angular)
+    settings = NodeSettings(args.image, args.cmd, args.rate, args.timeout, args.fit, args.max_steps)
+    blind = []
+
+    def emit(decision) -> None:
+        blind.append(decision.blind)
+        print(json.dumps(decision.as_json()), flush=True)
+
+    def on_stall(seconds: float) -> None:
+        print(f"diva ros: no frame for {seconds:.1f} s: the robot is stopped", file=sys.stderr, flush=True)
+
+    try:
+        n = drive(
+            lambda: DivaController(ValueModel.load(args.model)), speeds, settings, emit, args.record, on_stall
+        )
+    except KeyboardInterrupt:
+        print("diva ros: stopped by Ctrl-C; the last command was zero", file=sys.stderr)
+        return 0
+    except Stopped:
+        print("diva ros: stopped by SIGTERM; the last command was zero", file=sys.stderr)
+        return 0
+    finally:
+        warn_blind(sum(blind), len(blind))
+    print(f"diva ros: {n} decisions; the last command was zero", file=sys.stderr)
+    return 0
+
+
+def run_sim(args) -> int:
+    from diva.robot.ros_node import Speeds, import_ros
+    from diva.robot.sim_ros import SimSettings
+    from diva.robot.sim_ros import run_sim as simulate
+
+    import_ros()
+    settings = SimSettings(
+        args.episodes,
+        args.seed,
+        args.max_steps,
+        args.actions,
+        args.leader,
+        args.layout,
+        args.image,
+        args.cmd,
+        args.truth,
+        args.cmd_timeout,
+        args.wait,
+    )
+    episodes = []
+
+    def emit(record: dict) -> None:
+        if "follow_steps" in record:
+            episodes.append(record["follow_steps"])
+        print(json.dumps(record), flush=True)
+
+    end = simulate(settings, Speeds(args.linear, args.angular), emit)
+    if episodes:
+        print("follow steps:", " ".join(str(v) for v in episodes), flush=True)
+    if len(episodes) < args.episodes:
+        raise CommandError(f"{end['reason']} after {len(episodes)} of {args.episodes} episodes")
+    return 0

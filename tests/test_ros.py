@@ -1,0 +1,198 @@
+"""diva ros and diva sim-ros: a closed loop over ROS 1, a safety stop, and bad input.
+
+Each test runs ``roscore`` on a free loopback port and the commands as separate processes,
+as a robot would. ROS 1 comes from Debian's packages (``.ci/run`` installs them); where it
+is missing, the tests skip and say so.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from arena.config import ArenaConfig
+from diva.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+try:
+    import rosgraph
+    import rospy  # noqa: F401
+except ImportError:
+    pytest.skip(
+        "ROS 1 is not installed: apt-get install ros-core python3-rospy python3-sensor-msgs "
+        "python3-geometry-msgs, and a .pth file appending /usr/lib/python3/dist-packages",
+        allow_module_level=True,
+    )
+if shutil.which("roscore") is None:
+    pytest.skip(
+        "ROS 1 is not installed: no roscore on the PATH (apt-get install ros-core)", allow_module_level=True
+    )
+
+LAB = ArenaConfig()
+COMMANDS = {
+    (0.0, 0.0),
+    (LAB.robot.speed, 0.0),
+    (LAB.robot.speed, LAB.turn_rate),
+    (LAB.robot.speed, -LAB.turn_rate),
+}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ros(tmp_path_factory):
+    """A roscore of its own, and the environment that points processes at it."""
+    home = tmp_path_factory.mktemp("ros")
+    port = _free_port()
+    env = {
+        **os.environ,
+        "ROS_MASTER_URI": f"http://127.0.0.1:{port}",
+        "ROS_IP": "127.0.0.1",
+        "ROS_HOME": str(home),
+        "ROS_LOG_DIR": str(home / "log"),
+        "PYTHONPATH": str(ROOT),
+    }
+    core = subprocess.Popen(
+        ["roscore", "-p", str(port)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 30
+    while not rosgraph.is_master_online(master_uri=env["ROS_MASTER_URI"]):
+        assert time.monotonic() < deadline and core.poll() is None, "roscore did not start"
+        time.sleep(0.2)
+    yield env
+    os.killpg(core.pid, signal.SIGINT)
+    try:
+        core.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        os.killpg(core.pid, signal.SIGKILL)
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ros_models")
+    assert main(["-q", "record", "--out", str(root / "logs"), "--trajectories", "2", "--steps", "24"]) == 0
+    out = {}
+    for actions, extra in (("speed", []), ("paper", ["--scale-search"])):
+        given = ["--actions", actions, "--threshold", "60", "--C", "1e-6", "--no-wrap", *extra]
+        assert main(["-q", "train", str(root / "logs"), *given, "--out", str(root / f"{actions}.npz")]) == 0
+        out[actions] = root / f"{actions}.npz"
+    return out
+
+
+def _diva(env, *args, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "diva", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kwargs,
+    )
+
+
+def _lines(text: str) -> list[dict]:
+    return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
+
+
+def test_episodes_over_ros_equal_diva_run_episode_for_episode(ros, models, capsys):
+    episodes = ["--episodes", "5", "--max-steps", "40", "--seed", "10000"]
+    sim = _diva(ros, "sim-ros", *episodes, "--actions", "speed", "--cmd-timeout", "5")
+    node = _diva(ros, "ros", "--model", str(models["speed"]), "--rate", "50", "--timeout", "3")
+    sim_out, sim_err = sim.communicate(timeout=240)
+    node.send_signal(signal.SIGTERM)
+    node_out, node_err = node.communicate(timeout=30)
+    assert sim.returncode == 0, sim_err
+    over_ros = [r["follow_steps"] for r in _lines(sim_out) if "follow_steps" in r]
+    assert main(["-q", "run", "--model", str(models["speed"]), *episodes]) == 0
+    in_process = [int(v) for v in capsys.readouterr().out.splitlines()[-1].split(":")[1].split()]
+    assert over_ros == in_process and len(over_ros) == 5
+    end = _lines(sim_out)[-1]
+    assert {tuple(c) for c in end["received"]} <= COMMANDS  # every Twist one of the four, within the speeds
+    assert len(end["received"]) > 1 and node.returncode == 0 and "last command was zero" in node_err
+    decisions = _lines(node_out)
+    assert len(decisions) == sum(r["steps"] for r in _lines(sim_out) if "steps" in r)
+
+
+@pytest.mark.parametrize("kill", [signal.SIGTERM, signal.SIGKILL])
+def test_a_killed_node_leaves_the_robot_stopped(ros, models, kill):
+    sim = _diva(ros, "sim-ros", "--episodes", "1", "--actions", "paper", "--cmd-timeout", "2")
+    node = _diva(ros, "ros", "--model", str(models["paper"]), "--rate", "20", "--timeout", "3")
+    for _ in range(5):  # five decisions made: the robot is driving
+        assert node.stdout.readline().startswith("{"), node.stderr.read()
+    node.send_signal(kill)
+    node.communicate(timeout=30)
+    sim_out, sim_err = sim.communicate(timeout=60)
+    records = _lines(sim_out)
+    end = records[-1]
+    assert end["event"] == "end" and sim.returncode == 2, sim_err
+    if kill == signal.SIGTERM:  # the node's own last word: a zero Twist, so the robot halts
+        assert end["last_received"] == {"linear": 0.0, "angular": 0.0}
+        assert any(r.get("event") == "halt" for r in records)
+    else:  # nothing from a killed node: the sim's command timeout stops the robot
+        assert "no command for 2 s: the sim stopped the robot" == end["reason"]
+
+
+def _robot(env, *args) -> subprocess.Popen:
+    robot = subprocess.Popen(
+        [sys.executable, "-m", "tests.ros_helper", *args],
+        env=env,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert json.loads(robot.stdout.readline()) == {"ready": True}
+    return robot
+
+
+def _heard(robot) -> list[dict]:
+    robot.terminate()
+    return _lines(robot.communicate(timeout=30)[0])
+
+
+def test_an_image_of_another_encoding_is_an_error_and_a_zero_twist(ros, models):
+    robot = _robot(ros, "--encoding", "16UC1")
+    node = _diva(ros, "ros", "--model", str(models["speed"]), "--rate", "20")
+    _, err = node.communicate(timeout=60)
+    time.sleep(0.5)
+    heard = _heard(robot)
+    assert node.returncode == 2 and err.count("\n") == 1 and "image encoding '16UC1' is not 8-bit" in err, err
+    assert heard and heard[-1] == {"linear": 0.0, "angular": 0.0}
+
+
+def test_a_model_of_the_wrong_kind_is_an_error_and_a_zero_twist(ros, tmp_path):
+    robot = _robot(ros)
+    wrong = tmp_path / "weights.npz"
+    np.savez(wrong, weights=np.zeros(4800))  # an .npz, but not a DiVA model
+    node = _diva(ros, "ros", "--model", str(wrong))
+    _, err = node.communicate(timeout=60)
+    time.sleep(0.5)
+    heard = _heard(robot)
+    assert node.returncode == 2 and err.count("\n") == 1 and "weights.npz" in err, err
+    assert heard and heard[-1] == {"linear": 0.0, "angular": 0.0}
+
+
+def test_an_unreachable_master_is_a_one_line_error_within_10_s(models):
+    env = {**os.environ, "ROS_MASTER_URI": f"http://127.0.0.1:{_free_port()}", "ROS_IP": "127.0.0.1"}
+    start = time.monotonic()
+    node = _diva(env, "ros", "--model", str(models["speed"]))
+    _, err = node.communicate(timeout=60)
+    assert time.monotonic() - start < 15  # 10 s of waiting, and the start of a Python process
+    assert node.returncode == 2 and err.count("\n") == 1 and "does not answer" in err, err
