@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 import pytest
 from scipy.stats import trim_mean
@@ -63,16 +61,15 @@ def test_bad_scores_name_the_configuration(scores, metric, message):
         aggregate_runs(scores, metric)
 
 
-def test_without_rliable_it_names_the_extra(monkeypatch):
-    monkeypatch.setitem(sys.modules, "rliable", None)
-    with pytest.raises(ImportError, match=r"pip install 'diva-rl\[rliable\]'"):
-        aggregate_runs({"x": [[1.0]]})
-
-
 def test_the_fast_iqm_is_rliables_to_the_last_bit():
     from rliable import library, metrics
 
-    from diva.experiments.aggregate import _seeded, interquartile_mean
+    from diva.experiments.aggregate import interquartile_mean
+
+    class SeededStratifiedBootstrap(library.StratifiedBootstrap):  # rliable, from a Generator
+        def update_indices(self):
+            indices = self.generator.choice(self._num_items, self._args_shape, replace=True)
+            return (indices, *self._strata_indices)
 
     rng = np.random.default_rng(5)
     for shape in ((1, 1), (2, 3), (5, 7), (3, 100), (10, 1)):
@@ -81,8 +78,18 @@ def test_the_fast_iqm_is_rliables_to_the_last_bit():
     # and the interval: rliable's own IQM through the same seeded bootstrap gives the same bounds
     scores = rng.normal(50, 20, size=(5, 40))
     ours = aggregate_runs({"x": scores}, reps=500, seed=2)["x"]
-    bootstrap = _seeded(library)(scores, seed=np.random.default_rng([2, 0]))
+    bootstrap = SeededStratifiedBootstrap(scores, seed=np.random.default_rng([2, 0]))
     low, high = bootstrap.conf_int(
         lambda x: np.array([metrics.aggregate_iqm(x)]), reps=500, size=0.95, method="percentile"
     )
     assert (ours["low"], ours["high"]) == (float(low[0]), float(high[0]))
+    for shape in ((3, 1), (5, 100)):  # and the mean, over one task and many
+        scores = rng.normal(50, 20, size=shape)
+        ours = aggregate_runs({"x": scores, "y": scores + 1}, "mean", reps=300, seed=7)
+        for k, name in enumerate(("x", "y")):
+            data = scores + k
+            bootstrap = SeededStratifiedBootstrap(data, seed=np.random.default_rng([7, k]))
+            low, high = bootstrap.conf_int(
+                lambda x: np.array([np.mean(x)]), reps=300, size=0.95, method="percentile"
+            )
+            assert (ours[name]["low"], ours[name]["high"]) == (float(low[0]), float(high[0]))

@@ -3,8 +3,10 @@
 An RL configuration (an algorithm, its observations, its budget) trained with several
 seeds is a set of runs; each run is scored on the same tasks (here, the seeded
 evaluation episodes, or one task: a run's mean). ``rliable`` (Agarwal et al. 2021, the
-``rliable`` extra) gives the interquartile mean (IQM) or the mean across runs and tasks,
-with stratified bootstrap confidence intervals that resample runs within each task.
+``rliable`` extra, the reference this module is tested against) gives the interquartile
+mean (IQM) or the mean across runs and tasks, with stratified bootstrap confidence
+intervals that resample runs within each task. This module computes the same figures,
+to the last bit, with the resamples vectorised.
 Single controllers (DiVA, the Oracle) keep their per-episode bootstrap intervals
 (:func:`diva.experiments.evaluation.bootstrap_ci`).
 """
@@ -18,35 +20,39 @@ import numpy as np
 METRICS = ("iqm", "mean")
 
 
-def _seeded(library):
-    """rliable's StratifiedBootstrap drawing from its own seeded Generator: rliable 1.2 draws
-    the resampled runs from NumPy's global state (``np.random.choice``), whatever
-    ``random_state`` it is given, so its intervals would change from call to call."""
-
-    class SeededStratifiedBootstrap(library.StratifiedBootstrap):
-        def update_indices(self):
-            indices = self.generator.choice(self._num_items, self._args_shape, replace=True)
-            return (indices, *self._strata_indices)
-
-    return SeededStratifiedBootstrap
-
-
-def _rliable():
-    try:
-        from rliable import library, metrics
-    except ImportError:
-        raise ImportError("aggregating across seeds needs rliable: pip install 'diva-rl[rliable]'") from None
-    return library, metrics
+def interquartile_mean(scores: np.ndarray, axis: int | None = None) -> np.ndarray | float:
+    """The 25 % trimmed mean of the scores (all of them, or along ``axis``): rliable's
+    ``aggregate_iqm``, SciPy's ``trim_mean(scores, 0.25)``, operation for operation."""
+    scores = np.asarray(scores, dtype=np.float64)
+    if axis is None:
+        scores, axis = np.ravel(scores), 0
+    low = int(0.25 * scores.shape[axis])
+    high = scores.shape[axis] - low
+    middle = np.take(np.partition(scores, (low, high - 1), axis=axis), np.arange(low, high), axis=axis)
+    return np.mean(middle, axis=axis) if middle.ndim > 1 else float(np.mean(middle))
 
 
-def interquartile_mean(scores: np.ndarray) -> float:
-    """The 25 % trimmed mean of all scores: rliable's ``aggregate_iqm`` (SciPy's
-    ``trim_mean(scores, 0.25, axis=None)``) operation for operation, without the overhead
-    of SciPy's array-API dispatch, which made a 20,000-resample bootstrap take 20 s."""
-    flat = np.ravel(np.asarray(scores, dtype=np.float64))
-    low = int(0.25 * flat.size)
-    high = flat.size - low
-    return float(np.mean(np.partition(flat, (low, high - 1))[low:high]))
+def stratified_interval(
+    array: np.ndarray, metric: str, reps: int, generator: np.random.Generator, level: float
+) -> tuple[float, float]:
+    """rliable's stratified bootstrap interval (percentile method) of ``metric`` over a
+    (runs, tasks) array, vectorised: every resample redraws the runs within each task from
+    ``generator``, in the order rliable draws them, and the resamples are aggregated in
+    blocks at once (rliable's loop calls the metric once a resample: 4 s an interval)."""
+    runs, tasks = array.shape
+    strata = np.arange(tasks)[None, None, :]
+    values = np.empty(reps)
+    block = max(1, 2_000_000 // array.size)
+    for start in range(0, reps, block):
+        n = min(block, reps - start)
+        indices = generator.choice(runs, (n, runs, tasks), replace=True)
+        resampled = array[indices, strata].reshape(n, -1)
+        values[start : start + n] = (
+            interquartile_mean(resampled, axis=1) if metric == "iqm" else resampled.mean(axis=1)
+        )
+    alpha = (1.0 - level) / 2.0
+    low, high = np.percentile(values, [100 * alpha, 100 * (1.0 - alpha)])
+    return float(low), float(high)
 
 
 def aggregate_runs(
@@ -72,24 +78,15 @@ def aggregate_runs(
                 f"scores of {name!r} must be a finite (runs, tasks) array, got shape {array.shape}"
             )
         arrays[name] = array
-    library, _ = _rliable()
-    aggregate = interquartile_mean if metric == "iqm" else np.mean
-
-    def func(x):
-        return np.array([aggregate(x)])
-
-    points, intervals = {}, {}
+    out = {}
     for k, (name, array) in enumerate(arrays.items()):
-        bootstrap = _seeded(library)(array, seed=np.random.default_rng([seed, k]))
-        points[name] = func(array)
-        intervals[name] = bootstrap.conf_int(func, reps=reps, size=level, method="percentile")
-    return {
-        name: {
-            "point": float(points[name][0]),
-            "low": float(intervals[name][0][0]),
-            "high": float(intervals[name][1][0]),
-            "runs": int(arrays[name].shape[0]),
-            "tasks": int(arrays[name].shape[1]),
+        point = interquartile_mean(array) if metric == "iqm" else float(np.mean(array))
+        low, high = stratified_interval(array, metric, reps, np.random.default_rng([seed, k]), level)
+        out[name] = {
+            "point": point,
+            "low": low,
+            "high": high,
+            "runs": array.shape[0],
+            "tasks": array.shape[1],
         }
-        for name in arrays
-    }
+    return out
