@@ -29,9 +29,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # sb3_baselines, when run from elsewhere
 
+from _provenance import Provenance  # noqa: E402
 from _sweep import add_sweep_arguments, result_of, run_sweep  # noqa: E402
 
 from diva.experiments.evaluation import evaluate_policies, summarise_docking  # noqa: E402
+from diva.experiments.figures import save  # noqa: E402
 from diva.experiments.policies import PolicySpec  # noqa: E402
 from diva.experiments.protocol import DOCK_ENV, EVAL_SEED  # noqa: E402
 from diva.experiments.recording import record_logs  # noqa: E402
@@ -184,10 +186,7 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.set_xlabel("episodes docked (%), with 95 % CIs")
     ax.set_title("DiVADock-v0 (blue: DiVA, no reward; orange: SB3)", fontsize=9, loc="right")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.partial.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    save(fig, path)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -225,6 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.budgets, args.seeds, args.algos, args.pipelines = [256], [0], ["ppo"], ["features"]
     started = time.perf_counter()
+    run = Provenance.start()
     rows, chosen = diva_rows(runs, steps, grid, episodes, args.workers)
     report = {
         "episodes": episodes,
@@ -242,6 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         for row in report["pooled"]:
             print(line(row))
     report["seconds"] = time.perf_counter() - started
+    report["provenance"] = run.record()
     write_outputs(report, out, tag)
     print(f"wrote {out / tag}.json, .txt and .png ({report['seconds']:.0f} s)")
     return 0

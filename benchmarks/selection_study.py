@@ -23,10 +23,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _provenance import Provenance
 from scipy.stats import spearmanr
 from tqdm import tqdm
 
 from diva.experiments.evaluation import evaluate_policies, summarise
+from diva.experiments.figures import save
 from diva.experiments.policies import PolicySpec
 from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED
 from diva.experiments.recording import record_logs
@@ -145,8 +147,7 @@ def plot(report: dict, path: Path) -> Path:
         fontsize=9,
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 
@@ -183,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     grid = SelectionGrid(thresholds=(20, 120), Cs=(1e-6,), folds=2) if args.quick else SelectionGrid()
     episodes = 2 if args.quick else args.episodes
     started = time.perf_counter()
+    run = Provenance.start()
     with tempfile.TemporaryDirectory() as tmp:
         if args.logs is None:
             record_logs(tmp, trajectories, steps, seed=0, protocol="both")
@@ -203,6 +205,7 @@ def main(argv: list[str] | None = None) -> int:
             "selection": selection.as_dict(),
             "by_action_set": report,
             "seconds": time.perf_counter() - started,
+            "provenance": run.record(),
         },
     )
     figure = plot(report, Path(args.out).with_suffix(".png"))

@@ -10,6 +10,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+
+def save(fig, path: Path) -> None:
+    """Write a figure as PNG through a temporary file of its own, renamed when complete."""
+    from diva.fileio import atomic_write
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(Path(path), lambda f: fig.savefig(f, dpi=110, format="png"))
+    plt.close(fig)
+
+
 METHOD_LABELS = {"diva": "DiVA", "noisy": "NOISY-DiVA", "reg": "REG-DiVA"}
 
 
@@ -32,8 +42,7 @@ def fig3_histogram(
     np.atleast_1d(axes)[0].set_ylabel("episodes")
     fig.suptitle(f"{title} (dashed: 60 steps)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 
@@ -49,8 +58,7 @@ def fig4_values(loo: dict[str, dict], path: Path) -> Path:
     np.atleast_1d(axes)[0].set_ylabel("held-out V (standardised)")
     fig.suptitle("Fig. 4: leave-one-out value along the training trajectories", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 
@@ -80,8 +88,7 @@ def fig5_policy(loo: dict[str, dict], path: Path, mode: str, show: int = 4) -> P
         fontsize=10,
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 
@@ -96,8 +103,7 @@ def fig6_weights(weights: dict[str, np.ndarray], path: Path) -> Path:
         ax.set_yticks([])
     fig.colorbar(im, ax=list(np.atleast_1d(axes)), shrink=0.8, label="|w| / max")
     fig.suptitle("Fig. 6: relevance of image regions to the value function", fontsize=10)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 
@@ -130,6 +136,5 @@ def selection_curves(selection: dict, path: Path) -> Path:
         ax.legend(fontsize=7)
     fig.suptitle("Model selection from the logs alone (best C and wrap at each threshold)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
     return path
