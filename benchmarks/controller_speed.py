@@ -21,6 +21,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _data import go_ahead_frames  # noqa: E402
+from _provenance import Provenance, add_out_argument, speed_row, write_report  # noqa: E402
 
 from diva.method.controller import DivaController  # noqa: E402
 from diva.method.features import KeypointGrid  # noqa: E402
@@ -45,8 +46,24 @@ def rate(fn, frames, repeats):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
+    add_out_argument(parser, "controller_speed")
     args = parser.parse_args()
     cv2.setNumThreads(1)
+    with Provenance() as run:
+        frames, feat_rate, rates = measure(args.repeats)
+    print(f"{len(frames)} simulated frames, medians over {args.repeats} repeats, one thread")
+    print(f"{'features alone (FAST, d=4)':>30}: {feat_rate:8.0f} frames/s")
+    for name, r in rates.items():
+        print(f"{name:>30}: {r:8.0f} decisions/s  ({r / feat_rate:.2f} x features)")
+    slowest = min(rates.values())
+    print(f"target >= 1000 decisions/s: {slowest >= 1000}  (the paper's robot: 2 frames/s)")
+    rows = [speed_row(name.strip(), r, feat_rate, "/s", "features alone") for name, r in rates.items()]
+    write_report(args.out, {"repeats": args.repeats, "frames": len(frames), "rows": rows}, run)
+    print(f"wrote {args.out}")
+
+
+def measure(repeats: int) -> tuple[np.ndarray, float, dict[str, float]]:
+    """The frames, the features' rate alone, and each controller's decisions per second."""
     recs = go_ahead_frames(11, 128)
     features = KeypointGrid()
     X, y, groups = training_set([Trajectory(r, np.zeros(len(r), int)) for r in recs], features)
@@ -59,15 +76,8 @@ def main() -> None:
         ),
         "  paper actions, scale search": DivaController(model, margin=0.0, scales=SCALE_SEARCH),
     }
-    feat_rate = rate(features, frames, args.repeats)
-    print(f"{len(frames)} simulated frames, medians over {args.repeats} repeats, one thread")
-    print(f"{'features alone (FAST, d=4)':>30}: {feat_rate:8.0f} frames/s")
-    rates = {}
-    for name, controller in controllers.items():
-        rates[name] = rate(controller.act, frames, args.repeats)
-        print(f"{name:>30}: {rates[name]:8.0f} decisions/s  ({rates[name] / feat_rate:.2f} x features)")
-    slowest = min(rates.values())
-    print(f"target >= 1000 decisions/s: {slowest >= 1000}  (the paper's robot: 2 frames/s)")
+    feat_rate = rate(features, frames, repeats)
+    return frames, feat_rate, {name: rate(c.act, frames, repeats) for name, c in controllers.items()}
 
 
 if __name__ == "__main__":

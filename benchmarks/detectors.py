@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _provenance import Provenance
 
 from diva.experiments.evaluation import evaluate_policies, summarise
 from diva.experiments.policies import PolicySpec
@@ -76,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     runs, steps = (3, 16) if args.quick else (11, 128)
     episodes = 2 if args.quick else args.episodes
     started = time.perf_counter()
+    run = Provenance.start()
     with tempfile.TemporaryDirectory() as tmp:
         record_logs(tmp, runs, steps, seed=0, protocol="go_ahead")  # the paper's protocol
         trajs = read_trajectories([tmp])
@@ -96,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             "detectors": rows,
             "oracle": summary["Oracle"],
             "seconds": elapsed,
+            "provenance": run.record(),
         },
     )
     print(f"wrote {args.out} ({elapsed:.0f} s)")

@@ -12,6 +12,7 @@ import argparse
 import time
 
 import numpy as np
+from _provenance import Provenance, add_out_argument, speed_row, write_report
 
 from arena.calibration import DEFAULT_LOST_AFTER, PAPER_MEAN, PAPER_STD, go_ahead_follow_steps
 from arena.config import ArenaConfig
@@ -22,10 +23,12 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--lost-after", type=int, default=DEFAULT_LOST_AFTER)
+    add_out_argument(parser, "drift_calibration")
     args = parser.parse_args()
     config = ArenaConfig()
     start = time.perf_counter()
-    steps = go_ahead_follow_steps(args.episodes, args.seed, config, args.lost_after)
+    with Provenance() as run:
+        steps = go_ahead_follow_steps(args.episodes, args.seed, config, args.lost_after)
     elapsed = time.perf_counter() - start
     mean, std = steps.mean(), steps.std()
     print(
@@ -40,6 +43,15 @@ def main() -> None:
     ok_mean = abs(mean / PAPER_MEAN - 1) <= 0.10
     ok_std = abs(std / PAPER_STD - 1) <= 0.30
     print(f"mean within ±10%: {ok_mean}; std within ±30%: {ok_std}  ({elapsed:.1f} s)")
+    rows = [
+        speed_row(
+            "steps until GoAhead loses the leader: mean", float(mean), PAPER_MEAN, "steps", "the paper"
+        ),
+        speed_row("steps until GoAhead loses the leader: std", float(std), PAPER_STD, "steps", "the paper"),
+    ]
+    report = {"episodes": args.episodes, "seed": args.seed, "lost_after": args.lost_after, "rows": rows}
+    write_report(args.out, report, run)
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

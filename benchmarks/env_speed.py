@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 
 import gymnasium as gym
+from _provenance import Provenance, add_out_argument, speed_row, write_report
 
 import diva_gym  # noqa: F401  (registers DiVAFollow-v0)
 
@@ -81,20 +82,34 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000, help="DiVAFollow-v0 steps per repeat")
     parser.add_argument("--repeats", type=int, default=7)
+    add_out_argument(parser, "env_speed")
     args = parser.parse_args()
     car_steps = max(args.steps // 6, 30)
-    single = paired_rates(
-        single_env("DiVAFollow-v0"), single_env("CarRacing-v3"), args.steps, car_steps, args.repeats
-    )
-    vector = paired_rates(
-        async_envs("DiVAFollow-v0"), async_envs("CarRacing-v3"), args.steps, car_steps, args.repeats
-    )
+    with Provenance() as run:
+        single = paired_rates(
+            single_env("DiVAFollow-v0"), single_env("CarRacing-v3"), args.steps, car_steps, args.repeats
+        )
+        vector = paired_rates(
+            async_envs("DiVAFollow-v0"), async_envs("CarRacing-v3"), args.steps, car_steps, args.repeats
+        )
     print(f"env steps per second, random actions, medians over {args.repeats} paired repeats")
     print(f"{'env':>16} {'single':>9} {'async x2':>9}")
     print(f"{'DiVAFollow-v0':>16} {single[0]:9.0f} {vector[0]:9.0f}")
     print(f"{'CarRacing-v3':>16} {single[1]:9.0f} {vector[1]:9.0f}")
     print(f"{'ratio':>16} {single[2]:8.1f}x {vector[2]:8.1f}x")
     print(f"target >= {TARGET:.0f}x CarRacing-v3 single-env rate: {single[2] >= TARGET}")
+    rows = [
+        {
+            **speed_row("DiVAFollow-v0, one env", single[0], single[1], "steps/s", "CarRacing-v3"),
+            "ratio": single[2],
+        },
+        {
+            **speed_row("DiVAFollow-v0, async x2", vector[0], vector[1], "steps/s", "CarRacing-v3 async x2"),
+            "ratio": vector[2],
+        },
+    ]
+    write_report(args.out, {"repeats": args.repeats, "steps": args.steps, "rows": rows}, run)
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -21,6 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _provenance import Provenance
+
 from diva.experiments.evaluation import evaluate_policies, summarise
 from diva.experiments.policies import PolicySpec
 from diva.experiments.protocol import EVAL_SEED
@@ -66,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     grid = SelectionGrid(thresholds=(120,), Cs=(1e-6,), folds=2) if args.quick else SelectionGrid()
     episodes = 2 if args.quick else args.episodes
     started = time.perf_counter()
+    run = Provenance.start()
     chosen, specs = _chosen_models(trajectories, steps, grid)
     specs += [PolicySpec("Oracle | paper", "oracle"), PolicySpec("Oracle | speed", "oracle", actions="speed")]
     results = evaluate_policies(specs, episodes, EVAL_SEED, workers=args.workers)
@@ -79,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             "chosen": chosen,
             "evaluation": summary,
             "seconds": time.perf_counter() - started,
+            "provenance": run.record(),
         },
     )
     print(f"wrote {args.out} ({time.perf_counter() - started:.0f} s)")

@@ -43,6 +43,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _provenance import Provenance  # noqa: E402
 from _sweep import add_sweep_arguments, run_sweep, saved  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "priming"
@@ -239,7 +240,7 @@ def plot(rows: list[dict], diva_iqm: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--budgets", type=int, nargs="+", default=[14080])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
@@ -254,12 +255,17 @@ def main(argv: list[str] | None = None) -> int:
         "--out", type=Path, help="results folder (default: results/priming; --quick: runs/...)"
     )
     parser.add_argument("--quick", action="store_true", help="PPO, 2 seeds, 256 steps, 3 episodes (CI)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     if args.quick:
         args.budgets, args.seeds, args.algos, args.pipelines = [256], [0, 1], ["ppo"], ["features"]
         args.episodes, args.max_steps = 3, 60
     out = args.out or (Path("runs") / "priming_quick" if args.quick else RESULTS)
     out.mkdir(parents=True, exist_ok=True)
+    run = Provenance.start()
     from diva.fileio import write_json
 
     info_path = out / f"diva_{args.actions}.info.json"
@@ -294,6 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     lo, hi = diva_iqm["iqm_ci"]
     print(f"DiVA's own controller: IQM {diva_iqm['iqm']:.1f} [{lo:.1f}, {hi:.1f}] over its episodes")
     summary = {"diva": model_info["diva"], "diva_iqm": diva_iqm, "rows": rows, "runs": len(every)}
+    summary["provenance"] = run.record()  # this run's; each run's own record in sweep/ has its time
     write_json(out / f"{tag}.json", summary)
     plot(rows, diva_iqm, out / f"{tag}.png")
     print(f"wrote {out / tag}.json and .png")

@@ -30,6 +30,7 @@ import scipy.sparse as sp
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _data import go_ahead_features  # noqa: E402
+from _provenance import Provenance, add_out_argument, write_report  # noqa: E402
 
 from diva.method.ranking import PairStructure, RankSVM, rank_objective  # noqa: E402
 
@@ -88,6 +89,7 @@ def main() -> None:
     parser.add_argument(
         "--grid", type=float, nargs="+", default=[1e-7, 1e-6, 1e-5, 1e-4, 1e-3], help="the C grid to time"
     )
+    add_out_argument(parser, "ranksvm_speed")
     args = parser.parse_args()
     K, T_max = 11, args.max_steps
     t0 = time.perf_counter()
@@ -101,12 +103,29 @@ def main() -> None:
         keep = -y_all < T
         return X_all[keep], y_all[keep], g_all[keep]
 
-    pairs_report(*subset(128), args.C, args.repeats)
-    growth_report(subset, K, args.C, args.repeats, T_max)
-    grid_report(subset, sorted(args.grid), args.repeats, T_max)
+    with Provenance() as run:
+        t_svc, t_us = pairs_report(*subset(128), args.C, args.repeats)
+        t_max = growth_report(subset, K, args.C, args.repeats, T_max)
+        grid_report(subset, sorted(args.grid), args.repeats, T_max)
+    rows = [
+        {
+            "what": f"RankSVM fit, T = 128, C = {args.C:g} (LinearSVC's time / RankSVM's)",
+            "figure": f"{t_us:.3f} s",
+            "baseline": f"LinearSVC on the pairs: {t_svc:.3f} s",
+            "ratio": t_svc / t_us,
+        },
+        {
+            "what": f"RankSVM fit, T = {T_max} (the 5 s target / its time)",
+            "figure": f"{t_max:.2f} s",
+            "baseline": "the target: 5 s",
+            "ratio": 5.0 / t_max,
+        },
+    ]
+    write_report(args.out, {"repeats": args.repeats, "C": args.C, "rows": rows}, run)
+    print(f"wrote {args.out}")
 
 
-def pairs_report(X, y, groups, C: float, repeats: int) -> None:
+def pairs_report(X, y, groups, C: float, repeats: int) -> tuple[float, float]:
     """RankSVM beside LinearSVC on the materialised pairs, at T = 128: time, memory, objective."""
     pairs = PairStructure(y, groups)
     print(f"\nT = 128: {pairs.n_pairs} within-trajectory pairs, C = {C:g}, squared hinge")
@@ -133,9 +152,10 @@ def pairs_report(X, y, groups, C: float, repeats: int) -> None:
         f"{t_svc - solver_svc:.3f} s) ratio to RankSVM {solver_svc / t_us:.1f}x"
     )
     print(f"target >= 20x faster at equal objective: {t_svc / t_us >= 20 and o_us <= o_svc * (1 + 1e-4)}")
+    return t_svc, t_us
 
 
-def growth_report(subset, K: int, C: float, repeats: int, T_max: int) -> None:
+def growth_report(subset, K: int, C: float, repeats: int, T_max: int) -> float:
     """RankSVM's fit time as the runs grow from T = 128 to ``T_max``."""
     print(f"\nRankSVM fit time as T grows (K = {K}, C = {C:g}, median of {repeats})")
     print(f"{'T':>6} {'pairs':>10} {'fit s':>8} {'iters':>6} {'vs T=128':>9}")
@@ -155,6 +175,7 @@ def growth_report(subset, K: int, C: float, repeats: int, T_max: int) -> None:
         last = med
         T *= 2
     print(f"target T = 1024 under 5 s: {T_max >= 1024 and last < 5}")
+    return last
 
 
 def grid_report(subset, grid: list[float], repeats: int, T_max: int) -> None:

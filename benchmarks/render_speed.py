@@ -15,6 +15,7 @@ import statistics
 import time
 
 import numpy as np
+from _provenance import Provenance, add_out_argument, speed_row, write_report
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -72,14 +73,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=5)
+    add_out_argument(parser, "render_speed")
     args = parser.parse_args()
-    ours = arena_rate(args.steps, args.repeats)
-    name, base = baseline_rate(args.steps, args.repeats)
+    with Provenance() as run:
+        ours = arena_rate(args.steps, args.repeats)
+        name, base = baseline_rate(args.steps, args.repeats)
     print(f"medians over {args.repeats} repeats, one thread")
     print(f"{'arena full control step':>26}: {ours:9.0f} steps/s")
     print(f"{name:>26}: {base:9.0f} steps/s")
     print(f"{'ratio arena / baseline':>26}: {ours / base:9.2f}x")
     print(f"target 2000 steps/s met: {ours >= 2000}")
+    rows = [
+        speed_row(
+            "arena full control step (physics, leader, frame, ground truth)", ours, base, "steps/s", name
+        )
+    ]
+    write_report(args.out, {"repeats": args.repeats, "steps": args.steps, "rows": rows}, run)
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

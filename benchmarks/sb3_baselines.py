@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _sweep, when run from elsewhere
+from _provenance import Provenance  # noqa: E402
 from _sweep import add_sweep_arguments, result_of, run_sweep  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -267,6 +268,7 @@ def main() -> None:
     from diva.experiments.protocol import EVAL_SEED
 
     args.out.mkdir(parents=True, exist_ok=True)
+    run = Provenance.start()
     notes = []
     if len(args.seeds) < 3:
         notes.append(
@@ -279,6 +281,7 @@ def main() -> None:
     if not args.no_reference:
         _reference_rows(args, report, tag)
     report["rows"] += _sweep_rows(args, tag)
+    report["provenance"] = run.record()
     write_report(report, args.out, tag)
     for n in notes:
         print("note:", n)
@@ -444,7 +447,7 @@ def plot(report: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.5, 4))
+    fig, ax = plt.subplots(figsize=(9, 4))
     sb3 = [r for r in report["rows"] if r["reward"]]
     aggregates = seed_aggregates(sb3)
     for (algo, obs), marker in zip(
@@ -461,22 +464,41 @@ def plot(report: dict, path: Path) -> None:
         high = [p["high"] if p else m for p, m in zip(points, iqm, strict=True)]
         yerr = [np.subtract(iqm, low), np.subtract(high, iqm)]
         ax.errorbar(budgets, iqm, yerr=yerr, marker=marker, capsize=3, label=f"{algo} ({obs})")
-    colours = {"DiVA": "tab:blue", "GoAhead": "tab:gray", "Oracle": "tab:green"}
+    references = {
+        "DiVA": ("tab:blue", ":", "DiVA, the paper's pipeline (no reward)"),
+        "GoAhead": ("tab:gray", "--", "GoAhead (no reward)"),
+        "Oracle": ("tab:green", "--", "Oracle (privileged: reads the ground truth)"),
+    }
     for r in report["rows"]:
-        if r["method"] in colours:
-            ax.axhline(
-                r["mean"], color=colours[r["method"]], ls="--", lw=1, label=f"{r['method']} (no reward)"
-            )
+        if r["method"] in references:
+            colour, style, label = references[r["method"]]
+            ax.axhline(r["mean"], color=colour, ls=style, lw=1, label=label)
+    for actions, mean in shipped_diva().items():
+        style = "-" if actions == "speed" else "-."
+        ax.axhline(
+            mean, color="tab:blue", ls=style, lw=1.5, label=f"DiVA, shipped ({actions} actions, no reward)"
+        )
     ax.set_xscale("log")
     ax.set_xlabel("environment steps of training data")
     ax.set_ylabel("follow steps (IQM over seeds, rliable 95% CI)")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     ax.set_title("SB3 agents on DiVAFollow-v0 against DiVA")
     fig.tight_layout()
     from diva.fileio import atomic_write
 
     atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
     plt.close(fig)
+
+
+def shipped_diva() -> dict[str, float]:
+    """The shipped pipeline's mean follow steps on each action set, on the same evaluation
+    episodes, from docs/results/results.json (``diva evaluate``); {} where it is absent."""
+    path = Path(__file__).resolve().parents[1] / "docs" / "results" / "results.json"
+    if not path.exists():
+        return {}
+    evaluation = json.loads(path.read_text())["evaluation"]
+    names = {"paper": "DiVA-sel (paper actions)", "speed": "DiVA-sel (speed actions)"}
+    return {actions: evaluation[name]["mean"] for actions, name in names.items() if name in evaluation}
 
 
 def _atomic_write(path: Path, text: str) -> None:

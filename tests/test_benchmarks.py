@@ -58,9 +58,25 @@ def test_sb3_baselines_quick(tmp_path):
     assert sorted(name for r in records for name in r["files"]) == zips
 
 
-def test_drift_calibration_prints_the_paper_beside_the_simulation():
+def provenance_of(path: Path) -> dict:
+    """A speed benchmark's report: its rows and where it was measured."""
+    report = json.loads(path.read_text())
+    p = report["provenance"]
+    assert p["cores"] >= 1 and p["cpu"] and p["cpu_s"] > 0 and len(p["commit"]) >= 7
+    assert p["steal_s"] is None or p["steal_s"] >= 0
+    return report
+
+
+def test_drift_calibration_prints_the_paper_beside_the_simulation(tmp_path):
     out = subprocess.run(
-        [sys.executable, str(BENCH / "drift_calibration.py"), "--episodes", "20"],
+        [
+            sys.executable,
+            str(BENCH / "drift_calibration.py"),
+            "--episodes",
+            "20",
+            "--out",
+            str(tmp_path / "d.json"),
+        ],
         capture_output=True,
         text=True,
         timeout=300,
@@ -73,12 +89,23 @@ def test_drift_calibration_prints_the_paper_beside_the_simulation():
     assert rows["simulated"][:2] == pytest.approx([steps.mean(), steps.std()], abs=0.05)
     assert rows["paper"][0] == PAPER_MEAN
     assert rows["ratio"][0] == pytest.approx(steps.mean() / PAPER_MEAN, abs=0.005)
+    report = provenance_of(tmp_path / "d.json")
+    assert report["rows"][0]["ratio"] == pytest.approx(steps.mean() / PAPER_MEAN)
 
 
-def test_env_speed_prints_paired_ratios():
+def test_env_speed_prints_paired_ratios(tmp_path):
     pytest.importorskip("Box2D")  # CarRacing-v3, the baseline
     out = subprocess.run(
-        [sys.executable, str(BENCH / "env_speed.py"), "--steps", "60", "--repeats", "1"],
+        [
+            sys.executable,
+            str(BENCH / "env_speed.py"),
+            "--steps",
+            "60",
+            "--repeats",
+            "1",
+            "--out",
+            str(tmp_path / "e.json"),
+        ],
         capture_output=True,
         text=True,
         timeout=300,
@@ -91,13 +118,17 @@ def test_env_speed_prints_paired_ratios():
     # one repeat: the median of the per-repeat ratios is the ratio of the two printed rates
     single_ratio = float(rows["DiVAFollow-v0"][0]) / float(rows["CarRacing-v3"][0])
     assert float(rows["ratio"][0].rstrip("x")) == pytest.approx(single_ratio, rel=0.02)
+    report = provenance_of(tmp_path / "e.json")
+    assert report["rows"][0]["ratio"] == pytest.approx(single_ratio, rel=0.02)
 
 
-def test_ranksvm_speed_reports_the_c_grid():
+def test_ranksvm_speed_reports_the_c_grid(tmp_path):
     out = subprocess.run(
         [
             sys.executable,
             str(BENCH / "ranksvm_speed.py"),
+            "--out",
+            str(tmp_path / "r.json"),
             "--repeats",
             "1",
             "--max-steps",
@@ -115,6 +146,7 @@ def test_ranksvm_speed_reports_the_c_grid():
     assert "LinearSVC solver only" in out
     grid = [line.split() for line in out.splitlines() if line.strip().startswith(("1e-06", "1e-04", "grid"))]
     assert len(grid) == 3 and all(row[-1].endswith("x") for row in grid)
+    assert len(provenance_of(tmp_path / "r.json")["rows"]) == 2
 
 
 def test_selection_study_quick(tmp_path):
@@ -125,7 +157,11 @@ def test_selection_study_quick(tmp_path):
     for actions, candidates in (("paper", 8), ("speed", 4)):  # 2 thresholds x 2 wraps (x 2 scale searches)
         rows = data["by_action_set"][actions]["rows"]
         assert len(rows) == candidates and all(r["online"]["episodes"] == 2 for r in rows)
-        assert -1 <= data["by_action_set"][actions]["spearman_accuracy"] <= 1
+        from scipy.stats import spearmanr
+
+        expected = spearmanr([r["accuracy"] for r in rows], [r["online"]["mean"] for r in rows]).statistic
+        reported = data["by_action_set"][actions]["spearman_accuracy"]
+        assert reported == pytest.approx(expected) or (np.isnan(expected) and np.isnan(reported))
 
 
 def test_naive_protocols_quick(tmp_path):
