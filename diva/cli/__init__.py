@@ -15,11 +15,18 @@ from diva.cli.common import CommandError, Parser, SubcommandAdder, source_option
 
 __all__ = ["CommandError", "build_parser", "main"]
 
+EXAMPLES = """examples:
+  diva demo                                  the main job: record, train, evaluate, draw, in diva-demo/
+  diva train run.mp4 --out model.npz         a model from your robot's own video (or bags, image folders)
+  diva run --model model.npz --episodes 20   the model in 20 seeded episodes of DiVAFollow-v0
+
+'diva COMMAND --help' gives each command's options and their defaults."""
+
 
 def build_parser() -> argparse.ArgumentParser:
     from diva import __version__
 
-    parser = Parser(prog="diva", description="Direct Value Learning for a robot follower.")
+    parser = Parser(prog="diva", description="Direct Value Learning for a robot follower.", epilog=EXAMPLES)
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument(
         "-q", "--quiet", action="store_true", help="no progress bars or notes on standard error"

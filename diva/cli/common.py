@@ -113,6 +113,14 @@ def bounded(low: int, high: int):
     return parse
 
 
+def rate(text: str) -> float:
+    """An argparse type: a control rate in Hz, in (0, 1000]."""
+    value = positive(float)(text)
+    if value > 1000:
+        raise argparse.ArgumentTypeError(f"must be at most 1000 Hz, got {text}")
+    return value
+
+
 def layout(text: str) -> str | None:
     """A layout name, or None for "random"."""
     from arena.layout import LAYOUT_NAMES
@@ -148,7 +156,7 @@ def source_options() -> argparse.ArgumentParser:
     group = parent.add_argument_group("sources (log folders, image folders, videos, ROS bags, Minari)")
     group.add_argument(
         "--rate",
-        type=positive(float),
+        type=rate,
         default=CONTROL_RATE_HZ,
         help="control rate in Hz: every source is resampled to it by its frame times (each control "
         "time gets the latest frame at or before it)",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from diva.cli.common import CommandError, check_output, model_files, path, positive, warn_blind
+from diva.cli.common import CommandError, check_output, model_files, path, positive, rate, warn_blind
 
 
 def add_parser(sub) -> None:
@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--model", required=True, help="a model from 'diva train'")
     p.add_argument("--source", required=True, help="camera index (0), video file or stream URL")
-    p.add_argument("--rate", type=positive(float), default=CONTROL_RATE_HZ, help="decisions per second (Hz)")
+    p.add_argument("--rate", type=rate, default=CONTROL_RATE_HZ, help="decisions per second (Hz)")
     p.add_argument("--record", type=path, help="write the decided frames and actions as a log folder")
     p.add_argument("--max-steps", type=positive(int), help="stop after this many decisions")
     p.add_argument("--realtime", action="store_true", help="read a video file at its own speed, as a camera")

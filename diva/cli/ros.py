@@ -16,6 +16,7 @@ from diva.cli.common import (
     non_negative,
     path,
     positive,
+    rate,
     warn_blind,
 )
 
@@ -35,7 +36,7 @@ def add_parsers(sub) -> None:
         "--image", default="/camera/image_raw", help="the sensor_msgs/Image or CompressedImage topic"
     )
     p.add_argument("--cmd", default="/cmd_vel", help="the geometry_msgs/Twist topic")
-    p.add_argument("--rate", type=positive(float), default=2.0, help="decisions per second (Hz)")
+    p.add_argument("--rate", type=rate, default=2.0, help="decisions per second (Hz)")
     p.add_argument(
         "--timeout",
         type=positive(float),
