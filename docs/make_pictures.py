@@ -1,4 +1,4 @@
-"""Draw the README's pictures of the arena into docs/.
+"""Draw the pictures of the arena and the env into docs/.
 
 python docs/make_pictures.py
 """
@@ -23,12 +23,27 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return img
 
 
+def follow_render() -> None:
+    """DiVAFollow-v0's render: the top-down view beside the follower's camera."""
+    import gymnasium as gym
+
+    import diva_gym  # noqa: F401
+
+    env = gym.make("DiVAFollow-v0", render_mode="rgb_array")
+    env.reset(seed=3)
+    for _ in range(12):
+        env.step(0)
+    cv2.imwrite(str(OUT / "follow_render.png"), env.render()[:, :, ::-1])
+    env.close()
+
+
 def main() -> None:
     arena = Arena(leader="braitenberg")
     arena.reset(seed=3)
     for _ in range(20):
         arena.step(0)
     cv2.imwrite(str(OUT / "arena_top_down.png"), arena.top_down()[:, :, ::-1])
+    follow_render()
 
     # camera frames with the leader at several distances and bearings, from one spot of the lab
     half = arena.config.robot.size / 2

@@ -102,7 +102,7 @@ def test_core_imports_neither_pymunk_nor_the_env():
     code = (
         "import importlib, pkgutil, sys\n"
         "import diva.method, diva.sources, diva.rl\n"
-        "names = ['diva.robot.live']\n"
+        "names = ['diva.robot.live', 'diva.robot.ros_node']\n"
         "for package in (diva.method, diva.sources, diva.rl):\n"
         "    names += [m.name for m in pkgutil.iter_modules(package.__path__, package.__name__ + '.')]\n"
         "for name in names:\n"

@@ -24,15 +24,10 @@ import numpy as np
 
 from arena.actions import Action, action_set
 from diva.method.model import ValueModel
-from diva.method.settings import (
-    DEFAULT_MARGIN,
-    DEFAULT_MODE,
-    MODES,
-    ControllerSettings,
-)
+from diva.method.settings import ControllerSettings
 from diva.method.transition import TransitionModel, grid_columns, shift_pixels, zoom_transpose
 
-__all__ = ["DEFAULT_MARGIN", "DEFAULT_MODE", "MODES", "ControllerSettings", "DivaController", "is_blind"]
+__all__ = ["DivaController", "is_blind"]
 
 
 def is_blind(values) -> bool:

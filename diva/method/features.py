@@ -10,7 +10,7 @@ default), ORB and SIFT instead:
 * ``"sift"``: ``cv2.SIFT_create()``: blob keypoints over scales;
 * ``"hessian"``: SURF's own detector, the fast-Hessian (:mod:`diva.method.hessian`, on
   scikit-image); ``threshold`` is OpenCV's ``hessianThreshold`` (default 100). About
-  130 times slower than FAST (``benchmarks/detectors.py``).
+  170 times slower than FAST (``benchmarks/detectors.py``).
 
 Only keypoint locations are used (never descriptors), as in the paper.
 """

@@ -3,7 +3,7 @@
 Leave-one-out Kendall tau asks how well V orders a held-out run in time. In a room
 that the follower drives through, the background orders a run well too, so tau
 rewards a V that looks at the room rather than at the leader, and it falls as the
-features focus on the leader while control improves (the README's selection study).
+features focus on the leader while control improves (the selection study, docs/results.md).
 Control needs something else: that V, through the controller, prefers the view the
 robot had at the start of a run, when it was placed in the ideal pose, to that view
 displaced by what the robot's actions undo.
@@ -14,12 +14,13 @@ worse). Each is displaced as a mistake would displace it: shifted by one, one an
 half or two turn steps either way (the entering columns empty); seen nearer (the grid
 zoomed by 1.5 or 2: a keypoint seen nearer is still one keypoint); seen farther (the
 frame downscaled by 1.5 or 2 and its keypoints detected anew: a detector loses the
-corners that become too small); seen nearer or farther by 1.5 and shifted by one step.
+corners that become too small); seen nearer by 1.5 or 2, or farther by 1.5, and shifted
+by one step.
 The candidate's controller (its features, value, transition model and scale search)
 then decides on each displaced view. It is right when it picks what undoes the
 displacement: the opposite turn for a shift (also when nearer or farther), STOP for a
 nearer view, AHEAD for a farther one, and AHEAD or STOP for the view as it was. The
-criterion is the accuracy averaged over these 15 classes. The classes are the same for
+criterion is the accuracy averaged over these 17 classes. The classes are the same for
 every action set, so the sets compete on one scale: a set without STOP cannot undo a
 view seen too near. The criterion reads frames and their time order only: no reward,
 no ground truth, no evaluation episode.

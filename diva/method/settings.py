@@ -12,7 +12,7 @@ from diva.method.validation import finite_number
 
 MODES = ("delayed", "forward")
 # The paper pipeline's controller: the best configuration the paper experiment measured
-# (diva evaluate; README "Results"). The forward mode follows the Braitenberg leader far
+# (diva evaluate; docs/results.md). The forward mode follows the Braitenberg leader far
 # longer than the paper's delayed mode; a 5 % hysteresis margin measured best among 0, 0.05
 # and 0.1. Models trained by the log-selected pipeline record their own settings (margin 0).
 DEFAULT_MODE = "forward"
@@ -24,15 +24,22 @@ ACTIONS = ACTION_SETS[DEFAULT_ACTION_SET]
 class ControllerSettings:
     """How a value model is turned into decisions; saved with the model.
 
-    actions: the action set ("paper": AHEAD, RIGHT, LEFT; "speed": and STOP).
-    mode: "forward" predicts each action's view from the current one; "delayed" is the
+    Parameters
+    ----------
+    actions : str
+        The action set ("paper": AHEAD, RIGHT, LEFT; "speed": and STOP).
+    mode : str
+        "forward" predicts each action's view from the current one; "delayed" is the
         paper's Eq. (4), shifting by l(a_{t-1}, a) under the continuity assumption.
-    margin: hysteresis; another action is chosen over AHEAD only when its value beats
-        AHEAD's by more than ``margin * |V(AHEAD) - b|`` (b: the model's intercept, which
-        carries no ranking information).
-    transition: the transition model that predicts the candidate views.
-    scales: the scale search; each candidate view is valued at the best of these zooms
-        of it (``(1.0,)``: no search). Only with actions without STOP.
+    margin : float
+        Hysteresis: another action is chosen over AHEAD only when its value beats AHEAD's
+        by more than ``margin * abs(V(AHEAD) - b)`` (b: the model's intercept, which carries
+        no ranking information).
+    transition : TransitionModel
+        The transition model that predicts the candidate views.
+    scales : tuple of float
+        The scale search: each candidate view is valued at the best of these zooms of it
+        (``(1.0,)``: no search). Only with actions without STOP.
     """
 
     actions: str = DEFAULT_ACTION_SET

@@ -134,11 +134,18 @@ def zoom_transpose(weight_grid: np.ndarray, scale: float) -> np.ndarray:
 class TransitionModel:
     """The predicted next view of each action, on a feature grid.
 
-    delta_px: the image shift (px) of one turn step (Table 3's Delta).
-    wrap: the paper's circular shift (True) or zero-filled columns (False).
-    scale: how much the view looms over one step of forward motion (1.0: not at all,
-        the paper's model); applied to AHEAD and, when ``turn_scale``, to the turns,
-        which are arcs at the forward speed. STOP predicts the unchanged view.
+    Parameters
+    ----------
+    delta_px : int
+        The image shift (px) of one turn step (Table 3's Delta).
+    wrap : bool
+        The paper's circular shift (True) or zero-filled columns (False).
+    scale : float
+        How much the view looms over one step of forward motion (1.0: not at all, the
+        paper's model); applied to AHEAD and, when ``turn_scale``, to the turns.
+    turn_scale : bool
+        Whether the turns loom too: they are arcs at the forward speed. STOP predicts the
+        unchanged view.
     """
 
     delta_px: int = 64

@@ -1,0 +1,65 @@
+"""Sphinx configuration of the diva documentation (furo theme, MyST Markdown, autodoc).
+
+Build: ``sphinx-build -W docs docs/_build`` (warnings are errors). The results tables and
+the environments' specifications are generated from the committed results files and the
+envs' docstrings before each build (``docs/generate.py``), so no number is typed by hand.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))  # generate.py
+sys.path.insert(0, str(HERE.parent))  # the packages, when not installed
+
+import generate  # noqa: E402
+
+import diva  # noqa: E402
+
+generate.write_all(HERE / "_generated")
+
+project = "diva"
+author = "The diva developers"
+release = version = diva.__version__
+copyright = "the diva developers, MIT License"  # noqa: A001 (Sphinx's name)
+
+extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.viewcode"]
+source_suffix = {".md": "markdown"}
+exclude_patterns = ["_build", "_generated/*.md", "README.md"]
+myst_enable_extensions = ["colon_fence", "deflist"]
+myst_heading_anchors = 3
+html_theme = "furo"
+html_title = f"diva {release}"
+html_static_path = []
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+autodoc_default_options = {}
+napoleon_numpy_docstring = True
+suppress_warnings = ["myst.xref_missing"]
+nitpicky = False
+
+# The envs' docstrings are Gymnasium-style Markdown (sections, tables), rendered on the
+# Environments page from the same text; in the API reference each env shows its signature
+# and points there.
+ENV_SPECS = {
+    "diva_gym.follow_env.DiVAFollowEnv": "DiVAFollow-v0",
+    "diva_gym.dock_env.DiVADockEnv": "DiVADock-v0",
+}
+
+
+def _env_docstring(app, what, name, obj, options, lines):
+    if what == "class" and name in ENV_SPECS:
+        env_id = ENV_SPECS[name]
+        anchor = env_id.lower()
+        lines[:] = [
+            f'The ``{env_id}`` environment: ``gymnasium.make("{env_id}", ...)`` after ``import diva_gym``.',
+            "",
+            "Its specification (action and observation spaces, rewards, starting state, episode end,",
+            f"arguments) is on the :doc:`environments` page, `{env_id} <environments.html#{anchor}>`_.",
+        ]
+
+
+def setup(app):
+    app.connect("autodoc-process-docstring", _env_docstring)

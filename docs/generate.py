@@ -1,0 +1,348 @@
+"""The documentation's generated parts: the environments' specifications (from the envs'
+docstrings) and every results table (from the committed results files), written as
+Markdown under ``docs/_generated/`` before each build, so that no number is typed by hand.
+
+    python docs/generate.py      # what docs/conf.py does before sphinx-build
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results" / "results.json"
+BENCH = ROOT / "benchmarks" / "results"
+
+
+def _load(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def table(header: list[str], rows: list[list]) -> str:
+    """A Markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def with_ci(s: dict, key: str = "mean") -> str:
+    lo, hi = s[f"{key}_ci"]
+    return f"{s[key]:.1f} ({lo:.1f}–{hi:.1f})"
+
+
+def provenance(data: dict) -> str:
+    """Where a results file's figures were measured, as its ``provenance`` field says."""
+    p = data.get("provenance")
+    if not p:
+        return (
+            "*Measured before the results files recorded their provenance "
+            "(the commit that wrote the file is in `git log`).*\n"
+        )
+    steal = p.get("steal_s")
+    steal_text = f", {steal:.0f} s of CPU stolen by the host" if steal is not None else ""
+    return (
+        f"*Measured at commit `{p['commit']}` on {p['cores']} cores ({p['cpu']}), "
+        f"{p['cpu_s']:.0f} s of CPU{steal_text}.*\n"
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# the environments
+# --------------------------------------------------------------------------------------------
+def env_spec(cls) -> str:
+    """An env's docstring as Markdown, its sections one heading level down."""
+    text = inspect.cleandoc(cls.__doc__)
+    return "\n".join("#" + line if line.startswith("## ") else line for line in text.splitlines()) + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# results
+# --------------------------------------------------------------------------------------------
+def follow_table() -> str:
+    """The shipped pipeline beside the paper's, the Oracles and the baselines."""
+    r = _load(RESULTS)
+    ev, held = r["evaluation"], r["held_out"]["evaluation"]
+    oracle = {"paper": ev["Oracle"]["mean"], "speed": ev["Oracle (speed actions)"]["mean"]}
+    held_oracle = {"paper": held["Oracle"]["mean"], "speed": held["Oracle (speed actions)"]["mean"]}
+    rows = []
+    for name, label, actions in (
+        ("DiVA", "DiVA, the paper's pipeline", "paper"),
+        ("DiVA-sel (paper actions)", "**DiVA-sel**, the shipped pipeline, the paper's actions", "paper"),
+        ("DiVA-sel (speed actions)", "**DiVA-sel**, the shipped pipeline (what `diva train` ships)", "speed"),
+        ("Iterative DiVA-sel", "Iterative DiVA-sel (§5: + its own runs)", "speed"),
+        ("Oracle", "Oracle (privileged: reads the ground truth)", "paper"),
+        ("Oracle (speed actions)", "STOP-Oracle (privileged: reads the ground truth)", "speed"),
+        ("GoAhead", "GoAhead (π0)", "paper"),
+        ("Random", "Random", "paper"),
+    ):
+        s, h = ev[name], held.get(name)
+        share = f"{100 * s['mean'] / oracle[actions]:.0f} %" if "Oracle" not in name else ""
+        held_text = with_ci(h) if h else ""
+        held_share = f"{100 * h['mean'] / held_oracle[actions]:.0f} %" if h and "Oracle" not in name else ""
+        rows.append(
+            [label, actions, with_ci(s), share, f"{100 * s['share_over_60']:.0f} %", held_text, held_share]
+        )
+    header = ["controller", "actions", "mean (95 % CI), seeds 10000..", "of its Oracle", "> 60 steps"]
+    header += ["held-out seeds 20000..", "of its Oracle"]
+    return table(header, rows)
+
+
+def paper_table() -> str:
+    """The paper's three methods, the baselines and the controller variants."""
+    r = _load(RESULTS)
+    ev = r["evaluation"]
+    rows = []
+    for name, label in (
+        ("DiVA", "**DiVA** (forward mode, 5 % margin)"),
+        ("NOISY-DiVA", "NOISY-DiVA (irrelevant frames prepended)"),
+        ("REG-DiVA", "REG-DiVA (ridge)"),
+        ("GoAhead", "GoAhead (π0)"),
+        ("Random", "Random"),
+        ("Oracle", "Oracle (privileged: reads the ground truth)"),
+        ("DiVA delayed margin=0", "DiVA, the paper's delayed mode (Eq. 4), no margin"),
+        ("DiVA forward margin=0", "DiVA, forward mode, no margin"),
+        ("DiVA forward margin=0.1", "DiVA, forward mode, 10 % margin"),
+    ):
+        if name in ev:
+            s = ev[name]
+            rows.append([label, with_ci(s), with_ci(s, "median"), f"{100 * s['share_over_60']:.0f} %"])
+    out = table(["controller", "mean follow steps (95 % CI)", "median (95 % CI)", "> 60 steps"], rows)
+    blocks = r.get("blocks", {})
+    cells = [
+        f"d = {d}: {b['mean_follow']:.1f}"
+        for d, b in sorted(blocks.items(), key=lambda kv: int(kv[0]))
+        if b["mean_follow"]
+    ]
+    if cells:
+        out += (
+            f"\nBlock size ({next(iter(blocks.values()))['episodes']} episodes each): "
+            + "; ".join(cells)
+            + ".\n"
+        )
+    return out
+
+
+def leave_one_out_table() -> str:
+    r = _load(RESULTS)
+    rows = []
+    for key, label in (("diva", "DiVA"), ("noisy", "NOISY-DiVA"), ("reg", "REG-DiVA")):
+        loo, model = r["leave_one_out"][key], r["models"][key]
+        acc = loo["accuracy"]
+        rows.append(
+            [
+                f"{label} ({model['param']} = {model['value']:g})",
+                f"{loo['mean_tau']:.2f}",
+                f"{acc['forward']:.2f} / {acc['delayed']:.2f}",
+                f"{loo['always_ahead_accuracy']:.2f}",
+            ]
+        )
+    header = ["", "held-out Kendall τ(V, −t)", "policy accuracy, forward / delayed", "always-AHEAD"]
+    return table(header, rows)
+
+
+def selection_study_table() -> str:
+    s = _load(BENCH / "selection_study.json")
+    rows = []
+    for actions, v in s["by_action_set"].items():
+        rows.append(
+            [
+                f"{actions} ({len(v['rows'])} candidates)",
+                f"{v['spearman_accuracy']:+.2f}",
+                f"{v['spearman_tau']:+.2f}",
+                f"{v['chosen_by_accuracy']['online_mean']:.1f}",
+                f"{v['chosen_by_tau']['online_mean']:.1f}",
+                f"{v['best_online_mean']:.1f}",
+                f"{v['median_online_mean']:.1f}",
+            ]
+        )
+    header = ["actions", "Spearman ρ: displacement accuracy", "leave-one-out τ", "the selection's choice"]
+    header += ["τ's choice", "best of the grid", "grid median"]
+    return table(header, rows) + "\n" + provenance(s)
+
+
+def naive_protocols_table() -> str:
+    n = _load(BENCH / "naive_protocols.json")
+    ev = n["evaluation"]
+    rows = []
+    for name, chosen in n["chosen"].items():
+        for actions in ("paper", "speed"):
+            s = ev[f"{name} | {actions}"]
+            share = 100 * s["mean"] / ev[f"Oracle | {actions}"]["mean"]
+            rows.append([name, chosen["frames"], chosen["threshold"], actions, with_ci(s), f"{share:.0f} %"])
+    header = ["naive logs", "frames", "FAST threshold", "actions", "follow steps (95 % CI)", "of its Oracle"]
+    return table(header, rows) + "\n" + provenance(n)
+
+
+def docking_table() -> str:
+    d = _load(BENCH / "docking.json")
+    rows = []
+    for row in [r for r in d["rows"] if r["seed"] is None] + d.get("pooled", []):
+        lo, hi = row["docked_share_ci"]
+        to_dock = "-" if row["steps_to_dock_mean"] is None else f"{row['steps_to_dock_mean']:.1f}"
+        method = row["method"].replace("Oracle", "Oracle (privileged)")
+        steps = f"{row['env_steps']:,}" if row["env_steps"] else "-"
+        docked = f"{100 * row['docked_share']:.0f} % ({100 * lo:.0f}–{100 * hi:.0f})"
+        rows.append([method, row["observation"], steps, "yes" if row["reward"] else "no", docked, to_dock])
+    header = [
+        "controller",
+        "observation",
+        "env steps of data",
+        "reward",
+        "episodes docked (95 % CI)",
+        "steps to dock",
+    ]
+    return table(header, rows) + "\n" + provenance(d)
+
+
+def sb3_table() -> str:
+    import numpy as np
+
+    report = _load(BENCH / "sb3_baselines_combined.json")
+    rows, groups = [], {}
+    for row in report["rows"]:
+        if row["seed"] is None:
+            ci = row["mean_ci"]
+            name = row["method"].replace("Oracle", "Oracle (privileged)")
+            rows.append(
+                [
+                    name,
+                    row["observation"],
+                    f"{row['env_steps']:,}",
+                    "no",
+                    f"{row['mean']:.1f} ({ci[0]:.1f}–{ci[1]:.1f})",
+                    "-",
+                ]
+            )
+        else:
+            groups.setdefault((row["method"], row["observation"], row["env_steps"]), []).append(row["mean"])
+    for (method, observation, steps), means in sorted(
+        groups.items(), key=lambda kv: (kv[0][2], kv[0][0], kv[0][1])
+    ):
+        seeds = " / ".join(f"{m:.1f}" for m in means)
+        rows.append(
+            [
+                method,
+                observation,
+                f"{steps:,}",
+                "yes",
+                f"{float(np.mean(means)):.1f} (seeds {seeds})",
+                len(means),
+            ]
+        )
+    header = ["method", "observation", "env steps of data", "reward", "follow steps", "seeds"]
+    return table(header, rows) + "\n" + provenance(report)
+
+
+def priming_table(actions: str) -> str:
+    p = _load(BENCH / "priming" / f"priming_{actions}.json")
+    cells: dict[tuple, dict[int, str]] = {}
+    for row in p["rows"]:
+        if row["steps"] != row["budget"] and row["steps"] * 4 != row["budget"]:
+            continue  # the quarter and the whole of each budget
+        key = (row["algo"].upper(), row["pipeline"], row["reward"])
+        seeds = f" ({row['seeds']} seeds)" if row["seeds"] != 5 else ""
+        lo, hi = row["iqm_ci"]
+        cells.setdefault(key, {})[row["steps"]] = f"{row['iqm']:.1f} [{lo:.1f}, {hi:.1f}]{seeds}"
+    steps = sorted({s for c in cells.values() for s in c})
+    names = {"env": "env", "shaping": "env + DiVA shaping", "replace": "DiVA alone (no env reward)"}
+    rows = [
+        [a, pipe, names[rew], *(c.get(s, "") for s in steps)] for (a, pipe, rew), c in sorted(cells.items())
+    ]
+    own = p["diva_iqm"]
+    rows.append(
+        [
+            "DiVA's own controller",
+            "",
+            "none",
+            *([""] * (len(steps) - 1)),
+            f"{own['iqm']:.1f} (mean {own['mean']:.1f})",
+        ]
+    )
+    header = ["agent", "pipeline", "reward", *(f"{s:,} steps" for s in steps)]
+    return table(header, rows) + "\n" + provenance(p)
+
+
+def detectors_table() -> str:
+    d = _load(BENCH / "detectors.json")
+    rows = []
+    for name, row in d["detectors"].items():
+        ratio = next(v for k, v in row.items() if k.startswith("time_vs_"))
+        rows.append(
+            [
+                name,
+                row["threshold"],
+                f"{row['C']:g}",
+                f"{row['tau']:.2f}",
+                f"{row['accuracy']:.2f}",
+                f"{row['keypoints_per_frame']:.1f}",
+                f"{ratio:.0f}×",
+                with_ci(row["follow"]),
+            ]  # fmt: skip
+        )
+    rows.append(["Oracle (privileged)", "", "", "", "", "", "", with_ci(d["oracle"])])
+    header = [
+        "detector",
+        "threshold",
+        "C",
+        "τ",
+        "accuracy",
+        "keypoints/frame",
+        "time vs FAST",
+        "follow steps",
+    ]
+    return table(header, rows) + "\n" + provenance(d)
+
+
+def speed_table(name: str) -> str:
+    """A speed benchmark's figures: each beside its baseline of the same run, as ratios."""
+    path = BENCH / f"{name}.json"
+    if not path.exists():
+        return f"*`python benchmarks/{name}.py` writes `benchmarks/results/{name}.json`; not yet run.*\n"
+    data = _load(path)
+    rows = [[r["what"], r["figure"], r["baseline"], f"{r['ratio']:.2f}×"] for r in data["rows"]]
+    return table(["measured", "figure", "baseline, same run", "ratio"], rows) + "\n" + provenance(data)
+
+
+GENERATED: dict[str, Callable[[], str]] = {
+    "follow.md": follow_table,
+    "paper.md": paper_table,
+    "leave_one_out.md": leave_one_out_table,
+    "selection_study.md": selection_study_table,
+    "naive_protocols.md": naive_protocols_table,
+    "docking.md": docking_table,
+    "sb3.md": sb3_table,
+    "priming_paper.md": lambda: priming_table("paper"),
+    "priming_speed.md": lambda: priming_table("speed"),
+    "detectors.md": detectors_table,
+}
+
+
+def write_all(out: Path) -> list[Path]:
+    """Write every generated page under ``out``; returns their paths."""
+    from diva_gym.dock_env import DiVADockEnv
+    from diva_gym.follow_env import DiVAFollowEnv
+
+    out.mkdir(parents=True, exist_ok=True)
+    pages = {
+        **GENERATED,
+        "follow_env.md": lambda: env_spec(DiVAFollowEnv),
+        "dock_env.md": lambda: env_spec(DiVADockEnv),
+    }
+    for name in ("env_speed", "render_speed", "controller_speed", "ranksvm_speed", "drift_calibration"):
+        pages[f"{name}.md"] = lambda name=name: speed_table(name)
+    written = []
+    for name, make in pages.items():
+        path = out / name
+        text = make()
+        if not path.exists() or path.read_text() != text:
+            path.write_text(text)
+        written.append(path)
+    return written
+
+
+if __name__ == "__main__":
+    for p in write_all(ROOT / "docs" / "_generated"):
+        print(p.relative_to(ROOT))
