@@ -113,6 +113,21 @@ def bounded(low: int, high: int):
     return parse
 
 
+def between(low: float, high: float):
+    """An argparse type: a number in [low, high]."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}], got {text}")
+        return value
+
+    return parse
+
+
 def rate(text: str) -> float:
     """An argparse type: a control rate in Hz, in (0, 1000]."""
     value = positive(float)(text)
@@ -230,7 +245,7 @@ def check_output(target_path: str | None, option: str, inputs: tuple[str, ...] =
     if target.is_dir() or str(target_path).endswith(("/", os.sep)):
         raise CommandError(f"{option} {target_path}: is a folder, not a file")
     for given in inputs:
-        source = Path(given).resolve()
+        source = _input_path(given).resolve()
         if target.resolve() == source or source in target.resolve().parents:
             raise CommandError(f"{option} {target_path}: would write over the input {given}")
     folder = target.resolve().parent
@@ -238,6 +253,41 @@ def check_output(target_path: str | None, option: str, inputs: tuple[str, ...] =
         folder = folder.parent
     if not (folder.is_dir() and os.access(folder, os.W_OK)):
         raise CommandError(f"{option} {target_path}: {folder} is not a writable folder")
+
+
+def _input_path(given: str) -> Path:
+    """Where an input is on disk: a local Minari dataset's id is its folder."""
+    path = Path(given)
+    if not path.exists():
+        from diva.sources.minari_datasets import datasets_root, is_dataset
+
+        if is_dataset(given):
+            return datasets_root() / given
+    return path
+
+
+def check_model_output(out: str, inputs: tuple[str, ...]) -> None:
+    """``--out`` of a model: its ``.npz`` and the readable ``.json`` copy beside it, neither
+    on an input, and neither replacing a file that is not a model's."""
+    import json
+
+    from diva.method.model_file import FORMAT, model_path
+
+    check_output(out, "--out")  # a folder, as given, before it becomes FOLDER.npz
+    npz = model_path(out)
+    for file in (npz, npz.with_suffix(".json")):
+        check_output(str(file), "--out", inputs)
+    copy = npz.with_suffix(".json")
+    if copy.exists():
+        try:
+            ours = json.loads(copy.read_text()).get("format") == FORMAT
+        except (OSError, ValueError, AttributeError):
+            ours = False
+        if not ours:
+            raise CommandError(
+                f"--out {out}: {copy} exists and is not a model's metadata copy, which the model "
+                "would replace: give another --out"
+            )
 
 
 def model_files(model: str | None) -> tuple[str, ...]:
@@ -250,24 +300,27 @@ def model_files(model: str | None) -> tuple[str, ...]:
     return (model, str(npz), str(npz.with_suffix(".json")))
 
 
+MP4 = ".mp4"
+
+
 def write_mp4(path: Path, frames: list, fps: float | None = None) -> None:
-    """An MP4 at ``fps`` frames per second (default: the env's ``render_fps``, real time)."""
-    import cv2
+    """An MP4 of RGB ``frames`` at ``fps`` frames per second (default: the env's
+    ``render_fps``, real time), through a temporary file read back before it replaces
+    ``path``."""
     import numpy as np
 
+    from diva.sources.video import write_frames
     from diva_gym.follow_env import DiVAFollowEnv
 
     fps = DiVAFollowEnv.metadata["render_fps"] if fps is None else fps
-    path.parent.mkdir(parents=True, exist_ok=True)
-    h, w = frames[0].shape[:2]
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    if not writer.isOpened():
-        raise CommandError(f"{path}: cannot open an MP4 writer")
-    for frame in frames:
-        writer.write(np.ascontiguousarray(frame[:, :, ::-1]))
-    writer.release()
-    tmp.replace(path)
+    write_frames(path, [np.ascontiguousarray(f[:, :, ::-1]) for f in frames], "mp4v", fps)
+
+
+def check_mp4(target_path: str | None, option: str, inputs: tuple[str, ...] = ()) -> None:
+    """``check_output`` for an MP4, which must end in .mp4."""
+    check_output(target_path, option, inputs)
+    if target_path is not None and Path(target_path).suffix.lower() != MP4:
+        raise CommandError(f"{option} {target_path}: an MP4 video ends in .mp4")
 
 
 def warn_blind(blind: int, decisions: int) -> None:

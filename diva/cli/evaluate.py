@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from diva.cli.common import MAX_EPISODES, CommandError, bounded, non_negative, path, positive
+from diva.cli.common import MAX_EPISODES, CommandError, bounded, check_output, non_negative, path, positive
 
 DEMO_DIR = "diva-demo"
 COMMANDS = (
@@ -83,6 +83,13 @@ def run(args) -> int:
 
     if args.logs and not Path(args.logs).exists():
         raise CommandError(f"{args.logs}: no such logs folder")
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise CommandError(
+            f"--out {args.out}: holds files already, which the run would replace (logs, models, "
+            "results.json): give a new folder, or remove it"
+        )
+    check_output(str(out / "results.json"), "--out")
     start = time.perf_counter()
     results = run_experiment(args.out, experiment_config(args), logs=args.logs, quiet=args.quiet)
     print(summary_table(results))

@@ -21,6 +21,12 @@ def add_parser(sub) -> None:
     p.add_argument("--max-steps", type=positive(int), help="stop after this many decisions")
     p.add_argument("--realtime", action="store_true", help="read a video file at its own speed, as a camera")
     p.add_argument(
+        "--timeout",
+        type=positive(float),
+        default=10.0,
+        help="seconds a stream may take to open or to give a frame",
+    )
+    p.add_argument(
         "--fit",
         choices=("crop", "pad"),
         default="crop",
@@ -40,7 +46,7 @@ def run(args) -> int:
     if args.record and Path(args.record).exists():
         raise CommandError(f"--record {args.record}: already exists")
     controller = DivaController(ValueModel.load(args.model))
-    capture, is_file = open_source(args.source)
+    capture, is_file = open_source(args.source, args.timeout)
 
     blind = []
 

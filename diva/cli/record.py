@@ -64,6 +64,11 @@ def run(args) -> int:
                 f"--protocol {args.protocol} is a follow protocol; --task dock records undock runs"
             )
         args.protocol = "undock"
+    if args.minari:  # the dataset's id and the extra, checked before anything is recorded
+        from diva.sources.minari_datasets import check_dataset_id, require_minari
+
+        check_dataset_id(args.minari)
+        require_minari()
     runs = args.trajectories * (2 if args.protocol == "both" else 1)
     with tqdm(total=runs, desc="recording", unit="traj", disable=args.quiet) as bar:
         mode = "append" if args.append else "overwrite" if args.overwrite else "new"

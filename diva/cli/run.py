@@ -9,6 +9,7 @@ from diva.cli.common import (
     CommandError,
     add_layout,
     bounded,
+    check_mp4,
     check_output,
     model_files,
     non_negative,
@@ -82,7 +83,7 @@ def run(args) -> int:
 
     models = model_files(args.model)
     check_output(args.json, "--json", models)
-    check_output(args.video, "--video", models)
+    check_mp4(args.video, "--video", models)
     spec = policy_spec(args)
     if args.task == "dock":
         env_id, env_kwargs, max_steps = DOCK_ENV, {"layout": args.layout}, min(args.max_steps, DOCK_MAX_STEPS)

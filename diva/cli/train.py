@@ -4,7 +4,17 @@ from __future__ import annotations
 
 import argparse
 
-from diva.cli.common import LOGS_HELP, CommandError, check_output, load_logs, non_negative, path, positive
+from diva.cli.common import (
+    LOGS_HELP,
+    CommandError,
+    between,
+    bounded,
+    check_model_output,
+    load_logs,
+    non_negative,
+    path,
+    positive,
+)
 
 
 def add_parser(sub, sources) -> None:
@@ -42,7 +52,7 @@ def _add_setting_options(p) -> None:
         type=positive(int),
         help="detector threshold (default: selected; with --paper 20, or 100 for hessian)",
     )
-    group.add_argument("--C", type=positive(float), help="RankSVM C (default: selected)")
+    group.add_argument("--C", type=between(1e-12, 1e12), help="RankSVM C (default: selected)")
     group.add_argument(
         "--wrap", action=argparse.BooleanOptionalAction, help="the transition model's shift wraps round"
     )
@@ -74,11 +84,11 @@ def _add_paper_options(p) -> None:
     )
     group.add_argument("--detector", choices=DETECTORS, default="fast", help="other than fast: with --paper")
     group.add_argument(
-        "--alpha", type=positive(float), help="ridge alpha (default: chosen by leave-one-out tau)"
+        "--alpha", type=between(1e-12, 1e12), help="ridge alpha (default: chosen by leave-one-out tau)"
     )
     group.add_argument(
         "--noisy",
-        type=non_negative(int),
+        type=bounded(0, 1000),
         default=0,
         help="NOISY lesion (implies --paper): prepend N simulated irrelevant views to each trajectory",
     )
@@ -90,10 +100,7 @@ def _add_paper_options(p) -> None:
 
 
 def run(args) -> int:
-    from diva.method.model_file import model_path
-
-    check_output(args.out, "--out")  # a folder, as given, before it becomes FOLDER.npz
-    check_output(str(model_path(args.out)), "--out", tuple(args.logs))
+    check_model_output(args.out, tuple(args.logs))
     trajs = load_logs(args, args.logs)
     paper = args.paper or args.method == "reg" or args.noisy or args.noisy_frames
     if paper:

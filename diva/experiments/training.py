@@ -88,6 +88,11 @@ def train(
     features = features or KeypointGrid()
     X, y, groups = training_set(trajectories, features)
     X = sp.csr_matrix(X, dtype=np.float64)  # keypoint counts are ~99 % zeros
+    if X.nnz == 0:
+        raise LogError(
+            f"the runs' {len(X.indptr) - 1} frames hold no {features.detector} keypoint at threshold "
+            f"{features.threshold}: there is nothing to learn (lower --threshold, or check the frames)"
+        )
     param = "C" if method == "diva" else "alpha"
     selection = None
     if value is None:

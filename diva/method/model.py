@@ -221,6 +221,13 @@ def _weights_of(arrays: dict, features: KeypointGrid, meta: dict, npz: Path, sou
         )
     if not np.isfinite(weights).all() or not np.isfinite(intercept):
         raise ModelFileError(f"{npz}: field 'weights' holds NaN or infinite values")
+    # V sums weights times counts of at most block x block keypoints a cell: it must stay finite
+    with np.errstate(over="ignore"):
+        largest = float(np.abs(weights).sum()) * features.block**2 + abs(intercept)
+    if not largest < 1e300:
+        raise ModelFileError(
+            f"{npz}: field 'weights' is so large that V overflows (sum of |w| {largest:.3g})"
+        )
     return weights, intercept
 
 

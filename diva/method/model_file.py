@@ -119,17 +119,28 @@ def read_model_file(npz: Path, data: bytes | None = None) -> tuple[dict[str, Any
             f"{npz}: field 'metadata' is missing: a model read from bytes must be version {VERSION} "
             "(versions 1 and 2 keep their metadata in the .json beside; load those from disk)"
         )
-    else:  # versions 1 and 2: the metadata in the .json beside
-        meta_path = npz.with_suffix(".json")
-        if not meta_path.is_file():
-            raise ModelFileError(f"{meta_path}: no such model file (the metadata of {npz.name})")
-        try:
-            meta = _parse_metadata(meta_path.read_text(), meta_path)
-        except UnicodeDecodeError as exc:
-            raise ModelFileError(f"{meta_path}: not valid JSON ({exc})") from None
-        if meta.get("version") == VERSION:
-            raise ModelFileError(f"{meta_path}: field 'version' 3 needs the metadata inside {npz.name}")
+    else:
+        meta = _read_metadata_beside(npz)
     return meta, arrays
+
+
+def _read_metadata_beside(npz: Path) -> dict[str, Any]:
+    """The metadata of a version 1 or 2 model: the ``.json`` beside its ``.npz``."""
+    meta_path = npz.with_suffix(".json")
+    if not meta_path.is_file():
+        raise ModelFileError(f"{meta_path}: no such model file (the metadata of {npz.name})")
+    size = meta_path.stat().st_size
+    if size > MAX_METADATA_CHARS:
+        raise ModelFileError(
+            f"{meta_path}: {size:,} bytes, more than a model's metadata holds ({MAX_METADATA_CHARS:,})"
+        )
+    try:
+        meta = _parse_metadata(meta_path.read_text(), meta_path)
+    except UnicodeDecodeError as exc:
+        raise ModelFileError(f"{meta_path}: not valid JSON ({exc})") from None
+    if meta.get("version") == VERSION:
+        raise ModelFileError(f"{meta_path}: field 'version' 3 needs the metadata inside {npz.name}")
+    return meta
 
 
 def _parse_metadata(text: str, source: Path) -> dict[str, Any]:

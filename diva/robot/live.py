@@ -12,6 +12,7 @@ folder, so live runs become training data.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -57,17 +58,36 @@ class Decision:
         }
 
 
-def open_source(source: str) -> tuple[Any, bool]:
+def open_source(source: str, timeout: float = 10.0) -> tuple[Any, bool]:
     """A ``cv2.VideoCapture`` for a camera index ("0"), a video file or a URL, and whether
-    it is a file (whose frames carry their own time). A LogError names what cannot open."""
+    it is a file (whose frames carry their own time). A LogError names what cannot open,
+    within ``timeout`` seconds for a stream (FFmpeg's open and read timeouts). The open
+    runs in a thread of its own and this one waits in short steps, so that Ctrl-C stops
+    the wait at once (OpenCV holds the thread that opens a silent stream)."""
     is_file = os.path.exists(source)
-    if not is_file and source.isdigit():
-        capture = cv2.VideoCapture(int(source))
-    else:
-        capture = cv2.VideoCapture(source)
-    if not capture.isOpened():
+    if is_file and not os.path.isfile(source):
+        raise LogError(f"{source}: not a regular file (a pipe, a socket, a device?)")
+    done: dict[str, Any] = {}
+
+    def open_it() -> None:
+        if not is_file and source.isdigit():
+            done["capture"] = cv2.VideoCapture(int(source))
+            return
+        ms = int(timeout * 1000)
+        params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms]
+        done["capture"] = cv2.VideoCapture(source, cv2.CAP_ANY, params)
+
+    opener = threading.Thread(target=open_it, daemon=True)
+    opener.start()
+    deadline = time.monotonic() + timeout + 5.0
+    while opener.is_alive() and time.monotonic() < deadline:
+        opener.join(0.1)  # KeyboardInterrupt is raised here, between the short waits
+    capture = done.get("capture")
+    if capture is None or not capture.isOpened():
         what = "video file" if is_file else "camera" if source.isdigit() else "stream"
-        raise LogError(f"{source}: the {what} cannot be opened (not a video OpenCV can decode?)")
+        raise LogError(
+            f"{source}: the {what} cannot be opened within {timeout:g} s (not a video OpenCV decodes?)"
+        )
     return capture, is_file
 
 

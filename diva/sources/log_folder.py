@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import shutil
 import tempfile
 import warnings
@@ -148,41 +149,92 @@ def _visible(text: str) -> bool:
     return text == "1"
 
 
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+
+
+def _integer(text: str) -> int:
+    """An integer written as digits only: Python's int() also takes '1_0' as 10."""
+    if not _INTEGER.fullmatch(text):
+        raise ValueError(f"{text!r} is not an integer")
+    return int(text)
+
+
+def _number(text: str) -> float:
+    """A float as a CSV writes one: not '1_0', which Python's float() reads as 10.0."""
+    if "_" in text or text != text.strip():
+        raise ValueError(f"{text!r} is not a number")
+    return float(text)
+
+
+def read_steps(steps_path: Path, max_rows: int) -> tuple[list[str], list[list[str]]]:
+    """The header and the rows of a steps.csv, each row as long as the header; a column
+    named twice, a ragged row, or more rows than ``max_rows`` is a LogError (the rows are
+    read one by one, so a file of millions of rows is refused after ``max_rows + 1``)."""
+    try:
+        with open(steps_path, newline="", encoding="utf-8-sig") as f:  # a BOM is allowed
+            reader = csv.reader(f)
+            header = next(reader, [])
+            twice = sorted({c for c in header if header.count(c) > 1})
+            if twice:
+                raise LogError(f"{steps_path}: the header names {twice[0]!r} twice")
+            missing = [c for c in STEP_COLUMNS if c not in header]
+            if missing:
+                raise LogError(f"{steps_path}: missing column(s) {', '.join(missing)}")
+            rows = []
+            for row in reader:
+                if len(row) != len(header):
+                    raise LogError(
+                        f"{steps_path}: row {len(rows)} has {len(row)} fields, the header {len(header)}"
+                    )
+                if len(rows) == max_rows:
+                    raise LogError(f"{steps_path}: more rows than frames/ holds frames ({max_rows})")
+                rows.append(row)
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise LogError(f"{steps_path}: not a UTF-8 CSV file ({exc})") from None
+    if not rows:
+        raise LogError(f"{steps_path}: no steps (an empty trajectory)")
+    return header, rows
+
+
+def _columns(steps_path: Path, header: list[str], rows: list[list[str]]):
+    """t, actions, times and the ground-truth columns of a steps.csv's rows, as arrays."""
+    index = {name: header.index(name) for name in header}
+    casts = {"t": _integer, "action": _integer, "time_s": _number, "visible": _visible, "gt_action": _integer}
+    out = {}
+    for name in (*STEP_COLUMNS, *(c for c in TRUTH_COLUMNS if c in header)):
+        cast, k = casts.get(name, _number), index[name]
+        try:
+            out[name] = np.array([cast(r[k]) for r in rows])
+        except (TypeError, ValueError, OverflowError) as exc:
+            row = next(i for i, r in enumerate(rows) if not _parses(cast, r[k]))
+            raise LogError(f"{steps_path}: column {name!r} at row {row}: {exc}") from None
+    if not np.array_equal(out["t"], np.arange(len(rows))):
+        raise LogError(f"{steps_path}: column 't' must count 0, 1, 2, ...")
+    truth = {c: out[c] for c in TRUTH_COLUMNS if c in out}
+    return out["action"], out["time_s"], truth
+
+
+def _parses(cast, text: str) -> bool:
+    try:
+        cast(text)
+    except (TypeError, ValueError, OverflowError):
+        return False
+    return True
+
+
 def read_log_folder(path: Path, strict: bool = False, fit: str = "crop") -> Trajectory:
     """Read a log folder; a file or a field out of its range raises a LogError naming it."""
     meta_path, steps_path = path / "meta.json", path / "steps.csv"
     for p in (meta_path, steps_path):
         if not p.is_file():
-            raise LogError(f"{p}: missing from the log folder")
+            raise LogError(f"{p}: missing from the log folder (or not a regular file)")
     meta = read_format_json(meta_path, FORMAT, VERSION, LogError)
-    try:
-        with open(steps_path, newline="", encoding="utf-8-sig") as f:  # a BOM is allowed
-            reader = csv.DictReader(f)
-            header = reader.fieldnames or []
-            missing = [c for c in STEP_COLUMNS if c not in header]
-            if missing:
-                raise LogError(f"{steps_path}: missing column(s) {', '.join(missing)}")
-            rows = list(reader)
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise LogError(f"{steps_path}: not a UTF-8 CSV file ({exc})") from None
-    if not rows:
-        raise LogError(f"{steps_path}: no steps (an empty trajectory)")
-    truth_cols = [c for c in TRUTH_COLUMNS if c in header]
-    try:
-        t = np.array([int(r["t"]) for r in rows])
-        actions = np.array([int(r["action"]) for r in rows])
-        times = np.array([float(r["time_s"]) for r in rows])
-        truth = {}
-        for c in truth_cols:
-            cast = _visible if c == "visible" else int if c == "gt_action" else float
-            truth[c] = np.array([cast(r[c]) for r in rows])
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise LogError(f"{steps_path}: bad value ({exc})") from None
-    if not np.array_equal(t, np.arange(len(rows))):
-        raise LogError(f"{steps_path}: column 't' must count 0, 1, 2, ...")
-    check_columns(steps_path, times, truth)
     frames_dir = path / "frames"
-    extra = len(list(frames_dir.glob("*.png"))) - len(rows)
+    held = len(list(frames_dir.glob("*.png"))) if frames_dir.is_dir() else 0
+    header, rows = read_steps(steps_path, max(held, 1))
+    actions, times, truth = _columns(steps_path, header, rows)
+    check_columns(steps_path, times, truth)
+    extra = held - len(rows)
     if extra > 0:
         message = f"{path}: frames/ holds {extra} frame(s) beyond the last step of steps.csv; not read"
         if strict:

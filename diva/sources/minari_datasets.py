@@ -48,13 +48,17 @@ from diva.sources.trajectory import (
     stack_frames,
 )
 
-DATASET_ID = re.compile(r"^([A-Za-z0-9_.-]+/)*[A-Za-z0-9_.]+(-[A-Za-z0-9_.]+)*-v[0-9]+$")
+# namespace/name-vN: path components of letters, digits, '_', '.' and '-', none of them
+# '.' or '..' (an id is a folder path under the datasets' root and must stay inside it)
+DATASET_ID = re.compile(
+    r"^((?!\.\.?/)[A-Za-z0-9_.-]+/)*[A-Za-z0-9_][A-Za-z0-9_.]*(-[A-Za-z0-9_.]+)*-v[0-9]+$"
+)
 ENV_ID = "diva_gym:DiVAFollow-v0"
 DESCRIPTION_FORMAT = "diva-minari-export"
 LOST_AFTER = 3
 
 
-def _minari() -> Any:
+def require_minari() -> Any:
     try:
         import minari
     except ImportError:
@@ -85,7 +89,7 @@ def read_dataset(path: str | os.PathLike, fit: str = "crop") -> list[Trajectory]
     path = Path(path)
     folder = path if path.is_dir() else datasets_root() / path
     data = folder if folder.name == "data" and not (folder / "data").is_dir() else folder / "data"
-    minari = _minari()
+    minari = require_minari()
     try:
         dataset = minari.MinariDataset(data)
         episodes = list(dataset.iterate_episodes())
@@ -194,26 +198,35 @@ def _root(path: Path) -> Iterator[None]:
             os.environ["MINARI_DATASETS_PATH"] = before
 
 
+def check_dataset_id(dataset_id: str, overwrite: bool = False) -> Path:
+    """The folder the dataset ``dataset_id`` would be written to, or a LogError for an id
+    that is not ``namespace/name-v0`` or names a dataset that exists (unless ``overwrite``):
+    the check an export makes first, so that a recording can make it before its work."""
+    if not DATASET_ID.match(dataset_id):
+        raise LogError(f"Minari dataset id {dataset_id!r} must look like 'namespace/name-v0'")
+    target = datasets_root() / dataset_id
+    if target.exists() and not overwrite:
+        raise LogError(f"{target}: Minari dataset {dataset_id!r} exists (pass overwrite to replace it)")
+    return target
+
+
 def export_dataset(
     trajectories: list[Trajectory], dataset_id: str, overwrite: bool = False, author: str | None = None
 ) -> Path:
     """Write ``trajectories`` as the Minari dataset ``dataset_id`` in the local root
     (:func:`datasets_root`); returns its folder. The dataset is written beside the root's
     datasets and renamed into place when complete (Minari's ids are folder paths)."""
-    if not DATASET_ID.match(dataset_id):
-        raise LogError(f"Minari dataset id {dataset_id!r} must look like 'namespace/name-v0'")
+    check_dataset_id(dataset_id, overwrite)
     if not trajectories:
         raise LogError("no trajectories to export")
     short = [i for i, t in enumerate(trajectories) if len(t) < 2]
     if short:
         raise LogError(f"trajectory {short[0]} has one frame: a Minari episode needs a step")
-    minari = _minari()
+    minari = require_minari()
     import gymnasium as gym
 
     root = datasets_root()
     target = root / dataset_id
-    if target.exists() and not overwrite:
-        raise LogError(f"{target}: Minari dataset {dataset_id!r} exists (pass overwrite to replace it)")
     root.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".diva-export.", dir=root))
     try:

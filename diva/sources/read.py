@@ -59,6 +59,8 @@ def read_trajectory(
         raise LogError(f"{path}: no such log folder or video file")
     if path.is_file():
         return read_video(path, strict, options.rate, options.fit)  # whatever its extension
+    if not path.is_dir():
+        raise LogError(f"{path}: not a regular file nor a folder (a pipe, a socket, a device?)")
     if is_log_folder(path):
         return at_control_rate(read_log_folder(path, strict, options.fit), options.rate, str(path))
     trajectory = read_image_folder(path, strict, options.fit, options.fps, options.rate)

@@ -174,6 +174,10 @@ def control_picks(stamps_ns: np.ndarray, period_ns: int, where: str) -> tuple[np
     least 0.9 periods) keeps every frame at its own stamp instead: a log already at the
     control rate, with a clock's jitter, is not thinned or padded by the rule."""
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    if len(stamps_ns) > MAX_CONTROL_STEPS:
+        raise LogError(
+            f"{where}: {len(stamps_ns):,} frames; a trajectory holds at most {MAX_CONTROL_STEPS:,}"
+        )
     if len(stamps_ns) < 2 or np.median(np.diff(stamps_ns)) >= 0.9 * period_ns:
         return stamps_ns.copy(), np.arange(len(stamps_ns))
     span = int(stamps_ns[-1] - stamps_ns[0])

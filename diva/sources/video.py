@@ -5,13 +5,13 @@ back to the same frames."""
 from __future__ import annotations
 
 import os
+import tempfile
 import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from diva.method.features import FRAME_SHAPE
 from diva.sources.trajectory import (
     CONTROL_RATE_HZ,
     LogError,
@@ -103,17 +103,46 @@ def write_video(trajectory: Trajectory, path: str | os.PathLike, fps: float = CO
     path = Path(path)
     if path.suffix.lower() not in VIDEO_SUFFIXES:
         raise LogError(f"{path}: a lossless video is .mkv or .avi (FFV1), not {path.suffix or 'no suffix'!r}")
+    return write_frames(path, trajectory.frames, "FFV1", fps)
+
+
+def write_frames(path: Path, frames, fourcc: str, fps: float) -> Path:
+    """Write ``frames`` (grey (T, H, W) or colour (T, H, W, 3) uint8) as a video with the
+    codec ``fourcc``, through a temporary file of its own beside ``path`` (two writers never
+    share one); the file is read back, and only a video that holds every frame replaces
+    ``path``: a full disk or a writer that failed leaves the old file as it was."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"FFV1"), fps, FRAME_SHAPE[::-1], isColor=False)
+    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".partial{path.suffix}", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    colour = np.asarray(frames[0]).ndim == 3
+    size = (int(np.asarray(frames[0]).shape[1]), int(np.asarray(frames[0]).shape[0]))
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), fps, size, isColor=colour)
     try:
         if not writer.isOpened():
-            raise LogError(f"{path}: OpenCV cannot write an FFV1 video here")
-        for frame in trajectory.frames:
-            writer.write(frame)
+            raise LogError(f"{path}: OpenCV cannot write a {fourcc} video here")
+        for frame in frames:
+            writer.write(np.ascontiguousarray(frame))
         writer.release()
+        written = _frame_count(tmp)
+        if written != len(frames):
+            raise LogError(
+                f"{path}: the video was not written: {written} of its {len(frames)} frames read back"
+            )
         os.replace(tmp, path)
     finally:
         writer.release()
         tmp.unlink(missing_ok=True)
     return path
+
+
+def _frame_count(path: Path) -> int:
+    capture = cv2.VideoCapture(str(path))
+    count = 0
+    try:
+        while capture.grab():
+            count += 1
+    finally:
+        capture.release()
+    return count

@@ -1,0 +1,348 @@
+"""Bad input, faults and concurrency: each finding of the audit, repeated as written, gives a
+one-line error (exit 2) or correct data, and no file is lost."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+import zlib
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from diva.cli import main
+from diva.errors import LogError
+from diva.method.model import ModelFileError, ValueModel
+from diva.sources.read import read_trajectories
+
+
+def one_line_error(capsys, *args: str) -> str:
+    """Run the command; it must exit 2 with one line on standard error. Returns that line."""
+    try:
+        status = main(list(args))
+    except SystemExit as exc:  # a usage error, refused by the parser
+        status = exc.code
+    assert status == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "error:" in err, err
+    return err
+
+
+def png_claiming(width: int, height: int) -> bytes:
+    """A small PNG whose header claims ``width`` x ``height`` grey pixels."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (
+            struct.pack(">I", len(data))
+            + kind
+            + data
+            + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+        )
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", header)
+        + chunk(b"IDAT", zlib.compress(b"\0" * 64))
+        + chunk(b"IEND", b"")
+    )
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("robust") / "logs"
+    assert main(["-q", "record", "--out", str(out), "--trajectories", "2", "--steps", "12"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def model(logs):
+    path = logs.parent / "model.npz"
+    given = ["--actions", "speed", "--threshold", "60", "--C", "1e-6", "--no-wrap"]
+    assert main(["-q", "train", str(logs), *given, "--out", str(path)]) == 0
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# crashes
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("size", [(100_000, 100_000), (20_000, 20_000)])
+def test_an_image_whose_header_claims_a_huge_size_is_refused_unread(tmp_path, capsys, model, size):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "0.png"), np.zeros((240, 320), np.uint8))
+    (folder / "1.png").write_bytes(png_claiming(*size))
+    for command in (["train", str(folder)], ["replay", str(folder), "--model", str(model)]):
+        err = one_line_error(capsys, "-q", *command, "--out", str(tmp_path / "out.npz"))
+        assert f"1.png: the image's header gives {size[0]}x{size[1]} pixels" in err
+
+
+def test_a_compressed_image_with_no_data_or_a_huge_header_and_a_width_0_image_name_the_message():
+    from diva.sources.ros_bags import image_of_message
+
+    with pytest.raises(LogError, match="m 3.*an empty image"):
+        image_of_message(SimpleNamespace(data=b"", format="png"), "sensor_msgs/msg/CompressedImage", "m 3")
+    with pytest.raises(LogError, match="m 4.*header gives 100000x100000"):
+        message = SimpleNamespace(data=png_claiming(100_000, 100_000), format="png")
+        image_of_message(message, "sensor_msgs/msg/CompressedImage", "m 4")
+    empty = SimpleNamespace(data=b"", encoding="mono8", height=240, width=0, step=0)
+    with pytest.raises(LogError, match="m 5: an image of 0x240 pixels"):
+        image_of_message(empty, "sensor_msgs/msg/Image", "m 5")
+
+
+def test_minari_observations_of_two_channels_and_times_out_of_range_are_refused():
+    from diva.sources.minari_datasets import _trajectory
+
+    two = SimpleNamespace(observations=np.zeros((3, 240, 320, 2), np.uint8), infos={})
+    with pytest.raises(LogError, match="ep 0: observations of 2 channels"):
+        _trajectory(two, {}, "ep 0", "crop")
+    frames = np.zeros((3, 240, 320, 1), np.uint8)
+    for infos, message in (
+        ({"time_s": [0.0, 1.0, 0.5]}, "goes back in time at row 2"),
+        ({"time_s": [0.0, np.nan, 1.0]}, "column 'time_s' out of range at row 1"),
+        ({"distance": [0.5, -1.0, 0.5]}, "column 'distance' out of range at row 1"),
+    ):
+        with pytest.raises(LogError, match=message):
+            _trajectory(SimpleNamespace(observations=frames, infos=infos), {}, "ep 1", "crop")
+
+
+def test_rates_and_lesions_too_large_are_refused_before_any_allocation(tmp_path, capsys, logs):
+    pytest.importorskip("rosbags")
+    from diva.sources.ros_bags import read_bag
+    from tests.bag_writer import write_bag
+
+    frames = [np.zeros((240, 320), np.uint8)] * 4  # 10 kHz for 0.2 ms, then 2000 s later one more
+    stamps = [10**18, 10**18 + 100_000, 10**18 + 200_000, 10**18 + 2000 * 10**9]
+    bag = write_bag(tmp_path / "b.bag", {"/cam": (frames, stamps)})
+    out = ["--out", str(tmp_path / "m.npz")]
+    err = one_line_error(capsys, "-q", "train", str(bag), "--rate", "1e6", *out)
+    assert "--rate: must be at most 1000 Hz, got 1e6" in err
+    with pytest.raises(LogError, match="2000.0 s at 1000 Hz would be 2,000,001 control steps"):
+        read_bag(bag, rate=1000.0, gap=3000.0)  # a bound the library keeps too, before any array
+    err = one_line_error(capsys, "-q", "train", str(logs), "--noisy", "20000", *out)
+    assert "--noisy: must be in [0, 1000], got 20000" in err
+
+
+# --------------------------------------------------------------------------------------------
+# silent acceptance
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda rows: ["t,action,time_s,time_s", *(r + ",0" for r in rows[1:])], "names 'time_s' twice"),
+        (lambda rows: [rows[0], rows[1] + ",9", *rows[2:]], "row 0 has 4 fields"),
+        (lambda rows: [rows[0], "0,0,1_0", *rows[2:]], "'1_0' is not a number"),
+    ],
+)
+def test_a_steps_csv_with_twice_a_column_ragged_rows_or_underscores_is_refused(tmp_path, logs, edit, message):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(logs / "traj_000", run)
+    steps = run / "steps.csv"
+    rows = [",".join(line.split(",")[:3]) for line in steps.read_text().splitlines()]
+    steps.write_text("\n".join(edit(rows)) + "\n")
+    with pytest.raises(LogError, match=message):
+        read_trajectories([run])
+
+
+def test_weights_that_overflow_the_value_are_refused(tmp_path, model):
+    loaded = ValueModel.load(model)
+    loaded.estimator.coef_ = np.full(4800, 1e308)
+    huge = ValueModel(loaded.features, loaded.estimator, loaded.controller)
+    huge.save(tmp_path / "huge.npz")
+    with pytest.raises(ModelFileError, match="huge.npz: field 'weights' is so large that V overflows"):
+        ValueModel.load(tmp_path / "huge.npz")
+
+
+def test_live_on_a_file_that_decodes_nothing_is_an_error(tmp_path, capsys, model):
+    (tmp_path / "frame.png").write_text("not an image")
+    one_line_error(capsys, "-q", "live", "--model", str(model), "--source", str(tmp_path / "frame.png"))
+
+
+def test_a_c_that_fits_no_value_is_refused(tmp_path, capsys, logs):
+    for C in ("1e-320", "1e308"):
+        err = one_line_error(capsys, "-q", "train", str(logs), "--C", C, "--out", str(tmp_path / "m.npz"))
+        assert f"--C: must be in [1e-12, 1e+12], got {C}" in err
+
+
+def test_a_path_that_standard_output_cannot_encode_still_exits_0(tmp_path, logs):
+    out = os.fsencode(tmp_path) + b"/\xff.npz"
+    env = {**os.environ, "PYTHONIOENCODING": "utf-8", "LC_ALL": "C.UTF-8"}
+    args = [os.fsencode(sys.executable), b"-m", b"diva", b"-q", b"train", os.fsencode(logs)]
+    given = [b"--actions", b"speed", b"--threshold", b"60", b"--C", b"1e-6", b"--no-wrap", b"--out", out]
+    done = subprocess.run([*args, *given], env=env, capture_output=True)
+    assert done.returncode == 0, done.stderr
+    assert os.path.exists(out)
+
+
+# --------------------------------------------------------------------------------------------
+# data lost
+# --------------------------------------------------------------------------------------------
+def test_a_video_writer_that_writes_nothing_leaves_the_old_video(tmp_path, capsys, logs, monkeypatch):
+    target = tmp_path / "run.mkv"
+    assert main(["-q", "export", str(logs / "traj_000"), "--video", str(target)]) == 0
+    before = target.read_bytes()
+    monkeypatch.setattr(cv2.VideoWriter, "write", lambda self, frame: None)  # a full disk
+    err = one_line_error(capsys, "-q", "export", str(logs / "traj_001"), "--video", str(target))
+    assert "run.mkv" in err and "read back" in err
+    assert target.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["run.mkv"]
+
+
+def test_two_exports_to_one_video_leave_one_whole_run(tmp_path, logs):
+    target = tmp_path / "same.mkv"
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "diva", "-q", "export", str(logs / run), "--video", str(target)]
+        )
+        for run in ("traj_000", "traj_001")
+    ]
+    assert [p.wait(timeout=120) for p in procs] == [0, 0]
+    (back,) = read_trajectories([target])
+    runs = [t.frames for t in read_trajectories([logs / "traj_000", logs / "traj_001"])]
+    assert any(np.array_equal(back.frames, frames) for frames in runs)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["same.mkv"]
+
+
+def test_evaluate_and_demo_refuse_a_folder_that_holds_anything(tmp_path, capsys):
+    (tmp_path / "results.json").write_text("{}")
+    for command in ("evaluate", "demo"):
+        err = one_line_error(capsys, "-q", command, "--out", str(tmp_path), "--trajectories", "1")
+        assert "holds" in err and "--out" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json"]
+
+
+def test_the_models_json_copy_never_replaces_another_file(tmp_path, capsys, logs):
+    (tmp_path / "exp.json").write_text('{"controller": "DiVA", "follow_steps": [1, 2]}')
+    err = one_line_error(capsys, "-q", "train", str(logs), "--out", str(tmp_path / "exp.npz"))
+    assert "exp.json" in err and "not a model's" in err
+    assert json.loads((tmp_path / "exp.json").read_text())["follow_steps"] == [1, 2]
+
+
+def test_a_dataset_id_is_resolved_before_the_overlap_check(tmp_path, capsys, logs, monkeypatch, model):
+    pytest.importorskip("minari")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    assert main(["-q", "export", str(logs), "--minari", "diva/naive-v0"]) == 0
+    meta = tmp_path / "minari" / "diva" / "naive-v0" / "data" / "metadata.json"
+    before = meta.read_bytes()
+    err = one_line_error(capsys, "-q", "replay", "diva/naive-v0", "--model", str(model), "--out", str(meta))
+    assert "would write over the input diva/naive-v0" in err and meta.read_bytes() == before
+
+
+# --------------------------------------------------------------------------------------------
+# hangs
+# --------------------------------------------------------------------------------------------
+def test_a_frame_that_is_a_named_pipe_is_refused_at_once(tmp_path, capsys, model):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "0.png"), np.zeros((240, 320), np.uint8))
+    os.mkfifo(folder / "1.png")
+    done = subprocess.run(
+        [sys.executable, "-m", "diva", "-q", "replay", str(folder), "--model", str(model)],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2 and "1.png: not a regular file" in done.stderr
+
+
+def test_a_stream_that_never_answers_times_out_and_ctrl_c_stops_the_wait(model):
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)  # accepts, then says nothing
+    port = server.getsockname()[1]
+    url = f"http://127.0.0.1:{port}/stream.mjpg"
+    start = time.monotonic()
+    live = [sys.executable, "-m", "diva", "-q", "live", "--model", str(model), "--source", url, "--timeout"]
+    done = subprocess.run([*live, "2"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "cannot be opened" in done.stderr and time.monotonic() - start < 30
+    server.close()
+    server = socket.socket()  # a fresh one: no connection of the first run left in its queue
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    server.settimeout(60)
+    live[live.index(url)] = f"http://127.0.0.1:{server.getsockname()[1]}/stream.mjpg"
+    default_sigint = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)  # noqa: E731
+    live = subprocess.Popen([*live, "30"], stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
+    connection, _ = server.accept()  # the stream is being opened: imports are done, the wait is on
+    live.send_signal(signal.SIGINT)
+    stopped = time.monotonic()
+    assert live.wait(timeout=20) in (0, 130)
+    assert time.monotonic() - stopped < 5
+    connection.close()
+    server.close()
+
+
+# --------------------------------------------------------------------------------------------
+# outputs checked before the work
+# --------------------------------------------------------------------------------------------
+def test_outputs_are_checked_before_any_work(tmp_path, capsys, model, monkeypatch):
+    import diva.experiments.recording as recording
+
+    run = ["-q", "run", "--model", str(model), "--episodes", "1"]
+    err = one_line_error(capsys, *run, "--video", str(tmp_path / "v.txt"))
+    assert "v.txt" in err and ".mp4" in err
+    assert main([*run, "--max-steps", "5", "--json", str(tmp_path / "missing" / "dir" / "x.json")]) == 0
+    assert json.loads((tmp_path / "missing" / "dir" / "x.json").read_text())["episodes"] == 1
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+
+    def never(*args, **kwargs):
+        raise AssertionError("recorded before checking the dataset id")
+
+    monkeypatch.setattr(recording, "record_logs", never)
+    for bad in ("../x-v0", "no version", "a/./b-v0"):
+        err = one_line_error(capsys, "-q", "record", "--out", str(tmp_path / "logs"), "--minari", bad)
+        assert "namespace/name-v0" in err
+    assert not (tmp_path / "minari").exists() and not (tmp_path / "logs").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# errors that name nothing, memory out of proportion
+# --------------------------------------------------------------------------------------------
+def test_the_paper_pipeline_on_frames_without_texture_says_why(tmp_path, capsys):
+    folder = tmp_path / "grey"
+    for run in ("a", "b"):
+        (folder / run).mkdir(parents=True)
+        for i in range(4):
+            cv2.imwrite(str(folder / run / f"{i}.png"), np.full((240, 320), 120, np.uint8))
+    err = one_line_error(
+        capsys, "-q", "train", str(folder / "a"), str(folder / "b"), "--paper", "--out", str(tmp_path / "m")
+    )
+    assert "hold no fast keypoint at threshold 20" in err and "--threshold" in err
+
+
+def test_a_steps_csv_of_more_rows_than_frames_is_refused_before_it_is_read(tmp_path, logs):
+    import shutil
+    import tracemalloc
+
+    run = tmp_path / "run"
+    shutil.copytree(logs / "traj_000", run)
+    rows = "".join(f"{t},0,{t * 0.5}\n" for t in range(200_000))
+    (run / "steps.csv").write_text("t,action,time_s\n" + rows)
+    tracemalloc.start()
+    with pytest.raises(LogError, match="steps.csv: more rows than frames/ holds frames \\(12\\)"):
+        read_trajectories([run])
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 20e6  # read row by row and stopped: the 200,000 rows are never all held
+
+
+def test_a_version_1_models_metadata_has_a_size_cap(tmp_path, model):
+    loaded = ValueModel.load(model)
+    arrays = {
+        "weights": loaded.weights,
+        "intercept": np.array(0.0),
+        "grid_shape": np.array(loaded.features.grid_shape),
+    }
+    np.savez(tmp_path / "old.npz", **arrays)  # the pair format: arrays here, metadata in the .json
+    meta = json.loads(model.with_suffix(".json").read_text())
+    meta.update(version=2, padding="x" * 11_000_000)
+    (tmp_path / "old.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match="old.json: .*bytes, more than a model's metadata"):
+        ValueModel.load(tmp_path / "old.npz")
