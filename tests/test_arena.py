@@ -476,6 +476,17 @@ def test_any_configuration_value_is_accepted_in_range_or_refused_by_name(section
     except ValueError as exc:
         assert name in str(exc)
         return
+    read_back = getattr(config if section is None else getattr(config, section), name)
+    assert read_back == value or (value != value and read_back != read_back)  # the field holds the value
     assert 16 <= config.camera.width <= 1280 and 0 < config.robot.speed <= MAX_SPEED
     assert 1 <= config.substeps <= 100 and 0 < config.step_seconds <= 5
     assert not isinstance(getattr(config if section is None else getattr(config, section), name), bool)
+
+
+def test_the_camera_sees_the_leader_at_most_20_m_away():
+    from arena.config import CameraConfig
+
+    assert CameraConfig(max_range=20.0).max_range == 20.0
+    for bad in (20.5, 1e9, 0.0):
+        with pytest.raises(ValueError, match="max_range"):
+            CameraConfig(max_range=bad)

@@ -76,7 +76,7 @@ def test_train_selects_every_setting_from_the_logs(model, capsys):
     # both sets scored: 9 thresholds x 4 C x 2 wraps, and 2 scale searches for the paper's actions
     assert len(selection["candidates"]["paper"]) == 144 and len(selection["candidates"]["speed"]) == 72
     every = [c["accuracy"] for cands in selection["candidates"].values() for c in cands]
-    assert best["accuracy"] <= max(every)
+    assert best["accuracy"] == max(every)  # auto: the best candidate of all is shipped
 
 
 def test_train_paper_pipeline(logs, tmp_path, capsys):
@@ -194,7 +194,16 @@ def test_run_reports_follow_durations_and_writes_a_video(model, tmp_path, capsys
     actions = json.loads(model.with_suffix(".json").read_text())["controller"]["actions"]
     assert f"DiVA (actions={actions}): 2 episodes" in out and "follow steps" in out
     data = json.loads(report.read_text())
-    assert len(data["follow_steps"]) == 2 and all(0 <= s <= 15 for s in data["follow_steps"])
+    from diva.experiments.evaluation import run_episode
+    from diva.experiments.policies import PolicySpec
+    from diva.experiments.protocol import EVAL_SEED
+    from diva.method.model import ValueModel
+
+    spec = PolicySpec.from_model("DiVA", ValueModel.load(model))  # the same episodes, in this process
+    expected = [
+        run_episode(spec, EVAL_SEED + k, {"leader": "braitenberg"}, 15).follow_steps for k in range(2)
+    ]
+    assert data["follow_steps"] == expected
     assert data["actions"] == actions
     capture = cv2.VideoCapture(str(video))
     ok, frame = capture.read()
@@ -576,3 +585,44 @@ def test_train_warns_when_the_model_is_blind(tmp_path, capsys):
     messages = [str(w.message) for w in warned]
     assert any("100% of the frames have no FAST keypoint at threshold 120" in m for m in messages)
     assert any("every weight of the model is zero" in m for m in messages)
+
+
+def test_every_option_has_help_and_the_help_ends_with_examples():
+    import argparse
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert {
+        "record",
+        "train",
+        "run",
+        "replay",
+        "export",
+        "live",
+        "ros",
+        "sim-ros",
+        "evaluate",
+        "demo",
+    } <= set(sub.choices)
+    bare = [
+        (name, a.option_strings)
+        for name, p in sub.choices.items()
+        for a in p._actions
+        if a.option_strings and (not a.help or a.help.startswith("default:"))
+    ]
+    assert bare == []
+    examples = parser.format_help().split("examples:\n", 1)[1].splitlines()
+    assert sum(line.startswith("  diva ") for line in examples) == 3
+
+
+def test_the_help_loads_neither_scikit_learn_nor_the_simulator():
+    """``diva --help`` and every subcommand's help build with no heavy import (they answer at once)."""
+    import subprocess
+
+    code = (
+        "import sys; from diva.cli import build_parser; build_parser(); "
+        "heavy = [m for m in ('sklearn', 'scipy', 'pymunk', 'numba', 'torch', 'gymnasium', "
+        "'diva.experiments.recording') if m in sys.modules]; print(heavy); sys.exit(1 if heavy else 0)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr

@@ -221,11 +221,14 @@ def test_scale_search_values_a_view_at_its_best_zoom():
         ControllerSettings(scales=(0.0,))
 
 
+@pytest.mark.parametrize("intercept", [0.0, -1e6, 3.0])
 @pytest.mark.parametrize(
     "settings", [ControllerSettings(), SPEED, ControllerSettings(margin=0.0, scales=(1.0, 0.7))]
 )
-def test_decide_views_decides_each_grid_as_act_would(settings):
+def test_decide_views_decides_each_grid_as_act_would(settings, intercept):
     model = size_loving_model(settings)
+    model.estimator.intercept_ = intercept  # an additive constant: the margin ignores it
+    model = ValueModel(model.features, model.estimator, settings)
     controller = DivaController(model)
     grids = np.stack(
         [model.features(textured_blob(c, size=s)) for c in (100, 160, 230) for s in (20, 60, 100)]
@@ -236,3 +239,23 @@ def test_decide_views_decides_each_grid_as_act_would(settings):
         expected.append(int(controller.decide(controller.values_of(grid))))
     np.testing.assert_array_equal(controller.decide_views(grids), expected)
     assert len(set(expected)) > 1  # the grids call for different actions
+
+
+def test_a_tie_is_ahead():
+    """Values equal for every action (a blind view, or a perfect tie): AHEAD, whatever the set."""
+    for settings in (ControllerSettings(margin=0.0), SPEED):
+        controller = DivaController(size_loving_model(settings))
+        n = len(controller.actions)
+        assert controller.decide(np.full(n, 0.25)) == Action.AHEAD
+        assert controller.decide(np.array([1.0, 1.0, 0.5, *([0.5] * (n - 3))])) == Action.AHEAD
+        empty = np.zeros((3, *controller.model.features.grid_shape))  # no keypoint: every value is b
+        assert list(controller.decide_views(empty)) == [Action.AHEAD] * 3
+
+
+def test_the_margin_counts_from_the_intercept_by_hand():
+    """V(AHEAD) = 10, V(RIGHT) = 10.1 and b = 9: RIGHT beats AHEAD by 0.1, more than the 5 %
+    margin of |10 - 9| = 0.05, so RIGHT; measured from zero, 5 % of 10 = 0.5 would keep AHEAD."""
+    controller = DivaController(size_loving_model(ControllerSettings(margin=0.05)))
+    controller.model.intercept = 9.0
+    assert controller.decide(np.array([10.0, 10.1, 9.5])) == Action.RIGHT
+    assert controller.decide(np.array([10.0, 10.04, 9.5])) == Action.AHEAD

@@ -132,6 +132,14 @@ def test_the_oracle_docks_with_reward_one_and_turning_away_loses_the_dock():
     assert terminated and not info["docked"] and not info["visible"] and reward == 0.0 and turns < 10
 
 
+def test_docked_within_15_degrees_of_the_axis_and_not_beyond():
+    """The bounds written out: docked at 0.2 m within 15 degrees of the camera axis, either side."""
+    for degrees, docked in ((0, True), (14.5, True), (-14.5, True), (15.5, False), (-20, False), (60, False)):
+        truth = GroundTruth(math.radians(degrees), 0.2, True, Action.AHEAD)
+        assert is_docked(truth) is docked, degrees
+    assert not is_docked(GroundTruth(0.0, 0.26, True, Action.AHEAD))  # 0.25 m at the most
+
+
 def test_docked_needs_close_centred_and_visible():
     near = GroundTruth(bearing=0.0, distance=DOCK_DISTANCE - 0.01, visible=True, gt_action=Action.AHEAD)
     assert is_docked(near)

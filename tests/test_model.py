@@ -354,7 +354,20 @@ def test_any_metadata_value_gives_a_model_or_a_model_file_error(tmp_path_factory
         model = ValueModel.load(path)
     except ModelFileError:
         return
+    # it loaded: what the file says, the model holds; fields not changed, as they were
     np.testing.assert_array_equal(model.weights, reference.weights)
+    assert model.intercept == reference.intercept
+    assert model.features.params() == (
+        reference.features.params() if key != "features" else model.features.params()
+    )
+    if key == "controller":
+        from diva.method.settings import ControllerSettings
+
+        assert model.controller == ControllerSettings.from_params(value)
+    else:
+        assert model.controller == reference.controller
+    if key != "estimator":
+        assert model.estimator.get_params() == reference.estimator.get_params()
 
 
 def test_pairs_of_versions_1_and_2_still_load_and_are_validated(tmp_path):

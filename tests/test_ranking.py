@@ -174,15 +174,15 @@ def test_select_regularization_prefers_the_better_value():
     assert sel.taus.shape == (3, 5)
     # each tau recomputed here: the held-out trajectory's Kendall tau between V and y (= -t),
     # which is positive when V orders the run in time
+    expected = np.zeros((3, 5))
     for i, C in enumerate(sel.values):
         for j, held in enumerate(np.unique(groups)):
             train = groups != held
             model = RankSVM(C=C).fit(X[train], y[train], groups[train])
-            expected = kendalltau(model.decision_function(X[~train]), y[~train]).statistic
-            assert sel.taus[i, j] == pytest.approx(expected)
-    assert min(sel.mean_tau) > 0.3  # the data drift along t: every C orders the held-out runs
-    assert sel.mean_tau[sel.values.index(sel.best)] == max(sel.mean_tau)
-    assert sel.best == sel.values[int(np.argmax(sel.taus.mean(axis=1)))]
+            expected[i, j] = kendalltau(model.decision_function(X[~train]), y[~train]).statistic
+    np.testing.assert_allclose(sel.taus, expected)
+    assert expected.mean(axis=1).min() > 0.3  # the data drift along t: every C orders the held-out runs
+    assert sel.best == [1e-6, 1e-2, 1e2][int(np.argmax(expected.mean(axis=1)))]  # the best of the recomputed
     sel_r = select_regularization(RegressionValue(), X, y, groups, [0.1, 10.0])
     assert sel_r.param == "alpha"
 

@@ -156,7 +156,14 @@ def test_displacement_accuracy_of_a_centre_loving_value():
     looming = DivaController(model, actions="speed", transition=TransitionModel(scale=1.5), margin=0.0)
     _, stopping = displacement_accuracy(looming, views)
     assert stopping["near x2"] == 1.0  # looming pushes the keypoints off the centre: worse
-    assert 0 <= accuracy <= 1 and len(classes) == 17
+    assert len(classes) == 17
+    # each class by hand: the share of its grids on which the controller, after a reset,
+    # chooses one of the actions that undo the displacement
+    controller = DivaController(model)
+    for name, grids, correct in views:
+        chosen = [controller.decide(controller.values_of(g)) for g in grids]
+        assert classes[name] == np.mean([a in correct for a in chosen]), name
+    assert accuracy == np.mean(list(classes.values()))
 
 
 def test_folds_interleave_runs():
@@ -221,3 +228,101 @@ def test_what_the_criterion_meant_in_the_lab_is_the_committed_study():
         assert (chosen["wrap"], tuple(chosen["scales"])) == (wrap, scales), actions
     text = selection.explain_accuracy(0.549, "speed")
     assert "settings scoring 0.5-0.7 followed a leader for a median of 53 steps" in text
+
+
+# --------------------------------------------------------------------------------------------
+# what the criterion fits and scores, watched call by call
+# --------------------------------------------------------------------------------------------
+TWO_C = SelectionGrid(thresholds=(60, 120), Cs=(1e-4, 1e-7), wraps=(False,), searches=((1.0,),), folds=3)
+
+
+def test_each_fold_fits_every_c_on_its_training_runs_and_scores_its_held_out_runs(logs, monkeypatch):
+    import diva.method.selection as selection
+    from diva.method.ranking import RankSVM
+
+    trajs = read_trajectories([logs])  # 6 runs, folds of runs 0 and 3, 1 and 4, 2 and 5
+    fits, scored = [], []
+
+    class Watched(RankSVM):
+        def fit(self, X, y, groups=None):
+            fits.append((self.C, frozenset(np.unique(groups).tolist()), X.shape[0]))
+            return super().fit(X, y, groups)
+
+    real = selection.displacement_accuracy
+
+    def watched(controller, views):
+        scored.append(np.concatenate([grids.reshape(len(grids), -1) for _, grids, _ in views]))
+        return real(controller, views)
+
+    monkeypatch.setattr(selection, "RankSVM", Watched)
+    monkeypatch.setattr(selection, "displacement_accuracy", watched)
+    select_pipeline(trajs, "speed", TWO_C)
+    for threshold in TWO_C.thresholds:
+        features = KeypointGrid("fast", 4, threshold)
+        for k in range(3):
+            train = frozenset(i for i in range(6) if i % 3 != k)  # the runs of the other folds
+            rows = sum(len(trajs[i]) for i in train)
+            for C in (1e-7, 1e-4):  # each C of the grid, as given: not 1/C
+                assert (C, train, rows) in fits, (threshold, k, C)
+            held = [displaced_views(trajs[i].frames[: TWO_C.start_frames], features, 64) for i in (k, k + 3)]
+            expected = np.concatenate(
+                [np.concatenate([h[c][1] for h in held]).reshape(-1, features.n_features) for c in range(17)]
+            )
+            assert any(s.shape == expected.shape and np.array_equal(s, expected) for s in scored), (
+                threshold,
+                k,
+            )
+    assert (TWO_C.Cs[0], frozenset(range(6)), sum(len(t) for t in trajs)) in fits  # the final fit: all runs
+
+
+def test_the_chosen_value_keeps_its_c_and_each_set_its_best_options_for_it(logs):
+    chosen = select_pipeline(read_trajectories([logs]), "auto", TWO_C)
+    every = [c for cands in chosen.candidates.values() for c in cands]
+    first_best = next(c for c in every if c.accuracy == max(x.accuracy for x in every))
+    assert (chosen.best.threshold, chosen.best.C) == (first_best.threshold, first_best.C)
+    assert (
+        chosen.model.estimator.C == first_best.C and chosen.model.features.threshold == first_best.threshold
+    )
+    at_value = [
+        c
+        for c in chosen.candidates[chosen.actions]
+        if (c.threshold, c.C) == (first_best.threshold, first_best.C)
+    ]
+    assert chosen.best.accuracy == max(c.accuracy for c in at_value)
+
+
+def test_ties_go_to_the_first_candidate_in_grid_order_and_the_first_action_set(logs, monkeypatch):
+    import diva.method.selection as selection
+
+    def everyone_ties(controller, views):
+        return 0.5, {name: 0.5 for name, _, _ in views}
+
+    monkeypatch.setattr(selection, "displacement_accuracy", everyone_ties)
+    grid = SelectionGrid(thresholds=(120, 60), Cs=(1e-5, 1e-7), wraps=(True, False), folds=3)
+    chosen = select_pipeline(read_trajectories([logs]), "auto", grid)
+    assert chosen.actions == "paper"  # the earlier set
+    assert (chosen.best.threshold, chosen.best.C, chosen.best.wrap, chosen.best.scales) == (
+        120,
+        1e-5,
+        True,
+        (1.0,),
+    )
+
+
+def test_a_set_asked_for_takes_the_c_of_the_best_value_not_its_own_best_c(logs, monkeypatch):
+    import diva.method.selection as selection
+
+    # (actions, threshold, C): accuracy; the best of all is the paper set's at (120, 1e-5)
+    table = {("paper", 120, 1e-5): 0.9, ("paper", 120, 1e-7): 0.5, ("speed", 120, 1e-5): 0.6}
+    table.update({("speed", 120, 1e-7): 0.8})  # the speed set's own best C at 120 is another
+    table.update({(a, 60, C): 0.3 for a in ("paper", "speed") for C in (1e-5, 1e-7)})
+
+    def from_table(controller, views):
+        key = (controller.settings.actions, controller.model.features.threshold, controller.model.estimator.C)
+        return table[key], {name: table[key] for name, _, _ in views}
+
+    monkeypatch.setattr(selection, "displacement_accuracy", from_table)
+    grid = SelectionGrid(thresholds=(120, 60), Cs=(1e-5, 1e-7), wraps=(False,), searches=((1.0,),), folds=3)
+    speed = select_pipeline(read_trajectories([logs]), "speed", grid)
+    assert (speed.best.threshold, speed.best.C, speed.best.accuracy) == (120, 1e-5, 0.6)
+    assert speed.model.estimator.C == 1e-5

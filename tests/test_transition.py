@@ -160,3 +160,24 @@ def test_zoom_transpose_is_the_adjoint_of_zoom():
     for scale in (0.5, 0.7, 1.0, 1.3):
         w, g = rng.normal(size=(15, 20)), rng.poisson(1.0, size=(15, 20)).astype(float)
         assert np.vdot(zoom_transpose(w, scale), g) == pytest.approx(np.vdot(w, zoom(g, scale)), rel=1e-12)
+
+
+@pytest.mark.parametrize("wrap", [True, False])
+def test_a_keypoint_at_the_seam_wraps_round_or_leaves_by_hand(wrap):
+    """A grid of 2 x 8 cells of 4 px with one count in column 0; RIGHT shifts the view by 8 px,
+    2 columns to the left: with the paper's circular shift the count reappears in column 6,
+    with zero-fill it leaves the view. pull_back carries a weight in column 6 back to
+    column 0 the same way."""
+    grid = np.zeros((2, 8))
+    grid[1, 0] = 1.0
+    model = TransitionModel(delta_px=8, wrap=wrap, scale=1.0)
+    expected = np.zeros((2, 8))
+    if wrap:
+        expected[1, 6] = 1.0
+    np.testing.assert_array_equal(model.predict(grid, Action.RIGHT, block=4), expected)
+    weights = np.zeros((2, 8))
+    weights[1, 6] = 2.0
+    back = np.zeros((2, 8))
+    if wrap:
+        back[1, 0] = 2.0
+    np.testing.assert_array_equal(model.pull_back(weights, Action.RIGHT, block=4), back)

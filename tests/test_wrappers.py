@@ -109,6 +109,8 @@ def test_value_scale_comes_from_the_runs_starts_and_ends(value_model):
     assert scale.first == pytest.approx(np.mean([v[0] for v in values]))
     assert scale.last == pytest.approx(np.mean([v[-1] for v in values]))
     assert scale.normalised(scale.first) == pytest.approx(1.0) and scale.normalised(scale.last) == 0.0
+    by_hand = ValueScale(first=3.0, last=1.0)  # V from 3 at the start to 1 at the end
+    assert [by_hand.normalised(v) for v in (3.0, 2.0, 1.0, 0.0)] == [1.0, 0.5, 0.0, -0.5]
     with pytest.raises(ValueError, match="differ"):
         ValueScale(1.0, 1.0)
     with pytest.raises(ValueError, match="first"):
@@ -125,8 +127,9 @@ def test_shaping_adds_the_potential_difference_and_telescopes(value_model):
     steps = _rollout(env, [1] * 40)  # circling right: the leader is lost, the episode terminates
     assert steps[-1][2]  # terminated
 
-    def potential(obs, terminal=False):
-        return 0.0 if terminal else scale.normalised(model.values(obs[None, :, :, 0])[0]) / (1 - gamma)
+    def potential(obs, terminal=False):  # (V - last) / (first - last) / (1 - gamma), written out
+        value = model.values(obs[None, :, :, 0])[0]
+        return 0.0 if terminal else (value - scale.last) / (scale.first - scale.last) / (1 - gamma)
 
     shaping_total = 0.0
     for t in range(1, len(steps)):
@@ -147,7 +150,8 @@ def test_replace_gives_the_normalised_value_and_no_env_reward(value_model):
     env = DivaReward(gym.make("DiVAFollow-v0"), model, scale, "replace")
     steps = _rollout(env, [0, 1, 2, 0, 0, 2])
     for obs, reward, _, _info in steps[1:]:
-        assert reward == pytest.approx(scale.normalised(model.values(obs[None, :, :, 0])[0]))
+        value = model.values(obs[None, :, :, 0])[0]
+        assert reward == pytest.approx((value - scale.last) / (scale.first - scale.last))
     plain = [s[3]["env_reward"] for s in steps[1:]]
     assert [s[1] for s in steps[1:]] != plain  # the env reward is not in it
     # under KeypointFeatures (the features pipeline) the reward still comes from the camera frame

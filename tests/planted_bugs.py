@@ -1,0 +1,223 @@
+"""Plant bugs one at a time and check that the tests catch each (a mutation run, by hand).
+
+    python tests/planted_bugs.py            # every bug below, about 10 min on 2 cores
+    python tests/planted_bugs.py 3 5        # only bugs 3 and 5
+
+Each bug is a small edit of one file (the old text must occur exactly once). For each, a
+copy of the repository gets the edit and runs the tests named beside it; the bug is caught
+when they fail. Subprocesses of the tests see the copy too (PYTHONPATH). Not collected by
+pytest: its name does not start with ``test_``. docs/reliability.md lists the results.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# (what the bug does, file, old text, new text, the tests that should catch it)
+BUGS = [
+    (
+        "the criterion scores the training runs instead of the held-out ones",
+        "diva/method/selection.py",
+        "held_runs = np.flatnonzero(fold_of_run == k)",
+        "held_runs = np.flatnonzero(fold_of_run != k)",
+        "tests/test_selection.py",
+    ),
+    (
+        "the fold fits use 1/C",
+        "diva/method/selection.py",
+        "estimator.set_params(C=C).fit(X[train], y[train], groups[train])",
+        "estimator.set_params(C=1 / C).fit(X[train], y[train], groups[train])",
+        "tests/test_selection.py",
+    ),
+    (
+        "held-out runs leak into the fold's training set",
+        "diva/method/selection.py",
+        "train, held = folds != k, folds == k",
+        "train, held = folds >= 0, folds == k",
+        "tests/test_selection.py",
+    ),
+    (
+        "wrap and zero-fill swapped in both predict and pull_back",
+        "diva/method/transition.py",
+        "moved = shift(grid, columns, self.wrap)",
+        "moved = shift(grid, columns, not self.wrap)",
+        "tests/test_transition.py",
+        (
+            "return shift(weight_grid, -columns, self.wrap)",
+            "return shift(weight_grid, -columns, not self.wrap)",
+        ),
+    ),
+    (
+        "DOCK_BEARING in degrees",
+        "arena/docking.py",
+        "DOCK_BEARING = math.radians(15.0)",
+        "DOCK_BEARING = 15.0",
+        "tests/test_dock_env.py",
+    ),
+    (
+        "ties go to a turn instead of AHEAD",
+        "diva/method/controller.py",
+        "if values[best] - ahead > self.margin * abs(ahead - self.model.intercept):",
+        "if values[best] - ahead >= self.margin * abs(ahead - self.model.intercept):",
+        "tests/test_controller.py",
+    ),
+    (
+        "C ignored when each action set takes its best options",
+        "diva/method/selection.py",
+        "(c for c in cands if (c.threshold, c.C) == (value.threshold, value.C)), key=lambda c: c.accuracy",
+        "(c for c in cands if c.threshold == value.threshold), key=lambda c: c.accuracy",
+        "tests/test_selection.py",
+    ),
+    (
+        "the intercept dropped from decide_views' margin",
+        "diva/method/controller.py",
+        "better = gain > self.margin * np.abs(ahead - self.model.intercept)",
+        "better = gain > self.margin * np.abs(ahead)",
+        "tests/test_controller.py",
+    ),
+    (
+        "ties between candidates go to the last one",
+        "diva/method/selection.py",
+        "value = max((c for cands in scored.values() for c in cands), key=lambda c: c.accuracy)",
+        "value = max(reversed([c for cands in scored.values() for c in cands]), key=lambda c: c.accuracy)",
+        "tests/test_selection.py",
+    ),
+    (
+        "max_range's upper bound raised to 1e9",
+        "arena/config.py",
+        '_check_range(self, "max_range", 0.0, 20.0, low_open=True)',
+        '_check_range(self, "max_range", 0.0, 1e9, low_open=True)',
+        "tests/test_arena.py",
+    ),
+    (
+        "each control time gets the latest frame strictly before it",
+        "diva/sources/trajectory.py",
+        'return times, np.searchsorted(stamps_ns, times, side="right") - 1',
+        'return times, np.searchsorted(stamps_ns, times, side="left") - 1',
+        "tests/test_sources.py",
+    ),
+    (
+        "the centre crop off by one column",
+        "diva/sources/trajectory.py",
+        "left = (width - keep) // 2",
+        "left = (width - keep) // 2 + 1",
+        "tests/test_sources.py",
+    ),
+    (
+        "no decision is ever blind",
+        "diva/method/controller.py",
+        "return bool(len(values) and (values == values[0]).all())",
+        "return False",
+        "tests/test_live.py",
+    ),
+    (
+        "one run trains at another threshold than the documented default",
+        "diva/method/selection.py",
+        'SINGLE_RUN = {"actions": "speed", "threshold": 120, "C": 1e-7}',
+        'SINGLE_RUN = {"actions": "speed", "threshold": 100, "C": 1e-7}',
+        "tests/test_cli.py tests/test_selection.py",
+    ),
+    (
+        "a PNG header read little-endian",
+        "diva/sources/images.py",
+        'return struct.unpack(">II", head[16:24])',
+        'return struct.unpack("<II", head[16:24])',
+        "tests/test_robustness.py",
+    ),
+    (
+        "the node forgets its zero Twist when it stops",
+        "diva/robot/ros_node.py",
+        "        _stop(publisher, Twist)\n",
+        "        pass\n",
+        "tests/test_ros.py",
+    ),
+    (
+        "a steps.csv that names a column twice is read (the last wins)",
+        "diva/sources/log_folder.py",
+        "            if twice:\n",
+        "            if False:\n",
+        "tests/test_robustness.py",
+    ),
+    (
+        "a video that holds fewer frames than written replaces the old one",
+        "diva/sources/video.py",
+        "        if written != len(frames):\n",
+        "        if False:\n",
+        "tests/test_robustness.py",
+    ),
+    (
+        "diva evaluate writes into a folder that holds files",
+        "diva/cli/evaluate.py",
+        "    if out.exists() and (not out.is_dir() or any(out.iterdir())):\n",
+        "    if False:\n",
+        "tests/test_robustness.py",
+    ),
+    (
+        "the model's .json copy replaces a file that is not a model's",
+        "diva/cli/common.py",
+        "        if not ours:\n",
+        "        if False:\n",
+        "tests/test_robustness.py",
+    ),
+    (
+        "a turn's Twist turns the other way",
+        "diva/robot/ros_node.py",
+        "return forward * float(self.linear), turn * float(self.angular)",
+        "return forward * float(self.linear), -turn * float(self.angular)",
+        "tests/test_ros.py",
+    ),
+]
+
+
+def plant(copy: Path, bug: tuple) -> None:
+    _, path, old, new, _, *more = bug
+    for a, b in [(old, new), *more]:
+        file = copy / path
+        text = file.read_text()
+        if text.count(a) != 1:
+            raise SystemExit(f"bug {bug[0]!r}: {a!r} occurs {text.count(a)} times in {path}")
+        file.write_text(text.replace(a, b))
+
+
+def caught(bug: tuple) -> tuple[bool, float]:
+    """Whether the bug's tests fail with it planted, and how long they took (s)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / "repo"
+        shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(".git", "_build", "__pycache__", "runs"))
+        plant(copy, bug)
+        env = {**os.environ, "PYTHONPATH": str(copy)}
+        start = time.perf_counter()
+        done = subprocess.run(
+            [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *bug[4].split()],
+            cwd=copy,
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+        return done.returncode != 0, time.perf_counter() - start
+
+
+def main(argv: list[str]) -> int:
+    chosen = [int(a) for a in argv] or range(1, len(BUGS) + 1)
+    survived = 0
+    for i in chosen:
+        bug = BUGS[i - 1]
+        hit, seconds = caught(bug)
+        survived += not hit
+        print(
+            f"{i:2d}. {'caught  ' if hit else 'SURVIVED'} {bug[0]}  ({bug[4]}, {seconds:.0f} s)", flush=True
+        )
+    print(f"{len(chosen) - survived} of {len(chosen)} caught")
+    return 1 if survived else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
