@@ -261,7 +261,8 @@ def test_a_stream_that_never_answers_times_out_and_ctrl_c_stops_the_wait(model):
     start = time.monotonic()
     live = [sys.executable, "-m", "diva", "-q", "live", "--model", str(model), "--source", url, "--timeout"]
     done = subprocess.run([*live, "2"], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2 and "cannot be opened" in done.stderr and time.monotonic() - start < 30
+    opened_not = "the stream cannot be opened" in done.stderr or "did not open within 2 s" in done.stderr
+    assert done.returncode == 2 and opened_not and time.monotonic() - start < 30
     server.close()
     server = socket.socket()  # a fresh one: no connection of the first run left in its queue
     server.bind(("127.0.0.1", 0))

@@ -85,9 +85,9 @@ def open_source(source: str, timeout: float = 10.0) -> tuple[Any, bool]:
     capture = done.get("capture")
     if capture is None or not capture.isOpened():
         what = "video file" if is_file else "camera" if source.isdigit() else "stream"
-        raise LogError(
-            f"{source}: the {what} cannot be opened within {timeout:g} s (not a video OpenCV decodes?)"
-        )
+        if capture is None:  # still opening at the deadline
+            raise LogError(f"{source}: the {what} did not open within {timeout:g} s (--timeout)")
+        raise LogError(f"{source}: the {what} cannot be opened (not a video OpenCV can decode?)")
     return capture, is_file
 
 
