@@ -1,7 +1,9 @@
 """DiVAFollow-v0 steps per second beside CarRacing-v3, measured in the same run.
 
-Both as a single env and as ``gymnasium.make_vec(..., num_envs=2,
-vectorization_mode="async")``, with random actions (seeded). The two envs are
+As a single env and as ``gymnasium.make_vec(..., num_envs=2, vectorization_mode="async")``
+beside CarRacing-v3 the same way; and the native vector env (``make_vec(...,
+num_envs=8)``, :mod:`diva_gym.vector_env`) beside ``SyncVectorEnv`` of the same 8 envs
+and beside CarRacing-v3's single env. Random actions (seeded). The two envs are
 timed in turns, repeat after repeat, so that both see the same state of this
 shared, noisy machine; each repeat gives one ratio, and the figures printed are
 medians over the repeats.
@@ -60,6 +62,23 @@ def async_envs(env_id: str, seed: int = 0) -> Callable[[int], float]:
     return run
 
 
+def vector_envs(env_id: str, mode: str, num_envs: int = 8, seed: int = 0) -> Callable[[int], float]:
+    """A timer for ``make_vec(env_id, num_envs, vectorization_mode=mode)``: ``run(n)`` takes
+    about n env steps (n // num_envs vector steps) and returns env steps per second."""
+    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=mode)
+    envs.reset(seed=seed)
+    envs.action_space.seed(seed)
+
+    def run(n: int) -> float:
+        actions = [envs.action_space.sample() for _ in range(max(n // num_envs, 1))]
+        start = time.perf_counter()
+        for action in actions:
+            envs.step(action)
+        return num_envs * len(actions) / (time.perf_counter() - start)
+
+    return run
+
+
 def paired_rates(
     ours: Callable[[int], float],
     baseline: Callable[[int], float],
@@ -92,12 +111,35 @@ def main() -> None:
         vector = paired_rates(
             async_envs("DiVAFollow-v0"), async_envs("CarRacing-v3"), args.steps, car_steps, args.repeats
         )
+        native = paired_rates(
+            vector_envs("DiVAFollow-v0", "vector_entry_point"),
+            vector_envs("DiVAFollow-v0", "sync"),
+            args.steps,
+            args.steps,
+            args.repeats,
+        )
+        against_car = paired_rates(
+            vector_envs("DiVAFollow-v0", "vector_entry_point"),
+            single_env("CarRacing-v3"),
+            args.steps,
+            car_steps,
+            args.repeats,
+        )
+    report_rates(args, single, vector, native, against_car, run)
+
+
+def report_rates(args, single, vector, native, against_car, run) -> None:
+    """Print the table and write the results file."""
     print(f"env steps per second, random actions, medians over {args.repeats} paired repeats")
     print(f"{'env':>16} {'single':>9} {'async x2':>9}")
     print(f"{'DiVAFollow-v0':>16} {single[0]:9.0f} {vector[0]:9.0f}")
     print(f"{'CarRacing-v3':>16} {single[1]:9.0f} {vector[1]:9.0f}")
     print(f"{'ratio':>16} {single[2]:8.1f}x {vector[2]:8.1f}x")
     print(f"target >= {TARGET:.0f}x CarRacing-v3 single-env rate: {single[2] >= TARGET}")
+    print(
+        f"native vector env x8: {native[0]:.0f} env steps/s, {native[2]:.2f}x SyncVectorEnv x8 "
+        f"({native[1]:.0f}), {against_car[2]:.1f}x CarRacing-v3's single env ({against_car[1]:.1f})"
+    )
     rows = [
         {
             **speed_row("DiVAFollow-v0, one env", single[0], single[1], "steps/s", "CarRacing-v3"),
@@ -106,6 +148,22 @@ def main() -> None:
         {
             **speed_row("DiVAFollow-v0, async x2", vector[0], vector[1], "steps/s", "CarRacing-v3 async x2"),
             "ratio": vector[2],
+        },
+        {
+            **speed_row(
+                "DiVAFollow-v0, native vector x8", native[0], native[1], "steps/s", "SyncVectorEnv x8"
+            ),
+            "ratio": native[2],
+        },
+        {
+            **speed_row(
+                "DiVAFollow-v0, native vector x8",
+                against_car[0],
+                against_car[1],
+                "steps/s",
+                "CarRacing-v3, one env",
+            ),
+            "ratio": against_car[2],
         },
     ]
     write_report(args.out, {"repeats": args.repeats, "steps": args.steps, "rows": rows}, run)

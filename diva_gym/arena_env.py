@@ -69,6 +69,15 @@ class ArenaEnv(gym.Env):
             self.render()
         return frame[:, :, None]
 
+    def step(self, action):
+        frame, truth = self.arena.step(self._check_action(action))
+        return self._show(frame), *self._outcome(truth)
+
+    def _outcome(self, truth) -> tuple[float, bool, bool, dict[str, Any]]:
+        """The step's reward, terminated, truncated and info, from the arena's ground truth
+        after the step (the task's rules; a subclass's)."""
+        raise NotImplementedError
+
     def _check_options(self, options: dict[str, Any] | None, known: tuple[str, ...]) -> dict[str, Any]:
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"reset options must be a dict, got {type(options).__name__}: {options!r}")

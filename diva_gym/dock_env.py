@@ -146,12 +146,11 @@ class DiVADockEnv(ArenaEnv):
         self.docked = False
         return self._show(frame), self._info(truth)
 
-    def step(self, action):
-        frame, truth = self.arena.step(self._check_action(action))
+    def _outcome(self, truth) -> tuple[float, bool, bool, dict[str, Any]]:
         lost = self.tracker.update(truth.visible)
         self.docked = is_docked(truth)
         reward = 1.0 if self.docked else 0.0
-        return self._show(frame), reward, self.docked or lost, False, self._info(truth)
+        return reward, self.docked or lost, False, self._info(truth)
 
 
 def _distances(value) -> tuple[float, float]:

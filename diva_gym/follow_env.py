@@ -138,8 +138,7 @@ class DiVAFollowEnv(ArenaEnv):
         self.tracker.reset()
         return self._show(frame), self._info(truth)
 
-    def step(self, action):
-        frame, truth = self.arena.step(self._check_action(action))
+    def _outcome(self, truth) -> tuple[float, bool, bool, dict[str, Any]]:
         terminated = self.tracker.update(truth.visible)
         reward = 1.0 if truth.visible else 0.0
-        return self._show(frame), reward, terminated, False, self._info(truth)
+        return reward, terminated, False, self._info(truth)

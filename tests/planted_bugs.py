@@ -174,6 +174,41 @@ BUGS = [
         "return forward * float(self.linear), -turn * float(self.angular)",
         "tests/test_ros.py",
     ),
+    (
+        "every arena of a vector env gets the same seed",
+        "diva_gym/vector_env.py",
+        "return [int(seed) + i for i in range(n)]",
+        "return [int(seed) for i in range(n)]",
+        "tests/test_vector_env.py",
+    ),
+    (
+        "the vector env's reset step keeps the last reward",
+        "diva_gym/vector_env.py",
+        "self._rewards[i], self._terminations[i], self._truncations[i] = 0.0, False, False",
+        "self._terminations[i], self._truncations[i] = False, False",
+        "tests/test_vector_env.py",
+    ),
+    (
+        "the vector env's time limit is one step late",
+        "diva_gym/vector_env.py",
+        "self._elapsed[i] >= self.max_episode_steps",
+        "self._elapsed[i] > self.max_episode_steps",
+        "tests/test_vector_env.py",
+    ),
+    (
+        "the SB3 adapter calls a time limit a termination",
+        "diva_gym/sb3.py",
+        'last["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])',
+        'last["TimeLimit.truncated"] = False',
+        "tests/test_vector_env.py",
+    ),
+    (
+        "the detector threads' blocks come back in the wrong order",
+        "diva/method/features.py",
+        "return [points for block in pool.map(detect_block, blocks) for points in block]",
+        "return [points for block in list(pool.map(detect_block, blocks))[::-1] for points in block]",
+        "tests/test_features.py",
+    ),
 ]
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -120,6 +121,11 @@ def test_env_speed_prints_paired_ratios(tmp_path):
     assert float(rows["ratio"][0].rstrip("x")) == pytest.approx(single_ratio, rel=0.02)
     report = provenance_of(tmp_path / "e.json")
     assert report["rows"][0]["ratio"] == pytest.approx(single_ratio, rel=0.02)
+    native = re.search(r"native vector env x8: (\d+) env steps/s, ([\d.]+)x SyncVectorEnv x8 \((\d+)\)", out)
+    assert float(native[2]) == pytest.approx(float(native[1]) / float(native[3]), rel=0.02)
+    row = report["rows"][2]
+    assert row["what"] == "DiVAFollow-v0, native vector x8" and row["baseline"].startswith("SyncVectorEnv x8")
+    assert row["ratio"] == pytest.approx(row["value"] / row["baseline_value"])
 
 
 def test_ranksvm_speed_reports_the_c_grid(tmp_path):

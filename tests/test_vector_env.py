@@ -1,0 +1,209 @@
+"""The native vector envs: episodes equal to single envs, seed for seed, and SB3 on top."""
+
+from __future__ import annotations
+
+import hashlib
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import diva_gym
+from diva_gym.vector_env import DiVADockVectorEnv, DiVAFollowVectorEnv
+
+LIMIT = 9  # a short time limit: truncations, and so autoresets, within a few steps
+
+
+def digest(frame: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(frame).tobytes()).hexdigest()
+
+
+def single_env_reference(env_id: str, seeds: list[int], moves: np.ndarray, **kwargs):
+    """What N single envs from ``gymnasium.make`` give under NEXT_STEP autoreset, written out
+    by hand: after an episode's end, the next step resets that env (its action unused, reward
+    0, not done). Returns per step and env: (obs digest, reward, terminated, truncated, info
+    or None)."""
+    rows = []
+    envs = [gym.make(env_id, max_episode_steps=LIMIT, **kwargs) for _ in seeds]
+    first = [env.reset(seed=s) for env, s in zip(envs, seeds, strict=True)]
+    rows.append([(digest(o), 0.0, False, False, info) for o, info in first])
+    done = [False] * len(envs)
+    for step_actions in moves:
+        row = []
+        for i, env in enumerate(envs):
+            if done[i]:
+                obs, info = env.reset()
+                row.append((digest(obs), 0.0, False, False, info))
+                done[i] = False
+            else:
+                obs, reward, terminated, truncated, info = env.step(int(step_actions[i]))
+                row.append((digest(obs), reward, terminated, truncated, info))
+                done[i] = terminated or truncated
+        rows.append(row)
+    return rows
+
+
+def vector_rows(venv, seed: int, actions: np.ndarray):
+    obs, info = venv.reset(seed=seed)
+    n = venv.num_envs
+    rows = [[(digest(obs[i]), 0.0, False, False, info) for i in range(n)]]
+    for step_actions in actions:
+        obs, rewards, terminated, truncated, info = venv.step(step_actions)
+        rows.append([(digest(obs[i]), rewards[i], terminated[i], truncated[i], info) for i in range(n)])
+    return rows
+
+
+@pytest.mark.parametrize(
+    ("env_id", "vector_class", "kwargs"),
+    [
+        ("DiVAFollow-v0", DiVAFollowVectorEnv, {"actions": "speed"}),
+        ("DiVADock-v0", DiVADockVectorEnv, {}),
+    ],
+)
+def test_four_vector_episodes_equal_four_single_envs_across_autoresets(env_id, vector_class, kwargs):
+    seed, n, steps = 40, 4, 24
+    venv = gym.make_vec(env_id, num_envs=n, max_episode_steps=LIMIT, workers=2, **kwargs)
+    assert type(venv) is vector_class  # make_vec's default for an id with a vector entry point
+    actions = np.random.default_rng(5).integers(0, venv.single_action_space.n, size=(steps, n))
+    got = vector_rows(venv, seed, actions)
+    expected = single_env_reference(env_id, [seed + i for i in range(n)], moves=actions, **kwargs)
+    venv.close()
+    resets = 0
+    for t, (got_row, expected_row) in enumerate(zip(got, expected, strict=True)):
+        for i, (g, e) in enumerate(zip(got_row, expected_row, strict=True)):
+            assert g[:4] == e[:4], f"step {t}, env {i}"
+            g_info = g[4]
+            for key, value in e[4].items():
+                assert g_info[f"_{key}"][i] and g_info[key][i] == value, (t, i, key)
+        resets += sum(1 for row in expected_row if row[2] or row[3])
+    assert resets >= n  # every env ended an episode at least once: the autoresets were exercised
+
+
+def test_threads_change_nothing_and_same_step_mode_keeps_the_last_step():
+    n, steps = 3, 14
+    actions = np.random.default_rng(1).integers(0, 3, size=(steps, n))
+    runs = {}
+    for workers in (0, 3):
+        venv = DiVAFollowVectorEnv(n, max_episode_steps=5, workers=workers, autoreset_mode="SameStep")
+        obs, _ = venv.reset(seed=[3, 9, 11])
+        trace = [digest(obs)]
+        finals = []
+        for a in actions:
+            obs, rewards, terminated, truncated, info = venv.step(a)
+            trace.append((digest(obs), rewards.tolist(), terminated.tolist(), truncated.tolist()))
+            for i in np.flatnonzero(info.get("_final_obs", np.zeros(n, bool))):
+                finals.append(
+                    (len(trace), int(i), digest(info["final_obs"][i]), info["final_info"]["follow_steps"][i])
+                )
+        runs[workers] = (trace, finals)
+        venv.close()
+    assert runs[0] == runs[3]
+    # By hand: env 0 with seed 3 alone; at its 5th step (the time limit) the vector env
+    # reports that step in final_obs and returns the next episode's first frame.
+    env = gym.make("DiVAFollow-v0", max_episode_steps=5)
+    env.reset(seed=3)
+    for t in range(steps):
+        obs, _, terminated, truncated, info = env.step(int(actions[t, 0]))
+        if terminated or truncated:
+            break
+    final = next(f for f in runs[0][1] if f[1] == 0)
+    assert final[0] == t + 2 and final[2] == digest(obs) and final[3] == info["follow_steps"]
+    next_obs, _ = env.reset()
+    assert runs[0][0][t + 1][0] != digest(obs)  # the vector env's obs there is the reset frame
+    venv = DiVAFollowVectorEnv(1, max_episode_steps=5, autoreset_mode="SameStep")
+    first, _ = venv.reset(seed=3)
+    for a in actions[: t + 1, :1]:
+        after, *_ = venv.step(a)
+    assert digest(after[0]) == digest(next_obs)
+    venv.close()
+
+
+def test_disabled_autoreset_refuses_a_finished_env_and_resets_by_mask():
+    venv = DiVAFollowVectorEnv(2, max_episode_steps=2, autoreset_mode="Disabled")
+    venv.reset(seed=0)
+    venv.step(np.array([0, 0]))
+    obs, _, _, truncated, _ = venv.step(np.array([0, 0]))
+    assert truncated.tolist() == [True, True]
+    with pytest.raises(RuntimeError, match="arena 0's episode has ended"):
+        venv.step(np.array([0, 0]))
+    kept = obs[1].copy()
+    obs, info = venv.reset(options={"reset_mask": np.array([True, False])})
+    assert np.array_equal(obs[1], kept) and info["_follow_steps"].tolist() == [True, False]
+    with pytest.raises(RuntimeError, match="arena 1"):
+        venv.step(np.array([0, 0]))
+    venv.close()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"num_envs": 0}, "num_envs must be an integer from 1 to 4096, got 0"),
+        ({"num_envs": 2, "workers": -1}, "workers must be an integer from 0 to 1024, got -1"),
+        ({"num_envs": 2, "render_mode": "human"}, "render_mode='rgb_array' or None, got 'human'"),
+        ({"num_envs": 2, "autoreset_mode": "Later"}, "'Later' is not a valid AutoresetMode"),
+        ({"num_envs": 2, "colour": 1}, "unknown argument"),
+    ],
+)
+def test_bad_arguments_are_named(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        DiVAFollowVectorEnv(**kwargs)
+
+
+def test_wrong_actions_and_seeds_are_named():
+    venv = DiVAFollowVectorEnv(2)
+    with pytest.raises(ValueError, match="reset got 3 seeds for 2 envs"):
+        venv.reset(seed=[1, 2, 3])
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions must have shape \(2,\), got \(3,\)"):
+        venv.step(np.array([0, 0, 0]))
+    with pytest.raises(ValueError, match="action 7 is not in Discrete"):
+        venv.step(np.array([0, 7]))
+    venv.close()
+
+
+def test_the_sb3_adapter_gives_what_dummy_vec_env_gives():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from diva_gym.sb3 import make_sb3_vec_env
+
+    n, steps = 3, 16
+    ours = make_sb3_vec_env(diva_gym.ENV_ID, n_envs=n, seed=21, max_episode_steps=6, actions="speed")
+    theirs = DummyVecEnv(
+        [lambda: gym.make(diva_gym.ENV_ID, max_episode_steps=6, actions="speed") for _ in range(n)]
+    )
+    theirs.seed(21)
+    assert np.array_equal(ours.reset(), theirs.reset())
+    assert ours.reset_infos == theirs.reset_infos
+    actions = np.random.default_rng(2).integers(0, 4, size=(steps, n))
+    ends = 0
+    for a in actions:
+        got, expected = ours.step(a), theirs.step(a)
+        assert np.array_equal(got[0], expected[0])
+        assert got[1].dtype == expected[1].dtype and np.array_equal(got[1], expected[1])
+        assert np.array_equal(got[2], expected[2])
+        for g, e in zip(got[3], expected[3], strict=True):
+            assert g.keys() == e.keys()
+            for key in e:
+                assert np.array_equal(g[key], e[key]), key
+        assert ours.reset_infos == theirs.reset_infos
+        ends += int(expected[2].sum())
+    assert ends >= n
+    ours.close()
+    theirs.close()
+
+
+def test_ppo_trains_on_the_vector_env_through_the_adapter():
+    pytest.importorskip("torch")
+    from stable_baselines3 import PPO
+
+    from diva_gym.sb3 import make_sb3_vec_env
+
+    env = make_sb3_vec_env(diva_gym.ENV_ID, n_envs=2, seed=0)
+    model = PPO("CnnPolicy", env, n_steps=16, batch_size=16, n_epochs=1, seed=0, device="cpu")
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    model.learn(total_timesteps=32)
+    after = list(model.policy.parameters())
+    assert model.num_timesteps == 32
+    assert any(not np.array_equal(b.numpy(), a.detach().numpy()) for b, a in zip(before, after, strict=True))
+    env.close()
