@@ -75,6 +75,32 @@ def test_transform_stacks_flat_rows():
     np.testing.assert_array_equal(X[1], features(frames[1]).ravel())
 
 
+@pytest.mark.parametrize("detector", ["fast", "orb"])
+def test_transform_in_threads_counts_what_a_hand_loop_counts(detector):
+    from arena.sim import Arena
+
+    arena = Arena(leader="braitenberg")
+    frames = [arena.reset(seed=3)[0]]
+    for t in range(47):  # 48 frames: 3 detector threads of 16 on 2 cores or more
+        frames.append(arena.step(t % 3)[0])
+    frames = np.stack(frames)
+    features = KeypointGrid(detector, threshold=30)
+    expected = np.zeros((len(frames), 60, 80), dtype=np.float32)
+    detect = (
+        cv2.FastFeatureDetector_create(30, True)
+        if detector == "fast"
+        else cv2.ORB_create(1000, fastThreshold=30)
+    )
+    for i, frame in enumerate(frames):
+        for keypoint in detect.detect(frame, None):
+            x, y = keypoint.pt
+            if 0 <= x < 320 and 0 <= y < 240:
+                expected[i, int(y) // 4, int(x) // 4] += 1
+    got = features.transform(frames)
+    assert expected.sum() > 1000
+    np.testing.assert_array_equal(got, expected.reshape(len(frames), -1))
+
+
 def test_channel_axis_is_accepted():
     frame = textured_blob(160)
     np.testing.assert_array_equal(KeypointGrid()(frame[:, :, None]), KeypointGrid()(frame))

@@ -17,7 +17,9 @@ Only keypoint locations are used (never descriptors), as in the paper.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from typing import Any
 
@@ -29,6 +31,9 @@ DETECTORS = ("fast", "orb", "sift", "hessian")
 DEFAULT_THRESHOLDS = {"fast": 20, "orb": 20, "sift": 20, "hessian": 100}
 BLOCKS = (1, 2, 4, 16)
 FRAME_SHAPE = (240, 320)
+# KeypointGrid.transform: detector threads (at most the cores), each given 16 frames or more
+TRANSFORM_THREADS = min(os.cpu_count() or 1, 8)
+MIN_FRAMES_PER_THREAD = 16
 
 
 class KeypointGrid:
@@ -93,13 +98,7 @@ class KeypointGrid:
     def grid_of(self, points: np.ndarray) -> np.ndarray:
         """The float32 grid of counts of ``points`` (K, 2), (column, row) in frame pixels;
         points outside the 320 x 240 frame are not counted."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        inside = (points >= 0).all(axis=1) & (points[:, 0] < FRAME_SHAPE[1]) & (points[:, 1] < FRAME_SHAPE[0])
-        pts = points[inside]
-        rows, cols = self.grid_shape
-        c = np.minimum((pts[:, 0] // self.block).astype(np.intp), cols - 1)
-        r = np.minimum((pts[:, 1] // self.block).astype(np.intp), rows - 1)
-        counts = np.bincount(r * cols + c, minlength=rows * cols)
+        counts = np.bincount(self._cells(points), minlength=self.n_features)
         return counts.astype(np.float32).reshape(self.grid_shape)
 
     def farther(self, frame: np.ndarray, factor: float) -> np.ndarray:
@@ -118,14 +117,44 @@ class KeypointGrid:
         return self.grid_of(pts + offset)
 
     def transform(self, frames: np.ndarray) -> np.ndarray:
-        """Flat features of a stack of frames: (N, 240, 320) uint8 -> float32 (N, n_features)."""
+        """Flat features of a stack of frames: (N, 240, 320) uint8 -> float32 (N, n_features).
+
+        The same counts as ``self(frame).ravel()`` frame by frame (tested); the detector runs
+        in threads over blocks of frames (OpenCV's detectors release Python's lock), each
+        thread with a detector of its own, and the counts of all frames are made at once.
+        """
         frames = np.asarray(frames)
         if frames.ndim == 2:
             frames = frames[None]
-        out = np.empty((len(frames), self.n_features), dtype=np.float32)
-        for i, frame in enumerate(frames):
-            out[i] = self(frame).ravel()
-        return out
+        points = self._detect_all(frames)
+        n_cells = self.n_features
+        flat = [self._cells(p) + i * n_cells for i, p in enumerate(points)]
+        counts = np.bincount(np.concatenate([np.zeros(0, np.intp), *flat]), minlength=len(frames) * n_cells)
+        return counts.astype(np.float32).reshape(len(frames), n_cells)
+
+    def _detect_all(self, frames: np.ndarray) -> list[np.ndarray]:
+        """Each frame's keypoint positions (K_i, 2), in frame order."""
+        workers = min(TRANSFORM_THREADS, len(frames) // MIN_FRAMES_PER_THREAD)
+        if workers < 2:
+            return [self.keypoints(frame) for frame in frames]
+        blocks = np.array_split(np.arange(len(frames)), workers)
+
+        def detect_block(block: np.ndarray) -> list[np.ndarray]:
+            detect = self._make_detector()  # one per thread: OpenCV's objects are not shared
+            return [detect(check_frame(frames[i])) for i in block.tolist()]
+
+        with ThreadPoolExecutor(workers) as pool:
+            return [points for block in pool.map(detect_block, blocks) for points in block]
+
+    def _cells(self, points: np.ndarray) -> np.ndarray:
+        """The flat grid cell of each point (K, 2) inside the frame, as :meth:`grid_of` counts."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        inside = (points >= 0).all(axis=1) & (points[:, 0] < FRAME_SHAPE[1]) & (points[:, 1] < FRAME_SHAPE[0])
+        pts = points[inside]
+        rows, cols = self.grid_shape
+        c = np.minimum((pts[:, 0] // self.block).astype(np.intp), cols - 1)
+        r = np.minimum((pts[:, 1] // self.block).astype(np.intp), rows - 1)
+        return r * cols + c
 
     def __repr__(self) -> str:
         return f"KeypointGrid(detector={self.detector!r}, block={self.block}, threshold={self.threshold})"

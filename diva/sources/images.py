@@ -5,8 +5,10 @@ source decodes an image, its size checked from its header before any pixel is de
 from __future__ import annotations
 
 import csv
+import os
 import re
 import struct
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -44,7 +46,7 @@ def read_image_folder(
             f"{path}: holds neither steps.csv and meta.json nor images ({', '.join(IMAGE_SUFFIXES)})"
         )
     times = _image_times(path, len(images), fps if fps is not None else rate)
-    frames = stack_frames([read_image(p, strict, fit) for p in images], path)
+    frames = stack_frames(read_images(images, strict, fit), path)
     meta = {"source": "real", "origin": str(path)}
     return Trajectory(frames, np.zeros(len(frames), dtype=int), times, meta=meta)
 
@@ -86,6 +88,16 @@ def _is_number(text: str) -> bool:
     except ValueError:
         return False
     return True
+
+
+def read_images(paths: list[Path], strict: bool, fit: str = "crop") -> list[tuple[np.ndarray, str | None]]:
+    """:func:`read_image` of every path, in order; decoded in threads (OpenCV's decoders
+    release Python's lock) when there are many. The first bad file in that order raises."""
+    workers = min(os.cpu_count() or 1, 8, len(paths) // 32)
+    if workers < 2:
+        return [read_image(p, strict, fit) for p in paths]
+    with ThreadPoolExecutor(workers) as pool:
+        return list(pool.map(lambda p: read_image(p, strict, fit), paths))
 
 
 def read_image(path: Path, strict: bool, fit: str = "crop") -> tuple[np.ndarray, str | None]:

@@ -28,7 +28,7 @@ import numpy as np
 from arena.actions import Action
 from diva.fileio import read_format_json, replace_folder
 from diva.method.features import FRAME_SHAPE
-from diva.sources.images import read_image
+from diva.sources.images import read_images
 from diva.sources.trajectory import (
     TRUTH_COLUMNS,
     LogError,
@@ -241,7 +241,7 @@ def read_log_folder(path: Path, strict: bool = False, fit: str = "crop") -> Traj
             raise LogError(message + " (strict)")
         warnings.warn(message, stacklevel=3)
     frames = stack_frames(
-        [read_image(frames_dir / f"{i:06d}.png", strict, fit) for i in range(len(rows))], path
+        read_images([frames_dir / f"{i:06d}.png" for i in range(len(rows))], strict, fit), path
     )
     try:
         return Trajectory(frames, actions, times, truth or None, meta)
