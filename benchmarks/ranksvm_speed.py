@@ -8,7 +8,8 @@ in a fresh child process. Then our fit time as T grows to 1024 (about 5.8 millio
 pairs), where the pairs can no longer be materialised. Last, the selection's whole
 C grid (and the weakly regularised C = 1e-3 beyond it) at T = 128 and T = 1024:
 each C fitted from zero, beside the same grid fitted in increasing order with
-``warm_start=True`` (what ``diva.method.selection`` does). Medians over repeats.
+``warm_start=True`` (what ``diva.method.selection`` does); and every C of it beside
+LinearSVC at T = 128. Medians over repeats.
 
     python benchmarks/ranksvm_speed.py
 """
@@ -107,6 +108,7 @@ def main() -> None:
         t_svc, t_us = pairs_report(*subset(128), args.C, args.repeats)
         t_max = growth_report(subset, K, args.C, args.repeats, T_max)
         grid_report(subset, sorted(args.grid), args.repeats, T_max)
+        per_c = grid_beside_linearsvc(*subset(128), sorted(args.grid), args.repeats)
     rows = [
         {
             "what": f"RankSVM fit, T = 128, C = {args.C:g} (LinearSVC's time / RankSVM's)",
@@ -121,6 +123,16 @@ def main() -> None:
             "ratio": 5.0 / t_max,
         },
     ]
+    rows += [
+        {
+            "what": f"RankSVM fit, T = 128, C = {row['C']:g} (LinearSVC's time / RankSVM's)",
+            "figure": f"{row['ranksvm_s']:.3f} s",
+            "baseline": f"LinearSVC on the pairs: {row['linearsvc_s']:.3f} s",
+            "ratio": row["linearsvc_s"] / row["ranksvm_s"],
+            "objective_rel_diff": row["objective_rel_diff"],
+        }
+        for row in per_c
+    ]
     write_report(args.out, {"repeats": args.repeats, "C": args.C, "rows": rows}, run)
     print(f"wrote {args.out}")
 
@@ -129,16 +141,7 @@ def pairs_report(X, y, groups, C: float, repeats: int) -> tuple[float, float]:
     """RankSVM beside LinearSVC on the materialised pairs, at T = 128: time, memory, objective."""
     pairs = PairStructure(y, groups)
     print(f"\nT = 128: {pairs.n_pairs} within-trajectory pairs, C = {C:g}, squared hinge")
-    results = {}
-    for kind, tol in (("linearsvc", 1e-6), ("ranksvm", 1e-6)):
-        runs = [fit_in_child(kind, X, y, groups, C, tol) for _ in range(repeats)]
-        w = runs[-1][2]
-        results[kind] = (
-            statistics.median(r[0] for r in runs),
-            statistics.median(r[1] for r in runs),
-            rank_objective(w, sp.csr_matrix(X, dtype=np.float64), pairs, C, "squared_hinge"),
-            statistics.median(r[3] for r in runs),
-        )
+    results = fits_beside_linearsvc(X, y, groups, pairs, C, repeats)
     (t_svc, m_svc, o_svc, solver_svc), (t_us, m_us, o_us, _) = results["linearsvc"], results["ranksvm"]
     print(f"{'':>28} {'fit s':>8} {'peak MB':>9} {'objective':>14}")
     print(f"{'LinearSVC on pairs':>28} {t_svc:8.3f} {m_svc / 1e6:9.1f} {o_svc:14.8f}")
@@ -153,6 +156,42 @@ def pairs_report(X, y, groups, C: float, repeats: int) -> tuple[float, float]:
     )
     print(f"target >= 20x faster at equal objective: {t_svc / t_us >= 20 and o_us <= o_svc * (1 + 1e-4)}")
     return t_svc, t_us
+
+
+def fits_beside_linearsvc(X, y, groups, pairs: PairStructure, C: float, repeats: int) -> dict:
+    """Each solver's median fit time, peak memory growth, objective (by the dense reference
+    :func:`rank_objective`) and solver-only time, each fit in a fresh child process."""
+    RankSVM(C=C).fit(sp.csr_matrix(X), y, groups)  # the compiled kernels loaded before the children fork
+    results = {}
+    for kind, tol in (("linearsvc", 1e-6), ("ranksvm", 1e-6)):
+        runs = [fit_in_child(kind, X, y, groups, C, tol) for _ in range(repeats)]
+        w = runs[-1][2]
+        results[kind] = (
+            statistics.median(r[0] for r in runs),
+            statistics.median(r[1] for r in runs),
+            rank_objective(w, sp.csr_matrix(X, dtype=np.float64), pairs, C, "squared_hinge"),
+            statistics.median(r[3] for r in runs),
+        )
+    return results
+
+
+def grid_beside_linearsvc(X, y, groups, grid: list[float], repeats: int) -> list[dict]:
+    """RankSVM beside LinearSVC at every C of the grid, T = 128: the time ratio and the
+    objectives' relative difference, per C."""
+    pairs = PairStructure(y, groups)
+    print(f"\nevery C of the grid at T = 128, beside LinearSVC on the pairs (median of {repeats})")
+    print(f"{'C':>8} {'LinearSVC s':>12} {'RankSVM s':>10} {'ratio':>7} {'objective rel. diff':>20}")
+    rows = []
+    for C in grid:
+        r = fits_beside_linearsvc(X, y, groups, pairs, C, repeats)
+        (t_svc, _, o_svc, _), (t_us, _, o_us, _) = r["linearsvc"], r["ranksvm"]
+        print(f"{C:>8.0e} {t_svc:12.3f} {t_us:10.3f} {t_svc / t_us:6.1f}x {(o_us - o_svc) / o_svc:+20.1e}")
+        rows.append(
+            {"C": C, "linearsvc_s": t_svc, "ranksvm_s": t_us, "objective_rel_diff": (o_us - o_svc) / o_svc}
+        )
+    worst = min(row["linearsvc_s"] / row["ranksvm_s"] for row in rows)
+    print(f"target >= 20x at every C: {worst >= 20} (the least: {worst:.1f}x)")
+    return rows
 
 
 def growth_report(subset, K: int, C: float, repeats: int, T_max: int) -> float:

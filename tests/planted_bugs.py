@@ -209,6 +209,22 @@ BUGS = [
         "return [points for block in list(pool.map(detect_block, blocks))[::-1] for points in block]",
         "tests/test_features.py",
     ),
+    (
+        "states of equal y are ranked as pairs in the O(n log n) sums",
+        "diva/method/pair_sums.py",
+        """            b = a
+            while b < m and y[members[b]] == y[members[a]]:
+                b += 1""",
+        """            b = a + 1""",
+        "tests/test_ranking.py",
+    ),
+    (
+        "the less preferred state's margin takes the wrong sign",
+        "diva/method/pair_sums.py",
+        "_prefix(count, q) * (1.0 + s_j)",
+        "_prefix(count, q) * (1.0 - s_j)",
+        "tests/test_ranking.py",
+    ),
 ]
 
 

@@ -150,9 +150,22 @@ def test_ranksvm_speed_reports_the_c_grid(tmp_path):
     ).stdout
     assert "ratio LinearSVC / RankSVM" in out and "the C grid at T = 128" in out
     assert "LinearSVC solver only" in out
-    grid = [line.split() for line in out.splitlines() if line.strip().startswith(("1e-06", "1e-04", "grid"))]
+    cold_warm, beside = out.split("every C of the grid at T = 128, beside LinearSVC")
+    grid = [
+        line.split() for line in cold_warm.splitlines() if line.strip().startswith(("1e-06", "1e-04", "grid"))
+    ]
     assert len(grid) == 3 and all(row[-1].endswith("x") for row in grid)
-    assert len(provenance_of(tmp_path / "r.json")["rows"]) == 2
+    rows = provenance_of(tmp_path / "r.json")["rows"]
+    assert len(rows) == 4 and [r["what"].split(", ")[2].split(" (")[0] for r in rows[2:]] == [
+        "C = 1e-06",
+        "C = 0.0001",
+    ]
+    for row in rows[2:]:  # the same objective as LinearSVC's, each C; the ratio of the two times
+        assert abs(row["objective_rel_diff"]) < 1e-6
+        svc, ours = float(row["baseline"].split(": ")[1].split()[0]), float(row["figure"].split()[0])
+        assert row["ratio"] == pytest.approx(svc / ours, rel=0.02)
+    least = min(r["ratio"] for r in rows[2:])
+    assert f"(the least: {least:.1f}x)" in beside
 
 
 def test_selection_study_quick(tmp_path):

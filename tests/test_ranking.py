@@ -242,3 +242,33 @@ def test_bad_C_is_a_value_error_naming_it(C):
     X, y, groups = drifting_data()
     with pytest.raises(ValueError, match="C must be"):
         RankSVM(C=C).fit(X, y, groups)
+
+
+def test_the_pair_sums_equal_a_loop_over_every_pair():
+    from diva.method.pair_sums import active_laplacian, squared_hinge_sums
+
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        n = 70
+        groups = rng.integers(0, 5, n)  # groups of uneven sizes
+        y = rng.integers(0, 9, n).astype(float)  # ties in y: no pair between them
+        scores, u = rng.normal(0.0, 1.5, n), rng.normal(size=n)  # margins on both sides of 0
+        loss, grad, lap = 0.0, np.zeros(n), np.zeros(n)
+        for i in range(n):
+            for j in range(n):
+                d = 1.0 - (scores[i] - scores[j])
+                if groups[i] == groups[j] and y[i] > y[j] and d > 0:
+                    loss += d * d
+                    grad[i] -= 2 * d
+                    grad[j] += 2 * d
+                    lap[i] += u[i] - u[j]
+                    lap[j] += u[j] - u[i]
+        pairs = PairStructure(y, groups)
+        assert pairs.n_pairs == sum(
+            int(groups[i] == groups[j] and y[i] > y[j]) for i in range(n) for j in range(n)
+        )
+        got_loss, got_grad = squared_hinge_sums(scores, pairs.y, pairs.order, pairs.starts)
+        assert got_loss == pytest.approx(loss, rel=1e-12) and loss > 10
+        np.testing.assert_allclose(got_grad, grad, rtol=0, atol=1e-12)
+        got_lap = active_laplacian(scores, u, pairs.y, pairs.order, pairs.starts)
+        np.testing.assert_allclose(got_lap, lap, rtol=0, atol=1e-12)

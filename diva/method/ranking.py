@@ -32,6 +32,7 @@ from sklearn.base import BaseEstimator
 from sklearn.linear_model import Ridge
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
+from diva.method.pair_sums import active_laplacian, squared_hinge_sums
 from diva.method.validation import finite_number
 
 LOSSES = ("squared_hinge", "hinge")
@@ -76,28 +77,50 @@ class _Block:
 
 
 class PairStructure:
-    """The within-group preference pairs of (y, groups), kept per group, never materialised."""
+    """The within-group preference pairs of (y, groups), kept per group, never materialised.
+
+    The squared hinge's fit reads ``y``, ``order`` (the states by group, then by increasing
+    y) and ``starts`` (where each group begins in ``order``) in O(n log n)
+    (:mod:`diva.method.pair_sums`); :meth:`margins`, for the hinge and the dense reference
+    objective, builds each group's (T, T) preferences when it is first called.
+    """
 
     def __init__(self, y: np.ndarray, groups: np.ndarray, require_pairs: bool = True) -> None:
         labels, inverse = np.unique(groups, return_inverse=True)
-        members = [np.flatnonzero(inverse == g) for g in range(len(labels))]
-        by_size: dict[int, list[np.ndarray]] = {}
-        for label, idx in zip(labels, members, strict=True):
-            if require_pairs and len(idx) < 2:
-                raise ValueError(f"group {label!r} has a single state (1 sample): it gives no pair to rank")
-            by_size.setdefault(len(idx), []).append(idx)
-        self.blocks: list[_Block] = []
-        self.n_pairs = 0
-        for _size, idxs in sorted(by_size.items()):
-            index = np.stack(idxs)
-            yy = y[index]
-            prefer = (yy[:, :, None] > yy[:, None, :]).astype(np.float64)
-            self.n_pairs += int(prefer.sum())
-            self.blocks.append(_Block(index, prefer))
+        sizes = np.bincount(inverse, minlength=len(labels))
+        if require_pairs and (sizes < 2).any():
+            label = labels[int(np.argmax(sizes < 2))]
+            raise ValueError(f"group {label!r} has a single state (1 sample): it gives no pair to rank")
+        self.y = np.asarray(y, dtype=np.float64)
+        self.order = np.lexsort((self.y, inverse)).astype(np.int64)
+        self.starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        # pairs of a group of m states: (m^2 - sum over equal-y blocks of their size^2) / 2
+        sorted_y, sorted_group = self.y[self.order], inverse[self.order]
+        _, ties = np.unique(np.stack([sorted_group, sorted_y]), axis=1, return_counts=True)
+        self.n_pairs = int(
+            (int((sizes.astype(np.int64) ** 2).sum()) - int((ties.astype(np.int64) ** 2).sum())) // 2
+        )
         if require_pairs and self.n_pairs == 0:
             raise ValueError("no group has two states with different y: there is nothing to rank")
         self.n_groups = len(labels)
         self.group_labels = labels
+        self._inverse = inverse
+        self._blocks: list[_Block] | None = None
+
+    @property
+    def blocks(self) -> list[_Block]:
+        """The groups batched by length, with their dense (G, T, T) preferences."""
+        if self._blocks is None:
+            by_size: dict[int, list[np.ndarray]] = {}
+            for g in range(self.n_groups):
+                idx = np.flatnonzero(self._inverse == g)
+                by_size.setdefault(len(idx), []).append(idx)
+            self._blocks = []
+            for _size, idxs in sorted(by_size.items()):
+                index = np.stack(idxs)
+                yy = self.y[index]
+                self._blocks.append(_Block(index, (yy[:, :, None] > yy[:, None, :]).astype(np.float64)))
+        return self._blocks
 
     def margins(self, scores: np.ndarray):
         """Yield (block, active, d) with d = 1 - (s_i - s_j) and active = prefer & (d > 0)."""
@@ -264,34 +287,23 @@ def rank_objective(w: np.ndarray, X, pairs: PairStructure, C: float, loss: str) 
 
 
 def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int, w0=None):
-    n = X.shape[0]
+    """Trust-region Newton-CG on the primal; the pairs' sums in O(n log n) per evaluation
+    (:mod:`diva.method.pair_sums`), never the pairs themselves."""
     Xt = X.T.tocsr() if sp.issparse(X) else np.ascontiguousarray(X.T)
     state: dict[str, object] = {}
 
     def fun_grad(w):
-        scores = np.asarray(X @ w).ravel()
-        loss = 0.0
-        g_s = np.zeros(n)
-        actives = []
-        for block, active, d in pairs.margins(scores):
-            ad = active * d
-            loss += float((ad * d).sum())
-            _scatter(block, -2.0 * ad.sum(axis=2) + 2.0 * ad.sum(axis=1), g_s)
-            actives.append((block, active, active.sum(axis=2) + active.sum(axis=1)))
-        state["actives"] = actives
-        state["w"] = w.copy()
+        scores = np.asarray(X @ w, dtype=np.float64).ravel()
+        loss, g_s = squared_hinge_sums(scores, pairs.y, pairs.order, pairs.starts)
+        state["scores"], state["w"] = scores, w.copy()
         grad = w + C * np.asarray(Xt @ g_s).ravel()
         return 0.5 * float(w @ w) + C * loss, grad
 
     def hessp(w, v):
         if "w" not in state or not np.array_equal(state["w"], w):
             fun_grad(w)
-        u = np.asarray(X @ v).ravel()
-        lu = np.zeros(n)
-        for block, active, degree in state["actives"]:
-            ub = u[block.index]
-            val = degree * ub - np.einsum("gij,gj->gi", active, ub) - np.einsum("gji,gj->gi", active, ub)
-            _scatter(block, val, lu)
+        u = np.asarray(X @ v, dtype=np.float64).ravel()
+        lu = active_laplacian(state["scores"], u, pairs.y, pairs.order, pairs.starts)
         return v + 2.0 * C * np.asarray(Xt @ lu).ravel()
 
     g0 = np.linalg.norm(fun_grad(np.zeros(X.shape[1]))[1])  # the stopping rule's scale
