@@ -6,7 +6,6 @@
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -28,7 +27,7 @@ class ArenaVectorEnv(VectorEnv):
     ``num_envs`` arenas of one task stepped together. Each arena is the same env as
     ``gymnasium.make(env_id)`` gives (the same class, arguments and ``TimeLimit``), so
     its episodes are equal, seed for seed, to those of a single env: the vector env
-    only removes the wrapper layers and renders the arenas' views in a pool of
+    only removes the wrapper layers, and can render the arenas' views in a pool of
     ``workers`` threads. The camera's compiled kernels, OpenCV and Chipmunk release Python's
     lock, so the views of different arenas render on different cores; each arena
     draws from its own ``np_random``, so the thread that steps it changes nothing.
@@ -61,8 +60,9 @@ class ArenaVectorEnv(VectorEnv):
     * ``num_envs``: arenas, 1 to 4096.
     * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value.
     * ``workers``: threads that render the views while this thread runs the physics
-      (default: the machine's cores less one, at least 1, at most ``num_envs``); 0
-      renders them in this thread too.
+      (default 0: this thread renders them too). On a 2-core machine threads measured
+      between 0.8 and 1.2 times the speed without (``benchmarks/env_speed.py``): the
+      arenas' Python holds the interpreter's lock most of a step.
     * ``copy``: return a copy of the observation buffer (default) or the buffer itself,
       which the next step overwrites.
     * ``max_episode_steps``: the time limit (default the registered one).
@@ -99,9 +99,7 @@ class ArenaVectorEnv(VectorEnv):
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.copy = bool(copy)
         self._set_spaces()
-        cores = os.cpu_count() or 1
-        default_workers = min(self.num_envs, max(cores - 1, 1))  # this thread runs the physics
-        self.workers = default_workers if workers is None else _count("workers", workers, 1024, 0)
+        self.workers = 0 if workers is None else _count("workers", workers, 1024, 0)
         self._pool = ThreadPoolExecutor(self.workers) if self.workers > 0 else None
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._rewards = np.zeros(self.num_envs, dtype=np.float64)

@@ -22,6 +22,7 @@ Solvers (no pair is ever materialised; groups of equal length are batched):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -286,9 +287,14 @@ def rank_objective(w: np.ndarray, X, pairs: PairStructure, C: float, loss: str) 
     return 0.5 * float(w @ w) + C * total
 
 
+OBJECTIVE_GAP = 1e-10  # the squared hinge fit's objective: at most this far above its minimum, relative
+
+
 def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int, w0=None):
     """Trust-region Newton-CG on the primal; the pairs' sums in O(n log n) per evaluation
-    (:mod:`diva.method.pair_sums`), never the pairs themselves."""
+    (:mod:`diva.method.pair_sums`), never the pairs themselves. It stops when the gradient
+    is below ``tol`` times its norm at w = 0 and the objective is within OBJECTIVE_GAP
+    (relative) of its minimum."""
     Xt = X.T.tocsr() if sp.issparse(X) else np.ascontiguousarray(X.T)
     state: dict[str, object] = {}
 
@@ -308,15 +314,17 @@ def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: 
 
     g0 = np.linalg.norm(fun_grad(np.zeros(X.shape[1]))[1])  # the stopping rule's scale
     start = np.zeros(X.shape[1]) if w0 is None else np.array(w0, dtype=np.float64)
-    result = minimize(
-        fun_grad,
-        start,
-        jac=True,
-        hessp=hessp,
-        method="trust-ncg",
-        options={"gtol": max(tol * g0, 1e-300), "maxiter": max_iter},
-    )
-    return result.x, float(result.fun), int(result.nit)
+    options = {"gtol": max(tol * g0, 1e-300), "maxiter": max_iter}
+    result = minimize(fun_grad, start, jac=True, hessp=hessp, method="trust-ncg", options=options)
+    iterations = int(result.nit)
+    # The objective is 1-strongly convex (its 1/2 |w|^2), so f(w) - f* <= |grad f(w)|^2 / 2:
+    # where the gradient rule leaves more than OBJECTIVE_GAP of f, Newton goes on until not.
+    gap_gtol = math.sqrt(2.0 * OBJECTIVE_GAP * max(float(result.fun), 1e-300))
+    if np.linalg.norm(result.jac) > gap_gtol and iterations < max_iter:
+        options = {"gtol": gap_gtol, "maxiter": max_iter - iterations}
+        result = minimize(fun_grad, result.x, jac=True, hessp=hessp, method="trust-ncg", options=options)
+        iterations += int(result.nit)
+    return result.x, float(result.fun), iterations
 
 
 def _fit_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int):
