@@ -264,7 +264,7 @@ def main() -> None:
         )
     torch.set_num_threads(1)
     if args.quick:
-        args.budgets, args.seeds, args.episodes, args.max_steps = [256], [0], 3, 60
+        args.budgets, args.seeds, args.episodes, args.max_steps = [256], [0], 2, 40
     from diva.experiments.protocol import EVAL_SEED
 
     args.out.mkdir(parents=True, exist_ok=True)

@@ -61,5 +61,32 @@ def _env_docstring(app, what, name, obj, options, lines):
         ]
 
 
+# Docstrings with Gymnasium's "## Section" headings and fenced code, shown in the API
+# reference as reST: a heading becomes a rubric, a fence a code block.
+MARKDOWN_DOCSTRINGS = {
+    "diva_gym.vector_env.ArenaVectorEnv",
+    "diva_gym.vector_env.DiVAFollowVectorEnv",
+    "diva_gym.vector_env.DiVADockVectorEnv",
+}
+
+
+def _markdown_docstring(app, what, name, obj, options, lines):
+    if what != "class" or name not in MARKDOWN_DOCSTRINGS:
+        return
+    out, in_code = [], False
+    for line in lines:
+        if line.startswith("```"):
+            out += [".. code-block:: python", ""] if not in_code else [""]
+            in_code = not in_code
+        elif in_code:
+            out.append("   " + line)
+        elif line.startswith("## "):
+            out += [f".. rubric:: {line[3:]}", ""]
+        else:
+            out.append(line)
+    lines[:] = out
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _env_docstring)
+    app.connect("autodoc-process-docstring", _markdown_docstring)
