@@ -212,10 +212,12 @@ BUGS = [
     (
         "states of equal y are ranked as pairs in the O(n log n) sums",
         "diva/method/pair_sums.py",
-        """            b = a
+        """        while a < m:  # upward in y: the tree holds the states of lower y
+            b = a
             while b < m and y[members[b]] == y[members[a]]:
                 b += 1""",
-        """            b = a + 1""",
+        """        while a < m:  # upward in y: the tree holds the states of lower y
+            b = a + 1""",
         "tests/test_ranking.py",
     ),
     (

@@ -98,34 +98,29 @@ def non_negative(kind):
     return number(kind, positive=False)
 
 
-def bounded(low: int, high: int):
-    """An argparse type: an integer in [low, high]."""
+def _in_range(cast, kind: str, low, high, shown):
+    """An argparse type: ``cast(text)`` within [low, high]; ``kind`` names what it must be."""
 
-    def parse(text: str) -> int:
+    def parse(text: str):
         try:
-            value = int(text)
+            value = cast(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+            raise argparse.ArgumentTypeError(f"not {kind}: {text!r}") from None
         if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"must be in [{low}, {high}], got {text}")
+            raise argparse.ArgumentTypeError(f"must be in [{shown(low)}, {shown(high)}], got {text}")
         return value
 
     return parse
+
+
+def bounded(low: int, high: int):
+    """An argparse type: an integer in [low, high]."""
+    return _in_range(int, "an integer", low, high, str)
 
 
 def between(low: float, high: float):
     """An argparse type: a number in [low, high]."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}], got {text}")
-        return value
-
-    return parse
+    return _in_range(float, "a number", low, high, lambda v: f"{v:g}")
 
 
 def rate(text: str) -> float:

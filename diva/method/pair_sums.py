@@ -110,30 +110,31 @@ def active_laplacian(scores: np.ndarray, u: np.ndarray, y: np.ndarray, order: np
         m = len(members)
         sorted_s, rank = _group_ranks(scores, members)
         count, total = np.zeros(m + 1), np.zeros(m + 1)
-        for sweep in range(2):
-            count[:] = 0.0
-            total[:] = 0.0
-            a = 0 if sweep == 0 else m
-            while (sweep == 0 and a < m) or (sweep == 1 and a > 0):
-                if sweep == 0:  # upward: each state as the preferred one of its pairs
-                    lo, hi = a, a
-                    while hi < m and y[members[hi]] == y[members[lo]]:
-                        hi += 1
-                else:  # downward: each state as the other one
-                    hi, lo = a, a - 1
-                    while lo > 0 and y[members[lo - 1]] == y[members[hi - 1]]:
-                        lo -= 1
-                for k in range(lo, hi):
-                    s_k = scores[members[k]]
-                    if sweep == 0:
-                        p = np.searchsorted(sorted_s, s_k - 1.0, side="right")
-                        c, su = _prefix(count, m) - _prefix(count, p), _prefix(total, m) - _prefix(total, p)
-                    else:
-                        q = np.searchsorted(sorted_s, s_k + 1.0, side="left")
-                        c, su = _prefix(count, q), _prefix(total, q)
-                    out[members[k]] += c * u[members[k]] - su
-                for k in range(lo, hi):
-                    _add(count, rank[k], 1.0)
-                    _add(total, rank[k], u[members[k]])
-                a = hi if sweep == 0 else lo
+        a = 0
+        while a < m:  # upward in y: each state as the preferred one of its pairs
+            b = a
+            while b < m and y[members[b]] == y[members[a]]:
+                b += 1
+            for k in range(a, b):
+                p = np.searchsorted(sorted_s, scores[members[k]] - 1.0, side="right")  # s_j > s_i - 1
+                c = _prefix(count, m) - _prefix(count, p)
+                out[members[k]] += c * u[members[k]] - (_prefix(total, m) - _prefix(total, p))
+            for k in range(a, b):
+                _add(count, rank[k], 1.0)
+                _add(total, rank[k], u[members[k]])
+            a = b
+        count[:] = 0.0
+        total[:] = 0.0
+        b = m
+        while b > 0:  # downward in y: each state as the other one
+            a = b - 1
+            while a > 0 and y[members[a - 1]] == y[members[b - 1]]:
+                a -= 1
+            for k in range(a, b):
+                q = np.searchsorted(sorted_s, scores[members[k]] + 1.0, side="left")  # s_i < s_j + 1
+                out[members[k]] += _prefix(count, q) * u[members[k]] - _prefix(total, q)
+            for k in range(a, b):
+                _add(count, rank[k], 1.0)
+                _add(total, rank[k], u[members[k]])
+            b = a
     return out
