@@ -227,6 +227,20 @@ BUGS = [
         "_prefix(count, q) * (1.0 - s_j)",
         "tests/test_ranking.py",
     ),
+    (
+        "the paper's actions are fitted with no scale search when the search was left open",
+        "diva/method/pipeline.py",
+        "if not holds_stop(self.actions) and self.scale_search is None:",
+        "if False:",
+        "tests/test_pipeline.py",
+    ),
+    (
+        "one run ignores the C a user gave and takes the single-run default",
+        "diva/method/selection.py",
+        'SINGLE_RUN["C"] if C is None else C,',
+        'SINGLE_RUN["C"],',
+        "tests/test_pipeline.py",
+    ),
 ]
 
 

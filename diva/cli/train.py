@@ -111,114 +111,48 @@ def run(args) -> int:
 
 
 def train_selected(args, trajs) -> int:
-    """The shipped pipeline: every setting not given chosen by held-out displacement
-    accuracy; with every setting given, or with one run, no selection runs."""
-    from diva.method.selection import single_run_settings
-
-    given = _given_settings(args)
-    if given is not None:
-        return _fit_and_save(args, trajs, given, "every setting was given")
-    if len(trajs) < 2:
-        settings = single_run_settings(args.actions, args.threshold, args.C, args.wrap, args.scale_search)
-        print(
-            "one run: nothing can be held out to choose by, so the settings not given take the ones "
-            f"the selection chooses most often: {settings.describe()} (give --actions, --threshold, "
-            "--C, --wrap and --scale-search to set them; record two runs or more to select them)"
-        )
-        return _fit_and_save(args, trajs, settings, "one run: nothing could be held out")
-    return _select_and_save(args, trajs)
-
-
-def _given_settings(args):
-    """The settings when every one was given (the scale search only for the paper's actions,
-    which alone may search), else None."""
-    from diva.method.selection import Settings
-
-    search_needed = args.actions == "paper"
-    if args.actions == "auto" or None in (args.threshold, args.C, args.wrap):
-        return None
-    if search_needed and args.scale_search is None:
-        return None
-    if args.actions == "speed" and args.scale_search:
-        raise CommandError(
-            "--scale-search: the speed actions hold STOP, whose view a zoom would equal AHEAD's"
-        )
-    scales = _scales(bool(args.scale_search))
-    return Settings(args.actions, args.threshold, args.C, args.wrap, scales)
-
-
-def _scales(search: bool) -> tuple[float, ...]:
-    from diva.method.selection import SCALE_SEARCH
-
-    return SCALE_SEARCH if search else (1.0,)
-
-
-def _select_and_save(args, trajs) -> int:
+    """The shipped pipeline: the flags read into one request, one call into the method,
+    and what it hands back saved and printed."""
     from tqdm import tqdm
 
-    from diva.method.selection import SelectionGrid, select_pipeline
+    from diva.method.pipeline import ONE_RUN, train_pipeline
 
-    fixed = {}
-    if args.threshold is not None:
-        fixed["thresholds"] = (args.threshold,)
-    if args.C is not None:
-        fixed["Cs"] = (args.C,)
-    if args.wrap is not None:
-        fixed["wraps"] = (args.wrap,)
-    if args.scale_search is not None:
-        fixed["searches"] = (_scales(args.scale_search),)
-    grid = SelectionGrid(block=args.block, **fixed)
-    with tqdm(total=len(grid.thresholds), desc="selection", unit="threshold", disable=args.quiet) as bar:
-        selection = select_pipeline(trajs, args.actions, grid, bar.update)
-    best = selection.best
-    saved = selection.model.save(args.out, notes=_notes(args, trajs, selection.as_dict()))
-    print(
-        f"trained DiVA on {_runs(trajs)}; chosen from the logs alone (held-out displacement "
-        f"accuracy {best.accuracy:.3f}): actions={selection.actions}, FAST threshold={best.threshold}, "
-        f"C={best.C:g}, wrap={best.wrap}; saved {saved} and {saved.with_suffix('.json')}"
-    )
-    _explain(args, best.accuracy, selection.actions)
-    _warn_if_blind(selection.model, selection.blind_share)
+    request = _request(args)
+    notes = {"logs": [str(p) for p in args.logs]}
+    out, quiet = args.out, args.quiet
+    with tqdm(total=request.steps(len(trajs)), desc="selection", unit="threshold", disable=quiet) as bar:
+        trained = train_pipeline(trajs, request, bar.update)
+    if trained.not_selected == ONE_RUN:
+        print(
+            "one run: nothing can be held out to choose by, so the settings not given take the ones "
+            f"the selection chooses most often: {trained.settings.describe()} (give --actions, "
+            "--threshold, --C, --wrap and --scale-search to set them; record two runs or more to select them)"
+        )
+    saved = trained.model.save(out, notes={**trained.notes(), **notes})
+    print(f"{trained.summary()}; saved {saved} and {saved.with_suffix('.json')}")
+    if trained.selection is not None and not quiet:
+        _explain(trained.selection.best.accuracy, trained.selection.actions)
+    _warn_if_blind(trained.model, trained.blind_share)
     return 0
 
 
-def _fit_and_save(args, trajs, settings, why: str) -> int:
-    from diva.method.selection import SelectionGrid, fit_settings, keypointless_share
+def _request(args):
+    """The flags of the shipped pipeline as a :class:`~diva.method.pipeline.TrainingRequest`."""
+    from diva.method.pipeline import TrainingRequest
 
-    model, X = fit_settings(trajs, settings, SelectionGrid(block=args.block))
-    notes = _notes(args, trajs, None)
-    notes["not_selected"] = why
-    saved = model.save(args.out, notes=notes)
-    print(
-        f"trained DiVA on {_runs(trajs)} with no selection ({why}): {settings.describe()}; "
-        f"saved {saved} and {saved.with_suffix('.json')}"
-    )
-    _warn_if_blind(model, keypointless_share(X))
-    return 0
+    try:
+        return TrainingRequest(args.actions, args.threshold, args.C, args.wrap, args.scale_search, args.block)
+    except ValueError as exc:
+        raise CommandError(f"--scale-search: {exc}" if "scale_search" in str(exc) else str(exc)) from None
 
 
-def _runs(trajs) -> str:
-    return f"{len(trajs)} trajector{'y' if len(trajs) == 1 else 'ies'}"
-
-
-def _notes(args, trajs, selection: dict | None) -> dict:
-    return {
-        "method": "diva",
-        "pipeline": "selected" if selection is not None else "given",
-        "logs": [str(p) for p in args.logs],
-        "trajectories": len(trajs),
-        "selection": selection,
-    }
-
-
-def _explain(args, accuracy: float, actions: str) -> None:
+def _explain(accuracy: float, actions: str) -> None:
     """What the criterion's value meant in the simulated lab, on standard error."""
     import sys
 
     from diva.method.selection import explain_accuracy
 
-    if not args.quiet:
-        print(explain_accuracy(accuracy, actions), file=sys.stderr)
+    print(explain_accuracy(accuracy, actions), file=sys.stderr)
 
 
 def _warn_if_blind(model, share: float) -> None:

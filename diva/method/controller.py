@@ -22,7 +22,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from arena.actions import Action, action_set
+from arena.actions import ACTION_SETS, Action
 from diva.method.model import ValueModel
 from diva.method.settings import ControllerSettings
 from diva.method.transition import TransitionModel, grid_columns, shift_pixels, zoom_transpose
@@ -75,7 +75,7 @@ class DivaController:
         block = model.features.block
         grid_columns(self.settings.transition.delta_px, block)  # refuses a shift that is not whole blocks
         self.model = model
-        self.actions = action_set(self.settings.actions)
+        self.actions = ACTION_SETS[self.settings.actions]
         self.delta_px = self.settings.transition.delta_px
         self.mode = self.settings.mode
         self.margin = float(self.settings.margin)

@@ -42,13 +42,13 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.stats import kendalltau
 
-from arena.actions import ACTION_SETS, Action, action_set
+from arena.actions import ACTION_SETS, Action
 from diva.errors import LogError
 from diva.method.controller import DivaController
 from diva.method.features import BLOCKS, KeypointGrid
 from diva.method.model import ValueModel
 from diva.method.ranking import RankSVM
-from diva.method.settings import ControllerSettings
+from diva.method.settings import ControllerSettings, holds_stop
 from diva.method.training_data import Run, training_set
 from diva.method.transition import TransitionModel, grid_columns, shift, zoom
 
@@ -119,7 +119,7 @@ class SelectionGrid:
 
     def searches_for(self, actions: str) -> tuple[tuple[float, ...], ...]:
         """The scale searches an action set is tried with: none with STOP."""
-        return ((1.0,),) if Action.STOP in action_set(actions) else self.searches
+        return ((1.0,),) if holds_stop(actions) else self.searches
 
 
 @dataclass(frozen=True)
@@ -247,7 +247,7 @@ def select_pipeline(
     called after each threshold."""
     grid = grid or SelectionGrid()
     if actions != "auto":
-        action_set(actions)  # refuses an unknown set, naming it
+        holds_stop(actions)  # refuses an unknown set, naming it
     sets = tuple(ACTION_SETS)
     if len(trajectories) < 2:
         raise LogError("selection needs at least two runs (a held-out run and one to train on)")
@@ -307,14 +307,14 @@ class Settings:
     scales: tuple[float, ...] = (1.0,)
 
     def __post_init__(self) -> None:
-        action_set(self.actions)
+        holds_stop(self.actions)  # refuses an unknown set, naming it
         KeypointGrid("fast", 4, self.threshold)  # validates the threshold
         if not (isinstance(self.C, (int, float)) and math.isfinite(self.C) and 0 < self.C <= MAX_C):
             raise ValueError(f"C must be a number in (0, {MAX_C:g}], got {self.C!r}")
         ControllerSettings(actions=self.actions, scales=self.scales)  # refuses a search with STOP
 
     def describe(self) -> str:
-        search = "" if Action.STOP in action_set(self.actions) else f", scale search={self.scales != (1.0,)}"
+        search = "" if holds_stop(self.actions) else f", scale search={self.scales != (1.0,)}"
         return (
             f"actions={self.actions}, FAST threshold={self.threshold}, C={self.C:g}, wrap={self.wrap}{search}"
         )
@@ -393,7 +393,7 @@ def controller_settings(
 ) -> ControllerSettings:
     """The controller of a candidate: forward mode, no margin, and a transition model that
     looms only where it decides something (with STOP, whose view does not loom)."""
-    scale = grid.scale if Action.STOP in action_set(actions) else 1.0
+    scale = grid.scale if holds_stop(actions) else 1.0
     transition = TransitionModel(grid.delta_px, bool(wrap), scale)
     return ControllerSettings(
         actions=actions, mode="forward", margin=0.0, transition=transition, scales=scales

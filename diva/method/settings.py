@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from arena.actions import ACTION_SETS, DEFAULT_ACTION_SET, Action, action_set
+from arena.actions import ACTION_SETS, DEFAULT_ACTION_SET, Action
 from diva.method.transition import TransitionModel
 from diva.method.validation import finite_number
 
@@ -18,6 +18,14 @@ MODES = ("delayed", "forward")
 DEFAULT_MODE = "forward"
 DEFAULT_MARGIN = 0.05
 ACTIONS = ACTION_SETS[DEFAULT_ACTION_SET]
+
+
+def holds_stop(actions: str) -> bool:
+    """Whether the action set called ``actions`` holds STOP; an unknown name is a
+    ValueError naming it."""
+    if not (isinstance(actions, str) and actions in ACTION_SETS):
+        raise ValueError(f"actions must be one of {sorted(ACTION_SETS)}, got {actions!r}")
+    return Action.STOP in ACTION_SETS[actions]
 
 
 @dataclass(frozen=True)
@@ -49,7 +57,7 @@ class ControllerSettings:
     scales: tuple[float, ...] = (1.0,)
 
     def __post_init__(self) -> None:
-        action_set(self.actions)  # refuses an unknown set, naming it
+        stop = holds_stop(self.actions)  # refuses an unknown set, naming it
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         if not (finite_number(self.margin) and self.margin >= 0):
@@ -64,7 +72,7 @@ class ControllerSettings:
             and all(finite_number(k) and 0.2 <= k <= 2.0 for k in self.scales)
         ):
             raise ValueError(f"scales must be a non-empty tuple of numbers in [0.2, 2], got {self.scales!r}")
-        if self.scales != (1.0,) and Action.STOP in action_set(self.actions):
+        if self.scales != (1.0,) and stop:
             raise ValueError(
                 "scales: a scale search would give AHEAD and STOP the same value; no search with STOP"
             )

@@ -1,0 +1,167 @@
+"""The shipped pipeline in one call: what a user fixed, the rest chosen from the logs.
+
+:func:`train_pipeline` takes a :class:`TrainingRequest` (every setting either given or
+``None``: chosen) and the runs, and returns a :class:`TrainedPipeline`: the fitted model,
+its settings, the selection when one ran (or why none could), and the share of frames it
+is blind on. ``diva train`` reads its flags into a request, makes this one call, and
+prints and saves what it is handed.
+
+Three routes, by what the request leaves open:
+
+- every setting given (the scale search only for the paper's actions): no selection, no
+  criterion; the settings are fitted on all runs;
+- one run: nothing can be held out, so what is left open takes :data:`SINGLE_RUN`;
+- otherwise :func:`~diva.method.selection.select_pipeline` over the grid, with what was
+  given fixed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from arena.actions import ACTION_SETS
+from diva.method.features import BLOCKS
+from diva.method.model import ValueModel
+from diva.method.selection import (
+    SCALE_SEARCH,
+    PipelineSelection,
+    SelectionGrid,
+    Settings,
+    fit_settings,
+    keypointless_share,
+    select_pipeline,
+    single_run_settings,
+)
+from diva.method.settings import holds_stop
+from diva.method.training_data import Run
+
+ALL_GIVEN = "every setting was given"
+ONE_RUN = "one run: nothing could be held out"
+
+
+@dataclass(frozen=True)
+class TrainingRequest:
+    """What a user fixed for the shipped pipeline; ``None`` (``"auto"`` for the actions):
+    chosen from the logs.
+
+    actions: "auto" or an action set's name; threshold: the FAST threshold (1-255);
+    C: RankSVM's C; wrap: the transition model's wrap; scale_search: value each candidate
+    view at its best zoom (the paper's actions only); block: the feature grid's block size
+    d in pixels (never selected).
+    """
+
+    actions: str = "auto"
+    threshold: int | None = None
+    C: float | None = None
+    wrap: bool | None = None
+    scale_search: bool | None = None
+    block: int = 4
+
+    def __post_init__(self) -> None:
+        if self.actions not in ("auto", *ACTION_SETS):
+            raise ValueError(f"actions must be 'auto' or one of {tuple(ACTION_SETS)}, got {self.actions!r}")
+        if self.block not in BLOCKS:
+            raise ValueError(f"block must be one of {BLOCKS}, got {self.block!r}")
+        if self.actions != "auto" and self.scale_search and holds_stop(self.actions):
+            raise ValueError(
+                f"scale_search: the {self.actions} actions hold STOP, whose view a zoom would equal AHEAD's"
+            )
+
+    def grid(self) -> SelectionGrid:
+        """The selection grid with every given setting fixed to its one value."""
+        fixed: dict = {}
+        if self.threshold is not None:
+            fixed["thresholds"] = (self.threshold,)
+        if self.C is not None:
+            fixed["Cs"] = (self.C,)
+        if self.wrap is not None:
+            fixed["wraps"] = (self.wrap,)
+        if self.scale_search is not None:
+            fixed["searches"] = (_scales(self.scale_search),)
+        return SelectionGrid(block=self.block, **fixed)
+
+    def given(self) -> Settings | None:
+        """The settings when every one was given (the scale search only for an action set
+        without STOP, which alone may search), else None."""
+        if self.actions == "auto" or None in (self.threshold, self.C, self.wrap):
+            return None
+        if not holds_stop(self.actions) and self.scale_search is None:
+            return None
+        return Settings(self.actions, self.threshold, self.C, self.wrap, _scales(bool(self.scale_search)))
+
+    def steps(self, n_runs: int) -> int:
+        """How many progress steps :func:`train_pipeline` reports for ``n_runs`` runs: one per
+        threshold when it selects, none otherwise."""
+        return len(self.grid().thresholds) if self.given() is None and n_runs >= 2 else 0
+
+
+def _scales(search: bool) -> tuple[float, ...]:
+    return SCALE_SEARCH if search else (1.0,)
+
+
+@dataclass(frozen=True)
+class TrainedPipeline:
+    """What :func:`train_pipeline` made.
+
+    model: the fitted model; settings: its settings; selection: the selection that chose
+    them (None when none ran); not_selected: why none ran (None when one did); runs: the
+    number of runs fitted on; blind_share: the share of their frames without a keypoint.
+    """
+
+    model: ValueModel
+    settings: Settings
+    selection: PipelineSelection | None
+    not_selected: str | None
+    runs: int
+    blind_share: float
+
+    def notes(self) -> dict:
+        """The model file's notes on how it was trained (without the logs' names)."""
+        notes = {
+            "method": "diva",
+            "pipeline": "selected" if self.selection is not None else "given",
+            "trajectories": self.runs,
+            "selection": self.selection.as_dict() if self.selection is not None else None,
+        }
+        if self.not_selected is not None:
+            notes["not_selected"] = self.not_selected
+        return notes
+
+    def summary(self) -> str:
+        """One line on what was trained and how its settings were reached."""
+        runs = f"{self.runs} trajector{'y' if self.runs == 1 else 'ies'}"
+        if self.selection is None:
+            return (
+                f"trained DiVA on {runs} with no selection ({self.not_selected}): {self.settings.describe()}"
+            )
+        best = self.selection.best
+        return (
+            f"trained DiVA on {runs}; chosen from the logs alone (held-out displacement "
+            f"accuracy {best.accuracy:.3f}): actions={self.selection.actions}, FAST threshold="
+            f"{best.threshold}, C={best.C:g}, wrap={best.wrap}"
+        )
+
+
+def train_pipeline(
+    runs: list[Run], request: TrainingRequest, progress: Callable[[int], None] | None = None
+) -> TrainedPipeline:
+    """Fit the shipped pipeline on ``runs`` with what ``request`` fixed, the rest chosen
+    from the runs alone (see the module's docstring). ``progress(1)`` is called after each
+    threshold the selection scores."""
+    settings = request.given()
+    if settings is None and len(runs) < 2:
+        scales = request.scale_search
+        settings = single_run_settings(request.actions, request.threshold, request.C, request.wrap, scales)
+        return _fitted(runs, settings, request.grid(), ONE_RUN)
+    if settings is not None:
+        return _fitted(runs, settings, request.grid(), ALL_GIVEN)
+    selection = select_pipeline(runs, request.actions, request.grid(), progress)
+    best = selection.best
+    chosen = Settings(selection.actions, best.threshold, best.C, best.wrap, best.scales)
+    return TrainedPipeline(selection.model, chosen, selection, None, len(runs), selection.blind_share)
+
+
+def _fitted(runs: list[Run], settings: Settings, grid: SelectionGrid, why: str) -> TrainedPipeline:
+    model, X = fit_settings(runs, settings, grid)
+    return TrainedPipeline(model, settings, None, why, len(runs), keypointless_share(X))

@@ -1,0 +1,90 @@
+"""The shipped pipeline's one call: what a request fixes, and the route it takes."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from diva.method.pipeline import ALL_GIVEN, ONE_RUN, TrainingRequest, train_pipeline
+from diva.method.selection import SCALE_SEARCH, SelectionGrid, Settings
+from diva.method.settings import holds_stop
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    from diva.cli import main
+
+    out = tmp_path_factory.mktemp("pipeline") / "logs"
+    assert (
+        main(["-q", "record", "--out", str(out), "--trajectories", "3", "--steps", "12", "--seed", "5"]) == 0
+    )
+    return out
+
+
+def test_every_setting_given_is_the_settings_and_anything_open_is_none():
+    given = TrainingRequest("speed", 60, 1e-6, False)
+    assert given.given() == Settings("speed", 60, 1e-6, False, (1.0,))
+    # the paper's set may search, so the search must be given too
+    assert TrainingRequest("paper", 60, 1e-6, True).given() is None
+    assert TrainingRequest("paper", 60, 1e-6, True, True).given() == Settings(
+        "paper", 60, 1e-6, True, SCALE_SEARCH
+    )
+    assert TrainingRequest("paper", 60, 1e-6, True, False).given().scales == (1.0,)
+    for open_one in ({"actions": "auto"}, {"threshold": None}, {"C": None}, {"wrap": None}):
+        fields = {"actions": "speed", "threshold": 60, "C": 1e-6, "wrap": False, **open_one}
+        assert TrainingRequest(**fields).given() is None
+
+
+def test_a_given_setting_is_the_grids_only_value_and_the_rest_is_the_default_grid():
+    default = SelectionGrid()
+    grid = TrainingRequest(threshold=80, wrap=True, block=16).grid()
+    assert grid.thresholds == (80,) and grid.wraps == (True,) and grid.block == 16
+    assert grid.Cs == default.Cs and grid.searches == default.searches
+    assert TrainingRequest(scale_search=False).grid().searches == ((1.0,),)
+    assert TrainingRequest(C=1e-5).steps(2) == len(default.thresholds)  # one per threshold
+    assert TrainingRequest(threshold=80).steps(5) == 1
+    assert TrainingRequest().steps(1) == 0 and TrainingRequest("speed", 60, 1e-6, False).steps(9) == 0
+
+
+def test_a_request_the_controller_could_not_honour_is_refused_naming_it():
+    with pytest.raises(ValueError, match="scale_search"):
+        TrainingRequest("speed", scale_search=True)
+    with pytest.raises(ValueError, match="turbo"):
+        TrainingRequest("turbo")
+    with pytest.raises(ValueError, match="block"):
+        TrainingRequest(block=3)
+    TrainingRequest(scale_search=True)  # auto: the search applies to the paper's set
+
+
+def test_holds_stop_reads_the_action_sets():
+    assert holds_stop("speed") is True and holds_stop("paper") is False
+    with pytest.raises(ValueError, match="'walk'"):
+        holds_stop("walk")
+
+
+def test_one_run_takes_the_single_run_defaults_for_what_is_open(logs):
+    from diva.sources.read import read_trajectories
+
+    runs = read_trajectories([logs])
+    trained = train_pipeline(runs[:1], TrainingRequest(C=1e-5))
+    assert trained.selection is None and trained.not_selected == ONE_RUN and trained.runs == 1
+    assert trained.settings == Settings("speed", 120, 1e-5, False, (1.0,))  # SINGLE_RUN, C as given
+    notes = trained.notes()
+    assert notes["pipeline"] == "given" and notes["not_selected"] == ONE_RUN and notes["selection"] is None
+    assert trained.summary().startswith("trained DiVA on 1 trajectory with no selection (one run")
+
+
+def test_all_given_fits_on_every_run_without_selecting(logs):
+    from diva.method.features import KeypointGrid
+    from diva.method.ranking import RankSVM
+    from diva.method.training_data import training_set
+    from diva.sources.read import read_trajectories
+
+    runs = read_trajectories([logs])
+    trained = train_pipeline(runs, TrainingRequest("speed", 60, 1e-6, False))
+    assert trained.not_selected == ALL_GIVEN and trained.runs == len(runs)
+    X, y, groups = training_set(runs, KeypointGrid("fast", 4, 60))
+    X = sp.csr_matrix(X, dtype=np.float64)
+    by_hand = RankSVM(C=1e-6).fit(X, y, groups)
+    np.testing.assert_allclose(trained.model.weights, by_hand.coef_.ravel(), rtol=1e-9, atol=1e-15)
+    blind = np.mean([X[i].nnz == 0 for i in range(X.shape[0])])  # row by row
+    assert trained.blind_share == pytest.approx(blind)
