@@ -257,3 +257,17 @@ def test_priming_puts_divas_own_controller_on_the_agents_iqm_scale():
     own = controller_iqm({"follow_steps": episodes, "mean": float(np.mean(episodes))})
     assert own["iqm"] == pytest.approx(76.75) and own["mean"] == pytest.approx(126.25)
     assert own["iqm_ci"][0] < own["iqm"] < own["iqm_ci"][1]  # resampled over the episodes
+
+
+def test_train_speed_quick(tmp_path):
+    stdout = quick_run("train_speed.py", tmp_path)
+    data = json.loads((tmp_path / "runs" / "train_speed_quick.json").read_text())
+    assert [row["frames"] for row in data["rows"]] == [48, 96]  # 6 runs of 8 and of 16 frames
+    assert all(
+        row["settings"].startswith("actions=") and "FAST threshold=120" in row["settings"]
+        for row in data["rows"]
+    )
+    by_hand = np.polyfit(np.log([48, 96]), np.log([r["train_s"] for r in data["rows"]]), 1)[0]
+    assert data["growth_exponent"] == pytest.approx(by_hand)
+    assert data["speed"][1]["ratio"] == pytest.approx(data["rows"][1]["train_s"] / data["rows"][0]["train_s"])
+    assert "growth: train time ~ frames^" in stdout and data["provenance"]["cores"] >= 1

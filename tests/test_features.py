@@ -201,3 +201,32 @@ def test_the_hessian_detector_without_scikit_image_names_its_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "skimage.feature", None)
     with pytest.raises(ImportError, match=r"pip install 'diva-rl\[hessian\]'"):
         KeypointGrid("hessian")
+
+
+def test_the_keypoint_table_gives_every_thresholds_counts_from_one_detection():
+    """FAST at t equals FAST at a lower base keeping the scores >= t: the table's counts
+    against a detector run at each threshold, on camera frames of the lab."""
+    import scipy.sparse as sp
+
+    from diva.method.features import KeypointTable
+    from diva_gym.follow_env import DiVAFollowEnv
+
+    env = DiVAFollowEnv()
+    obs, _ = env.reset(seed=3)
+    frames = [obs[..., 0]]
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        obs, *_ = env.step(int(rng.integers(3)))
+        frames.append(obs[..., 0])
+    env.close()
+    runs = [np.stack(frames[:17]), np.stack(frames[17:])]  # 17 and 24 frames: threaded and not
+    table = KeypointTable(runs, block=4, base=20)
+    assert table.n_frames == 41 and list(table.lengths) == [17, 24]
+    for threshold in (20, 21, 40, 60, 100, 120, 160, 200, 255):
+        expected = np.concatenate([KeypointGrid("fast", 4, threshold).transform(r) for r in runs])
+        got = table.counts(threshold)
+        assert sp.isspmatrix_csr(got) and got.dtype == np.float64
+        np.testing.assert_array_equal(got.toarray(), expected)
+    assert table.counts(20).nnz > table.counts(120).nnz > 0  # the thresholds differ here
+    with pytest.raises(ValueError, match="19"):
+        table.counts(19)  # below the base: keypoints were never looked for there

@@ -272,3 +272,22 @@ def test_the_pair_sums_equal_a_loop_over_every_pair():
         np.testing.assert_allclose(got_grad, grad, rtol=0, atol=1e-12)
         got_lap = active_laplacian(scores, u, pairs.y, pairs.order, pairs.starts)
         np.testing.assert_allclose(got_lap, lap, rtol=0, atol=1e-12)
+
+
+def test_kendall_tau_is_scipys_to_the_bit_with_ties_and_constants():
+    from scipy.stats import kendalltau
+
+    from diva.method.pair_sums import kendall_tau
+
+    rng = np.random.default_rng(11)
+    for n in (2, 3, 7, 33, 34, 128):
+        for trial in range(12):
+            x = rng.integers(0, 4, n).astype(float) if trial % 3 == 0 else rng.normal(size=n)
+            y = -np.arange(n, dtype=float) if trial % 2 else rng.integers(0, 3, n).astype(float)
+            expected = kendalltau(x, y).statistic
+            got = kendall_tau(x, y)
+            assert (np.isnan(expected) and np.isnan(got)) or got == expected, (n, trial)
+    assert kendall_tau(np.array([1.0, 2.0, 3.0]), np.array([3.0, 2.0, 1.0])) == -1.0  # by hand
+    # by hand: pairs (0,1) +1, (0,2) -1, (1,2) -1 -> (1 - 2) / 3
+    assert kendall_tau(np.array([1.0, 2.0, 0.0]), np.array([1.0, 2.0, 3.0])) == pytest.approx(-1 / 3)
+    assert np.isnan(kendall_tau(np.ones(5), np.arange(5.0)))

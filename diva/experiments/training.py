@@ -6,12 +6,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.stats import kendalltau
 
 from arena.actions import Action
 from diva.method.controller import DivaController
 from diva.method.features import FRAME_SHAPE, KeypointGrid
 from diva.method.model import ValueModel
+from diva.method.pair_sums import kendall_tau
 from diva.method.ranking import RankSVM, RegressionValue, Selection, select_regularization
 from diva.method.training_data import training_set
 from diva.sources.trajectory import STEP_SECONDS, LogError, Trajectory
@@ -149,7 +149,7 @@ def leave_one_out(
         model = ValueModel(features, est)
         v = model.values(held.frames)
         out["values"].append(v.tolist())
-        out["tau"].append(float(kendalltau(v, -np.arange(len(v))).statistic))
+        out["tau"].append(kendall_tau(v, -np.arange(len(v))))
         truth = held.truth or {}
         visible = np.asarray(truth.get("visible", np.zeros(len(held), bool)), dtype=bool)
         gt = np.asarray(truth.get("gt_action", np.full(len(held), -1)), dtype=int)

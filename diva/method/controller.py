@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import scipy.sparse as sp
 
 from arena.actions import ACTION_SETS, Action
 from diva.method.model import ValueModel
@@ -108,12 +109,20 @@ class DivaController:
         return (self._weights[base] @ flat).max(axis=1) + self.model.intercept
 
     def decide_views(self, grids: np.ndarray) -> np.ndarray:
-        """The actions chosen for a stack of feature grids (n, h, w), each decided on its own
-        as after a reset (the previous action AHEAD): int (n,), Action values."""
-        flat = np.asarray(grids, dtype=np.float64).reshape(len(grids), -1)
+        """The actions chosen for a stack of feature grids (n, h, w) (or a sparse matrix of
+        them flattened, (n, h * w)), each decided on its own as after a reset (the previous
+        action AHEAD): int (n,), Action values."""
+        if sp.issparse(grids):
+            flat = (
+                grids
+                if grids.format == "csr" and grids.dtype == np.float64
+                else sp.csr_matrix(grids, dtype=np.float64)
+            )
+        else:
+            flat = np.asarray(grids, dtype=np.float64).reshape(len(grids), -1)
         weights = self._weights[Action.AHEAD]  # (actions, scales, n_features)
-        products = flat @ weights.reshape(-1, weights.shape[2]).T  # (n_grids, actions * scales)
-        values = products.reshape(len(flat), *weights.shape[:2]).max(axis=2) + self.model.intercept
+        products = np.asarray(flat @ weights.reshape(-1, weights.shape[2]).T)  # (n_grids, actions * scales)
+        values = products.reshape(flat.shape[0], *weights.shape[:2]).max(axis=2) + self.model.intercept
         ahead = values[:, 0]
         best = 1 + np.argmax(values[:, 1:], axis=1)
         gain = values[np.arange(len(values)), best] - ahead

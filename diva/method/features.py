@@ -132,29 +132,47 @@ class KeypointGrid:
         counts = np.bincount(np.concatenate([np.zeros(0, np.intp), *flat]), minlength=len(frames) * n_cells)
         return counts.astype(np.float32).reshape(len(frames), n_cells)
 
-    def _detect_all(self, frames: np.ndarray) -> list[np.ndarray]:
-        """Each frame's keypoint positions (K_i, 2), in frame order."""
+    def _detect_all(self, frames: np.ndarray, make: Callable | None = None) -> list:
+        """What a detector from ``make`` (default: :meth:`_make_detector`) finds in each
+        frame, in frame order: keypoint positions (K_i, 2) by default."""
+        make = make or self._make_detector
         workers = min(TRANSFORM_THREADS, len(frames) // MIN_FRAMES_PER_THREAD)
         if workers < 2:
-            return [self.keypoints(frame) for frame in frames]
+            detect = make()
+            return [detect(check_frame(frame)) for frame in frames]
         blocks = np.array_split(np.arange(len(frames)), workers)
 
-        def detect_block(block: np.ndarray) -> list[np.ndarray]:
-            detect = self._make_detector()  # one per thread: OpenCV's objects are not shared
+        def detect_block(block: np.ndarray) -> list:
+            detect = make()  # one per thread: OpenCV's objects are not shared
             return [detect(check_frame(frames[i])) for i in block.tolist()]
 
         with ThreadPoolExecutor(workers) as pool:
-            return [points for block in pool.map(detect_block, blocks) for points in block]
+            return [found for block in pool.map(detect_block, blocks) for found in block]
+
+    def _detect_scored(self, frames: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """FAST only: each frame's keypoint positions (K_i, 2) and scores (K_i,), in frame order."""
+        if self.detector != "fast":
+            raise ValueError(f"keypoint scores are FAST's: this grid detects with {self.detector!r}")
+
+        def make():
+            impl = cv2.FastFeatureDetector_create(threshold=self.threshold, nonmaxSuppression=True)
+            return lambda image: _scored(impl.detect(image, None))
+
+        return self._detect_all(frames, make)
 
     def _cells(self, points: np.ndarray) -> np.ndarray:
         """The flat grid cell of each point (K, 2) inside the frame, as :meth:`grid_of` counts."""
+        return self._cells_inside(points)[0]
+
+    def _cells_inside(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The flat grid cells of the points (K, 2) inside the frame, and which those are (K,) bool."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         inside = (points >= 0).all(axis=1) & (points[:, 0] < FRAME_SHAPE[1]) & (points[:, 1] < FRAME_SHAPE[0])
         pts = points[inside]
         rows, cols = self.grid_shape
         c = np.minimum((pts[:, 0] // self.block).astype(np.intp), cols - 1)
         r = np.minimum((pts[:, 1] // self.block).astype(np.intp), rows - 1)
-        return r * cols + c
+        return r * cols + c, inside
 
     def __repr__(self) -> str:
         return f"KeypointGrid(detector={self.detector!r}, block={self.block}, threshold={self.threshold})"
@@ -164,6 +182,63 @@ class KeypointGrid:
 
     def __hash__(self) -> int:
         return hash(tuple(sorted(self.params().items())))
+
+
+class KeypointTable:
+    """The FAST keypoints of stacks of frames found once at a base threshold, with their
+    scores: the counts of :class:`KeypointGrid` at any threshold >= the base without
+    detecting again.
+
+    FAST's score of a corner (OpenCV's ``response``) is the largest threshold at which it
+    still passes the segment test, and non-maximum suppression keeps a corner whose score
+    is above every neighbouring corner's. A corner found at the base but not at t has a
+    score below t, so it never suppresses one that is found at t; hence the keypoints at t
+    are exactly those at the base whose score is at least t (tests/test_features.py checks
+    it on every threshold of the selection's grid).
+
+    stacks: frames uint8 (T_i, 240, 320), one stack per run; block: the grid's block d;
+    base: the lowest threshold to be asked for (1-255).
+    """
+
+    def __init__(self, stacks: list[np.ndarray], block: int = 4, base: int = 20) -> None:
+        grid = KeypointGrid("fast", block, base)
+        self.block, self.base, self.n_features = grid.block, grid.threshold, grid.n_features
+        self.lengths = np.array([len(frames) for frames in stacks], dtype=np.intp)
+        frame_ids, cells, scores = [np.zeros(0, np.intp)], [np.zeros(0, np.intp)], [np.zeros(0)]
+        first = 0
+        for frames in stacks:
+            for i, (points, score) in enumerate(grid._detect_scored(np.asarray(frames)), start=first):
+                cell, inside = grid._cells_inside(points)
+                frame_ids.append(np.full(len(cell), i, dtype=np.intp))
+                cells.append(cell)
+                scores.append(score[inside])
+            first += len(frames)
+        self.frame_ids = np.concatenate(frame_ids)  # (K,) each keypoint's frame, in stack order
+        self.cells = np.concatenate(cells)  # (K,) its flat grid cell
+        self.scores = np.concatenate(scores)  # (K,) its FAST score
+        self.n_frames = int(first)
+
+    def counts(self, threshold: int):
+        """float64 CSR (n_frames, n_features): each frame's keypoint counts at ``threshold``,
+        equal to ``KeypointGrid("fast", block, threshold).transform(frames)`` row for row."""
+        import scipy.sparse as sp  # here: the command's help reads this module, and no scipy
+
+        if not (isinstance(threshold, (int, np.integer)) and self.base <= threshold <= 255):
+            raise ValueError(f"threshold must be an integer in [{self.base}, 255], got {threshold!r}")
+        keep = self.scores >= threshold
+        keys, counts = np.unique(
+            self.frame_ids[keep] * self.n_features + self.cells[keep], return_counts=True
+        )
+        rows, columns = np.divmod(keys, self.n_features)
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.n_frames))])
+        shape = (self.n_frames, self.n_features)
+        return sp.csr_matrix((counts.astype(np.float64), columns, indptr), shape=shape)
+
+
+def _scored(keypoints) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (K, 2) and scores (K,) float64 of OpenCV keypoints."""
+    scores = np.fromiter((k.response for k in keypoints), np.float64, len(keypoints))
+    return _positions(keypoints), scores
 
 
 def _positions(keypoints) -> np.ndarray:

@@ -102,13 +102,32 @@ def squared_hinge_sums(scores: np.ndarray, y: np.ndarray, order: np.ndarray, sta
 
 
 @compile_kernel
-def active_laplacian(scores: np.ndarray, u: np.ndarray, y: np.ndarray, order: np.ndarray, starts: np.ndarray):
-    """L u (n,) for the pairs active at ``scores``: sum over them of (e_i - e_j)(u_i - u_j)."""
-    out = np.zeros(len(scores))
+def laplacian_plan(scores: np.ndarray, y: np.ndarray, order: np.ndarray, starts: np.ndarray):
+    """What the pair Laplacian at ``scores`` needs that does not depend on u, per position
+    of ``order`` (n,): the state's rank by score in its group, and the numbers of its
+    group's scores at most s - 1 and below s + 1. Newton's CG calls the Laplacian many
+    times at one w: this is computed once for them."""
+    n = len(order)
+    rank, below, above = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
     for g in range(len(starts) - 1):
         members = order[starts[g] : starts[g + 1]]
+        sorted_s, group_rank = _group_ranks(scores, members)
+        for k in range(len(members)):
+            s_k = scores[members[k]]
+            rank[starts[g] + k] = group_rank[k]
+            below[starts[g] + k] = np.searchsorted(sorted_s, s_k - 1.0, side="right")  # s_j > s_i - 1
+            above[starts[g] + k] = np.searchsorted(sorted_s, s_k + 1.0, side="left")  # s_i < s_j + 1
+    return rank, below, above
+
+
+@compile_kernel
+def planned_laplacian(u, rank, below, above, y: np.ndarray, order: np.ndarray, starts: np.ndarray):
+    """L u (n,) for the pairs active at the scores that :func:`laplacian_plan` planned."""
+    out = np.zeros(len(u))
+    for g in range(len(starts) - 1):
+        first = starts[g]
+        members = order[first : starts[g + 1]]
         m = len(members)
-        sorted_s, rank = _group_ranks(scores, members)
         count, total = np.zeros(m + 1), np.zeros(m + 1)
         a = 0
         while a < m:  # upward in y: each state as the preferred one of its pairs
@@ -116,12 +135,12 @@ def active_laplacian(scores: np.ndarray, u: np.ndarray, y: np.ndarray, order: np
             while b < m and y[members[b]] == y[members[a]]:
                 b += 1
             for k in range(a, b):
-                p = np.searchsorted(sorted_s, scores[members[k]] - 1.0, side="right")  # s_j > s_i - 1
+                p = below[first + k]
                 c = _prefix(count, m) - _prefix(count, p)
                 out[members[k]] += c * u[members[k]] - (_prefix(total, m) - _prefix(total, p))
             for k in range(a, b):
-                _add(count, rank[k], 1.0)
-                _add(total, rank[k], u[members[k]])
+                _add(count, rank[first + k], 1.0)
+                _add(total, rank[first + k], u[members[k]])
             a = b
         count[:] = 0.0
         total[:] = 0.0
@@ -131,10 +150,48 @@ def active_laplacian(scores: np.ndarray, u: np.ndarray, y: np.ndarray, order: np
             while a > 0 and y[members[a - 1]] == y[members[b - 1]]:
                 a -= 1
             for k in range(a, b):
-                q = np.searchsorted(sorted_s, scores[members[k]] + 1.0, side="left")  # s_i < s_j + 1
+                q = above[first + k]
                 out[members[k]] += _prefix(count, q) * u[members[k]] - _prefix(total, q)
             for k in range(a, b):
-                _add(count, rank[k], 1.0)
-                _add(total, rank[k], u[members[k]])
+                _add(count, rank[first + k], 1.0)
+                _add(total, rank[first + k], u[members[k]])
             b = a
     return out
+
+
+def active_laplacian(scores: np.ndarray, u: np.ndarray, y: np.ndarray, order: np.ndarray, starts: np.ndarray):
+    """L u (n,) for the pairs active at ``scores``: sum over them of (e_i - e_j)(u_i - u_j)."""
+    return planned_laplacian(u, *laplacian_plan(scores, y, order, starts), y, order, starts)
+
+
+@compile_kernel
+def _pair_signs(x: np.ndarray, y: np.ndarray):
+    """Over the pairs i < j: the sum of sign(x_i - x_j) sign(y_i - y_j), and the pairs
+    tied in x and in y."""
+    agree, x_ties, y_ties = 0, 0, 0
+    n = len(x)
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = (x[i] > x[j]) - (x[i] < x[j])
+            dy = (y[i] > y[j]) - (y[i] < y[j])
+            agree += dx * dy
+            x_ties += dx == 0
+            y_ties += dy == 0
+    return agree, x_ties, y_ties
+
+
+def kendall_tau(x: np.ndarray, y: np.ndarray) -> float:
+    """Kendall's tau-b of two sequences (n,) of finite numbers, NaN when either is constant:
+    the same integers and the same float arithmetic as ``scipy.stats.kendalltau``, so the
+    same value to the bit (tested), without its import or its per-call cost. O(n^2) time,
+    O(1) memory."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(f"x and y must be 1-D of one length, got {x.shape} and {y.shape}")
+    total = len(x) * (len(x) - 1) // 2
+    agree, x_ties, y_ties = (int(v) for v in _pair_signs(x, y))
+    if total == 0 or x_ties == total or y_ties == total:
+        return float("nan")
+    tau = agree / np.sqrt(total - x_ties) / np.sqrt(total - y_ties)
+    return float(np.minimum(1.0, max(-1.0, tau)))

@@ -28,12 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import minimize
-from scipy.stats import kendalltau
 from sklearn.base import BaseEstimator
-from sklearn.linear_model import Ridge
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
-from diva.method.pair_sums import active_laplacian, squared_hinge_sums
+from diva.method.pair_sums import kendall_tau, laplacian_plan, planned_laplacian, squared_hinge_sums
 from diva.method.validation import finite_number
 
 LOSSES = ("squared_hinge", "hinge")
@@ -269,6 +267,8 @@ class RegressionValue(_ValueEstimator):
         groups = np.zeros(np.shape(y)[:1]) if groups is None else groups
         X, y, groups = _check_Xyg(self, X, y, groups, reset=True)
         PairStructure(y, groups)  # same bad-input rules as RankSVM
+        from sklearn.linear_model import Ridge  # imported here: it alone needs sklearn.linear_model
+
         ridge = Ridge(alpha=self.alpha, fit_intercept=True).fit(X, y)
         self.coef_ = np.asarray(ridge.coef_, dtype=np.float64).ravel()
         self.intercept_ = float(ridge.intercept_)
@@ -301,7 +301,7 @@ def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: 
     def fun_grad(w):
         scores = np.asarray(X @ w, dtype=np.float64).ravel()
         loss, g_s = squared_hinge_sums(scores, pairs.y, pairs.order, pairs.starts)
-        state["scores"], state["w"] = scores, w.copy()
+        state["scores"], state["w"], state["plan"] = scores, w.copy(), None
         grad = w + C * np.asarray(Xt @ g_s).ravel()
         return 0.5 * float(w @ w) + C * loss, grad
 
@@ -309,7 +309,9 @@ def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: 
         if "w" not in state or not np.array_equal(state["w"], w):
             fun_grad(w)
         u = np.asarray(X @ v, dtype=np.float64).ravel()
-        lu = active_laplacian(state["scores"], u, pairs.y, pairs.order, pairs.starts)
+        if state["plan"] is None:  # once per w: CG asks for many products at one w
+            state["plan"] = laplacian_plan(state["scores"], pairs.y, pairs.order, pairs.starts)
+        lu = planned_laplacian(u, *state["plan"], pairs.y, pairs.order, pairs.starts)
         return v + 2.0 * C * np.asarray(Xt @ lu).ravel()
 
     g0 = np.linalg.norm(fun_grad(np.zeros(X.shape[1]))[1])  # the stopping rule's scale
@@ -413,7 +415,7 @@ def kendall_tau_by_group(values: np.ndarray, y: np.ndarray, groups: np.ndarray) 
     taus = []
     for label in np.unique(groups):
         idx = np.flatnonzero(groups == label)
-        taus.append(kendalltau(values[idx], y[idx]).statistic)
+        taus.append(kendall_tau(values[idx], y[idx]))
     return np.asarray(taus, dtype=np.float64)
 
 
@@ -457,7 +459,7 @@ def select_regularization(estimator, X, y, groups, values, param: str | None = N
             model = clone(estimator).set_params(**{param: value})
             model.fit(X[train], y[train], groups[train])
             held = ~train
-            taus[i, j] = kendalltau(model.decision_function(X[held]), y[held]).statistic
+            taus[i, j] = kendall_tau(model.decision_function(X[held]), y[held])
     mean_tau = np.nanmean(taus, axis=1)
     best = values[int(np.nanargmax(mean_tau))]
     return Selection(param, best, values, tuple(float(t) for t in mean_tau), taus)

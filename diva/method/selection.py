@@ -35,21 +35,23 @@ all runs.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.stats import kendalltau
 
 from arena.actions import ACTION_SETS, Action
 from diva.errors import LogError
 from diva.method.controller import DivaController
-from diva.method.features import BLOCKS, KeypointGrid
+from diva.method.features import BLOCKS, KeypointGrid, KeypointTable
 from diva.method.model import ValueModel
+from diva.method.pair_sums import kendall_tau
 from diva.method.ranking import RankSVM
 from diva.method.settings import ControllerSettings, holds_stop
-from diva.method.training_data import Run, training_set
+from diva.method.training_data import Run, ranked_states, training_set
 from diva.method.transition import TransitionModel, grid_columns, shift, zoom
 
 # The looming of one forward step, used by the shipped transition model: an object at
@@ -61,6 +63,7 @@ SHIFT_STEPS = (1.0, 1.5, 2.0)  # displacements by this many turn steps, either w
 NEAR_FACTORS = (1.5, 2.0)  # "seen nearer": the start view's grid zoomed by these
 FAR_FACTORS = (1.5, 2.0)  # "seen farther": the start frame downscaled by these
 Views = list[tuple[str, np.ndarray, tuple[Action, ...]]]
+SELECTION_THREADS = min(os.cpu_count() or 1, 8)  # thresholds scored at once
 MAX_C = 1e12  # beyond, the squared hinge's C overflows the solver's arithmetic
 
 
@@ -215,13 +218,45 @@ def displaced_views(frames: np.ndarray, features: KeypointGrid, delta_px: int) -
     return out
 
 
-def displacement_accuracy(controller: DivaController, views: Views) -> tuple[float, dict[str, float]]:
+class StackedViews:
+    """Displaced views (from :func:`displaced_views`) stacked once into one matrix, for the
+    controller to decide on them all in one product; iterating gives back the (class name,
+    grids (n, h, w), the actions that undo it) of each class, in order."""
+
+    def __init__(self, views: Views) -> None:
+        self.names = [name for name, _, _ in views]
+        self.correct = [np.asarray(correct) for _, _, correct in views]
+        self.shapes = [grids.shape for _, grids, _ in views]
+        flat = [np.asarray(grids, dtype=np.float64).reshape(len(grids), -1) for _, grids, _ in views]
+        self.flat = np.concatenate(flat)  # (n views, n_features)
+        self.sparse = sp.csr_matrix(self.flat)  # the same, for the controller's products
+        self.bounds = np.cumsum([0] + [len(f) for f in flat])
+        # (n views, Action values) bool: the actions that undo each view's displacement
+        undoes = np.zeros((len(self.flat), max(int(a) for a in Action) + 1), dtype=bool)
+        for c, correct in enumerate(self.correct):
+            undoes[self.bounds[c] : self.bounds[c + 1], correct.astype(int)] = True
+        self.undoes = undoes
+
+    def __iter__(self):
+        for c, name in enumerate(self.names):
+            grids = self.flat[self.bounds[c] : self.bounds[c + 1]].reshape(self.shapes[c])
+            yield name, grids, tuple(self.correct[c].tolist())
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+
+def displacement_accuracy(
+    controller: DivaController, views: Views | StackedViews
+) -> tuple[float, dict[str, float]]:
     """The controller's balanced accuracy at undoing the displaced ``views`` (from
-    :func:`displaced_views`), and its accuracy per class."""
-    per_class = {}
-    for name, grids, correct in views:
-        chosen = controller.decide_views(grids)
-        per_class[name] = float((chosen[:, None] == np.array(correct)).any(axis=1).mean())
+    :func:`displaced_views`, or those stacked), and its accuracy per class."""
+    stacked = views if isinstance(views, StackedViews) else StackedViews(views)
+    chosen = controller.decide_views(stacked.sparse)
+    right = stacked.undoes[np.arange(len(chosen)), chosen]
+    hits = np.add.reduceat(right.astype(np.int64), stacked.bounds[:-1])  # every class holds views
+    sizes = np.diff(stacked.bounds)
+    per_class = {name: float(h) / float(n) for name, h, n in zip(stacked.names, hits, sizes, strict=True)}
     return float(np.mean(list(per_class.values()))), per_class
 
 
@@ -254,20 +289,7 @@ def select_pipeline(
     short = [i for i, t in enumerate(trajectories) if len(t) < 2]
     if short:
         raise LogError(f"run {short[0]} has fewer than two frames: it gives no pair to rank")
-    fold = fold_of_runs(len(trajectories), grid.folds)
-    starts = [t.frames[: grid.start_frames] for t in trajectories]
-    scored: dict[str, list[Candidate]] = {name: [] for name in sets}
-    for threshold in grid.thresholds:
-        features = KeypointGrid(grid.detector, grid.block, int(threshold))
-        X, y, groups = training_set(trajectories, features)
-        X = sp.csr_matrix(X, dtype=np.float64)
-        views = [displaced_views(frames, features, grid.delta_px) for frames in starts]
-        for (name, C, wrap, scales), score in _score_threshold(
-            X, y, groups, fold, views, features, sets, grid
-        ):
-            scored[name].append(Candidate(int(threshold), C, wrap, scales, *score))
-        if progress:
-            progress(1)
+    scored, data, y, groups = _score_grid(trajectories, grid, sets, progress)
     value = max((c for cands in scored.values() for c in cands), key=lambda c: c.accuracy)  # keeps the first
     at_value = {
         name: max(
@@ -278,8 +300,49 @@ def select_pipeline(
     chosen = max(at_value, key=lambda name: at_value[name].accuracy) if actions == "auto" else actions
     best = at_value[chosen]
     settings = Settings(chosen, best.threshold, best.C, best.wrap, best.scales)
-    model, X = fit_settings(trajectories, settings, grid)
+    model, X = fit_settings(trajectories, settings, grid, (data[best.threshold], y, groups))
     return PipelineSelection(chosen, grid, scored, best, model, keypointless_share(X))
+
+
+def _score_grid(trajectories: list[Run], grid: SelectionGrid, sets: tuple[str, ...], progress):
+    """Every candidate of ``grid`` scored, by action set in grid order; each threshold's
+    training features X (CSR, by threshold); y and groups. The thresholds are scored in
+    threads (the fits and the detector release Python's lock; BLAS is held to one thread
+    each meanwhile), each on its own data, so the scores do not depend on the threads."""
+    from threadpoolctl import threadpool_limits
+
+    fold = fold_of_runs(len(trajectories), grid.folds)
+    starts = [t.frames[: grid.start_frames] for t in trajectories]
+    table = _keypoint_table(trajectories, grid)
+    y, groups = ranked_states([len(t) for t in trajectories])
+
+    def score(threshold: int):
+        features = KeypointGrid(grid.detector, grid.block, threshold)
+        X = table.counts(threshold) if table is not None else training_set(trajectories, features)[0]
+        X = sp.csr_matrix(X, dtype=np.float64)
+        views = [displaced_views(frames, features, grid.delta_px) for frames in starts]
+        return X, _score_threshold(X, y, groups, fold, views, features, sets, grid)
+
+    scored: dict[str, list[Candidate]] = {name: [] for name in sets}
+    data = {}
+    thresholds = [int(t) for t in grid.thresholds]
+    workers = min(SELECTION_THREADS, len(thresholds))
+    with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
+        for threshold, (X, scores) in zip(thresholds, pool.map(score, thresholds), strict=True):
+            data[threshold] = X
+            for (name, C, wrap, scales), values in scores:
+                scored[name].append(Candidate(threshold, C, wrap, scales, *values))
+            if progress:
+                progress(1)
+    return scored, data, y, groups
+
+
+def _keypoint_table(trajectories: list[Run], grid: SelectionGrid) -> KeypointTable | None:
+    """FAST's keypoints of every run, found once for all the grid's thresholds (None for
+    another detector, which is run at each threshold)."""
+    if grid.detector != "fast":
+        return None
+    return KeypointTable([t.frames for t in trajectories], grid.block, min(int(t) for t in grid.thresholds))
 
 
 def fit_candidate(
@@ -414,11 +477,13 @@ def _score_threshold(X, y, groups, fold_of_run, views, features, sets, grid) -> 
     for k in np.unique(fold_of_run):
         train, held = folds != k, folds == k
         held_runs = np.flatnonzero(fold_of_run == k)
-        held_views = [
-            (name, np.concatenate([views[i][c][1] for i in held_runs]), correct)
-            for c, (name, _, correct) in enumerate(views[held_runs[0]])
-        ]
-        counts.append(len(held_views[0][1]))
+        held_views = StackedViews(
+            [
+                (name, np.concatenate([views[i][c][1] for i in held_runs]), correct)
+                for c, (name, _, correct) in enumerate(views[held_runs[0]])
+            ]
+        )
+        counts.append(held_views.shapes[0][0])
         estimator = RankSVM(warm_start=True)
         for C in sorted(grid.Cs):
             estimator.set_params(C=C).fit(X[train], y[train], groups[train])
@@ -452,4 +517,4 @@ def _mean_tau(taus: list[float]) -> float:
 
 
 def _taus(values: np.ndarray, y: np.ndarray, groups: np.ndarray) -> list[float]:
-    return [float(kendalltau(values[groups == g], y[groups == g]).statistic) for g in np.unique(groups)]
+    return [float(kendall_tau(values[groups == g], y[groups == g])) for g in np.unique(groups)]

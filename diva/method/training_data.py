@@ -27,11 +27,16 @@ def training_set(trajectories: list[Run], features) -> tuple[np.ndarray, np.ndar
     """
     if not trajectories:
         raise LogError("no trajectories to learn from")
-    X, y, groups = [], [], []
     for i, traj in enumerate(trajectories):
         if len(traj) < 2:
             raise LogError(f"trajectory {i} has {len(traj)} state(s): it gives no pair to rank")
-        X.append(features.transform(traj.frames))
-        y.append(-np.arange(len(traj), dtype=np.float64))
-        groups.append(np.full(len(traj), i))
-    return np.concatenate(X), np.concatenate(y), np.concatenate(groups)
+    X = np.concatenate([features.transform(traj.frames) for traj in trajectories])
+    return (X, *ranked_states([len(traj) for traj in trajectories]))
+
+
+def ranked_states(lengths: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """y = -t (N,) float64 and groups (N,) int of runs of these lengths, stacked in order:
+    every state is preferred to the later ones of its run (Murphy's law)."""
+    y = [-np.arange(n, dtype=np.float64) for n in lengths]
+    groups = [np.full(n, i) for i, n in enumerate(lengths)]
+    return np.concatenate([np.zeros(0), *y]), np.concatenate([np.zeros(0, int), *groups])
