@@ -31,3 +31,26 @@ def go_ahead_features(trajectories: int, steps: int, seed: int = 0, features: Ke
     y = np.tile(-np.arange(steps, dtype=np.float64), trajectories)
     groups = np.repeat(np.arange(trajectories), steps)
     return X, y, groups
+
+
+def default_recording(folder, runs_per_protocol: int = 11, steps: int = 128, seed: int = 0) -> list:
+    """``diva record``'s naive runs (go-ahead and speed-mismatch, ``runs_per_protocol``
+    each), written to ``folder`` and read back as trajectories, go-ahead runs first."""
+    from diva.experiments.recording import record_logs
+    from diva.sources.read import read_trajectories
+
+    record_logs(folder, runs_per_protocol, steps, seed=seed, protocol="both")
+    return read_trajectories([folder])
+
+
+def share_of_oracle(steps: list[int], oracle: list[int], seed: int = 0, resamples: int = 2000) -> dict:
+    """mean(steps) / mean(oracle) over the same seeded episodes, with a 95 % paired
+    bootstrap interval (episodes resampled together)."""
+    steps, oracle = np.asarray(steps, dtype=np.float64), np.asarray(oracle, dtype=np.float64)
+    if steps.shape != oracle.shape or not len(steps):
+        raise ValueError("the policy and the Oracle need the same, non-empty episodes")
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(steps), size=(resamples, len(steps)))
+    ratios = steps[picks].mean(axis=1) / np.maximum(oracle[picks].mean(axis=1), 1e-12)
+    lo, hi = np.percentile(ratios, [2.5, 97.5])
+    return {"share": float(steps.mean() / oracle.mean()), "share_ci": [float(lo), float(hi)]}

@@ -296,6 +296,75 @@ def detectors_table() -> str:
     return table(header, rows) + "\n" + provenance(d)
 
 
+def _not_yet(name: str) -> str | None:
+    if not (BENCH / f"{name}.json").exists():
+        return f"*`python benchmarks/{name}.py` writes `benchmarks/results/{name}.json`; not yet run.*\n"
+    return None
+
+
+def train_speed_table() -> str:
+    """diva train's time against the frames recorded."""
+    if missing := _not_yet("train_speed"):
+        return missing
+    d = _load(BENCH / "train_speed.json")
+    base = d["rows"][0]["train_s"]
+    rows = [
+        [f"{k}×", r["frames"], f"{r['read_s']:.1f} s", f"{r['train_s']:.1f} s", f"{r['train_cpu_s']:.1f} s",
+         f"{r['train_s'] / base:.2f}×", r["settings"]]
+        for k, r in zip(d["scales"], d["rows"], strict=True)
+    ]  # fmt: skip
+    header = ["recording", "frames", "read (wall)", "train (wall)", "train (CPU)", "vs 1×", "chosen"]
+    f = d["features"]
+    notes = (
+        f"\nTraining time grows as frames^{d['growth_exponent']:.2f} (medians over {d['repeats']} repeats). "
+        f"The nine thresholds' features from one FAST detection: {f['per_threshold_s'] / f['shared_s']:.1f}× "
+        f"faster than a detection per threshold, the same counts. The whole command at 1× in a fresh "
+        f"process (imports, reading, training): {d['whole_command_1x_s']:.1f} s wall.\n\n"
+    )
+    return table(header, rows) + notes + provenance(d)
+
+
+def condition_grid_table() -> str:
+    """The shipped model on every layout x leader against the Oracle of its actions."""
+    if missing := _not_yet("condition_grid"):
+        return missing
+    d = _load(BENCH / "condition_grid.json")
+    rows = [
+        [c["layout"], c["leader"], with_ci(c["diva"]), with_ci(c["oracle"]),
+         f"{100 * c['share']:.0f} % ({100 * c['share_ci'][0]:.0f}–{100 * c['share_ci'][1]:.0f})"]
+        for c in d["cells"]
+    ]  # fmt: skip
+    header = ["layout", "leader", "DiVA follow steps (95 % CI)", "Oracle", "share of the Oracle (95 % CI)"]
+    note = (
+        f"\nThe shipped model: {d['settings']}; {d['episodes']} episodes per cell, seeds {d['seed']} on.\n\n"
+    )
+    return table(header, rows) + note + provenance(d)
+
+
+def runs_recorded_table() -> str:
+    """Follow steps against the naive runs recorded."""
+    if missing := _not_yet("runs_recorded"):
+        return missing
+    d = _load(BENCH / "runs_recorded.json")
+    rows = [
+        [r["runs_per_protocol"], r["runs"], r["settings"], with_ci(r["diva"]),
+         f"{100 * r['share']:.0f} % ({100 * r['share_ci'][0]:.0f}–{100 * r['share_ci'][1]:.0f})"]
+        for r in d["rows"]
+    ]  # fmt: skip
+    header = [
+        "runs of each protocol",
+        "runs",
+        "chosen",
+        "follow steps (95 % CI)",
+        "share of its Oracle (95 % CI)",
+    ]
+    note = (
+        f"\nThe knee: {d['knee_runs_per_protocol']} runs of each protocol (the fewest within 5 points of "
+        f"the best share). {d['episodes']} episodes per row, seeds {d['seed']} on.\n\n"
+    )
+    return table(header, rows) + note + provenance(d)
+
+
 def speed_table(name: str) -> str:
     """A speed benchmark's figures: each beside its baseline of the same run, as ratios."""
     path = BENCH / f"{name}.json"
@@ -317,6 +386,9 @@ GENERATED: dict[str, Callable[[], str]] = {
     "priming_paper.md": lambda: priming_table("paper"),
     "priming_speed.md": lambda: priming_table("speed"),
     "detectors.md": detectors_table,
+    "train_speed.md": train_speed_table,
+    "condition_grid.md": condition_grid_table,
+    "runs_recorded.md": runs_recorded_table,
 }
 
 

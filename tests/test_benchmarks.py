@@ -271,3 +271,41 @@ def test_train_speed_quick(tmp_path):
     assert data["growth_exponent"] == pytest.approx(by_hand)
     assert data["speed"][1]["ratio"] == pytest.approx(data["rows"][1]["train_s"] / data["rows"][0]["train_s"])
     assert "growth: train time ~ frames^" in stdout and data["provenance"]["cores"] >= 1
+
+
+def test_condition_grid_quick(tmp_path):
+    stdout = quick_run("condition_grid.py", tmp_path, "--workers", "1")
+    data = json.loads((tmp_path / "runs" / "condition_grid_quick.json").read_text())
+    cells = [(c["layout"], c["leader"]) for c in data["cells"]]
+    assert cells == [(la, le) for la in ("lab", "empty", "random") for le in ("braitenberg", "go_ahead")]
+    for c in data["cells"]:
+        steps, oracle = c["diva"]["follow_steps"], c["oracle"]["follow_steps"]
+        assert len(steps) == len(oracle) == 2
+        assert c["share"] == pytest.approx(sum(steps) / sum(oracle))  # the same episodes' means
+    assert data["seed"] == 20_000 and "share [95% CI]" in stdout
+
+
+def test_runs_recorded_quick(tmp_path):
+    stdout = quick_run("runs_recorded.py", tmp_path, "--workers", "1")
+    data = json.loads((tmp_path / "runs" / "runs_recorded_quick.json").read_text())
+    assert [r["runs"] for r in data["rows"]] == [2, 4]  # 1 and 2 runs of each protocol
+    shares = [r["share"] for r in data["rows"]]
+    for r in data["rows"]:
+        assert r["share"] == pytest.approx(r["diva"]["mean"] / r["oracle_mean"])
+    knee = min(r["runs_per_protocol"] for r in data["rows"] if r["share"] >= max(shares) - 0.05)
+    assert data["knee_runs_per_protocol"] == knee and "knee:" in stdout
+
+
+def test_share_of_oracle_by_hand():
+    sys.path.insert(0, str(BENCH))
+    from _data import share_of_oracle
+
+    got = share_of_oracle([10, 20, 30], [20, 20, 20])
+    assert got["share"] == pytest.approx(1.0)  # 60 / 60
+    assert (
+        got["share_ci"][0] <= 1.0 <= got["share_ci"][1] and got["share_ci"][0] >= 0.5
+    )  # resampled: >= 10/20
+    same = share_of_oracle([5, 5], [10, 10])
+    assert same["share"] == 0.5 and same["share_ci"] == [0.5, 0.5]  # nothing varies
+    with pytest.raises(ValueError, match="same"):
+        share_of_oracle([1, 2], [1])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from diva.method.pipeline import ALL_GIVEN, ONE_RUN, TrainingRequest, train_pipeline
+from diva.method.pipeline import ALL_GIVEN, ONE_RUN, TrainedPipeline, TrainingRequest, train_pipeline
 from diva.method.selection import SCALE_SEARCH, SelectionGrid, Settings
 from diva.method.settings import holds_stop
 
@@ -88,3 +88,21 @@ def test_all_given_fits_on_every_run_without_selecting(logs):
     np.testing.assert_allclose(trained.model.weights, by_hand.coef_.ravel(), rtol=1e-9, atol=1e-15)
     blind = np.mean([X[i].nnz == 0 for i in range(X.shape[0])])  # row by row
     assert trained.blind_share == pytest.approx(blind)
+
+
+def test_the_knee_is_the_runs_recorded_curves_and_fewer_runs_are_told_how_many_more(logs):
+    import json
+    from pathlib import Path
+
+    from diva.method.pipeline import KNEE_RUNS
+    from diva.sources.read import read_trajectories
+
+    curve = json.loads((Path(__file__).parents[1] / "benchmarks/results/runs_recorded.json").read_text())
+    shares = {r["runs"]: r["share"] for r in curve["rows"]}
+    knee = min(n for n, share in shares.items() if share >= max(shares.values()) - 0.05)  # by the rule
+    assert KNEE_RUNS == knee == 2 * curve["knee_runs_per_protocol"]
+    runs = read_trajectories([logs])
+    trained = train_pipeline(runs, TrainingRequest("speed", 120, 1e-6, False))
+    assert trained.runs == 6 and f"record {KNEE_RUNS - 6} more" in trained.more_runs()  # 3 of each protocol
+    enough = TrainedPipeline(trained.model, trained.settings, None, ALL_GIVEN, KNEE_RUNS, 0.0)
+    assert enough.more_runs() is None

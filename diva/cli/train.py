@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from diva.cli.common import (
     LOGS_HELP,
@@ -132,6 +133,8 @@ def train_selected(args, trajs) -> int:
     print(f"{trained.summary()}; saved {saved} and {saved.with_suffix('.json')}")
     if trained.selection is not None and not quiet:
         _explain(trained.selection.best.accuracy, trained.selection.actions)
+    if trained.more_runs() is not None and not quiet:
+        print(trained.more_runs(), file=sys.stderr)
     _warn_if_blind(trained.model, trained.blind_share)
     return 0
 

@@ -36,6 +36,11 @@ from diva.method.selection import (
 from diva.method.settings import holds_stop
 from diva.method.training_data import Run
 
+# The knee of benchmarks/runs_recorded.py's curve: in the simulated lab, the shipped
+# pipeline trained on this many naive runs (half of each protocol) or more reached 74-78 %
+# of its Oracle on the held-out episodes, and on fewer 60-69 % (tests/test_pipeline.py
+# checks it against benchmarks/results/runs_recorded.json).
+KNEE_RUNS = 16
 ALL_GIVEN = "every setting was given"
 ONE_RUN = "one run: nothing could be held out"
 
@@ -127,6 +132,17 @@ class TrainedPipeline:
         if self.not_selected is not None:
             notes["not_selected"] = self.not_selected
         return notes
+
+    def more_runs(self) -> str | None:
+        """Advice when fewer runs were given than the knee of the runs-recorded curve, else None."""
+        if self.runs >= KNEE_RUNS:
+            return None
+        return (
+            f"{self.runs} run{'s' if self.runs != 1 else ''}: in the simulated lab, models trained on "
+            f"{KNEE_RUNS} naive runs or more (half go-ahead, half speed-mismatch) followed the leader "
+            f"longer (benchmarks/results/runs_recorded.json); record {KNEE_RUNS - self.runs} more "
+            "to reach that"
+        )
 
     def summary(self) -> str:
         """One line on what was trained and how its settings were reached."""
