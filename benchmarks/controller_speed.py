@@ -1,8 +1,9 @@
 """DivaController decisions per second beside feature extraction alone (one core).
 
 Frames come from the simulated lab; the model is a RankSVM trained on go-ahead
-logs. A decision is FAST counts at d = 4 plus three shifted-view values.
-Medians over repeats.
+logs. A decision is FAST counts at d = 4 plus the candidate views' values: for each
+action set, greedy (lookahead 1) and looking 2 and 3 steps ahead (every sequence of
+further actions). Medians over repeats.
 
     python benchmarks/controller_speed.py
 """
@@ -52,9 +53,9 @@ def main() -> None:
     with Provenance() as run:
         frames, feat_rate, rates = measure(args.repeats)
     print(f"{len(frames)} simulated frames, medians over {args.repeats} repeats, one thread")
-    print(f"{'features alone (FAST, d=4)':>30}: {feat_rate:8.0f} frames/s")
+    print(f"{'features alone (FAST, d=4)':>42}: {feat_rate:8.0f} frames/s")
     for name, r in rates.items():
-        print(f"{name:>30}: {r:8.0f} decisions/s  ({r / feat_rate:.2f} x features)")
+        print(f"{name:>42}: {r:8.0f} decisions/s  ({r / feat_rate:.2f} x features)")
     slowest = min(rates.values())
     print(f"target >= 1000 decisions/s: {slowest >= 1000}  (the paper's robot: 2 frames/s)")
     rows = [speed_row(name.strip(), r, feat_rate, "/s", "features alone") for name, r in rates.items()]
@@ -69,13 +70,14 @@ def measure(repeats: int) -> tuple[np.ndarray, float, dict[str, float]]:
     X, y, groups = training_set([Trajectory(r, np.zeros(len(r), int)) for r in recs], features)
     model = ValueModel(features, RankSVM(C=1e-5).fit(X, y, groups))
     frames = np.concatenate(recs)[::3]
-    controllers = {
-        "DivaController.act (paper's)": DivaController(model, mode="forward"),
-        "  speed actions, looming": DivaController(
-            model, actions="speed", transition=TransitionModel(64, wrap=False, scale=1.1), margin=0.0
-        ),
-        "  paper actions, scale search": DivaController(model, margin=0.0, scales=SCALE_SEARCH),
-    }
+    speed = {"actions": "speed", "transition": TransitionModel(64, wrap=False, scale=1.1), "margin": 0.0}
+    controllers = {"DivaController.act (paper's)": DivaController(model, mode="forward")}
+    for depth in (1, 2, 3):
+        ahead = f", lookahead {depth}" if depth > 1 else ""
+        controllers[f"  speed actions, looming{ahead}"] = DivaController(model, **speed, lookahead=depth)
+        controllers[f"  paper actions, scale search{ahead}"] = DivaController(
+            model, margin=0.0, scales=SCALE_SEARCH, lookahead=depth
+        )
     feat_rate = rate(features, frames, repeats)
     return frames, feat_rate, {name: rate(c.act, frames, repeats) for name, c in controllers.items()}
 

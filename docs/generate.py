@@ -365,6 +365,24 @@ def runs_recorded_table() -> str:
     return table(header, rows) + note + provenance(d)
 
 
+def lookahead_table() -> str:
+    """The shipped model's follow steps at each lookahead depth."""
+    if missing := _not_yet("lookahead"):
+        return missing
+    d = _load(BENCH / "lookahead.json")
+    rows = [
+        [r["lookahead"], with_ci(r["follow"]),
+         f"{100 * r['share']:.0f} % ({100 * r['share_ci'][0]:.0f}–{100 * r['share_ci'][1]:.0f})"]
+        for r in d["rows"]
+    ]  # fmt: skip
+    note = f"\nThe shipped model: {d['settings']}; {d['episodes']} episodes, seeds {d['seed']} on.\n\n"
+    return (
+        table(["lookahead", "follow steps (95 % CI)", "share of the Oracle (95 % CI)"], rows)
+        + note
+        + provenance(d)
+    )
+
+
 def speed_table(name: str) -> str:
     """A speed benchmark's figures: each beside its baseline of the same run, as ratios."""
     path = BENCH / f"{name}.json"
@@ -389,6 +407,7 @@ GENERATED: dict[str, Callable[[], str]] = {
     "train_speed.md": train_speed_table,
     "condition_grid.md": condition_grid_table,
     "runs_recorded.md": runs_recorded_table,
+    "lookahead.md": lookahead_table,
 }
 
 

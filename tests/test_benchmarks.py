@@ -309,3 +309,12 @@ def test_share_of_oracle_by_hand():
     assert same["share"] == 0.5 and same["share_ci"] == [0.5, 0.5]  # nothing varies
     with pytest.raises(ValueError, match="same"):
         share_of_oracle([1, 2], [1])
+
+
+def test_lookahead_quick(tmp_path):
+    stdout = quick_run("lookahead.py", tmp_path, "--workers", "1")
+    data = json.loads((tmp_path / "runs" / "lookahead_quick.json").read_text())
+    assert [r["lookahead"] for r in data["rows"]] == [1, 2, 3]
+    for r in data["rows"]:
+        assert r["share"] == pytest.approx(r["follow"]["mean"] / data["oracle"]["mean"])
+        assert f"lookahead {r['lookahead']}: {r['follow']['mean']:6.1f} follow steps" in stdout

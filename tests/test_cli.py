@@ -626,3 +626,24 @@ def test_the_help_loads_neither_scikit_learn_nor_the_simulator():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_run_looks_ahead_as_the_controller_does_and_only_for_diva(model, capsys):
+    from diva.experiments.evaluation import evaluate_policies
+    from diva.experiments.policies import PolicySpec
+    from diva.method.model import ValueModel
+
+    assert (
+        main(["-q", "run", "--model", str(model), "--episodes", "2", "--max-steps", "30", "--lookahead", "2"])
+        == 0
+    )
+    printed = capsys.readouterr().out.splitlines()[-1]
+    spec = PolicySpec.from_model("DiVA", ValueModel.load(model), lookahead=2)
+    assert spec.model().controller.lookahead == 2
+    steps = [r.follow_steps for r in evaluate_policies([spec], 2, 10_000, {"layout": "lab"}, 30, 1)["DiVA"]]
+    assert printed == "follow steps: " + " ".join(str(s) for s in steps)
+    assert main(["-q", "run", "--controller", "oracle", "--lookahead", "2", "--episodes", "1"]) == 2
+    assert "--lookahead is only for --controller diva" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:  # argparse: 1 to 3
+        main(["-q", "run", "--model", str(model), "--lookahead", "4"])
+    assert refused.value.code == 2 and "must be in [1, 3], got 4" in capsys.readouterr().err

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -262,3 +264,47 @@ def test_the_margin_counts_from_the_intercept_by_hand():
     controller.model.intercept = 9.0
     assert controller.decide(np.array([10.0, 10.1, 9.5])) == Action.RIGHT
     assert controller.decide(np.array([10.0, 10.04, 9.5])) == Action.AHEAD
+
+
+@pytest.mark.parametrize("settings", [SPEED, ControllerSettings(margin=0.0, scales=(1.0, 0.7))])
+@pytest.mark.parametrize("depth", [2, 3])
+def test_lookahead_values_an_action_by_the_best_view_after_more_steps(settings, depth):
+    """Brute force: every sequence of further actions predicted view by view, valued at its
+    best zoom; an action's value is the best over the sequences that start with it."""
+    import itertools
+
+    from diva.method.transition import zoom
+
+    looking = replace(settings, lookahead=depth)
+    model = size_loving_model(looking)
+    controller = DivaController(model)
+    grid = model.features(textured_blob(200, size=60))  # right of centre, mid-sized
+    transition, actions = looking.transition, controller.actions
+
+    def after(view, sequence):
+        for a in sequence:
+            view = transition.predict(view, a, 4)
+        return view
+
+    expected = [
+        max(
+            model.value_of_grid(zoom(after(grid, (first, *more)), k))
+            for more in itertools.product(actions, repeat=depth - 1)
+            for k in looking.scales
+        )
+        for first in actions
+    ]
+    np.testing.assert_allclose(controller.values_of(grid), expected, rtol=1e-10, atol=1e-12)
+    greedy = DivaController(model, lookahead=1).values_of(grid)
+    assert not np.allclose(greedy, expected)  # looking further changes the values here
+    assert ControllerSettings.from_params(looking.params()) == looking  # saved with the model
+    assert "lookahead" not in settings.params()  # a greedy model's fields are as before
+
+
+def test_lookahead_is_bounded_and_forward_only():
+    with pytest.raises(ValueError, match="lookahead"):
+        ControllerSettings(lookahead=4)
+    with pytest.raises(ValueError, match="lookahead"):
+        ControllerSettings(lookahead=0)
+    with pytest.raises(ValueError, match="delayed"):
+        ControllerSettings(mode="delayed", lookahead=2)

@@ -44,6 +44,11 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--mode", choices=MODES, help="override the model's controller mode")
     p.add_argument("--margin", type=non_negative(float), help="override the model's margin")
+    p.add_argument(
+        "--lookahead",
+        type=bounded(1, 3),
+        help="override the model's lookahead: value each action by the best view after N steps",
+    )
     p.add_argument("--episodes", type=bounded(1, MAX_EPISODES), default=20, help="seeded episodes to run")
     p.add_argument("--seed", type=non_negative(int), default=EVAL_SEED, help="seed of the first episode")
     p.add_argument("--max-steps", type=positive(int), default=EVAL_MAX_STEPS, help="time limit of an episode")
@@ -71,9 +76,11 @@ def policy_spec(args):
                 f"{args.model}: the model was made for actions={model.controller.actions!r}, "
                 f"not {args.actions!r}"
             )
-        return PolicySpec.from_model("DiVA", model, args.mode, args.margin)
+        return PolicySpec.from_model("DiVA", model, args.mode, args.margin, args.lookahead)
     if args.model:
         raise CommandError(f"--model is only for --controller diva, not {args.controller}")
+    if args.lookahead is not None:
+        raise CommandError(f"--lookahead is only for --controller diva, not {args.controller}")
     return PolicySpec(args.controller, args.controller, seed=args.seed, actions=args.actions or "paper")
 
 

@@ -126,10 +126,17 @@ class PolicySpec:
 
     @classmethod
     def from_model(
-        cls, name: str, model: ValueModel, mode: str | None = None, margin: float | None = None
+        cls,
+        name: str,
+        model: ValueModel,
+        mode: str | None = None,
+        margin: float | None = None,
+        lookahead: int | None = None,
     ) -> PolicySpec:
-        """A spec of ``model`` with its own controller settings (``mode``, ``margin`` override)."""
-        changes = {k: v for k, v in (("mode", mode), ("margin", margin)) if v is not None}
+        """A spec of ``model`` with its own controller settings (``mode``, ``margin`` and
+        ``lookahead`` override)."""
+        given = (("mode", mode), ("margin", margin), ("lookahead", lookahead))
+        changes = {k: v for k, v in given if v is not None}
         settings = replace(model.controller, **changes)
         return cls(
             name,

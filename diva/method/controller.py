@@ -61,6 +61,7 @@ class DivaController:
         actions: str | None = None,
         transition: TransitionModel | None = None,
         scales: tuple[float, ...] | None = None,
+        lookahead: int | None = None,
     ) -> None:
         settings = getattr(model, "controller", None) or ControllerSettings()
         if transition is not None:
@@ -69,9 +70,14 @@ class DivaController:
             if not (isinstance(delta_px, (int, np.integer)) and 0 < delta_px < 160):
                 raise ValueError(f"delta_px must be an integer in (0, 160), got {delta_px!r}")
             settings = replace(settings, transition=replace(settings.transition, delta_px=int(delta_px)))
-        changes = {
-            k: v for k, v in (("mode", mode), ("margin", margin), ("actions", actions)) if v is not None
-        }
+        given = (
+            ("mode", mode),
+            ("margin", margin),
+            ("actions", actions),
+            ("scales", scales),
+            ("lookahead", lookahead),
+        )
+        changes = {k: v for k, v in given if v is not None}
         self.settings = replace(settings, **changes) if changes else settings
         block = model.features.block
         grid_columns(self.settings.transition.delta_px, block)  # refuses a shift that is not whole blocks
@@ -83,6 +89,8 @@ class DivaController:
         previous = self.actions if self.mode == "delayed" else (Action.AHEAD,)
         transition = self.settings.transition
         searched = [zoom_transpose(model.weight_grid, k) for k in self.settings.scales]
+        for _ in range(self.settings.lookahead - 1):  # V after each further action, pulled back to its view
+            searched = [transition.pull_back(w, a, block) for w in searched for a in self.actions]
         # per previous action, an (actions, scales, n_features) array of pulled-back weights
         self._weights = {
             p: np.stack(

@@ -6,11 +6,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from arena.actions import ACTION_SETS, DEFAULT_ACTION_SET, Action
 from diva.method.transition import TransitionModel
 from diva.method.validation import finite_number
 
 MODES = ("delayed", "forward")
+MAX_LOOKAHEAD = 3  # the candidates grow as (actions)^lookahead
 # The paper pipeline's controller: the best configuration the paper experiment measured
 # (diva evaluate; docs/results.md). The forward mode follows the Braitenberg leader far
 # longer than the paper's delayed mode; a 5 % hysteresis margin measured best among 0, 0.05
@@ -48,6 +51,10 @@ class ControllerSettings:
     scales : tuple of float
         The scale search: each candidate view is valued at the best of these zooms of it
         (``(1.0,)``: no search). Only with actions without STOP.
+    lookahead : int
+        Steps the controller looks ahead (1-3): an action's value is the best value of the
+        view predicted after it and ``lookahead - 1`` more actions of the set (the
+        transition model applied again; forward mode only). 1: the paper's greedy choice.
     """
 
     actions: str = DEFAULT_ACTION_SET
@@ -55,6 +62,7 @@ class ControllerSettings:
     margin: float = DEFAULT_MARGIN
     transition: TransitionModel = field(default_factory=TransitionModel)
     scales: tuple[float, ...] = (1.0,)
+    lookahead: int = 1
 
     def __post_init__(self) -> None:
         stop = holds_stop(self.actions)  # refuses an unknown set, naming it
@@ -72,6 +80,13 @@ class ControllerSettings:
             and all(finite_number(k) and 0.2 <= k <= 2.0 for k in self.scales)
         ):
             raise ValueError(f"scales must be a non-empty tuple of numbers in [0.2, 2], got {self.scales!r}")
+        if not (isinstance(self.lookahead, (int, np.integer)) and not isinstance(self.lookahead, bool)
+                and 1 <= self.lookahead <= MAX_LOOKAHEAD):  # fmt: skip
+            raise ValueError(f"lookahead must be an integer in [1, {MAX_LOOKAHEAD}], got {self.lookahead!r}")
+        if self.lookahead > 1 and self.mode != "forward":
+            raise ValueError(
+                "lookahead: the delayed mode predicts one step only; look ahead in the forward mode"
+            )
         if self.scales != (1.0,) and stop:
             raise ValueError(
                 "scales: a scale search would give AHEAD and STOP the same value; no search with STOP"
@@ -84,6 +99,8 @@ class ControllerSettings:
             "margin": float(self.margin),
             "transition": self.transition.params(),
             "scales": [float(k) for k in self.scales],
+            # a greedy controller's fields stay those of the files written before lookahead
+            **({"lookahead": int(self.lookahead)} if self.lookahead != 1 else {}),
         }
 
     @classmethod
