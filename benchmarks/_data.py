@@ -49,6 +49,8 @@ def share_of_oracle(steps: list[int], oracle: list[int], seed: int = 0, resample
     steps, oracle = np.asarray(steps, dtype=np.float64), np.asarray(oracle, dtype=np.float64)
     if steps.shape != oracle.shape or not len(steps):
         raise ValueError("the policy and the Oracle need the same, non-empty episodes")
+    if not oracle.mean() > 0:
+        raise ValueError("the Oracle followed for no step: no share of it to give")
     rng = np.random.default_rng(seed)
     picks = rng.integers(0, len(steps), size=(resamples, len(steps)))
     ratios = steps[picks].mean(axis=1) / np.maximum(oracle[picks].mean(axis=1), 1e-12)

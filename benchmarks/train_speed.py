@@ -141,11 +141,11 @@ def summarise(
     ]
     speed.append(
         speed_row(
-            "the grid's features, one detection",
-            features["per_threshold_s"],
+            "the grid's nine thresholds' features from one FAST detection",
             features["shared_s"],
+            features["per_threshold_s"],
             "s",
-            "a detection per threshold (the speed-up is figure / baseline)",
+            "a detection per threshold",
         )
     )
     return {

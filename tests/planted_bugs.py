@@ -241,6 +241,34 @@ BUGS = [
         'SINGLE_RUN["C"],',
         "tests/test_pipeline.py",
     ),
+    (
+        "the keypoint table keeps only the scores above a threshold, not those at it",
+        "diva/method/features.py",
+        "keep = self.scores >= threshold",
+        "keep = self.scores > threshold",
+        "tests/test_features.py",
+    ),
+    (
+        "Kendall's tau counts no pair tied in x",
+        "diva/method/pair_sums.py",
+        "            x_ties += dx == 0",
+        "            x_ties += 0",
+        "tests/test_ranking.py",
+    ),
+    (
+        "lookahead values the further actions at the first step's view",
+        "diva/method/controller.py",
+        "searched = [transition.pull_back(w, a, block) for w in searched for a in self.actions]",
+        "searched = [w for w in searched for a in self.actions]",
+        "tests/test_controller.py",
+    ),
+    (
+        "the criterion's class accuracies are given to the wrong classes",
+        "diva/method/selection.py",
+        "np.repeat(np.arange(len(sizes)), sizes)",
+        "np.repeat(np.arange(len(sizes))[::-1], sizes)",
+        "tests/test_selection.py",
+    ),
 ]
 
 

@@ -628,22 +628,34 @@ def test_the_help_loads_neither_scikit_learn_nor_the_simulator():
     assert done.returncode == 0, done.stdout + done.stderr
 
 
-def test_run_looks_ahead_as_the_controller_does_and_only_for_diva(model, capsys):
-    from diva.experiments.evaluation import evaluate_policies
-    from diva.experiments.policies import PolicySpec
-    from diva.method.model import ValueModel
+def test_run_looks_ahead_as_the_controller_does_and_only_for_diva(model, capsys, monkeypatch):
+    import diva.experiments.evaluation as evaluation
 
-    assert (
-        main(["-q", "run", "--model", str(model), "--episodes", "2", "--max-steps", "30", "--lookahead", "2"])
-        == 0
-    )
-    printed = capsys.readouterr().out.splitlines()[-1]
-    spec = PolicySpec.from_model("DiVA", ValueModel.load(model), lookahead=2)
-    assert spec.model().controller.lookahead == 2
-    steps = [r.follow_steps for r in evaluate_policies([spec], 2, 10_000, {"layout": "lab"}, 30, 1)["DiVA"]]
-    assert printed == "follow steps: " + " ".join(str(s) for s in steps)
+    real, given = evaluation.evaluate_policies, []
+
+    def watched(specs, *args, **kwargs):
+        given.extend(specs)
+        return real(specs, *args, **kwargs)
+
+    monkeypatch.setattr(evaluation, "evaluate_policies", watched)
+    short = ["--episodes", "1", "--max-steps", "20"]
+    assert main(["-q", "run", "--model", str(model), *short, "--lookahead", "2"]) == 0
+    assert [spec.model().controller.lookahead for spec in given] == [2]  # the episodes' controller
+    assert main(["-q", "run", "--model", str(model), *short]) == 0
+    assert given[1].model().controller.lookahead == 1  # the model's own, greedy
     assert main(["-q", "run", "--controller", "oracle", "--lookahead", "2", "--episodes", "1"]) == 2
     assert "--lookahead is only for --controller diva" in capsys.readouterr().err
     with pytest.raises(SystemExit) as refused:  # argparse: 1 to 3
         main(["-q", "run", "--model", str(model), "--lookahead", "4"])
     assert refused.value.code == 2 and "must be in [1, 3], got 4" in capsys.readouterr().err
+
+
+def test_a_scale_search_with_stop_is_refused_in_one_line(logs, tmp_path, capsys):
+    out = str(tmp_path / "m.npz")
+    assert main(["-q", "train", str(logs), "--actions", "speed", "--scale-search", "--out", out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "diva train: error: --scale-search: the speed actions hold STOP, "
+        "whose view a zoom would equal AHEAD's"
+    )
+    assert not (tmp_path / "m.npz").exists()

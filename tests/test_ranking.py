@@ -291,3 +291,16 @@ def test_kendall_tau_is_scipys_to_the_bit_with_ties_and_constants():
     # by hand: pairs (0,1) +1, (0,2) -1, (1,2) -1 -> (1 - 2) / 3
     assert kendall_tau(np.array([1.0, 2.0, 0.0]), np.array([1.0, 2.0, 3.0])) == pytest.approx(-1 / 3)
     assert np.isnan(kendall_tau(np.ones(5), np.arange(5.0)))
+
+
+def test_kendall_tau_of_long_runs_is_scipys_and_non_finite_input_is_refused():
+    from scipy.stats import kendalltau
+
+    from diva.method.pair_sums import KENDALL_DIRECT_MAX, kendall_tau
+
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(size=KENDALL_DIRECT_MAX + 200), -np.arange(KENDALL_DIRECT_MAX + 200.0)
+    for n in (KENDALL_DIRECT_MAX, KENDALL_DIRECT_MAX + 200):  # the n^2 count, then scipy's own
+        assert kendall_tau(x[:n], y[:n]) == kendalltau(x[:n], y[:n]).statistic
+    with pytest.raises(ValueError, match="finite"):
+        kendall_tau(np.array([1.0, np.nan, 2.0]), np.arange(3.0))

@@ -326,3 +326,21 @@ def test_a_set_asked_for_takes_the_c_of_the_best_value_not_its_own_best_c(logs, 
     speed = select_pipeline(read_trajectories([logs]), "speed", grid)
     assert (speed.best.threshold, speed.best.C, speed.best.accuracy) == (120, 1e-5, 0.6)
     assert speed.model.estimator.C == 1e-5
+
+
+def test_a_class_without_views_scores_nan_and_the_others_their_share():
+    from diva.method.selection import StackedViews
+
+    class Always:  # decides LEFT on every view
+        def decide_views(self, flat):
+            return np.full(flat.shape[0], int(Action.LEFT))
+
+    grids = np.zeros((3, 60, 80))
+    views = [
+        ("left", grids, (Action.LEFT,)),
+        ("none", grids[:0], (Action.RIGHT,)),
+        ("right", grids[:2], (Action.RIGHT,)),
+    ]
+    accuracy, classes = displacement_accuracy(Always(), StackedViews(views))
+    assert classes["left"] == 1.0 and classes["right"] == 0.0 and np.isnan(classes["none"])
+    assert np.isnan(accuracy)  # the mean over the classes, as np.mean of a NaN

@@ -121,7 +121,8 @@ def train_selected(args, trajs) -> int:
     request = _request(args)
     notes = {"logs": [str(p) for p in args.logs]}
     out, quiet = args.out, args.quiet
-    with tqdm(total=request.steps(len(trajs)), desc="selection", unit="threshold", disable=quiet) as bar:
+    steps = request.steps(len(trajs))  # no bar when nothing is selected
+    with tqdm(total=steps, desc="selection", unit="threshold", disable=quiet or not steps) as bar:
         trained = train_pipeline(trajs, request, bar.update)
     if trained.not_selected == ONE_RUN:
         print(
@@ -146,7 +147,8 @@ def _request(args):
     try:
         return TrainingRequest(args.actions, args.threshold, args.C, args.wrap, args.scale_search, args.block)
     except ValueError as exc:
-        raise CommandError(f"--scale-search: {exc}" if "scale_search" in str(exc) else str(exc)) from None
+        text = str(exc)
+        raise CommandError(text.replace("scale_search: ", "--scale-search: ", 1)) from None
 
 
 def _explain(accuracy: float, actions: str) -> None:

@@ -91,7 +91,8 @@ class DivaController:
         searched = [zoom_transpose(model.weight_grid, k) for k in self.settings.scales]
         for _ in range(self.settings.lookahead - 1):  # V after each further action, pulled back to its view
             searched = [transition.pull_back(w, a, block) for w in searched for a in self.actions]
-        # per previous action, an (actions, scales, n_features) array of pulled-back weights
+        # per previous action, an (actions, candidates, n_features) array of pulled-back
+        # weights; candidates: the scales x (actions ^ (lookahead - 1)) futures of each action
         self._weights = {
             p: np.stack(
                 [[transition.pull_back(w, a, block, p).ravel() for w in searched] for a in self.actions]
@@ -128,8 +129,10 @@ class DivaController:
             )
         else:
             flat = np.asarray(grids, dtype=np.float64).reshape(len(grids), -1)
-        weights = self._weights[Action.AHEAD]  # (actions, scales, n_features)
-        products = np.asarray(flat @ weights.reshape(-1, weights.shape[2]).T)  # (n_grids, actions * scales)
+        weights = self._weights[Action.AHEAD]  # (actions, candidates, n_features)
+        products = np.asarray(
+            flat @ weights.reshape(-1, weights.shape[2]).T
+        )  # (n_grids, actions * candidates)
         values = products.reshape(flat.shape[0], *weights.shape[:2]).max(axis=2) + self.model.intercept
         ahead = values[:, 0]
         best = 1 + np.argmax(values[:, 1:], axis=1)

@@ -164,6 +164,9 @@ def active_laplacian(scores: np.ndarray, u: np.ndarray, y: np.ndarray, order: np
     return planned_laplacian(u, *laplacian_plan(scores, y, order, starts), y, order, starts)
 
 
+KENDALL_DIRECT_MAX = 4096  # beyond, the n^2 pairs cost more than scipy's O(n log n) count
+
+
 @compile_kernel
 def _pair_signs(x: np.ndarray, y: np.ndarray):
     """Over the pairs i < j: the sum of sign(x_i - x_j) sign(y_i - y_j), and the pairs
@@ -184,11 +187,17 @@ def kendall_tau(x: np.ndarray, y: np.ndarray) -> float:
     """Kendall's tau-b of two sequences (n,) of finite numbers, NaN when either is constant:
     the same integers and the same float arithmetic as ``scipy.stats.kendalltau``, so the
     same value to the bit (tested), without its import or its per-call cost. O(n^2) time,
-    O(1) memory."""
+    O(1) memory, up to KENDALL_DIRECT_MAX states; scipy's own for longer runs."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     if x.shape != y.shape or x.ndim != 1:
         raise ValueError(f"x and y must be 1-D of one length, got {x.shape} and {y.shape}")
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise ValueError("kendall_tau needs finite numbers")
+    if len(x) > KENDALL_DIRECT_MAX:  # long runs: scipy's O(n log n) count, the same value
+        from scipy.stats import kendalltau
+
+        return float(kendalltau(x, y).statistic)
     total = len(x) * (len(x) - 1) // 2
     agree, x_ties, y_ties = (int(v) for v in _pair_signs(x, y))
     if total == 0 or x_ties == total or y_ties == total:

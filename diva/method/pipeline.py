@@ -139,9 +139,9 @@ class TrainedPipeline:
             return None
         return (
             f"{self.runs} run{'s' if self.runs != 1 else ''}: in the simulated lab, models trained on "
-            f"{KNEE_RUNS} naive runs or more (half go-ahead, half speed-mismatch) followed the leader "
-            f"longer (benchmarks/results/runs_recorded.json); record {KNEE_RUNS - self.runs} more "
-            "to reach that"
+            f"{KNEE_RUNS} naive runs of 128 frames or more (half go-ahead, half speed-mismatch) "
+            f"followed the leader longer than on fewer (benchmarks/results/runs_recorded.json); "
+            f"recording {KNEE_RUNS - self.runs} more may help"
         )
 
     def summary(self) -> str:

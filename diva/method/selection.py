@@ -227,7 +227,10 @@ class StackedViews:
         self.names = [name for name, _, _ in views]
         self.correct = [np.asarray(correct) for _, _, correct in views]
         self.shapes = [grids.shape for _, grids, _ in views]
-        flat = [np.asarray(grids, dtype=np.float64).reshape(len(grids), -1) for _, grids, _ in views]
+        flat = [
+            np.asarray(grids, dtype=np.float64).reshape(len(grids), int(np.prod(np.shape(grids)[1:])))
+            for _, grids, _ in views
+        ]
         self.flat = np.concatenate(flat)  # (n views, n_features)
         self.sparse = sp.csr_matrix(self.flat)  # the same, for the controller's products
         self.bounds = np.cumsum([0] + [len(f) for f in flat])
@@ -254,9 +257,11 @@ def displacement_accuracy(
     stacked = views if isinstance(views, StackedViews) else StackedViews(views)
     chosen = controller.decide_views(stacked.sparse)
     right = stacked.undoes[np.arange(len(chosen)), chosen]
-    hits = np.add.reduceat(right.astype(np.int64), stacked.bounds[:-1])  # every class holds views
     sizes = np.diff(stacked.bounds)
-    per_class = {name: float(h) / float(n) for name, h, n in zip(stacked.names, hits, sizes, strict=True)}
+    hits = np.bincount(np.repeat(np.arange(len(sizes)), sizes), weights=right, minlength=len(sizes))
+    with np.errstate(invalid="ignore"):  # a class without views: NaN, as a mean of nothing
+        shares = hits / sizes
+    per_class = {name: float(v) for name, v in zip(stacked.names, shares, strict=True)}
     return float(np.mean(list(per_class.values()))), per_class
 
 
@@ -306,9 +311,11 @@ def select_pipeline(
 
 def _score_grid(trajectories: list[Run], grid: SelectionGrid, sets: tuple[str, ...], progress):
     """Every candidate of ``grid`` scored, by action set in grid order; each threshold's
-    training features X (CSR, by threshold); y and groups. The thresholds are scored in
-    threads (the fits and the detector release Python's lock; BLAS is held to one thread
-    each meanwhile), each on its own data, so the scores do not depend on the threads."""
+    training features X (float64 CSR (N, n_features), by threshold); y and groups. FAST's
+    keypoints are found once beforehand (:class:`KeypointTable`); the thresholds are then
+    scored in threads (the fits and the farther views' detector release Python's lock;
+    BLAS is held to one thread meanwhile, process-wide), each on its own data, so the
+    scores do not depend on the threads."""
     from threadpoolctl import threadpool_limits
 
     fold = fold_of_runs(len(trajectories), grid.folds)
@@ -410,11 +417,11 @@ def single_run_settings(
 
 def fit_settings(
     trajectories: list[Run], settings: Settings, grid: SelectionGrid, data: tuple | None = None
-) -> tuple[ValueModel, np.ndarray]:
+) -> tuple[ValueModel, np.ndarray | sp.csr_matrix]:
     """The model of ``settings`` fitted on all ``trajectories`` (no selection, no criterion),
-    and its training features X (N, n_features); ``data`` is their ``training_set`` for
-    the settings' features when already at hand. ``grid`` gives the detector, the block and
-    the transition model's shift and looming."""
+    and its training features X (N, n_features; dense, or the CSR of ``data``); ``data``
+    is their ``training_set`` for the settings' features when already at hand. ``grid``
+    gives the detector, the block and the transition model's shift and looming."""
     features = KeypointGrid(grid.detector, grid.block, settings.threshold)
     X, y, groups = data if data is not None else training_set(trajectories, features)
     estimator = RankSVM(C=settings.C).fit(sp.csr_matrix(X, dtype=np.float64), y, groups)
