@@ -9,6 +9,7 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import cv2
 import numpy as np
 from gymnasium.spaces import Box
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -38,7 +39,8 @@ class ArenaVectorEnv(VectorEnv):
 
     ## Observation Space
 
-    ``Box(0, 255, (num_envs, 240, 320, 1), uint8)``: the arenas' camera frames.
+    ``Box(0, 255, (num_envs, 240, 320, 1), uint8)``: the arenas' camera frames
+    (``(num_envs, height, width, 1)`` with ``resize``).
 
     ## Rewards, Starting State, Episode End
 
@@ -54,7 +56,8 @@ class ArenaVectorEnv(VectorEnv):
 
     ```python
     gymnasium.make_vec("DiVAFollow-v0", num_envs=8, vectorization_mode="vector_entry_point",
-                       autoreset_mode="NextStep", workers=None, copy=True, **env_kwargs)
+                       autoreset_mode="NextStep", workers=None, copy=True, resize=None,
+                       **env_kwargs)
     ```
 
     * ``num_envs``: arenas, 1 to 4096.
@@ -65,6 +68,9 @@ class ArenaVectorEnv(VectorEnv):
       arenas' Python holds the interpreter's lock most of a step.
     * ``copy``: return a copy of the observation buffer (default) or the buffer itself,
       which the next step overwrites.
+    * ``resize``: ``(height, width)`` of the observations, each frame resized by area as
+      Gymnasium's ``ResizeObservation`` resizes it (``(84, 84)`` for SB3's CnnPolicy);
+      default the camera's 240 x 320.
     * ``max_episode_steps``: the time limit (default the registered one).
     * every other argument goes to each arena's env: ``leader``, ``layout``, ``actions``, ...
 
@@ -82,6 +88,7 @@ class ArenaVectorEnv(VectorEnv):
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         workers: int | None = None,
         copy: bool = True,
+        resize: tuple[int, int] | None = None,
         render_mode: str | None = None,
         **env_kwargs: Any,
     ) -> None:
@@ -98,6 +105,7 @@ class ArenaVectorEnv(VectorEnv):
         self.envs = [self.env_class(render_mode=render_mode, **env_kwargs) for _ in range(self.num_envs)]
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.copy = bool(copy)
+        self.resize = _shape("resize", resize)
         self._set_spaces()
         self.workers = 0 if workers is None else _count("workers", workers, 1024, 0)
         self._pool = ThreadPoolExecutor(self.workers) if self.workers > 0 else None
@@ -110,6 +118,8 @@ class ArenaVectorEnv(VectorEnv):
     def _set_spaces(self) -> None:
         first = self.envs[0]
         self.single_observation_space: Box = first.observation_space
+        if self.resize is not None:
+            self.single_observation_space = Box(0, 255, (*self.resize, 1), np.uint8)
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -118,7 +128,7 @@ class ArenaVectorEnv(VectorEnv):
     # -- stepping ------------------------------------------------------------------------------
     def _reset_one(self, i: int, seed: int | None, options: dict | None):
         frame, info = self.envs[i].reset(seed=seed, options=options)
-        self._observations[i] = frame
+        self._observations[i] = self._view(frame[:, :, 0])
         self._elapsed[i] = 0
         return info
 
@@ -139,6 +149,13 @@ class ArenaVectorEnv(VectorEnv):
             truncated = True
         self._rewards[i], self._terminations[i], self._truncations[i] = reward, terminated, truncated
         return info
+
+    def _view(self, frame: np.ndarray) -> np.ndarray:
+        """A camera frame (240, 320) as an observation (h, w, 1): resized by area, as
+        Gymnasium's ``ResizeObservation`` resizes, when ``resize`` is given."""
+        if self.resize is None:
+            return frame[:, :, None]
+        return cv2.resize(frame, self.resize[::-1], interpolation=cv2.INTER_AREA)[:, :, None]
 
     def _render(self, i: int) -> np.ndarray:
         return self.envs[i].arena.render_frame()
@@ -193,11 +210,11 @@ class ArenaVectorEnv(VectorEnv):
                 if self.autoreset_mode == AutoresetMode.SAME_STEP and (
                     self._terminations[i] or self._truncations[i]
                 ):
-                    final = {"final_obs": frame[:, :, None], "final_info": info}
+                    final = {"final_obs": self._view(frame), "final_info": info}
                     batched = self._add_info(batched, final, i)
                     info = self._reset_one(i, None, None)
                 else:
-                    self._observations[i, :, :, 0] = frame
+                    self._observations[i] = self._view(frame)
             batched = self._add_info(batched, info, i)
         self._autoreset = self._terminations | self._truncations
         return (
@@ -233,6 +250,21 @@ class DiVAFollowVectorEnv(ArenaVectorEnv):
 class DiVADockVectorEnv(ArenaVectorEnv):
     __doc__ = ArenaVectorEnv.__doc__
     env_class = DiVADockEnv
+
+
+def _shape(name: str, value) -> tuple[int, int] | None:
+    """A (height, width) of two integers in [1, 4096], or None."""
+    if value is None:
+        return None
+    if not (
+        isinstance(value, (tuple, list))
+        and len(value) == 2
+        and all(
+            isinstance(v, (int, np.integer)) and not isinstance(v, bool) and 1 <= v <= 4096 for v in value
+        )
+    ):
+        raise ValueError(f"{name} must be (height, width), two integers in [1, 4096], got {value!r}")
+    return int(value[0]), int(value[1])
 
 
 def _count(name: str, value: Any, most: int, least: int = 1) -> int:

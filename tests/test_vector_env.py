@@ -142,6 +142,8 @@ def test_disabled_autoreset_refuses_a_finished_env_and_resets_by_mask():
         ({"num_envs": 2, "render_mode": "human"}, "render_mode='rgb_array' or None, got 'human'"),
         ({"num_envs": 2, "autoreset_mode": "Later"}, "'Later' is not a valid AutoresetMode"),
         ({"num_envs": 2, "colour": 1}, "unknown argument"),
+        ({"num_envs": 2, "resize": (84,)}, r"resize must be \(height, width\)"),
+        ({"num_envs": 2, "resize": (0, 84)}, "two integers in"),
     ],
 )
 def test_bad_arguments_are_named(kwargs, message):
@@ -207,3 +209,30 @@ def test_ppo_trains_on_the_vector_env_through_the_adapter():
     assert model.num_timesteps == 32
     assert any(not np.array_equal(b.numpy(), a.detach().numpy()) for b, a in zip(before, after, strict=True))
     env.close()
+
+
+def test_resized_observations_are_gymnasiums_resize_of_the_single_envs():
+    """resize=(84, 84): each arena's observation equals ResizeObservation over the single env,
+    across an autoreset in the SameStep mode's final_obs too."""
+    from gymnasium.wrappers import ResizeObservation
+
+    venv = DiVAFollowVectorEnv(2, max_episode_steps=4, resize=(84, 84), autoreset_mode="SameStep")
+    assert venv.single_observation_space.shape == (84, 84, 1) and venv.observation_space.shape == (
+        2,
+        84,
+        84,
+        1,
+    )
+    singles = [ResizeObservation(gym.make("DiVAFollow-v0", max_episode_steps=4), (84, 84)) for _ in range(2)]
+    obs, _ = venv.reset(seed=7)
+    for i, env in enumerate(singles):
+        np.testing.assert_array_equal(obs[i], env.reset(seed=7 + i)[0])
+    for step in range(6):
+        obs, _, terminated, truncated, info = venv.step(np.array([step % 3, (step + 1) % 3]))
+        for i, env in enumerate(singles):
+            single, _, term, trunc, _ = env.step((step + i) % 3)
+            if term or trunc:  # the vector env reset this arena at once: its last view is final_obs
+                np.testing.assert_array_equal(info["final_obs"][i], single)
+                single = env.reset()[0]
+            np.testing.assert_array_equal(obs[i], single)
+    assert venv.observation_space.contains(obs)
