@@ -27,7 +27,7 @@ from _provenance import Provenance
 
 from diva.experiments.evaluation import evaluate_policies, summarise
 from diva.experiments.policies import PolicySpec
-from diva.experiments.protocol import EVAL_SEED
+from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED
 from diva.experiments.recording import record_logs
 from diva.experiments.training import leave_one_out, train
 from diva.fileio import write_json
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--detectors", nargs="+", choices=DETECTORS, default=["fast", "hessian"])
     parser.add_argument("--out", help="report (default: results/detectors.json; --quick: runs/...)")
-    parser.add_argument("--quick", action="store_true", help="3 runs of 16 steps, 2 episodes")
+    parser.add_argument("--quick", action="store_true", help="3 runs of 16 steps, 2 episodes of 40 steps")
     args = parser.parse_args(argv)
     if args.out is None:
         args.out = str(Path("runs") / "detectors_quick.json" if args.quick else RESULTS / "detectors.json")
@@ -83,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
         trajs = read_trajectories([tmp])
     rows, specs = _detector_rows(trajs, args.detectors)
     specs.append(PolicySpec("Oracle", "oracle"))
-    results = evaluate_policies(specs, episodes, EVAL_SEED, workers=args.workers)
+    max_steps = 40 if args.quick else EVAL_MAX_STEPS  # a quick run: the fast-Hessian decides 40 steps at most
+    results = evaluate_policies(specs, episodes, EVAL_SEED, max_steps=max_steps, workers=args.workers)
     summary = {name: summarise(res) for name, res in results.items()}
     print(f"{len(trajs)} go-ahead runs of {steps} steps; {episodes} episodes from seed {EVAL_SEED}")
     _print_table(rows, summary, args.detectors[0])
