@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import argparse
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 
 from arena.actions import Action
@@ -56,3 +61,45 @@ def share_of_oracle(steps: list[int], oracle: list[int], seed: int = 0, resample
     ratios = steps[picks].mean(axis=1) / np.maximum(oracle[picks].mean(axis=1), 1e-12)
     lo, hi = np.percentile(ratios, [2.5, 97.5])
     return {"share": float(steps.mean() / oracle.mean()), "share_ci": [float(lo), float(hi)]}
+
+
+@dataclass(frozen=True)
+class EvaluationPlan:
+    """What a benchmark of the shipped model was asked for: the report's path, the training
+    request (a quick run fixes the threshold and C), episodes, workers, and whether quick."""
+
+    out: Path
+    request: object
+    episodes: int
+    workers: int
+    quick: bool
+
+
+def evaluation_plan(doc: str, name: str, quick_help: str) -> EvaluationPlan:
+    """The command line of a benchmark that evaluates the shipped model: --episodes,
+    --workers, --quick (``quick_help``), --out (default results/NAME.json; quick:
+    runs/NAME_quick.json)."""
+    from _provenance import RESULTS
+
+    from diva.method.pipeline import TrainingRequest
+
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument("--out", help=f"report (default: results/{name}.json; --quick: runs/...)")
+    args = parser.parse_args()
+    default = Path("runs") / f"{name}_quick.json" if args.quick else RESULTS / f"{name}.json"
+    request = TrainingRequest(threshold=120, C=1e-5) if args.quick else TrainingRequest()
+    episodes = 2 if args.quick else args.episodes
+    return EvaluationPlan(Path(args.out or default), request, episodes, args.workers, args.quick)
+
+
+def shipped_model(plan: EvaluationPlan):
+    """The shipped pipeline trained on the default recording (quick: 2 + 2 runs of 16 frames),
+    as :func:`diva.method.pipeline.train_pipeline` returns it."""
+    from diva.method.pipeline import train_pipeline
+
+    runs, steps = (2, 16) if plan.quick else (11, 128)
+    with tempfile.TemporaryDirectory() as tmp:
+        return train_pipeline(default_recording(Path(tmp) / "logs", runs, steps), plan.request)

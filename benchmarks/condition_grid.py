@@ -14,53 +14,37 @@ bootstrap 95 % interval.
 
 from __future__ import annotations
 
-import argparse
 import sys
-import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _data import default_recording, share_of_oracle  # noqa: E402
-from _provenance import RESULTS, Provenance, write_report  # noqa: E402
+from _data import evaluation_plan, share_of_oracle, shipped_model  # noqa: E402
+from _provenance import Provenance, write_report  # noqa: E402
 
 from diva.experiments.evaluation import evaluate_policies, summarise  # noqa: E402
 from diva.experiments.policies import PolicySpec  # noqa: E402
 from diva.experiments.protocol import EVAL_MAX_STEPS, HELD_OUT_SEED  # noqa: E402
-from diva.method.pipeline import TrainingRequest, train_pipeline  # noqa: E402
 
 LAYOUTS = ("lab", "empty", "random")
 LEADERS = ("braitenberg", "go_ahead")
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument(
-        "--quick", action="store_true", help="2 + 2 runs of 16 steps, threshold and C given, 2 episodes"
+    plan = evaluation_plan(
+        __doc__, "condition_grid", "2 + 2 runs of 16 steps, threshold and C given, 2 episodes"
     )
-    parser.add_argument("--out", help="report (default: results/condition_grid.json; --quick: runs/...)")
-    args = parser.parse_args()
-    out = Path(
-        args.out
-        or (Path("runs") / "condition_grid_quick.json" if args.quick else RESULTS / "condition_grid.json")
-    )
-    runs, steps = (2, 16) if args.quick else (11, 128)
-    request = TrainingRequest(threshold=120, C=1e-5) if args.quick else TrainingRequest()
-    episodes = 2 if args.quick else args.episodes
     with Provenance() as run:
-        with tempfile.TemporaryDirectory() as tmp:
-            trained = train_pipeline(default_recording(Path(tmp) / "logs", runs, steps), request)
+        trained = shipped_model(plan)
         spec = PolicySpec.from_model("DiVA", trained.model)
         oracle = PolicySpec("Oracle", "oracle", actions=spec.actions)
         cells = [
-            evaluate_cell(spec, oracle, layout, leader, episodes, args.workers)
+            evaluate_cell(spec, oracle, layout, leader, plan.episodes, plan.workers)
             for layout in LAYOUTS
             for leader in LEADERS
         ]
     report = {
-        "episodes": episodes,
+        "episodes": plan.episodes,
         "seed": HELD_OUT_SEED,
         "max_steps": EVAL_MAX_STEPS,
         "settings": trained.settings.describe(),
@@ -68,8 +52,8 @@ def main() -> None:
         "cells": cells,
     }
     print_grid(report)
-    write_report(out, report, run)
-    print(f"wrote {out}")
+    write_report(plan.out, report, run)
+    print(f"wrote {plan.out}")
 
 
 def evaluate_cell(

@@ -14,15 +14,14 @@ the fewest runs whose share is within 5 points of the best share measured.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _data import share_of_oracle  # noqa: E402
-from _provenance import RESULTS, Provenance, write_report  # noqa: E402
+from _data import evaluation_plan, share_of_oracle  # noqa: E402
+from _provenance import Provenance, write_report  # noqa: E402
 
 from diva.experiments.evaluation import evaluate_policies, summarise  # noqa: E402
 from diva.experiments.policies import PolicySpec  # noqa: E402
@@ -36,39 +35,30 @@ KNEE_POINTS = 0.05  # the knee: within this share of the best
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument(
-        "--quick", action="store_true", help="1 and 2 runs of 16 steps, threshold and C given, 2 episodes"
+    plan = evaluation_plan(
+        __doc__, "runs_recorded", "1 and 2 runs of 16 steps, threshold and C given, 2 episodes"
     )
-    parser.add_argument("--out", help="report (default: results/runs_recorded.json; --quick: runs/...)")
-    args = parser.parse_args()
-    default = Path("runs") / "runs_recorded_quick.json" if args.quick else RESULTS / "runs_recorded.json"
-    out = Path(args.out or default)
-    counts, steps = ((1, 2), 16) if args.quick else (COUNTS, 128)
-    request = TrainingRequest(threshold=120, C=1e-5) if args.quick else TrainingRequest()
-    episodes = 2 if args.quick else args.episodes
+    counts, steps = ((1, 2), 16) if plan.quick else (COUNTS, 128)
     with Provenance() as run:
-        specs, trained = train_each(counts, steps, request)
+        specs, trained = train_each(counts, steps, plan.request)
         oracles = [PolicySpec(f"Oracle | {a}", "oracle", actions=a) for a in ("paper", "speed")]
         results = evaluate_policies(
-            specs + oracles, episodes, HELD_OUT_SEED, {"layout": "lab"}, EVAL_MAX_STEPS, args.workers
+            specs + oracles, plan.episodes, HELD_OUT_SEED, {"layout": "lab"}, EVAL_MAX_STEPS, plan.workers
         )
     rows = [row(n, t, results) for n, t in zip(counts, trained, strict=True)]
     knee = min(
         r["runs_per_protocol"] for r in rows if r["share"] >= max(x["share"] for x in rows) - KNEE_POINTS
     )
     report = {
-        "episodes": episodes,
+        "episodes": plan.episodes,
         "seed": HELD_OUT_SEED,
         "frames_per_run": steps,
         "rows": rows,
         "knee_runs_per_protocol": knee,
     }
     print_curve(report)
-    write_report(out, report, run)
-    print(f"wrote {out}")
+    write_report(plan.out, report, run)
+    print(f"wrote {plan.out}")
 
 
 def train_each(counts: tuple[int, ...], steps: int, request: TrainingRequest):

@@ -296,6 +296,12 @@ def detectors_table() -> str:
     return table(header, rows) + "\n" + provenance(d)
 
 
+def share_with_ci(row: dict) -> str:
+    """A row's share of the Oracle, in %, with its 95 % interval."""
+    lo, hi = row["share_ci"]
+    return f"{100 * row['share']:.0f} % ({100 * lo:.0f}–{100 * hi:.0f})"
+
+
 def _not_yet(name: str) -> str | None:
     if not (BENCH / f"{name}.json").exists():
         return f"*`python benchmarks/{name}.py` writes `benchmarks/results/{name}.json`; not yet run.*\n"
@@ -331,7 +337,7 @@ def condition_grid_table() -> str:
     d = _load(BENCH / "condition_grid.json")
     rows = [
         [c["layout"], c["leader"], with_ci(c["diva"]), with_ci(c["oracle"]),
-         f"{100 * c['share']:.0f} % ({100 * c['share_ci'][0]:.0f}–{100 * c['share_ci'][1]:.0f})"]
+         share_with_ci(c)]
         for c in d["cells"]
     ]  # fmt: skip
     header = ["layout", "leader", "DiVA follow steps (95 % CI)", "Oracle", "share of the Oracle (95 % CI)"]
@@ -348,7 +354,7 @@ def runs_recorded_table() -> str:
     d = _load(BENCH / "runs_recorded.json")
     rows = [
         [r["runs_per_protocol"], r["runs"], r["settings"], with_ci(r["diva"]),
-         f"{100 * r['share']:.0f} % ({100 * r['share_ci'][0]:.0f}–{100 * r['share_ci'][1]:.0f})"]
+         share_with_ci(r)]
         for r in d["rows"]
     ]  # fmt: skip
     header = [
@@ -372,7 +378,7 @@ def lookahead_table() -> str:
     d = _load(BENCH / "lookahead.json")
     rows = [
         [r["lookahead"], with_ci(r["follow"]),
-         f"{100 * r['share']:.0f} % ({100 * r['share_ci'][0]:.0f}–{100 * r['share_ci'][1]:.0f})"]
+         share_with_ci(r)]
         for r in d["rows"]
     ]  # fmt: skip
     note = f"\nThe shipped model: {d['settings']}; {d['episodes']} episodes, seeds {d['seed']} on.\n\n"
@@ -385,10 +391,9 @@ def lookahead_table() -> str:
 
 def speed_table(name: str) -> str:
     """A speed benchmark's figures: each beside its baseline of the same run, as ratios."""
-    path = BENCH / f"{name}.json"
-    if not path.exists():
-        return f"*`python benchmarks/{name}.py` writes `benchmarks/results/{name}.json`; not yet run.*\n"
-    data = _load(path)
+    if missing := _not_yet(name):
+        return missing
+    data = _load(BENCH / f"{name}.json")
     rows = [[r["what"], r["figure"], r["baseline"], f"{r['ratio']:.2f}×"] for r in data["rows"]]
     return table(["measured", "figure", "baseline, same run", "ratio"], rows) + "\n" + provenance(data)
 

@@ -231,18 +231,17 @@ class StackedViews:
             np.asarray(grids, dtype=np.float64).reshape(len(grids), int(np.prod(np.shape(grids)[1:])))
             for _, grids, _ in views
         ]
-        self.flat = np.concatenate(flat)  # (n views, n_features)
-        self.sparse = sp.csr_matrix(self.flat)  # the same, for the controller's products
+        self.sparse = sp.csr_matrix(np.concatenate(flat))  # (n views, n_features), for one product
         self.bounds = np.cumsum([0] + [len(f) for f in flat])
         # (n views, Action values) bool: the actions that undo each view's displacement
-        undoes = np.zeros((len(self.flat), max(int(a) for a in Action) + 1), dtype=bool)
+        undoes = np.zeros((self.sparse.shape[0], max(int(a) for a in Action) + 1), dtype=bool)
         for c, correct in enumerate(self.correct):
             undoes[self.bounds[c] : self.bounds[c + 1], correct.astype(int)] = True
         self.undoes = undoes
 
     def __iter__(self):
         for c, name in enumerate(self.names):
-            grids = self.flat[self.bounds[c] : self.bounds[c + 1]].reshape(self.shapes[c])
+            grids = self.sparse[self.bounds[c] : self.bounds[c + 1]].toarray().reshape(self.shapes[c])
             yield name, grids, tuple(self.correct[c].tolist())
 
     def __len__(self) -> int:
