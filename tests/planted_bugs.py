@@ -269,6 +269,27 @@ BUGS = [
         "np.repeat(np.arange(len(sizes))[::-1], sizes)",
         "tests/test_selection.py",
     ),
+    (
+        "the vector env resizes its frames bilinearly, not by area as ResizeObservation",
+        "diva_gym/vector_env.py",
+        "interpolation=cv2.INTER_AREA",
+        "interpolation=cv2.INTER_LINEAR",
+        "tests/test_vector_env.py",
+    ),
+    (
+        "diva run --lookahead never reaches the episodes' controller",
+        "diva/experiments/policies.py",
+        'given = (("mode", mode), ("margin", margin), ("lookahead", lookahead))',
+        'given = (("mode", mode), ("margin", margin))',
+        "tests/test_cli.py",
+    ),
+    (
+        "sparse views are decided in reverse order",
+        "diva/method/controller.py",
+        "                grids\n                if grids.format",
+        "                grids[::-1]\n                if grids.format",
+        "tests/test_controller.py",
+    ),
 ]
 
 

@@ -242,8 +242,9 @@ def test_decide_views_decides_each_grid_as_act_would(settings, intercept):
         expected.append(int(controller.decide(controller.values_of(grid))))
     np.testing.assert_array_equal(controller.decide_views(grids), expected)
     assert len(set(expected)) > 1  # the grids call for different actions
-    flat = sp.csr_matrix(grids.reshape(len(grids), -1))  # the selection's stacked views
-    np.testing.assert_array_equal(controller.decide_views(flat), expected)
+    for dtype in (np.float64, np.float32):  # the selection's stacked views (float64), and converted
+        flat = sp.csr_matrix(grids.reshape(len(grids), -1), dtype=dtype)
+        np.testing.assert_array_equal(controller.decide_views(flat), expected)
 
 
 def test_a_tie_is_ahead():
