@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from arena.actions import Action
+from arena.actions import VELOCITY_UNITS, Action
 from arena.camera import Camera
 from arena.config import MIN_START_DISTANCE, ArenaConfig
 from arena.ground_truth import GroundTruth, ground_truth_action, relative_bearing_distance
@@ -44,16 +44,14 @@ class Arena:
         self.camera: Camera | None = None
         self.steps = 0
         cfg = self.config
-        # Each action's (left, right) wheel commands (m/s): a turn adds the wheel-speed
-        # difference that turns the robot by cfg.turn_angle over the step. Derived once; the
-        # config is frozen.
+        # Each action's (left, right) wheel commands (m/s), from its VELOCITY_UNITS: a turn
+        # adds the wheel-speed difference that turns the robot by cfg.turn_angle over the
+        # step. Derived once; the config is frozen.
         speed = cfg.robot.speed
         turn = cfg.turn_rate * cfg.robot.wheel_base / 2
         self._wheel_speeds = {
-            int(Action.AHEAD): (speed, speed),
-            int(Action.RIGHT): (speed + turn, speed - turn),
-            int(Action.LEFT): (speed - turn, speed + turn),
-            int(Action.STOP): (0.0, 0.0),
+            int(a): (linear * speed - angular * turn, linear * speed + angular * turn)
+            for a, (linear, angular) in VELOCITY_UNITS.items()
         }
         self._half_fov, self._turn_angle = cfg.camera.hfov / 2, cfg.turn_angle
 

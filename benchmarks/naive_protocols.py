@@ -23,6 +23,7 @@ from pathlib import Path
 
 from _provenance import Provenance
 
+from arena.actions import ACTION_SETS
 from diva.experiments.evaluation import evaluate_policies, summarise
 from diva.experiments.policies import PolicySpec
 from diva.experiments.protocol import EVAL_SEED
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     run = Provenance.start()
     chosen, specs = _chosen_models(trajectories, steps, grid)
-    specs += [PolicySpec("Oracle | paper", "oracle"), PolicySpec("Oracle | speed", "oracle", actions="speed")]
+    specs += [PolicySpec(f"Oracle | {a}", "oracle", actions=a) for a in ACTION_SETS]
     results = evaluate_policies(specs, episodes, EVAL_SEED, workers=args.workers)
     summary = {name: summarise(res) for name, res in results.items()}
     _print_table(chosen, summary)
@@ -109,20 +110,20 @@ def _chosen_models(trajectories: int, steps: int, grid: SelectionGrid) -> tuple[
 
 
 def _print_table(chosen: dict, summary: dict) -> None:
-    oracle = {a: summary[f"Oracle | {a}"]["mean"] for a in ("paper", "speed")}
+    oracle = {a: summary[f"Oracle | {a}"]["mean"] for a in ACTION_SETS}
     print(
         f"{'naive logs':<40} {'frames':>6} {'threshold':>9} {'actions':>8} "
         f"{'mean [95% CI]':>22} {'of Oracle':>9}"
     )
     for name, row in chosen.items():
-        for actions in ("paper", "speed"):
+        for actions in ACTION_SETS:
             s = summary[f"{name} | {actions}"]
             lo, hi = s["mean_ci"]
             print(
                 f"{name:<40} {row['frames']:>6} {row['threshold']:>9} {actions:>8} "
                 f"{s['mean']:>8.1f} [{lo:5.1f}, {hi:5.1f}] {100 * s['mean'] / oracle[actions]:>8.0f}%"
             )
-    for actions in ("paper", "speed"):
+    for actions in ACTION_SETS:
         s = summary[f"Oracle | {actions}"]
         print(
             f"{'Oracle':<40} {'':>6} {'':>9} {actions:>8} {s['mean']:>8.1f} [{s['mean_ci'][0]:5.1f}, "

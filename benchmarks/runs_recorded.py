@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _data import evaluation_plan, share_of_oracle  # noqa: E402
 from _provenance import Provenance, write_report  # noqa: E402
 
+from arena.actions import ACTION_SETS  # noqa: E402
 from diva.experiments.evaluation import evaluate_policies, summarise  # noqa: E402
 from diva.experiments.policies import PolicySpec  # noqa: E402
 from diva.experiments.protocol import EVAL_MAX_STEPS, HELD_OUT_SEED  # noqa: E402
@@ -41,7 +42,7 @@ def main() -> None:
     counts, steps = ((1, 2), 16) if plan.quick else (COUNTS, 128)
     with Provenance() as run:
         specs, trained = train_each(counts, steps, plan.request)
-        oracles = [PolicySpec(f"Oracle | {a}", "oracle", actions=a) for a in ("paper", "speed")]
+        oracles = [PolicySpec(f"Oracle | {a}", "oracle", actions=a) for a in ACTION_SETS]
         results = evaluate_policies(
             specs + oracles, plan.episodes, HELD_OUT_SEED, {"layout": "lab"}, EVAL_MAX_STEPS, plan.workers
         )

@@ -497,7 +497,7 @@ def shipped_diva() -> dict[str, float]:
     if not path.exists():
         return {}
     evaluation = json.loads(path.read_text())["evaluation"]
-    names = {"paper": "DiVA-sel (paper actions)", "speed": "DiVA-sel (speed actions)"}
+    names = {a: f"DiVA-sel ({a} actions)" for a in ("paper", "speed", "spin")}
     return {actions: evaluation[name]["mean"] for actions, name in names.items() if name in evaluation}
 
 

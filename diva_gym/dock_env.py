@@ -37,14 +37,16 @@ class DiVADockEnv(ArenaEnv):
     ## Action Space
 
     `Discrete(3)` with `actions="paper"` (the default), `Discrete(4)` with
-    `actions="speed"`, as `DiVAFollow-v0`:
+    `actions="speed"`, `Discrete(6)` with `actions="spin"`, as `DiVAFollow-v0`:
 
-    | Num | Action | Effect over the 0.5 s step                                   | sets         |
-    |-----|--------|--------------------------------------------------------------|--------------|
-    | 0   | AHEAD  | both wheels at the nominal 0.12 m/s                          | paper, speed |
-    | 1   | RIGHT  | an arc: forward at 0.12 m/s while turning 13.0 deg clockwise | paper, speed |
-    | 2   | LEFT   | the same arc, counter-clockwise                              | paper, speed |
-    | 3   | STOP   | both wheels commanded to zero                                | speed        |
+    | Num | Action     | Effect over the 0.5 s step                                   | sets               |
+    |-----|------------|--------------------------------------------------------------|--------------------|
+    | 0   | AHEAD      | both wheels at the nominal 0.12 m/s                          | paper, speed, spin |
+    | 1   | RIGHT      | an arc: forward at 0.12 m/s while turning 13.0 deg clockwise | paper, speed, spin |
+    | 2   | LEFT       | the same arc, counter-clockwise                              | paper, speed, spin |
+    | 3   | STOP       | both wheels commanded to zero                                | speed, spin        |
+    | 4   | SPIN_RIGHT | a turn in place: 13.0 deg clockwise, no forward motion       | spin               |
+    | 5   | SPIN_LEFT  | the same turn in place, counter-clockwise                    | spin               |
 
     An action outside the space raises a `ValueError`.
 
@@ -89,7 +91,8 @@ class DiVADockEnv(ArenaEnv):
     * `render_mode`: `None`, `"rgb_array"` (top-down view and camera frame side by side)
       or `"human"` (the same in a pygame window).
     * `layout`: `"lab"`, `"empty"`, or `None` for a layout drawn from the reset seed.
-    * `actions`: `"paper"` (AHEAD, RIGHT, LEFT) or `"speed"` (the same and STOP).
+    * `actions`: `"paper"` (AHEAD, RIGHT, LEFT), `"speed"` (the same and STOP) or
+      `"spin"` (the speed set and the turns in place, SPIN_RIGHT and SPIN_LEFT).
     * `lost_after`: consecutive unseen steps that lose the dock (default 3, 1.5 s).
     * `camera`, `robot`, `drift`: overrides of `arena.config`'s configs, as a dict of
       fields or a config instance.

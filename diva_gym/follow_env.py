@@ -32,14 +32,17 @@ class DiVAFollowEnv(ArenaEnv):
     ## Action Space
 
     `Discrete(3)` with `actions="paper"` (the default, the paper's set), `Discrete(4)`
-    with `actions="speed"`; the numbers are the `arena.actions.Action` enum:
+    with `actions="speed"`, `Discrete(6)` with `actions="spin"`; the numbers are the
+    `arena.actions.Action` enum:
 
-    | Num | Action | Effect over the 0.5 s step                                   | sets         |
-    |-----|--------|--------------------------------------------------------------|--------------|
-    | 0   | AHEAD  | both wheels at the nominal 0.12 m/s                          | paper, speed |
-    | 1   | RIGHT  | an arc: forward at 0.12 m/s while turning 13.0 deg clockwise | paper, speed |
-    | 2   | LEFT   | the same arc, counter-clockwise                              | paper, speed |
-    | 3   | STOP   | both wheels commanded to zero                                | speed        |
+    | Num | Action     | Effect over the 0.5 s step                                   | sets               |
+    |-----|------------|--------------------------------------------------------------|--------------------|
+    | 0   | AHEAD      | both wheels at the nominal 0.12 m/s                          | paper, speed, spin |
+    | 1   | RIGHT      | an arc: forward at 0.12 m/s while turning 13.0 deg clockwise | paper, speed, spin |
+    | 2   | LEFT       | the same arc, counter-clockwise                              | paper, speed, spin |
+    | 3   | STOP       | both wheels commanded to zero                                | speed, spin        |
+    | 4   | SPIN_RIGHT | a turn in place: 13.0 deg clockwise, no forward motion       | spin               |
+    | 5   | SPIN_LEFT  | the same turn in place, counter-clockwise                    | spin               |
 
     13.0 deg = atan(64 / f) for the focal length f = 277 px: one turn shifts the view
     by 64 px at its centre. An action outside the space raises a `ValueError`.
@@ -85,7 +88,8 @@ class DiVAFollowEnv(ArenaEnv):
     * `leader`: `"braitenberg"` or `"go_ahead"`.
     * `layout`: `"lab"` (a fixed lab), `"empty"`, or `None` for a layout drawn from the
       reset seed.
-    * `actions`: `"paper"` (AHEAD, RIGHT, LEFT) or `"speed"` (the same and STOP).
+    * `actions`: `"paper"` (AHEAD, RIGHT, LEFT), `"speed"` (the same and STOP) or
+      `"spin"` (the speed set and the turns in place, SPIN_RIGHT and SPIN_LEFT).
     * `lost_after`: consecutive unseen steps that mean the track is lost (default 3,
       1.5 s; the drift calibration against the paper uses the same rule).
     * `camera`, `robot`, `drift`: overrides of `arena.config.CameraConfig`,

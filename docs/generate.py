@@ -65,16 +65,23 @@ def follow_table() -> str:
     """The shipped pipeline beside the paper's, the Oracles and the baselines."""
     r = _load(RESULTS)
     ev, held = r["evaluation"], r["held_out"]["evaluation"]
-    oracle = {"paper": ev["Oracle"]["mean"], "speed": ev["Oracle (speed actions)"]["mean"]}
-    held_oracle = {"paper": held["Oracle"]["mean"], "speed": held["Oracle (speed actions)"]["mean"]}
+    oracles = {"paper": "Oracle", "speed": "Oracle (speed actions)", "spin": "Oracle (spin actions)"}
+    oracle = {a: ev[name]["mean"] for a, name in oracles.items()}
+    held_oracle = {a: held[name]["mean"] for a, name in oracles.items()}
+    shipped = r["selected"]["shipped_actions"]
+
+    def selected(actions: str) -> str:
+        what = "(what `diva train` ships)" if actions == shipped else f"with the {actions} actions"
+        return f"**DiVA-sel**, the shipped pipeline {what}"
+
     rows = []
     for name, label, actions in (
         ("DiVA", "DiVA, the paper's pipeline", "paper"),
-        ("DiVA-sel (paper actions)", "**DiVA-sel**, the shipped pipeline, the paper's actions", "paper"),
-        ("DiVA-sel (speed actions)", "**DiVA-sel**, the shipped pipeline (what `diva train` ships)", "speed"),
-        ("Iterative DiVA-sel", "Iterative DiVA-sel (§5: + its own runs)", "speed"),
+        *((f"DiVA-sel ({a} actions)", selected(a), a) for a in oracles),
+        ("Iterative DiVA-sel", "Iterative DiVA-sel (§5: + its own runs)", shipped),
         ("Oracle", "Oracle (privileged: reads the ground truth)", "paper"),
         ("Oracle (speed actions)", "STOP-Oracle (privileged: reads the ground truth)", "speed"),
+        ("Oracle (spin actions)", "STOP-and-spin Oracle (privileged: reads the ground truth)", "spin"),
         ("GoAhead", "GoAhead (π0)", "paper"),
         ("Random", "Random", "paper"),
     ):
@@ -168,7 +175,9 @@ def naive_protocols_table() -> str:
     ev = n["evaluation"]
     rows = []
     for name, chosen in n["chosen"].items():
-        for actions in ("paper", "speed"):
+        for actions in ("paper", "speed", "spin"):
+            if f"{name} | {actions}" not in ev:  # measured before the spin set
+                continue
             s = ev[f"{name} | {actions}"]
             share = 100 * s["mean"] / ev[f"Oracle | {actions}"]["mean"]
             rows.append([name, chosen["frames"], chosen["threshold"], actions, with_ci(s), f"{share:.0f} %"])

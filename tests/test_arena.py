@@ -433,7 +433,7 @@ def test_nan_wheel_speed_is_refused():
 def test_invalid_action_is_refused():
     arena = Arena()
     arena.reset(seed=0)
-    for bad in (4, -1, 1.5, "2", True, np.bool_(True), None):
+    for bad in (6, -1, 1.5, "2", True, np.bool_(True), None):
         with pytest.raises(ValueError, match="action"):
             arena.step(bad)
     arena.step(np.int64(3))  # STOP, as any integer type

@@ -188,7 +188,7 @@ def test_naive_protocols_quick(tmp_path):
     report = tmp_path / "runs" / "naive_protocols_quick.json"  # the default of a quick run
     data = json.loads(report.read_text())
     assert [row["frames"] for row in data["chosen"].values()] == [32, 64, 64]
-    assert len(data["evaluation"]) == 3 * 2 + 2  # three log sets x two action sets, and both Oracles
+    assert len(data["evaluation"]) == 3 * 3 + 3  # three log sets x three action sets, and each Oracle
     assert "of Oracle" in stdout
 
 
@@ -211,14 +211,14 @@ def test_docking_quick(tmp_path):
     stdout = quick_run("docking.py", tmp_path)
     data = json.loads((tmp_path / "runs" / "docking_quick.json").read_text())
     methods = [row["method"] for row in data["rows"]]
-    assert methods[:5] == [
-        f"DiVA (paper actions){' — shipped' if data['chosen']['actions'] == 'paper' else ''}",
-        f"DiVA (speed actions){' — shipped' if data['chosen']['actions'] == 'speed' else ''}",
+    shipped = data["chosen"]["actions"]
+    assert methods[:6] == [
+        *(f"DiVA ({a} actions){' — shipped' if shipped == a else ''}" for a in ("paper", "speed", "spin")),
         "Oracle",
         "GoAhead",
         "Random",
     ]
-    oracle = data["rows"][2]
+    oracle = data["rows"][3]
     assert oracle["docked_share"] == 1.0 and oracle["episodes"] == 4 and len(oracle["docked"]) == 4
     assert data["pooled"][0]["method"] == "PPO (1 seeds)" and "docked [95% CI]" in stdout
     assert (tmp_path / "runs" / "docking_quick.png").stat().st_size > 0

@@ -67,7 +67,7 @@ def test_train_selects_every_setting_from_the_logs(model, capsys):
     assert meta["version"] == 3 and meta["estimator"]["class"] == "RankSVM"
     selection = meta["notes"]["selection"]
     best = selection["best"]
-    assert meta["controller"]["actions"] == selection["actions"] in ("paper", "speed")
+    assert meta["controller"]["actions"] == selection["actions"] in ("paper", "speed", "spin")
     assert meta["features"]["threshold"] == best["threshold"]
     assert meta["estimator"]["params"]["C"] == best["C"]
     assert meta["controller"]["transition"]["wrap"] == best["wrap"]
@@ -341,11 +341,13 @@ def test_evaluate_writes_results_and_figures(logs, tmp_path, capsys):
         "DiVA",
         "Oracle",
         "Oracle (speed actions)",
+        "Oracle (spin actions)",
         "DiVA-sel (paper actions)",
         "DiVA-sel (speed actions)",
+        "DiVA-sel (spin actions)",
     }
     assert all(s["episodes"] == 2 for s in results["held_out"]["evaluation"].values())
-    assert results["selected"]["shipped_actions"] in ("paper", "speed")
+    assert results["selected"]["shipped_actions"] in ("paper", "speed", "spin")
     assert results["selected"]["training_runs"] == 6 and results["selected"]["iterative"]["own_runs"] == 2
     assert set(results["blocks"]) == {"1", "2", "4", "16"}
     for name in ("shipped", "selected_paper", "selected_speed", "diva", "noisy", "reg"):

@@ -187,10 +187,11 @@ def test_shipped_models_and_iterative_diva(tmp_path):
     record_logs(tmp_path, trajectories=2, steps=16, protocol="both")
     trajs = read_trajectories([tmp_path])
     shipped = select_models(trajs, SelectionGrid(thresholds=(120,), Cs=(1e-6,), wraps=(False,), folds=2))
-    assert set(shipped.models) == {"paper", "speed"}
+    assert set(shipped.models) == {"paper", "speed", "spin"}
     assert {a: m.controller.actions for a, m in shipped.models.items()} == {
         "paper": "paper",
         "speed": "speed",
+        "spin": "spin",
     }
     assert shipped.models[shipped.shipped] is shipped.selection.model
     model, own = iterate(trajs, shipped, runs=2, steps=12)

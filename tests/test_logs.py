@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from arena.actions import Action
 from diva.experiments.training import prepend_irrelevant
 from diva.method.features import KeypointGrid
 from diva.method.training_data import training_set
@@ -268,7 +269,7 @@ def test_any_steps_csv_cell_gives_a_trajectory_or_a_log_error(tmp_path_factory, 
         assert "log" in str(exc)
         return
     assert np.isfinite(traj.times).all() and (np.diff(traj.times) >= 0).all()
-    assert np.isin(traj.actions, [0, 1, 2, 3]).all()
+    assert np.isin(traj.actions, [int(a) for a in Action]).all()
     distance = traj.truth["distance"]  # NaN: unknown (the NOISY lesion's frames)
     assert (np.isnan(distance) | np.isfinite(distance) & (distance >= 0)).all()
 

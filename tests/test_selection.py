@@ -134,9 +134,11 @@ def test_displaced_views_and_what_undoes_them():
     views = {name: (grids, correct) for name, grids, correct in displaced_views(frame[None], features, 64)}
     assert len(views) == 17
     assert views["centred"][1] == (Action.AHEAD, Action.STOP)
-    assert views["left 1"][1] == (Action.LEFT,) and views["right 2"][1] == (Action.RIGHT,)
+    # a sideways displacement is undone by the turn toward it, as an arc or in place
+    left, right = (Action.LEFT, Action.SPIN_LEFT), (Action.RIGHT, Action.SPIN_RIGHT)
+    assert views["left 1"][1] == left and views["right 2"][1] == right
     assert views["near x1.5"][1] == (Action.STOP,) and views["far x2"][1] == (Action.AHEAD,)
-    assert views["near x2 left 1"][1] == (Action.LEFT,) and views["far x1.5 right 1"][1] == (Action.RIGHT,)
+    assert views["near x2 left 1"][1] == left and views["far x1.5 right 1"][1] == right
     grid = features(frame).astype(np.float64)
     np.testing.assert_array_equal(views["centred"][0][0], grid)
     np.testing.assert_array_equal(views["left 1"][0][0], shift(grid, 16, wrap=False))  # leader left of centre
@@ -223,9 +225,12 @@ def test_what_the_criterion_meant_in_the_lab_is_the_committed_study():
     best = study["selection"]["best"]
     assert study["selection"]["actions"] == selection.SINGLE_RUN["actions"]
     assert (best["threshold"], best["C"]) == (selection.SINGLE_RUN["threshold"], selection.SINGLE_RUN["C"])
-    for actions, (wrap, scales) in selection.SINGLE_RUN_CONTROLLER.items():
+    for actions in study["by_action_set"]:
         chosen = study["by_action_set"][actions]["chosen_by_accuracy"]
+        wrap, scales = selection.SINGLE_RUN_CONTROLLER[actions]
         assert (chosen["wrap"], tuple(chosen["scales"])) == (wrap, scales), actions
+    # the study predates the spin set: one run of it takes the speed set's controller
+    assert selection.SINGLE_RUN_CONTROLLER["spin"] == selection.SINGLE_RUN_CONTROLLER["speed"]
     text = selection.explain_accuracy(0.549, "speed")
     assert "settings scoring 0.5-0.7 followed a leader for a median of 53 steps" in text
 
@@ -315,7 +320,8 @@ def test_a_set_asked_for_takes_the_c_of_the_best_value_not_its_own_best_c(logs, 
     # (actions, threshold, C): accuracy; the best of all is the paper set's at (120, 1e-5)
     table = {("paper", 120, 1e-5): 0.9, ("paper", 120, 1e-7): 0.5, ("speed", 120, 1e-5): 0.6}
     table.update({("speed", 120, 1e-7): 0.8})  # the speed set's own best C at 120 is another
-    table.update({(a, 60, C): 0.3 for a in ("paper", "speed") for C in (1e-5, 1e-7)})
+    table.update({(a, 60, C): 0.3 for a in ("paper", "speed", "spin") for C in (1e-5, 1e-7)})
+    table.update({("spin", 120, C): 0.4 for C in (1e-5, 1e-7)})
 
     def from_table(controller, views):
         key = (controller.settings.actions, controller.model.features.threshold, controller.model.estimator.C)

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+from arena.actions import Action
 from diva.cli import main
 from diva.experiments.recording import record_logs
 from diva.method.model import ValueModel
@@ -235,7 +236,7 @@ def test_minari_export_round_trips_and_holds_the_env_quantities(recording, minar
         assert {k: v for k, v in b.meta.items() if k != "origin"} == a.meta
     dataset = minari.load_dataset("diva/naive-v0")  # Minari's own reader
     assert dataset.total_episodes == 3 and dataset.total_steps == sum(len(t) - 1 for t in trajs)
-    assert dataset.observation_space.shape == (240, 320, 1) and dataset.action_space.n == 4
+    assert dataset.observation_space.shape == (240, 320, 1) and dataset.action_space.n == len(Action)
     episode = list(dataset.iterate_episodes())[-1]
     assert episode.observations.shape == (16, 240, 320, 1) and episode.actions.shape == (15,)
     assert list(episode.rewards) == [1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 0, 1, 1, 1, 0]  # visible after each step

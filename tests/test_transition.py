@@ -22,8 +22,9 @@ def test_table3():
 
 
 def test_table3_is_consistent():
-    # l(a, a') = u(a') - u(a) with u(AHEAD) = 0, u(RIGHT) = 1, u(LEFT) = -1; STOP does not turn
-    u = {A: 0, R: 1, L: -1, S: 0}
+    # l(a, a') = u(a') - u(a) with u(AHEAD) = 0, u(RIGHT) = 1, u(LEFT) = -1; STOP does not
+    # turn; a spin turns as far as the arc of its side
+    u = {A: 0, R: 1, L: -1, S: 0, Action.SPIN_RIGHT: 1, Action.SPIN_LEFT: -1}
     for a, b in itertools.product(Action, Action):
         assert shift_units(a, b) == u[b] - u[a]
         assert shift_units(a, b) == -shift_units(b, a)

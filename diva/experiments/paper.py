@@ -100,8 +100,12 @@ class ExperimentConfig:
 
 
 PAPER_LABELS = {"diva": "DiVA", "noisy": "NOISY-DiVA", "reg": "REG-DiVA"}
-SELECTED_LABELS = {"paper": "DiVA-sel (paper actions)", "speed": "DiVA-sel (speed actions)"}
-ORACLE_LABELS = {"paper": "Oracle", "speed": "Oracle (speed actions)"}
+SELECTED_LABELS = {
+    "paper": "DiVA-sel (paper actions)",
+    "speed": "DiVA-sel (speed actions)",
+    "spin": "DiVA-sel (spin actions)",
+}
+ORACLE_LABELS = {"paper": "Oracle", "speed": "Oracle (speed actions)", "spin": "Oracle (spin actions)"}
 ITERATIVE_LABEL = "Iterative DiVA-sel"
 
 
@@ -282,6 +286,7 @@ def _baseline_specs() -> list[tuple[PolicySpec, int | None]]:
         PolicySpec("Random", "random", seed=1),
         PolicySpec(ORACLE_LABELS["paper"], "oracle"),
         PolicySpec(ORACLE_LABELS["speed"], "oracle", actions="speed"),
+        PolicySpec(ORACLE_LABELS["spin"], "oracle", actions="spin"),
     ]
     return [(spec, None) for spec in specs]
 
@@ -484,7 +489,7 @@ def summary_table(results: dict) -> str:
     """A plain-text table of the evaluation, with the paper's claims beside it."""
     ev = results["evaluation"]
     order = ["DiVA", "NOISY-DiVA", "REG-DiVA", "GoAhead", "Random", "Oracle"]
-    order += [*SELECTED_LABELS.values(), ITERATIVE_LABEL, ORACLE_LABELS["speed"]]
+    order += [*SELECTED_LABELS.values(), ITERATIVE_LABEL, ORACLE_LABELS["speed"], ORACLE_LABELS["spin"]]
     order += [n for n in results["variants"] if n not in order]
     order += [n for n in ev if n.startswith("DiVA d=")]
     lines = _rows(ev, order, results["variants"])

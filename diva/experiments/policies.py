@@ -60,8 +60,9 @@ class OraclePolicy:
 
     With ``actions="speed"`` (the STOP-Oracle) it also waits (STOP) when the leader is
     visible, straight ahead and closer than ``stop_distance`` metres, so that it never
-    runs into a leader that slows down. An upper bound for this task and action set,
-    not a learner.
+    runs into a leader that slows down. With ``actions="spin"`` it also turns in place
+    (SPIN_RIGHT, SPIN_LEFT) toward a leader that is that close but off to one side. An
+    upper bound for this task and action set, not a learner.
     """
 
     def __init__(
@@ -75,14 +76,18 @@ class OraclePolicy:
 
     def act(self, obs: np.ndarray, info: dict) -> Action:
         action = Action(int(info["gt_action"]))
-        if (
-            Action.STOP in self.actions
-            and action == Action.AHEAD
-            and info["visible"]
-            and info.get("leader_distance", np.inf) < self.stop_distance  # docking: never waits
-        ):
+        waits = Action.STOP in self.actions and action == Action.AHEAD
+        spins = Action.SPIN_LEFT in self.actions and action != Action.AHEAD
+        if not (waits or spins) or not self._close(info):
+            return action
+        if waits:
             return Action.STOP
-        return action
+        return Action.SPIN_LEFT if action == Action.LEFT else Action.SPIN_RIGHT
+
+    def _close(self, info: dict) -> bool:
+        """The leader visible and closer than ``stop_distance`` (docking gives no distance:
+        never close)."""
+        return bool(info["visible"]) and info.get("leader_distance", np.inf) < self.stop_distance
 
 
 class DivaPolicy:

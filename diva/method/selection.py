@@ -198,12 +198,14 @@ def displaced_views(frames: np.ndarray, features: KeypointGrid, delta_px: int) -
         columns = max(1, round(steps * delta_px / features.block))
         return np.stack([shift(g, sign * columns, wrap=False) for g in views])
 
-    # content moved left (a positive shift): the leader is left of centre, and LEFT undoes it
+    # content moved left (a positive shift): the leader is left of centre, and LEFT undoes
+    # the shift, as does SPIN_LEFT (the turn in place); the classes "far x.." test closing in
+    left, right = (Action.LEFT, Action.SPIN_LEFT), (Action.RIGHT, Action.SPIN_RIGHT)
     out: Views = [("centred", grids, (Action.AHEAD, Action.STOP))]
     for steps in SHIFT_STEPS:
         out += [
-            (f"left {steps:g}", shifted(grids, steps, 1), (Action.LEFT,)),
-            (f"right {steps:g}", shifted(grids, steps, -1), (Action.RIGHT,)),
+            (f"left {steps:g}", shifted(grids, steps, 1), left),
+            (f"right {steps:g}", shifted(grids, steps, -1), right),
         ]
     out += [(f"near x{k:g}", views, (Action.STOP,)) for k, views in nearer.items()]
     out += [(f"far x{k:g}", views, (Action.AHEAD,)) for k, views in farther.items()]
@@ -212,8 +214,8 @@ def displaced_views(frames: np.ndarray, features: KeypointGrid, delta_px: int) -
         (f"far x{FAR_FACTORS[0]:g}", farther[FAR_FACTORS[0]]),
     ):
         out += [
-            (f"{name} left 1", shifted(views, 1.0, 1), (Action.LEFT,)),
-            (f"{name} right 1", shifted(views, 1.0, -1), (Action.RIGHT,)),
+            (f"{name} left 1", shifted(views, 1.0, 1), left),
+            (f"{name} right 1", shifted(views, 1.0, -1), right),
         ]
     return out
 
@@ -393,9 +395,10 @@ class Settings:
 # takes the value the selection chooses most often (benchmarks/results/selection_study.json,
 # naive_protocols.json, docs/results/results.json: the speed set, FAST threshold 120 and
 # C = 1e-7 in every shipped choice; no wrap for the speed set, wrap and the scale search for
-# the paper's set, as the study chose for each).
+# the paper's set, as the study chose for each). The study predates the spin set: one run
+# keeps the speed set, and a spin set asked for takes the speed set's controller.
 SINGLE_RUN = {"actions": "speed", "threshold": 120, "C": 1e-7}
-SINGLE_RUN_CONTROLLER = {"speed": (False, (1.0,)), "paper": (True, SCALE_SEARCH)}
+SINGLE_RUN_CONTROLLER = {"speed": (False, (1.0,)), "spin": (False, (1.0,)), "paper": (True, SCALE_SEARCH)}
 
 
 def single_run_settings(

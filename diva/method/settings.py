@@ -38,7 +38,8 @@ class ControllerSettings:
     Parameters
     ----------
     actions : str
-        The action set ("paper": AHEAD, RIGHT, LEFT; "speed": and STOP).
+        The action set ("paper": AHEAD, RIGHT, LEFT; "speed": and STOP; "spin": and the
+        turns in place, SPIN_RIGHT and SPIN_LEFT).
     mode : str
         "forward" predicts each action's view from the current one; "delayed" is the
         paper's Eq. (4), shifting by l(a_{t-1}, a) under the continuity assumption.

@@ -10,7 +10,8 @@ content to the left, which is what turning right looks like (Table 3 gives
 Driving forward makes the view loom: ``zoom(grid, scale)`` moves every cell of a
 feature grid away from the image centre by ``scale`` (> 1), keeping the counts
 (a keypoint seen nearer is still one keypoint) and dropping what leaves the view.
-Standing still predicts the unchanged view.
+Standing still predicts the unchanged view, and a turn in place (a spin) the turn's shift
+without the looming.
 
 :class:`TransitionModel` puts these together per action. Each prediction is a
 linear map ``T_a`` of the flat grid, so ``V(T_a s) = <T_a^T w, s>``: the
@@ -30,7 +31,14 @@ from arena.actions import Action
 from diva.method.validation import finite_number
 
 # Each action's heading change in units of one turn step: l(a, a') = u(a') - u(a) (Table 3).
-_TURN_UNITS = {Action.AHEAD: 0, Action.RIGHT: 1, Action.LEFT: -1, Action.STOP: 0}
+_TURN_UNITS = {
+    Action.AHEAD: 0,
+    Action.RIGHT: 1,
+    Action.LEFT: -1,
+    Action.STOP: 0,
+    Action.SPIN_RIGHT: 1,
+    Action.SPIN_LEFT: -1,
+}
 FORWARD_ACTIONS = (Action.AHEAD, Action.RIGHT, Action.LEFT)  # the ones that drive forward
 
 
@@ -145,7 +153,7 @@ class TransitionModel:
         paper's model); applied to AHEAD and, when ``turn_scale``, to the turns.
     turn_scale : bool
         Whether the turns loom too: they are arcs at the forward speed. STOP predicts the
-        unchanged view.
+        unchanged view, and a spin (a turn in place) the turn's shift alone.
     """
 
     delta_px: int = 64
