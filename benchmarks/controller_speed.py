@@ -75,6 +75,9 @@ def measure(repeats: int) -> tuple[np.ndarray, float, dict[str, float]]:
     for depth in (1, 2, 3):
         ahead = f", lookahead {depth}" if depth > 1 else ""
         controllers[f"  speed actions, looming{ahead}"] = DivaController(model, **speed, lookahead=depth)
+        controllers[f"  spin actions, looming{ahead}"] = DivaController(
+            model, **{**speed, "actions": "spin"}, lookahead=depth
+        )
         controllers[f"  paper actions, scale search{ahead}"] = DivaController(
             model, margin=0.0, scales=SCALE_SEARCH, lookahead=depth
         )

@@ -290,6 +290,35 @@ BUGS = [
         "                grids[::-1]\n                if grids.format",
         "tests/test_controller.py",
     ),
+    (
+        "a spin predicted with the looming of a forward step",
+        "diva/method/transition.py",
+        "if action == Action.AHEAD or (self.turn_scale and action in FORWARD_ACTIONS):",
+        "if action in (Action.AHEAD, Action.SPIN_RIGHT, Action.SPIN_LEFT) or (\n"
+        "            self.turn_scale and action in FORWARD_ACTIONS\n        ):",
+        "tests/test_transition.py tests/test_controller.py",
+    ),
+    (
+        "the spin set's Oracle spins away from the leader",
+        "diva/experiments/policies.py",
+        "return Action.SPIN_LEFT if action == Action.LEFT else Action.SPIN_RIGHT",
+        "return Action.SPIN_RIGHT if action == Action.LEFT else Action.SPIN_LEFT",
+        "tests/test_experiments.py",
+    ),
+    (
+        "the criterion does not count a spin toward the leader as undoing a sideways view",
+        "diva/method/selection.py",
+        "left, right = (Action.LEFT, Action.SPIN_LEFT), (Action.RIGHT, Action.SPIN_RIGHT)",
+        "left, right = (Action.LEFT,), (Action.RIGHT,)",
+        "tests/test_selection.py",
+    ),
+    (
+        "the arena's spins drive forward at half speed",
+        "arena/sim.py",
+        "int(a): (linear * speed - angular * turn, linear * speed + angular * turn)",
+        "int(a): ((linear or 0.5) * speed - angular * turn, (linear or 0.5) * speed + angular * turn)",
+        "tests/test_arena.py",
+    ),
 ]
 
 

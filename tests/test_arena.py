@@ -439,6 +439,42 @@ def test_invalid_action_is_refused():
     arena.step(np.int64(3))  # STOP, as any integer type
 
 
+def test_each_action_commands_its_wheels_by_hand():
+    from arena.config import ArenaConfig
+
+    arena = Arena(ArenaConfig(layout="empty"))
+    cfg = arena.config
+    v, turn = cfg.robot.speed, cfg.turn_rate * cfg.robot.wheel_base / 2  # m/s
+    expected = {  # (left, right) wheel commands
+        Action.AHEAD: (v, v),
+        Action.RIGHT: (v + turn, v - turn),
+        Action.LEFT: (v - turn, v + turn),
+        Action.STOP: (0.0, 0.0),
+        Action.SPIN_RIGHT: (turn, -turn),
+        Action.SPIN_LEFT: (-turn, turn),
+    }
+    assert arena._wheel_speeds == {int(a): w for a, w in expected.items()}
+
+
+@pytest.mark.parametrize("arc, spin", [(Action.RIGHT, Action.SPIN_RIGHT), (Action.LEFT, Action.SPIN_LEFT)])
+def test_a_spin_turns_as_far_as_its_arc_without_moving(arc, spin):
+    from arena.config import ArenaConfig
+
+    turned = {}
+    for action in (arc, spin):
+        arena = Arena(ArenaConfig(layout="empty"))
+        arena.reset(seed=0)
+        arena.place(np.array([4.0, 3.0, 0.0]), np.array([6.0, 3.0, 0.0]))
+        start = arena.world.follower.pose.copy()
+        for _ in range(4):
+            arena.step(action, render=False)
+        turned[action] = arena.world.follower.pose - start
+    assert np.hypot(*turned[spin][:2]) < 0.002  # in place: under 2 mm in 2 s
+    assert np.hypot(*turned[arc][:2]) > 0.2  # the arc drives 0.06 m a step
+    assert turned[spin][2] == pytest.approx(turned[arc][2], rel=0.05)  # the same turn, the same drift
+    assert np.sign(turned[spin][2]) == (1 if spin == Action.SPIN_LEFT else -1)
+
+
 @settings(max_examples=200, deadline=None, derandomize=True)
 @given(
     section=st.sampled_from(["camera", "robot", "drift", None]),

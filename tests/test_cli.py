@@ -280,7 +280,7 @@ def test_replay_gives_actions_values_and_ground_truth(logs, model, tmp_path, cap
     assert "agrees with the ground truth" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("actions", ["paper", "speed"])
+@pytest.mark.parametrize("actions", ["paper", "speed", "spin"])
 def test_replay_counts_agreement_with_the_ground_truth(logs, tmp_path, capsys, actions):
     model = tmp_path / "model.npz"
     assert main(["-q", "train", str(logs), "--out", str(model), "--actions", actions]) == 0
@@ -291,9 +291,11 @@ def test_replay_counts_agreement_with_the_ground_truth(logs, tmp_path, capsys, a
     agree = sum(r["action"] == r["gt_action"] for r in seen)
     message = capsys.readouterr().err
     assert seen and f"agrees with the ground truth on {agree}/{len(seen)} visible frames" in message
-    # the ground truth never says STOP: for the speed set, STOP is also counted as AHEAD
-    heading = agree + sum(r["action"] == "3" and r["gt_action"] == "0" for r in seen)
-    assert (f"counting STOP as AHEAD: {heading}/{len(seen)}" in message) == (actions == "speed")
+    # the ground truth never says STOP nor spin: STOP is also counted as AHEAD, and a spin
+    # (4: right, 5: left) as its turn (1, 2)
+    heading = agree + sum((r["action"], r["gt_action"]) in (("3", "0"), ("4", "1"), ("5", "2")) for r in seen)
+    kind = {"paper": None, "speed": "STOP as AHEAD", "spin": "STOP as AHEAD, a spin as its turn"}[actions]
+    assert (f"counting {kind}: {heading}/{len(seen)}" in message) == (kind is not None)
 
 
 def test_evaluate_writes_results_and_figures(logs, tmp_path, capsys):

@@ -14,7 +14,7 @@ from diva.method.features import KeypointGrid
 from diva.method.model import ValueModel
 from diva.method.ranking import RankSVM
 from diva.method.settings import ControllerSettings
-from diva.method.transition import TransitionModel
+from diva.method.transition import TransitionModel, shift, zoom
 from tests.test_features import textured_blob
 
 
@@ -309,3 +309,35 @@ def test_lookahead_is_bounded_and_forward_only():
         ControllerSettings(lookahead=0)
     with pytest.raises(ValueError, match="delayed"):
         ControllerSettings(mode="delayed", lookahead=2)
+
+
+SPIN = replace(SPEED, actions="spin")
+
+
+def test_spin_candidates_are_the_values_of_their_views_by_brute_force():
+    model = size_loving_model(SPIN)
+    controller = DivaController(model)
+    assert controller.actions == tuple(Action)
+    grid = model.features(textured_blob(230, size=60)).astype(float)
+    # each candidate's view built by hand: a spin is the arc's shift without the zoom
+    views = {
+        Action.AHEAD: zoom(grid, 1.1),
+        Action.RIGHT: zoom(shift(grid, 16, wrap=False), 1.1),
+        Action.LEFT: zoom(shift(grid, -16, wrap=False), 1.1),
+        Action.STOP: grid,
+        Action.SPIN_RIGHT: shift(grid, 16, wrap=False),
+        Action.SPIN_LEFT: shift(grid, -16, wrap=False),
+    }
+    expected = [float(np.vdot(model.weight_grid, views[a])) for a in controller.actions]
+    np.testing.assert_allclose(controller.values_of(grid), expected, rtol=1e-12)
+
+
+def test_a_near_leader_off_to_the_side_is_turned_to_in_place():
+    # a big blob right of centre: closing in would make it bigger still, so the size-loving
+    # value turns toward it in place; the speed set can only arc toward it or wait
+    frame = textured_blob(160 + 64, size=80)
+    spin = DivaController(size_loving_model(SPIN))
+    assert spin.act(frame) == Action.SPIN_RIGHT
+    v = spin.last_values
+    assert v[Action.SPIN_RIGHT] > max(v[Action.RIGHT], v[Action.STOP], v[Action.AHEAD])
+    assert DivaController(size_loving_model(SPEED)).act(frame) in (Action.RIGHT, Action.STOP)

@@ -64,6 +64,14 @@ def test_the_stop_oracle_waits_for_a_near_leader_straight_ahead():
     assert OraclePolicy("speed").act(None, {**near, "gt_action": 1}) == Action.RIGHT  # turn, even when near
     assert OraclePolicy("speed").act(None, {**near, "leader_distance": 0.6}) == Action.AHEAD
     assert OraclePolicy("speed").act(None, {**near, "visible": False}) == Action.AHEAD
+    # the spin set's Oracle also turns in place toward a leader that close, off to one side
+    spin = OraclePolicy("spin")
+    assert spin.act(None, near) == Action.STOP
+    assert spin.act(None, {**near, "gt_action": 1}) == Action.SPIN_RIGHT
+    assert spin.act(None, {**near, "gt_action": 2}) == Action.SPIN_LEFT
+    assert spin.act(None, {**near, "gt_action": 2, "leader_distance": 0.6}) == Action.LEFT  # far: an arc
+    assert spin.act(None, {**near, "gt_action": 1, "visible": False}) == Action.RIGHT
+    assert spin.act(None, {"gt_action": 1, "visible": True}) == Action.RIGHT  # docking: no distance
     speed = run_episode(PolicySpec("Oracle", "oracle", actions="speed"), seed=10_002, max_steps=150)
     paper = run_episode(PolicySpec("Oracle", "oracle"), seed=10_002, max_steps=150)
     assert speed.follow_steps >= paper.follow_steps

@@ -89,6 +89,22 @@ def test_speed_action_set_adds_stop():
         gym.make("DiVAFollow-v0", actions="turbo")
 
 
+def test_spin_action_set_turns_in_place():
+    env = gym.make("DiVAFollow-v0", actions="spin", leader="go_ahead", layout="empty")
+    assert env.action_space == gym.spaces.Discrete(6)
+    _, info = env.reset(seed=2)
+    start = info["leader_bearing"]
+    for _ in range(2):
+        _, _, _, _, info = env.step(Action.SPIN_LEFT)  # the camera turns left: the leader moves right
+    assert info["leader_bearing"] < start - np.radians(15)  # about 13 deg a step, less the first substep
+    with pytest.raises(ValueError, match="SPIN_LEFT=5"):
+        env.step(6)
+    speed = gym.make("DiVAFollow-v0", actions="speed")
+    speed.reset(seed=0)
+    with pytest.raises(ValueError, match=r"Discrete\(4\)"):
+        speed.step(Action.SPIN_LEFT)  # the speed set has no spins
+
+
 def test_the_paper_action_set_keeps_its_episodes():
     """Adding STOP to the arena changes nothing for the paper's three actions (recorded hash)."""
     env = gym.make("DiVAFollow-v0", layout=None)

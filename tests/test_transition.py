@@ -182,3 +182,18 @@ def test_a_keypoint_at_the_seam_wraps_round_or_leaves_by_hand(wrap):
     if wrap:
         back[1, 0] = 2.0
     np.testing.assert_array_equal(model.pull_back(weights, Action.RIGHT, block=4), back)
+
+
+def test_a_spin_shifts_as_its_arc_does_without_looming():
+    rng = np.random.default_rng(3)
+    grid = rng.poisson(0.2, (60, 80)).astype(float)
+    looming = TransitionModel(64, wrap=False, scale=1.2)
+    # by hand: the content moves 16 blocks left (SPIN_RIGHT) or right (SPIN_LEFT), nothing looms
+    np.testing.assert_array_equal(looming.predict(grid, Action.SPIN_RIGHT, 4), shift(grid, 16, wrap=False))
+    np.testing.assert_array_equal(looming.predict(grid, Action.SPIN_LEFT, 4), shift(grid, -16, wrap=False))
+    np.testing.assert_array_equal(looming.predict(grid, R, 4), zoom(shift(grid, 16, wrap=False), 1.2))
+    assert looming.scale_of(Action.SPIN_RIGHT) == looming.scale_of(S) == 1.0
+    # after a spin the previous action's shift counts from the spin's, as from its arc's
+    assert looming.predict(grid, A, 4, previous=Action.SPIN_LEFT).sum() == pytest.approx(
+        zoom(shift(grid, 16, wrap=False), 1.2).sum()
+    )

@@ -41,10 +41,11 @@ def run(args) -> int:
     warn_blind(blind, rows)
     if seen:
         # the ground truth's action says where to turn, never when to wait
-        stop = f"; counting STOP as AHEAD: {heading}/{seen} ({heading / seen:.2f})"
+        kind = "STOP as AHEAD" if model.controller.actions == "speed" else "STOP as AHEAD, a spin as its turn"
+        stop = f"; counting {kind}: {heading}/{seen} ({heading / seen:.2f})"
         print(
             f"policy agrees with the ground truth on {agree}/{seen} visible frames ({agree / seen:.2f})"
-            f"{stop if model.controller.actions == 'speed' else ''}",
+            f"{stop if model.controller.actions != 'paper' else ''}",
             file=sys.stderr,
         )
     return 0
@@ -52,8 +53,9 @@ def run(args) -> int:
 
 def _write_rows(writer, model, trajs, args) -> tuple[int, int, int, int, int]:
     """One CSV row a frame; returns the visible frames on which the policy agrees with the
-    ground truth's action, on which it agrees counting STOP as AHEAD, their number, the
-    blind decisions (every candidate valued the same) and the rows written."""
+    ground truth's action, on which it agrees counting STOP as AHEAD and a spin as its
+    turn (the heading it takes), their number, the blind decisions (every candidate valued
+    the same) and the rows written."""
     from arena.actions import Action, action_set
     from diva.experiments.training import replay
     from diva.method.controller import is_blind
@@ -61,6 +63,7 @@ def _write_rows(writer, model, trajs, args) -> tuple[int, int, int, int, int]:
     columns = [f"v_{a.name.lower()}" for a in action_set(model.controller.actions)]
     writer.writerow(["trajectory", "t", "action", *columns, "blind", "gt_action", "visible"])
     agree = heading = seen = blind = rows = 0  # heading: STOP counts as AHEAD (neither turns)
+    turn_of = {Action.STOP: Action.AHEAD, Action.SPIN_RIGHT: Action.RIGHT, Action.SPIN_LEFT: Action.LEFT}
     for i, traj in enumerate(trajs):
         actions, values = replay(model, traj, args.mode, args.margin)
         truth = traj.truth or {}
@@ -74,5 +77,5 @@ def _write_rows(writer, model, trajs, args) -> tuple[int, int, int, int, int]:
             if gt != "" and vis == 1:
                 seen += 1
                 agree += int(actions[t]) == gt
-                heading += int(actions[t]) == gt or (actions[t] == Action.STOP and gt == Action.AHEAD)
+                heading += int(turn_of.get(Action(int(actions[t])), actions[t])) == gt
     return agree, heading, seen, blind, rows

@@ -50,7 +50,8 @@ class Stopped(Exception):
 @dataclass(frozen=True)
 class Speeds:
     """A robot's velocity commands: ``linear`` (m/s), the forward speed of AHEAD and of the
-    turns' arcs, and ``angular`` (rad/s), the turn rate of RIGHT and LEFT."""
+    turns' arcs, and ``angular`` (rad/s), the turn rate of RIGHT and LEFT and of the turns in
+    place (SPIN_RIGHT, SPIN_LEFT)."""
 
     linear: float
     angular: float

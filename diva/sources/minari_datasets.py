@@ -5,7 +5,7 @@ is one episode of T observations and T - 1 steps, as the env would give it:
 
 * observations: uint8 (T, 240, 320, 1), the ``DiVAFollow-v0`` observation space; stored
   raw (Minari's lossy JPEG encoding is off), so a round trip gives the same frames;
-* actions: (T - 1,) the action taken at each step, in ``Discrete(4)`` (the speed set);
+* actions: (T - 1,) the action taken at each step, in ``Discrete(6)`` (every action);
 * rewards: the env's reward, 1.0 when the leader is visible in the step's next frame, from
   the log's ground truth; NaN for real logs, which have none;
 * terminations: the env's, True for a step into a frame where the env's ``lost_after = 3``
