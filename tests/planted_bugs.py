@@ -319,6 +319,13 @@ BUGS = [
         "int(a): ((linear or 0.5) * speed - angular * turn, (linear or 0.5) * speed + angular * turn)",
         "tests/test_arena.py",
     ),
+    (
+        "the controller keeps one future per action where it should drop only duplicates",
+        "diva/method/controller.py",
+        "distinct.append(list(kept.values()))",
+        "distinct.append(list(kept.values())[:1])",
+        "tests/test_controller.py",
+    ),
 ]
 
 

@@ -149,6 +149,7 @@ def size_loving_model(settings: ControllerSettings) -> ValueModel:
 
 
 SPEED = ControllerSettings(actions="speed", margin=0.0, transition=TransitionModel(64, wrap=False, scale=1.1))
+SPIN = replace(SPEED, actions="spin")
 
 
 def test_speed_controller_waits_for_a_leader_that_is_too_near():
@@ -267,7 +268,7 @@ def test_the_margin_counts_from_the_intercept_by_hand():
     assert controller.decide(np.array([10.0, 10.04, 9.5])) == Action.AHEAD
 
 
-@pytest.mark.parametrize("settings", [SPEED, ControllerSettings(margin=0.0, scales=(1.0, 0.7))])
+@pytest.mark.parametrize("settings", [SPEED, SPIN, ControllerSettings(margin=0.0, scales=(1.0, 0.7))])
 @pytest.mark.parametrize("depth", [2, 3])
 def test_lookahead_values_an_action_by_the_best_view_after_more_steps(settings, depth):
     """Brute force: every sequence of further actions predicted view by view, valued at its
@@ -309,9 +310,6 @@ def test_lookahead_is_bounded_and_forward_only():
         ControllerSettings(lookahead=0)
     with pytest.raises(ValueError, match="delayed"):
         ControllerSettings(mode="delayed", lookahead=2)
-
-
-SPIN = replace(SPEED, actions="spin")
 
 
 def test_spin_candidates_are_the_values_of_their_views_by_brute_force():

@@ -39,6 +39,20 @@ def is_blind(values) -> bool:
     return bool(len(values) and (values == values[0]).all())
 
 
+def _distinct_futures(futures: list[list[np.ndarray]]) -> np.ndarray:
+    """Each action's pulled-back weights (a list per action of (n_features,) arrays) without
+    the exact duplicates, stacked (actions, candidates, n_features); an action with fewer
+    distinct ones repeats its first, which leaves its best value as it is."""
+    distinct = []
+    for rows in futures:
+        kept: dict[bytes, np.ndarray] = {}
+        for row in rows:
+            kept.setdefault(row.tobytes(), row)
+        distinct.append(list(kept.values()))
+    most = max(len(rows) for rows in distinct)
+    return np.stack([np.stack(rows + [rows[0]] * (most - len(rows))) for rows in distinct])
+
+
 class DivaController:
     """``act(frame) -> Action`` from a :class:`ValueModel`.
 
@@ -92,9 +106,10 @@ class DivaController:
         for _ in range(self.settings.lookahead - 1):  # V after each further action, pulled back to its view
             searched = [transition.pull_back(w, a, block) for w in searched for a in self.actions]
         # per previous action, an (actions, candidates, n_features) array of pulled-back
-        # weights; candidates: the scales x (actions ^ (lookahead - 1)) futures of each action
+        # weights; candidates: the distinct ones of the scales x (actions ^ (lookahead - 1))
+        # futures of each action (STOP then b pulls back as b then STOP does)
         self._weights = {
-            p: np.stack(
+            p: _distinct_futures(
                 [[transition.pull_back(w, a, block, p).ravel() for w in searched] for a in self.actions]
             )
             for p in previous

@@ -37,8 +37,8 @@ from diva.method.settings import holds_stop
 from diva.method.training_data import Run
 
 # The knee of benchmarks/runs_recorded.py's curve: in the simulated lab, the shipped
-# pipeline trained on this many naive runs (half of each protocol) or more reached 74-78 %
-# of its Oracle on the held-out episodes, and on fewer 60-69 % (tests/test_pipeline.py
+# pipeline trained on this many naive runs (half of each protocol) or more reached 78-82 %
+# of its Oracle on the held-out episodes, and on fewer 72-75 % (tests/test_pipeline.py
 # checks it against benchmarks/results/runs_recorded.json).
 KNEE_RUNS = 16
 ALL_GIVEN = "every setting was given"
