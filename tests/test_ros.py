@@ -44,6 +44,8 @@ COMMANDS = {
     (LAB.robot.speed, 0.0),
     (LAB.robot.speed, LAB.turn_rate),
     (LAB.robot.speed, -LAB.turn_rate),
+    (0.0, LAB.turn_rate),  # the spins
+    (0.0, -LAB.turn_rate),
 }
 
 
@@ -90,7 +92,7 @@ def models(tmp_path_factory):
     root = tmp_path_factory.mktemp("ros_models")
     assert main(["-q", "record", "--out", str(root / "logs"), "--trajectories", "2", "--steps", "24"]) == 0
     out = {}
-    for actions, extra in (("speed", []), ("paper", ["--scale-search"])):
+    for actions, extra in (("spin", []), ("paper", ["--scale-search"])):
         given = ["--actions", actions, "--threshold", "60", "--C", "1e-6", "--no-wrap", *extra]
         assert main(["-q", "train", str(root / "logs"), *given, "--out", str(root / f"{actions}.npz")]) == 0
         out[actions] = root / f"{actions}.npz"
@@ -114,18 +116,20 @@ def _lines(text: str) -> list[dict]:
 
 def test_episodes_over_ros_equal_diva_run_episode_for_episode(ros, models, capsys):
     episodes = ["--episodes", "5", "--max-steps", "40", "--seed", "10000"]
-    sim = _diva(ros, "sim-ros", *episodes, "--actions", "speed", "--cmd-timeout", "5")
-    node = _diva(ros, "ros", "--model", str(models["speed"]), "--rate", "50", "--timeout", "3")
+    sim = _diva(ros, "sim-ros", *episodes, "--cmd-timeout", "5")  # the default robot takes every action
+    node = _diva(ros, "ros", "--model", str(models["spin"]), "--rate", "50", "--timeout", "3")
     sim_out, sim_err = sim.communicate(timeout=240)
     node.send_signal(signal.SIGTERM)
     node_out, node_err = node.communicate(timeout=30)
     assert sim.returncode == 0, sim_err
     over_ros = [r["follow_steps"] for r in _lines(sim_out) if "follow_steps" in r]
-    assert main(["-q", "run", "--model", str(models["speed"]), *episodes]) == 0
+    assert main(["-q", "run", "--model", str(models["spin"]), *episodes]) == 0
     in_process = [int(v) for v in capsys.readouterr().out.splitlines()[-1].split(":")[1].split()]
     assert over_ros == in_process and len(over_ros) == 5
     end = _lines(sim_out)[-1]
-    assert {tuple(c) for c in end["received"]} <= COMMANDS  # every Twist one of the four, within the speeds
+    received = {tuple(c) for c in end["received"]}
+    assert received <= COMMANDS  # every Twist one of the six, within the speeds
+    assert received & {(0.0, LAB.turn_rate), (0.0, -LAB.turn_rate)}  # spins went over ROS too
     assert len(end["received"]) > 1 and node.returncode == 0 and "last command was zero" in node_err
     decisions = _lines(node_out)
     assert len(decisions) == sum(r["steps"] for r in _lines(sim_out) if "steps" in r)
@@ -169,7 +173,7 @@ def _heard(robot) -> list[dict]:
 
 def test_an_image_of_another_encoding_is_an_error_and_a_zero_twist(ros, models):
     robot = _robot(ros, "--encoding", "16UC1")
-    node = _diva(ros, "ros", "--model", str(models["speed"]), "--rate", "20")
+    node = _diva(ros, "ros", "--model", str(models["spin"]), "--rate", "20")
     _, err = node.communicate(timeout=60)
     time.sleep(0.5)
     heard = _heard(robot)
@@ -192,7 +196,7 @@ def test_a_model_of_the_wrong_kind_is_an_error_and_a_zero_twist(ros, tmp_path):
 def test_an_unreachable_master_is_a_one_line_error_within_10_s(models):
     env = {**os.environ, "ROS_MASTER_URI": f"http://127.0.0.1:{_free_port()}", "ROS_IP": "127.0.0.1"}
     start = time.monotonic()
-    node = _diva(env, "ros", "--model", str(models["speed"]))
+    node = _diva(env, "ros", "--model", str(models["spin"]))
     _, err = node.communicate(timeout=60)
     assert time.monotonic() - start < 15  # 10 s of waiting, and the start of a Python process
     assert node.returncode == 2 and err.count("\n") == 1 and "does not answer" in err, err

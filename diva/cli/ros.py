@@ -83,7 +83,12 @@ def _add_sim_parser(sub, speeds) -> None:
     p.add_argument("--episodes", type=bounded(1, MAX_EPISODES), default=5, help="seeded episodes to run")
     p.add_argument("--seed", type=non_negative(int), default=EVAL_SEED, help="seed of the first episode")
     p.add_argument("--max-steps", type=positive(int), default=EVAL_MAX_STEPS, help="time limit of an episode")
-    p.add_argument("--actions", choices=tuple(ACTION_SETS), default="speed", help="the robot's action set")
+    p.add_argument(
+        "--actions",
+        choices=tuple(ACTION_SETS),
+        default="spin",
+        help="the robot's action set (default: spin, every action: any model's commands are its own)",
+    )
     p.add_argument(
         "--leader", choices=("braitenberg", "go_ahead"), default="braitenberg", help="the leader's policy"
     )
