@@ -540,11 +540,11 @@ def test_one_video_trains_with_no_flags_and_says_what_it_did(logs, tmp_path, cap
     assert main(["train", str(tmp_path / "run.mkv"), "--out", str(tmp_path / "m.npz")]) == 0
     out = capsys.readouterr().out
     assert out.count("\n") == 2 and out.startswith("one run: nothing can be held out")
-    assert "actions=speed, FAST threshold=120, C=1e-07, wrap=False" in out
+    assert "actions=spin, FAST threshold=120, C=1e-07, wrap=False" in out
     model = ValueModel.load(tmp_path / "m.npz")
     notes = json.loads((tmp_path / "m.json").read_text())["notes"]
     assert notes["selection"] is None and notes["not_selected"] == "one run: nothing could be held out"
-    assert (model.controller.actions, model.features.threshold, model.estimator.C) == ("speed", 120, 1e-7)
+    assert (model.controller.actions, model.features.threshold, model.estimator.C) == ("spin", 120, 1e-7)
     assert model.controller.transition.wrap is False
     assert main(["-q", "train", str(tmp_path / "run.mkv"), "--actions", "paper", "--C", "1e-5", "--out",
                  str(tmp_path / "p.npz")]) == 0  # fmt: skip

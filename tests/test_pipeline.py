@@ -67,7 +67,7 @@ def test_one_run_takes_the_single_run_defaults_for_what_is_open(logs):
     runs = read_trajectories([logs])
     trained = train_pipeline(runs[:1], TrainingRequest(C=1e-5))
     assert trained.selection is None and trained.not_selected == ONE_RUN and trained.runs == 1
-    assert trained.settings == Settings("speed", 120, 1e-5, False, (1.0,))  # SINGLE_RUN, C as given
+    assert trained.settings == Settings("spin", 120, 1e-5, False, (1.0,))  # SINGLE_RUN, C as given
     notes = trained.notes()
     assert notes["pipeline"] == "given" and notes["not_selected"] == ONE_RUN and notes["selection"] is None
     assert trained.summary().startswith("trained DiVA on 1 trajectory with no selection (one run")

@@ -223,14 +223,20 @@ def test_what_the_criterion_meant_in_the_lab_is_the_committed_study():
         chosen = study["by_action_set"][actions]["chosen_by_accuracy"]
         assert (round(chosen["accuracy"], 3), round(chosen["online_mean"], 1)) == (accuracy, steps)
     best = study["selection"]["best"]
-    assert study["selection"]["actions"] == selection.SINGLE_RUN["actions"]
     assert (best["threshold"], best["C"]) == (selection.SINGLE_RUN["threshold"], selection.SINGLE_RUN["C"])
     for actions in study["by_action_set"]:
         chosen = study["by_action_set"][actions]["chosen_by_accuracy"]
         wrap, scales = selection.SINGLE_RUN_CONTROLLER[actions]
         assert (chosen["wrap"], tuple(chosen["scales"])) == (wrap, scales), actions
-    # the study predates the spin set: one run of it takes the speed set's controller
-    assert selection.SINGLE_RUN_CONTROLLER["spin"] == selection.SINGLE_RUN_CONTROLLER["speed"]
+    # the study predates the spin set; since it, every committed selection chose it: the
+    # shipped one (the same threshold and C as the study's, no wrap) and the runs-recorded ones
+    shipped = results["selected"]
+    assert shipped["shipped_actions"] == selection.SINGLE_RUN["actions"] == "spin"
+    assert (shipped["selection"]["best"]["threshold"], shipped["selection"]["best"]["C"]) == (120, 1e-7)
+    spin = shipped["by_action_set"]["spin"]["settings"]
+    assert (spin["transition"]["wrap"], tuple(spin["scales"])) == selection.SINGLE_RUN_CONTROLLER["spin"]
+    curve = json.loads((root / "benchmarks" / "results" / "runs_recorded.json").read_text())
+    assert all(row["settings"].startswith("actions=spin,") for row in curve["rows"])
     text = selection.explain_accuracy(0.549, "speed")
     assert "settings scoring 0.5-0.7 followed a leader for a median of 53 steps" in text
     assert text.endswith("the shipped speed choice scored 0.93 and followed 190.")

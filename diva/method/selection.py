@@ -393,11 +393,12 @@ class Settings:
 
 # What one run trains with when settings are left open: nothing can be held out, so each
 # takes the value the selection chooses most often (benchmarks/results/selection_study.json,
-# naive_protocols.json, docs/results/results.json: the speed set, FAST threshold 120 and
-# C = 1e-7 in every shipped choice; no wrap for the speed set, wrap and the scale search for
-# the paper's set, as the study chose for each). The study predates the spin set: one run
-# keeps the speed set, and a spin set asked for takes the speed set's controller.
-SINGLE_RUN = {"actions": "speed", "threshold": 120, "C": 1e-7}
+# naive_protocols.json, docs/results/results.json: FAST threshold 120 and C = 1e-7 in every
+# shipped choice; no wrap for the speed set, wrap and the scale search for the paper's set,
+# as the study chose for each). The study predates the spin set; every selection since
+# chose it (docs/results/results.json, with no wrap, and all six of
+# benchmarks/results/runs_recorded.json), so one run trains the spin set.
+SINGLE_RUN = {"actions": "spin", "threshold": 120, "C": 1e-7}
 SINGLE_RUN_CONTROLLER = {"speed": (False, (1.0,)), "spin": (False, (1.0,)), "paper": (True, SCALE_SEARCH)}
 
 
