@@ -496,9 +496,10 @@ def shipped_diva() -> dict[str, float]:
     path = Path(__file__).resolve().parents[1] / "docs" / "results" / "results.json"
     if not path.exists():
         return {}
+    from diva.experiments.paper import SELECTED_LABELS
+
     evaluation = json.loads(path.read_text())["evaluation"]
-    names = {a: f"DiVA-sel ({a} actions)" for a in ("paper", "speed", "spin")}
-    return {actions: evaluation[name]["mean"] for actions, name in names.items() if name in evaluation}
+    return {a: evaluation[name]["mean"] for a, name in SELECTED_LABELS.items() if name in evaluation}
 
 
 def _atomic_write(path: Path, text: str) -> None:

@@ -65,9 +65,10 @@ def follow_table() -> str:
     """The shipped pipeline beside the paper's, the Oracles and the baselines."""
     r = _load(RESULTS)
     ev, held = r["evaluation"], r["held_out"]["evaluation"]
-    oracles = {"paper": "Oracle", "speed": "Oracle (speed actions)", "spin": "Oracle (spin actions)"}
-    oracle = {a: ev[name]["mean"] for a, name in oracles.items()}
-    held_oracle = {a: held[name]["mean"] for a, name in oracles.items()}
+    from diva.experiments.paper import ORACLE_LABELS, SELECTED_LABELS
+
+    oracle = {a: ev[name]["mean"] for a, name in ORACLE_LABELS.items()}
+    held_oracle = {a: held[name]["mean"] for a, name in ORACLE_LABELS.items()}
     shipped = r["selected"]["shipped_actions"]
 
     def selected(actions: str) -> str:
@@ -77,11 +78,11 @@ def follow_table() -> str:
     rows = []
     for name, label, actions in (
         ("DiVA", "DiVA, the paper's pipeline", "paper"),
-        *((f"DiVA-sel ({a} actions)", selected(a), a) for a in oracles),
+        *((label, selected(a), a) for a, label in SELECTED_LABELS.items()),
         ("Iterative DiVA-sel", "Iterative DiVA-sel (§5: + its own runs)", shipped),
-        ("Oracle", "Oracle (privileged: reads the ground truth)", "paper"),
-        ("Oracle (speed actions)", "STOP-Oracle (privileged: reads the ground truth)", "speed"),
-        ("Oracle (spin actions)", "STOP-and-spin Oracle (privileged: reads the ground truth)", "spin"),
+        (ORACLE_LABELS["paper"], "Oracle (privileged: reads the ground truth)", "paper"),
+        (ORACLE_LABELS["speed"], "STOP-Oracle (privileged: reads the ground truth)", "speed"),
+        (ORACLE_LABELS["spin"], "STOP-and-spin Oracle (privileged: reads the ground truth)", "spin"),
         ("GoAhead", "GoAhead (π0)", "paper"),
         ("Random", "Random", "paper"),
     ):
@@ -171,11 +172,13 @@ def selection_study_table() -> str:
 
 
 def naive_protocols_table() -> str:
+    from arena.actions import ACTION_SETS
+
     n = _load(BENCH / "naive_protocols.json")
     ev = n["evaluation"]
     rows = []
     for name, chosen in n["chosen"].items():
-        for actions in ("paper", "speed", "spin"):
+        for actions in ACTION_SETS:
             if f"{name} | {actions}" not in ev:  # measured before the spin set
                 continue
             s = ev[f"{name} | {actions}"]

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from arena.actions import ACTION_SETS, DEFAULT_ACTION_SET
 from diva.experiments import figures
 from diva.experiments.evaluation import EpisodeRunner, bootstrap_ci, summarise
 from diva.experiments.policies import PolicySpec
@@ -100,12 +101,8 @@ class ExperimentConfig:
 
 
 PAPER_LABELS = {"diva": "DiVA", "noisy": "NOISY-DiVA", "reg": "REG-DiVA"}
-SELECTED_LABELS = {
-    "paper": "DiVA-sel (paper actions)",
-    "speed": "DiVA-sel (speed actions)",
-    "spin": "DiVA-sel (spin actions)",
-}
-ORACLE_LABELS = {"paper": "Oracle", "speed": "Oracle (speed actions)", "spin": "Oracle (spin actions)"}
+SELECTED_LABELS = {a: f"DiVA-sel ({a} actions)" for a in ACTION_SETS}
+ORACLE_LABELS = {a: "Oracle" if a == DEFAULT_ACTION_SET else f"Oracle ({a} actions)" for a in ACTION_SETS}
 ITERATIVE_LABEL = "Iterative DiVA-sel"
 
 
@@ -284,9 +281,7 @@ def _baseline_specs() -> list[tuple[PolicySpec, int | None]]:
     specs = [
         PolicySpec("GoAhead", "go_ahead"),
         PolicySpec("Random", "random", seed=1),
-        PolicySpec(ORACLE_LABELS["paper"], "oracle"),
-        PolicySpec(ORACLE_LABELS["speed"], "oracle", actions="speed"),
-        PolicySpec(ORACLE_LABELS["spin"], "oracle", actions="spin"),
+        *(PolicySpec(label, "oracle", actions=a) for a, label in ORACLE_LABELS.items()),
     ]
     return [(spec, None) for spec in specs]
 
