@@ -326,6 +326,20 @@ BUGS = [
         "distinct.append(list(kept.values())[:1])",
         "tests/test_controller.py",
     ),
+    (
+        "diva replay counts a spin as the opposite turn",
+        "diva/cli/replay.py",
+        "Action.SPIN_RIGHT: Action.RIGHT, Action.SPIN_LEFT: Action.LEFT}",
+        "Action.SPIN_RIGHT: Action.LEFT, Action.SPIN_LEFT: Action.RIGHT}",
+        "tests/test_cli.py -k spin_as_its_turn",
+    ),
+    (
+        "diva sim-ros's robot keeps the speed set, so a spin arrives as an arc",
+        "diva/cli/ros.py",
+        'default="spin",',
+        'default="speed",',
+        "tests/test_cli.py -k default_sim_robot",
+    ),
 ]
 
 

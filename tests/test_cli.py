@@ -663,3 +663,38 @@ def test_a_scale_search_with_stop_is_refused_in_one_line(logs, tmp_path, capsys)
         "whose view a zoom would equal AHEAD's"
     )
     assert not (tmp_path / "m.npz").exists()
+
+
+def test_replay_counts_a_spin_as_its_turn(tmp_path, capsys, monkeypatch):
+    import diva.experiments.training as training
+
+    logs, model = tmp_path / "logs", tmp_path / "spin.npz"
+    assert main(["-q", "record", "--out", str(logs), "--trajectories", "1", "--steps", "60"]) == 0
+    given = ["--actions", "spin", "--threshold", "120", "--C", "1e-6", "--no-wrap"]
+    assert main(["-q", "train", str(logs), *given, "--out", str(model)]) == 0
+
+    def spins_toward_the_ground_truth(model, trajectory, mode=None, margin=None):
+        # STOP where the ground truth says AHEAD, the spin of its turn elsewhere
+        actions = np.array([3, 4, 5])[trajectory.truth["gt_action"].astype(int)]
+        return actions, np.zeros((len(actions), 6))
+
+    monkeypatch.setattr(training, "replay", spins_toward_the_ground_truth)
+    out = tmp_path / "replay.csv"
+    assert main(["-q", "replay", str(logs), "--model", str(model), "--out", str(out)]) == 0
+    seen = [r for r in csv.DictReader(out.open()) if r["visible"] == "1"]
+    assert {"1", "2"} & {r["gt_action"] for r in seen}  # the ground truth turns too
+    message = capsys.readouterr().err
+    # by hand: no action is the ground truth's, and every heading is
+    assert f"agrees with the ground truth on 0/{len(seen)} visible frames" in message
+    assert f"counting STOP as AHEAD, a spin as its turn: {len(seen)}/{len(seen)}" in message
+
+
+def test_the_default_sim_robot_takes_each_action_as_it_is_sent():
+    from arena.actions import Action, action_set
+    from diva.cli import build_parser
+    from diva.robot.ros_node import Speeds
+
+    robot = action_set(build_parser().parse_args(["sim-ros"]).actions)
+    speeds = Speeds(0.12, 0.454)
+    for action in Action:  # a model of any set: its Twist comes back as its own action
+        assert speeds.action_of(*speeds.of(action), robot) == action
