@@ -35,9 +35,7 @@ all runs.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,7 +61,6 @@ SHIFT_STEPS = (1.0, 1.5, 2.0)  # displacements by this many turn steps, either w
 NEAR_FACTORS = (1.5, 2.0)  # "seen nearer": the start view's grid zoomed by these
 FAR_FACTORS = (1.5, 2.0)  # "seen farther": the start frame downscaled by these
 Views = list[tuple[str, np.ndarray, tuple[Action, ...]]]
-SELECTION_THREADS = min(os.cpu_count() or 1, 8)  # thresholds scored at once
 MAX_C = 1e12  # beyond, the squared hinge's C overflows the solver's arithmetic
 
 
@@ -314,9 +311,10 @@ def _score_grid(trajectories: list[Run], grid: SelectionGrid, sets: tuple[str, .
     """Every candidate of ``grid`` scored, by action set in grid order; each threshold's
     training features X (float64 CSR (N, n_features), by threshold); y and groups. FAST's
     keypoints are found once beforehand (:class:`KeypointTable`); the thresholds are then
-    scored in threads (the fits and the farther views' detector release Python's lock;
-    BLAS is held to one thread meanwhile, process-wide), each on its own data, so the
-    scores do not depend on the threads."""
+    scored one after the other, BLAS held to one thread (process-wide), so that the scores
+    do not depend on the machine's threads. Threads do not pay here: the work is thousands
+    of short steps that take Python's lock back (measured on the default recording, 2
+    cores: 4.4-5.4 s of wall for the selection in one thread, 6.2-6.3 s in two)."""
     from threadpoolctl import threadpool_limits
 
     fold = fold_of_runs(len(trajectories), grid.folds)
@@ -333,10 +331,9 @@ def _score_grid(trajectories: list[Run], grid: SelectionGrid, sets: tuple[str, .
 
     scored: dict[str, list[Candidate]] = {name: [] for name in sets}
     data = {}
-    thresholds = [int(t) for t in grid.thresholds]
-    workers = min(SELECTION_THREADS, len(thresholds))
-    with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
-        for threshold, (X, scores) in zip(thresholds, pool.map(score, thresholds), strict=True):
+    with threadpool_limits(1, user_api="blas"):
+        for threshold in (int(t) for t in grid.thresholds):
+            X, scores = score(threshold)
             data[threshold] = X
             for (name, C, wrap, scales), values in scores:
                 scored[name].append(Candidate(threshold, C, wrap, scales, *values))
