@@ -21,6 +21,7 @@ logs are longer than the paper's) and times, in this process and in the same run
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import subprocess
 import sys
@@ -64,7 +65,9 @@ def main() -> None:
         request = TrainingRequest(threshold=120, C=1e-5) if args.quick else TrainingRequest()
         rows = [measure_scale(Path(tmp), runs, base_steps * k, repeats, request) for k in scales]
         features = feature_sharing(Path(tmp) / f"steps_{base_steps}", repeats)
-        command = whole_command(Path(tmp) / f"steps_{base_steps}", Path(tmp) / "cli.npz", given)
+        command_repeats = 1 if args.quick else max(repeats, 5)
+        folder = Path(tmp) / f"steps_{base_steps}"
+        command = whole_command(folder, Path(tmp) / "cli.npz", given, command_repeats)
     report = summarise(rows, scales, features, command, repeats)
     print_report(report)
     write_report(out, report, run)
@@ -120,17 +123,22 @@ def feature_sharing(folder: Path, repeats: int) -> dict:
     return {"shared_s": statistics.median(shared), "per_threshold_s": statistics.median(each)}
 
 
-def whole_command(folder: Path, model: Path, given: tuple[str, ...]) -> float:
-    """Wall seconds of ``python -m diva -q train FOLDER --out MODEL`` in a fresh process."""
-    start = time.perf_counter()
+def whole_command(folder: Path, model: Path, given: tuple[str, ...], repeats: int) -> dict:
+    """``python -m diva -q train FOLDER --out MODEL`` in a fresh process, ``repeats`` times:
+    the median wall seconds, every run's, and the median CPU seconds (user + system)."""
     command = [sys.executable, "-m", "diva", "-q", "train", str(folder), "--out", str(model), *given]
-    subprocess.run(command, check=True, capture_output=True)
-    return time.perf_counter() - start
+    walls, cpus = [], []
+    for _ in range(repeats):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        subprocess.run(command, check=True, capture_output=True)
+        walls.append(time.perf_counter() - start)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return {"wall_s": statistics.median(walls), "wall_s_all": walls, "cpu_s": statistics.median(cpus)}
 
 
-def summarise(
-    rows: list[dict], scales: tuple[int, ...], features: dict, command: float, repeats: int
-) -> dict:
+def summarise(rows: list[dict], scales: tuple[int, ...], features: dict, command: dict, repeats: int) -> dict:
     base = rows[0]["train_s"]
     growth = float(
         np.polyfit(np.log([r["frames"] for r in rows]), np.log([r["train_s"] for r in rows]), 1)[0]
@@ -154,7 +162,7 @@ def summarise(
         "rows": rows,
         "growth_exponent": growth,
         "features": features,
-        "whole_command_1x_s": command,
+        "whole_command_1x": command,
         "speed": speed,
     }
 
@@ -173,7 +181,12 @@ def print_report(report: dict) -> None:
         f"features of the nine thresholds: one detection {f['shared_s']:.2f} s against a detection per "
         f"threshold {f['per_threshold_s']:.2f} s ({f['per_threshold_s'] / f['shared_s']:.1f}x)"
     )
-    print(f"the whole command at 1x in a fresh process (imports too): {report['whole_command_1x_s']:.1f} s")
+    c = report["whole_command_1x"]
+    print(
+        f"the whole command at 1x in a fresh process (imports too): {c['wall_s']:.1f} s wall, the median of "
+        f"{len(c['wall_s_all'])} ({min(c['wall_s_all']):.1f} to {max(c['wall_s_all']):.1f} s); "
+        f"{c['cpu_s']:.1f} s of CPU"
+    )
 
 
 if __name__ == "__main__":

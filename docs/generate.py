@@ -337,9 +337,21 @@ def train_speed_table() -> str:
         f"\nTraining time grows as frames^{d['growth_exponent']:.2f} (medians over {d['repeats']} repeats). "
         f"The nine thresholds' features from one FAST detection: {f['per_threshold_s'] / f['shared_s']:.1f}× "
         f"faster than a detection per threshold, the same counts. The whole command at 1× in a fresh "
-        f"process (imports, reading, training): {d['whole_command_1x_s']:.1f} s wall.\n\n"
+        f"process (imports, reading, training): {_whole_command(d)}.\n\n"
     )
     return table(header, rows) + notes + provenance(d)
+
+
+def _whole_command(d: dict) -> str:
+    """The whole command's time: the median of repeats and its CPU seconds (older results
+    files hold one wall time)."""
+    if "whole_command_1x" not in d:
+        return f"{d['whole_command_1x_s']:.1f} s wall"
+    c = d["whole_command_1x"]
+    return (
+        f"{c['wall_s']:.1f} s wall, the median of {len(c['wall_s_all'])} runs "
+        f"({min(c['wall_s_all']):.1f} to {max(c['wall_s_all']):.1f} s), {c['cpu_s']:.1f} s of CPU"
+    )
 
 
 def condition_grid_table() -> str:
