@@ -3,7 +3,8 @@
 As a single env and as ``gymnasium.make_vec(..., num_envs=2, vectorization_mode="async")``
 beside CarRacing-v3 the same way; and the native vector env (``make_vec(...,
 num_envs=8)``, :mod:`diva_gym.vector_env`) beside ``SyncVectorEnv`` of the same 8 envs
-and beside CarRacing-v3's single env. Random actions (seeded). The two envs are
+and beside CarRacing-v3's single env, with its views rendered in this thread and in a pool
+of 2 threads (``workers=2``). Random actions (seeded). The two envs are
 timed in turns, repeat after repeat, so that both see the same state of this
 shared, noisy machine; each repeat gives one ratio, and the figures printed are
 medians over the repeats.
@@ -23,7 +24,7 @@ from _provenance import Provenance, add_out_argument, speed_row, write_report
 
 import diva_gym  # noqa: F401  (registers DiVAFollow-v0)
 
-TARGET = 20.0  # x CarRacing-v3's single-env rate
+TARGET = 25.0  # x CarRacing-v3's single-env rate (issue 30's floor)
 
 
 def single_env(env_id: str, seed: int = 0) -> Callable[[int], float]:
@@ -62,10 +63,10 @@ def async_envs(env_id: str, seed: int = 0) -> Callable[[int], float]:
     return run
 
 
-def vector_envs(env_id: str, mode: str, num_envs: int = 8, seed: int = 0) -> Callable[[int], float]:
-    """A timer for ``make_vec(env_id, num_envs, vectorization_mode=mode)``: ``run(n)`` takes
-    about n env steps (n // num_envs vector steps) and returns env steps per second."""
-    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=mode)
+def vector_envs(env_id: str, mode: str, num_envs: int = 8, seed: int = 0, **kwargs) -> Callable[[int], float]:
+    """A timer for ``make_vec(env_id, num_envs, vectorization_mode=mode, **kwargs)``: ``run(n)``
+    takes about n env steps (n // num_envs vector steps) and returns env steps per second."""
+    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=mode, **kwargs)
     envs.reset(seed=seed)
     envs.action_space.seed(seed)
 
@@ -118,6 +119,13 @@ def main() -> None:
             args.steps,
             args.repeats,
         )
+        threaded = paired_rates(
+            vector_envs("DiVAFollow-v0", "vector_entry_point", workers=2),
+            vector_envs("DiVAFollow-v0", "sync"),
+            args.steps,
+            args.steps,
+            args.repeats,
+        )
         against_car = paired_rates(
             vector_envs("DiVAFollow-v0", "vector_entry_point"),
             single_env("CarRacing-v3"),
@@ -125,11 +133,12 @@ def main() -> None:
             car_steps,
             args.repeats,
         )
-    report_rates(args, single, vector, native, against_car, run)
+    report_rates(args, (single, vector, native, threaded, against_car), run)
 
 
-def report_rates(args, single, vector, native, against_car, run) -> None:
+def report_rates(args, rates, run) -> None:
     """Print the table and write the results file."""
+    single, vector, native, threaded, against_car = rates
     print(f"env steps per second, random actions, medians over {args.repeats} paired repeats")
     print(f"{'env':>16} {'single':>9} {'async x2':>9}")
     print(f"{'DiVAFollow-v0':>16} {single[0]:9.0f} {vector[0]:9.0f}")
@@ -139,6 +148,10 @@ def report_rates(args, single, vector, native, against_car, run) -> None:
     print(
         f"native vector env x8: {native[0]:.0f} env steps/s, {native[2]:.2f}x SyncVectorEnv x8 "
         f"({native[1]:.0f}), {against_car[2]:.1f}x CarRacing-v3's single env ({against_car[1]:.1f})"
+    )
+    print(
+        f"native vector env x8, views rendered in 2 threads: {threaded[0]:.0f} env steps/s, "
+        f"{threaded[2]:.2f}x SyncVectorEnv x8 ({threaded[1]:.0f})"
     )
     rows = [
         {
@@ -154,6 +167,16 @@ def report_rates(args, single, vector, native, against_car, run) -> None:
                 "DiVAFollow-v0, native vector x8", native[0], native[1], "steps/s", "SyncVectorEnv x8"
             ),
             "ratio": native[2],
+        },
+        {
+            **speed_row(
+                "DiVAFollow-v0, native vector x8, workers=2",
+                threaded[0],
+                threaded[1],
+                "steps/s",
+                "SyncVectorEnv x8",
+            ),
+            "ratio": threaded[2],
         },
         {
             **speed_row(

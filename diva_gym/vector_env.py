@@ -64,7 +64,7 @@ class ArenaVectorEnv(VectorEnv):
     * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value.
     * ``workers``: threads that render the views while this thread runs the physics
       (default 0: this thread renders them too). On a 2-core machine threads measured
-      between 0.8 and 1.2 times the speed without (``benchmarks/env_speed.py``): the
+      between 0.4 and 1.2 times the speed without (``benchmarks/env_speed.py``): the
       arenas' Python holds the interpreter's lock most of a step.
     * ``copy``: return a copy of the observation buffer (default) or the buffer itself,
       which the next step overwrites.

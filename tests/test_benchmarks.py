@@ -115,7 +115,7 @@ def test_env_speed_prints_paired_ratios(tmp_path):
     rows = {line.split()[0]: line.split()[1:] for line in out.splitlines()[2:5]}
     assert set(rows) == {"DiVAFollow-v0", "CarRacing-v3", "ratio"}
     assert all(float(v) > 0 for v in rows["DiVAFollow-v0"] + rows["CarRacing-v3"])
-    assert rows["ratio"][0].endswith("x") and "target >= 20x" in out
+    assert rows["ratio"][0].endswith("x") and "target >= 25x" in out
     # one repeat: the median of the per-repeat ratios is the ratio of the two printed rates
     single_ratio = float(rows["DiVAFollow-v0"][0]) / float(rows["CarRacing-v3"][0])
     assert float(rows["ratio"][0].rstrip("x")) == pytest.approx(single_ratio, rel=0.02)
@@ -123,6 +123,8 @@ def test_env_speed_prints_paired_ratios(tmp_path):
     assert report["rows"][0]["ratio"] == pytest.approx(single_ratio, rel=0.02)
     native = re.search(r"native vector env x8: (\d+) env steps/s, ([\d.]+)x SyncVectorEnv x8 \((\d+)\)", out)
     assert float(native[2]) == pytest.approx(float(native[1]) / float(native[3]), rel=0.02)
+    threaded = re.search(r"in 2 threads: (\d+) env steps/s, ([\d.]+)x SyncVectorEnv x8 \((\d+)\)", out)
+    assert float(threaded[2]) == pytest.approx(float(threaded[1]) / float(threaded[3]), rel=0.02)
     row = report["rows"][2]
     assert row["what"] == "DiVAFollow-v0, native vector x8" and row["baseline"].startswith("SyncVectorEnv x8")
     assert row["ratio"] == pytest.approx(row["value"] / row["baseline_value"])
