@@ -6,8 +6,11 @@ dock``). The shipped pipeline is the follow task's, unchanged: FAST counts, Rank
 the transition model and every setting chosen from the logs alone. The SB3 agents
 (PPO, DQN) get the env's reward (1 for docking) on DiVA's FAST counts (``features``)
 or on 84 x 84 frames, 4 stacked (``image``), at 1,408 steps (DiVA's data) and 14,080.
-Every controller runs the same 100 seeded episodes (seeds 10000.., at most 200 steps);
-the table gives the share docked with a 95 % bootstrap interval and the steps it took.
+The models of the action sets with STOP run once more with a margin toward AHEAD set by
+evaluation (``DIAGNOSTIC_MARGIN``, marked ``set_by_evaluation``): a diagnostic of why they
+stall, not a shipped setting. Every controller runs the same 100 seeded episodes (seeds
+10000.., at most 200 steps); the table gives the share docked with a 95 % bootstrap interval
+and the steps it took.
 The SB3 runs go through ``benchmarks/_sweep.py`` (Ray tasks, ``--engine sequential``
 without Ray, ``--address`` for a cluster), resumed after a crash.
 
@@ -40,10 +43,16 @@ from diva.experiments.recording import record_logs  # noqa: E402
 from diva.experiments.shipped import select_models  # noqa: E402
 from diva.fileio import atomic_write, write_json  # noqa: E402
 from diva.method.selection import SelectionGrid  # noqa: E402
+from diva.method.settings import holds_stop  # noqa: E402
 from diva.sources.read import read_trajectories  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MAX_STEPS = 200
+# A diagnostic, not the shipped pipeline: the action sets with STOP stall before the dock,
+# STOP's view (the current one) scoring a little above AHEAD's predicted one. These rows run
+# the same models with a hysteresis toward AHEAD, a margin set by evaluation on seeds 10000
+# on, not from the logs (the criterion on the logs prefers a margin near 0).
+DIAGNOSTIC_MARGIN = 1.0
 
 
 def diva_rows(runs: int, steps: int, grid: SelectionGrid, episodes: int, workers: int) -> tuple[list, dict]:
@@ -62,16 +71,26 @@ def diva_rows(runs: int, steps: int, grid: SelectionGrid, episodes: int, workers
         PolicySpec("GoAhead", "go_ahead"),
         PolicySpec("Random", "random"),
     ]
+    margin = DIAGNOSTIC_MARGIN
+    diagnostic = [
+        PolicySpec.from_model(f"DiVA ({a} actions), margin {margin:g}", m, margin=margin)
+        for a, m in shipped.models.items()
+        if holds_stop(a)
+    ]
+    specs += diagnostic
     results = evaluate_policies(
         specs, episodes, EVAL_SEED, max_steps=MAX_STEPS, workers=workers, env_id=DOCK_ENV
     )
     rows = []
     for spec in specs:
         is_diva = spec.kind == "diva"
-        shipped_set = is_diva and spec.actions == shipped.shipped
+        by_evaluation = any(spec is d for d in diagnostic)
+        shipped_set = is_diva and spec.actions == shipped.shipped and not by_evaluation
         rows.append(
             {
                 "method": spec.name + (" — shipped" if shipped_set else ""),
+                "margin": spec.controller["margin"] if is_diva else None,
+                "set_by_evaluation": by_evaluation,
                 "observation": "camera (FAST counts)"
                 if is_diva
                 else "ground truth"
@@ -173,18 +192,28 @@ def plot(rows: list[dict], path: Path) -> None:
     share = np.array([100 * r["docked_share"] for r in shown])
     ci = np.array([[100 * r["docked_share_ci"][0], 100 * r["docked_share_ci"][1]] for r in shown])
     colours = [
-        "tab:blue" if not r["reward"] and r["env_steps"] else "tab:orange" if r["reward"] else "grey"
+        "lightsteelblue"
+        if r.get("set_by_evaluation")
+        else "tab:blue"
+        if not r["reward"] and r["env_steps"]
+        else "tab:orange"
+        if r["reward"]
+        else "grey"
         for r in shown
     ]
     ax.barh(y, share, xerr=np.abs(ci.T - share), color=colours, capsize=3)
     labels = [
-        f"{r['method']}, {r['observation']}, {r['env_steps']:,} steps" if r["env_steps"] else r["method"]
+        f"{r['method']}{' (set by evaluation)' if r.get('set_by_evaluation') else ''}, "
+        f"{r['observation']}, {r['env_steps']:,} steps"
+        if r["env_steps"]
+        else r["method"]
         for r in shown
     ]
     ax.set_yticks(y, labels, fontsize=8)
     ax.set_xlim(0, 105)
     ax.set_xlabel("episodes docked (%), with 95 % CIs")
-    ax.set_title("DiVADock-v0 (blue: DiVA, no reward; orange: SB3)", fontsize=9, loc="right")
+    title = "DiVADock-v0 (blue: DiVA, no reward; light: a margin set by evaluation; orange: SB3)"
+    ax.set_title(title, fontsize=9, loc="right")
     fig.tight_layout()
     save(fig, path)
 

@@ -195,6 +195,8 @@ def docking_table() -> str:
         lo, hi = row["docked_share_ci"]
         to_dock = "-" if row["steps_to_dock_mean"] is None else f"{row['steps_to_dock_mean']:.1f}"
         method = row["method"].replace("Oracle", "Oracle (privileged)")
+        if row.get("set_by_evaluation"):
+            method += " (set by evaluation, not shipped: a diagnostic)"
         steps = f"{row['env_steps']:,}" if row["env_steps"] else "-"
         docked = f"{100 * row['docked_share']:.0f} % ({100 * lo:.0f}–{100 * hi:.0f})"
         rows.append([method, row["observation"], steps, "yes" if row["reward"] else "no", docked, to_dock])

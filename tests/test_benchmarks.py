@@ -220,10 +220,26 @@ def test_docking_quick(tmp_path):
         "GoAhead",
         "Random",
     ]
+    assert methods[6:8] == ["DiVA (speed actions), margin 1", "DiVA (spin actions), margin 1"]
+    assert [r["set_by_evaluation"] for r in data["rows"][:8]] == [False] * 6 + [True] * 2
+    assert [r["margin"] for r in data["rows"][:8]] == [0.0, 0.0, 0.0, None, None, None, 1.0, 1.0]
     oracle = data["rows"][3]
     assert oracle["docked_share"] == 1.0 and oracle["episodes"] == 4 and len(oracle["docked"]) == 4
     assert data["pooled"][0]["method"] == "PPO (1 seeds)" and "docked [95% CI]" in stdout
     assert (tmp_path / "runs" / "docking_quick.png").stat().st_size > 0
+
+
+def test_docking_stall_quick(tmp_path):
+    stdout = quick_run("docking_stall.py", tmp_path)
+    data = json.loads((tmp_path / "runs" / "docking_stall_quick.json").read_text())
+    assert data["settings"]["actions"] == "speed" and data["stalls"]
+    for stall in data["stalls"]:  # (AHEAD, RIGHT, LEFT, STOP): STOP was chosen, so it scored best
+        gaps = stall["candidates_less_ahead"]
+        assert gaps[0] == 0.0 and gaps[3] == max(gaps) and gaps[3] > 0
+    raised = sum(s["value_after_ahead"] > s["value"] for s in data["stalls"])
+    assert data["ahead_raised_value"] == raised and f"raised the value in {raised} of" in stdout
+    assert [r["margin"] for r in data["criterion_by_margin"]] == [0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
+    assert data["far_nearer_scores_higher"] in (0.0, 1 / 3, 2 / 3, 1.0)  # a share of the 3 runs
 
 
 def test_priming_quick_runs_through_a_local_ray(tmp_path):
