@@ -12,9 +12,10 @@ logs are longer than the paper's) and times, in this process and in the same run
 - at 1x, the features of the grid's nine thresholds from one FAST detection (the
   selection's keypoint table) against the detector run at every threshold (the way
   before), as a ratio;
-- at 1x, the whole command in a fresh process (``python -m diva train``: imports too).
+- at 1x, the whole command in a fresh process (``python -m diva train``: imports too),
+  5 times (once with --quick): the median wall seconds, every run's, the median CPU seconds.
 
-    python benchmarks/train_speed.py            # 1x .. 8x, 3 repeats (about 15 min here)
+    python benchmarks/train_speed.py            # 1x .. 8x, 3 repeats (about 7 min here)
     python benchmarks/train_speed.py --quick    # a smoke run (CI)
 """
 

@@ -219,7 +219,7 @@ def test_the_keypoint_table_gives_every_thresholds_counts_from_one_detection():
         obs, *_ = env.step(int(rng.integers(3)))
         frames.append(obs[..., 0])
     env.close()
-    runs = [np.stack(frames[:33]), np.stack(frames[33:])]  # 33 and 8 frames: in 2 threads and in 1
+    runs = [np.stack(frames[:33]), np.stack(frames[33:])]  # 33 and 8 frames: runs of two lengths
     table = KeypointTable(runs, block=4, base=20)
     assert table.n_frames == 41 and list(table.lengths) == [33, 8]
     for threshold in (20, 21, 40, 60, 100, 120, 160, 200, 255):

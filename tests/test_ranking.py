@@ -244,6 +244,19 @@ def test_bad_C_is_a_value_error_naming_it(C):
         RankSVM(C=C).fit(X, y, groups)
 
 
+@pytest.mark.parametrize(
+    ("y", "groups", "pairs"),
+    [
+        ([0, 1, 1, 2], [0, 0, 1, 1], 2),  # y = 1 in both groups: not one tied block
+        ([1, 1, 1], [0, 0, 0], 0),  # every state tied
+        ([np.inf, np.inf, 1], [0, 0, 0], 2),  # two tied infinities: one block, as np.unique has it
+        ([3, 2, 2, 1, 0], [5, 5, 5, 5, 5], 9),  # 10 pairs less the tied one
+    ],
+)
+def test_the_pair_count_by_hand(y, groups, pairs):
+    assert PairStructure(np.asarray(y, dtype=float), np.asarray(groups), require_pairs=False).n_pairs == pairs
+
+
 def test_the_pair_sums_equal_a_loop_over_every_pair():
     from diva.method.pair_sums import active_laplacian, squared_hinge_sums
 

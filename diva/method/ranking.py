@@ -96,7 +96,7 @@ class PairStructure:
         # pairs of a group of m states: (m^2 - sum over equal-y blocks of their size^2) / 2
         sorted_y, sorted_group = self.y[self.order], inverse[self.order]
         # the blocks of equal (group, y) are runs of ``order``, which sorts by both
-        edges = np.flatnonzero((np.diff(sorted_group) != 0) | (np.diff(sorted_y) != 0)) + 1
+        edges = np.flatnonzero((sorted_group[1:] != sorted_group[:-1]) | (sorted_y[1:] != sorted_y[:-1])) + 1
         ties = np.diff(np.concatenate([[0], edges, [len(sorted_y)]]))
         self.n_pairs = int(
             (int((sizes.astype(np.int64) ** 2).sum()) - int((ties.astype(np.int64) ** 2).sum())) // 2
