@@ -3,8 +3,8 @@
 As a single env and as ``gymnasium.make_vec(..., num_envs=2, vectorization_mode="async")``
 beside CarRacing-v3 the same way; and the native vector env (``make_vec(...,
 num_envs=8)``, :mod:`diva_gym.vector_env`) beside ``SyncVectorEnv`` of the same 8 envs
-and beside CarRacing-v3's single env, with its views rendered in this thread and in a pool
-of 2 threads (``workers=2``). Random actions (seeded). The two envs are
+and beside CarRacing-v3's single env; and the native vector env with its views rendered in
+a pool of 2 threads (``workers=2``) beside the same without threads. Random actions (seeded). The two envs are
 timed in turns, repeat after repeat, so that both see the same state of this
 shared, noisy machine; each repeat gives one ratio, and the figures printed are
 medians over the repeats.
@@ -121,7 +121,7 @@ def main() -> None:
         )
         threaded = paired_rates(
             vector_envs("DiVAFollow-v0", "vector_entry_point", workers=2),
-            vector_envs("DiVAFollow-v0", "sync"),
+            vector_envs("DiVAFollow-v0", "vector_entry_point"),
             args.steps,
             args.steps,
             args.repeats,
@@ -151,7 +151,7 @@ def report_rates(args, rates, run) -> None:
     )
     print(
         f"native vector env x8, views rendered in 2 threads: {threaded[0]:.0f} env steps/s, "
-        f"{threaded[2]:.2f}x SyncVectorEnv x8 ({threaded[1]:.0f})"
+        f"{threaded[2]:.2f}x the same without threads ({threaded[1]:.0f})"
     )
     rows = [
         {
@@ -174,7 +174,7 @@ def report_rates(args, rates, run) -> None:
                 threaded[0],
                 threaded[1],
                 "steps/s",
-                "SyncVectorEnv x8",
+                "native vector x8, no threads",
             ),
             "ratio": threaded[2],
         },

@@ -63,8 +63,8 @@ class ArenaVectorEnv(VectorEnv):
     * ``num_envs``: arenas, 1 to 4096.
     * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value.
     * ``workers``: threads that render the views while this thread runs the physics
-      (default 0: this thread renders them too). On a 2-core machine threads measured
-      between 0.4 and 1.2 times the speed without (``benchmarks/env_speed.py``): the
+      (default 0: this thread renders them too). On a 2-core machine two threads measured
+      slower than none (``benchmarks/env_speed.py``, ``results/env_speed.json``): the
       arenas' Python holds the interpreter's lock most of a step.
     * ``copy``: return a copy of the observation buffer (default) or the buffer itself,
       which the next step overwrites.

@@ -123,7 +123,7 @@ def test_env_speed_prints_paired_ratios(tmp_path):
     assert report["rows"][0]["ratio"] == pytest.approx(single_ratio, rel=0.02)
     native = re.search(r"native vector env x8: (\d+) env steps/s, ([\d.]+)x SyncVectorEnv x8 \((\d+)\)", out)
     assert float(native[2]) == pytest.approx(float(native[1]) / float(native[3]), rel=0.02)
-    threaded = re.search(r"in 2 threads: (\d+) env steps/s, ([\d.]+)x SyncVectorEnv x8 \((\d+)\)", out)
+    threaded = re.search(r"2 threads: (\d+) env steps/s, ([\d.]+)x the same without threads \((\d+)\)", out)
     assert float(threaded[2]) == pytest.approx(float(threaded[1]) / float(threaded[3]), rel=0.02)
     row = report["rows"][2]
     assert row["what"] == "DiVAFollow-v0, native vector x8" and row["baseline"].startswith("SyncVectorEnv x8")
