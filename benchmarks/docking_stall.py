@@ -12,7 +12,10 @@ the speed set on them (every other setting selected from the logs), then measure
   breaks the "near" classes, where STOP is right;
 - **the far classes**: the value of each run's start view shrunk by 1/1.5 (the criterion's
   "far x1.5") against shrunk by 1/1.36 (about one step nearer): the share of runs in which
-  the nearer one scores higher.
+  the nearer one scores higher;
+- **the margin, held out**: the speed and spin models with ``docking.py``'s diagnostic
+  margin on 100 episodes of the held-out seeds (20000 on), the share docked (a margin set
+  by evaluation on seeds 10000 on: a diagnostic, not a shipped setting).
 
     python benchmarks/docking_stall.py            # about 1 min
     python benchmarks/docking_stall.py --quick    # a smoke run (CI)
@@ -31,10 +34,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _provenance import RESULTS, Provenance, write_report  # noqa: E402
+from docking import DIAGNOSTIC_MARGIN, MAX_STEPS  # noqa: E402
 
 import diva_gym  # noqa: E402, F401  (registers DiVADock-v0)
 from arena.actions import Action  # noqa: E402
-from diva.experiments.protocol import DOCK_ENV, EVAL_SEED  # noqa: E402
+from diva.experiments.evaluation import evaluate_policies, summarise_docking  # noqa: E402
+from diva.experiments.policies import PolicySpec  # noqa: E402
+from diva.experiments.protocol import DOCK_ENV, EVAL_SEED, HELD_OUT_SEED  # noqa: E402
 from diva.experiments.recording import record_logs  # noqa: E402
 from diva.method.controller import DivaController  # noqa: E402
 from diva.method.pipeline import TrainingRequest, train_pipeline  # noqa: E402
@@ -107,9 +113,20 @@ def far_order(model, runs) -> float:
     return float(np.mean(higher))
 
 
+def margin_held_out(models: dict, episodes: int) -> list[dict]:
+    """Each model with DIAGNOSTIC_MARGIN on ``episodes`` held-out docking episodes."""
+    margin = DIAGNOSTIC_MARGIN
+    specs = [
+        PolicySpec.from_model(f"DiVA ({name} actions), margin {margin:g}", m, margin=margin)
+        for name, m in models.items()
+    ]
+    results = evaluate_policies(specs, episodes, HELD_OUT_SEED, max_steps=MAX_STEPS, env_id=DOCK_ENV)
+    return [{"method": s.name, "seed": HELD_OUT_SEED, **summarise_docking(results[s.name])} for s in specs]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="3 runs of 16 frames, 2 episodes")
+    parser.add_argument("--quick", action="store_true", help="3 runs of 16 frames, 2 and 4 episodes")
     parser.add_argument("--episodes", type=int, default=12)
     args = parser.parse_args()
     out = Path("runs") / "docking_stall_quick.json" if args.quick else RESULTS / "docking_stall.json"
@@ -117,8 +134,9 @@ def main() -> None:
     with Provenance() as run, tempfile.TemporaryDirectory() as tmp:
         record_logs(tmp, runs_n, steps, seed=0, protocol="undock")
         runs = read_trajectories([tmp])
-        request = TrainingRequest(actions="speed", threshold=120, C=1e-6) if args.quick else None
-        model = train_pipeline(runs, request or TrainingRequest(actions="speed")).model
+        given = {"threshold": 120, "C": 1e-6} if args.quick else {}
+        models = {a: train_pipeline(runs, TrainingRequest(a, **given)).model for a in ("speed", "spin")}
+        model = models["speed"]
         found = stalls(model, episodes, 120)
         report = {
             "settings": model.controller.params(),
@@ -126,6 +144,7 @@ def main() -> None:
             "ahead_raised_value": sum(s["value_after_ahead"] > s["value"] for s in found),
             "criterion_by_margin": criterion_by_margin(model, runs),
             "far_nearer_scores_higher": far_order(model, runs),
+            "margin_held_out": margin_held_out(models, 4 if args.quick else 100),
         }
     print_report(report, episodes)
     write_report(out, report, run)
@@ -147,6 +166,12 @@ def print_report(report: dict, episodes: int) -> None:
         print(f"  margin {row['margin']:<4g} criterion {row['accuracy']:.3f} (lowest: {lowest})")
     share = report["far_nearer_scores_higher"]
     print(f"runs whose start view scores higher shrunk by 1.36 than by 1.5: {share:.0%}")
+    for row in report["margin_held_out"]:
+        lo, hi = row["docked_share_ci"]
+        print(
+            f"{row['method']}, seeds {row['seed']} on: docked in {sum(row['docked'])} of {row['episodes']} "
+            f"({100 * row['docked_share']:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}])"
+        )
 
 
 if __name__ == "__main__":

@@ -240,6 +240,13 @@ def test_docking_stall_quick(tmp_path):
     assert data["ahead_raised_value"] == raised and f"raised the value in {raised} of" in stdout
     assert [r["margin"] for r in data["criterion_by_margin"]] == [0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
     assert data["far_nearer_scores_higher"] in (0.0, 1 / 3, 2 / 3, 1.0)  # a share of the 3 runs
+    assert all(s["dock_distance_m"] > 0.25 for s in data["stalls"])  # stalled before docking
+    held = data["margin_held_out"]
+    assert [r["method"] for r in held] == ["DiVA (speed actions), margin 1", "DiVA (spin actions), margin 1"]
+    for row in held:  # the held-out seeds, and the share the episodes give
+        assert row["seed"] == 20_000 and len(row["docked"]) == row["episodes"] == 4
+        assert row["docked_share"] == sum(row["docked"]) / 4
+        assert f"docked in {sum(row['docked'])} of 4" in stdout
 
 
 def test_priming_quick_runs_through_a_local_ray(tmp_path):
