@@ -217,6 +217,17 @@ def test_the_readme_table_is_the_one_generated_from_the_results():
     assert generate.follow_table() in (ROOT / "README.md").read_text()
 
 
+def test_the_train_speed_note_reads_both_formats_of_its_results_file():
+    sys.path.insert(0, str(ROOT / "docs"))
+    try:
+        import generate
+    finally:
+        sys.path.remove(str(ROOT / "docs"))
+    assert generate._whole_command({"whole_command_1x_s": 20.56}) == "20.6 s wall"  # before 351d439
+    runs = {"whole_command_1x": {"wall_s": 8.5, "wall_s_all": [9.2, 7.9, 8.5], "cpu_s": 10.04}}
+    assert generate._whole_command(runs) == "8.5 s wall, the median of 3 runs (7.9 to 9.2 s), 10.0 s of CPU"
+
+
 def test_the_readme_is_a_newcomers_page():
     text = (ROOT / "README.md").read_text()
     headings = [line for line in text.splitlines() if line.startswith("## ")]
