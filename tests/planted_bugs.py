@@ -340,6 +340,27 @@ BUGS = [
         'default="speed",',
         "tests/test_cli.py -k default_sim_robot",
     ),
+    (
+        "RankSVM's tied blocks ignore the group, so equal y in two runs counts as a tie",
+        "diva/method/ranking.py",
+        "(sorted_group[1:] != sorted_group[:-1]) | (sorted_y[1:] != sorted_y[:-1])",
+        "(sorted_y[1:] != sorted_y[:-1])",
+        "tests/test_ranking.py -k pair_count",
+    ),
+    (
+        "the docking benchmark's margin rows, set by evaluation, are not marked so",
+        "benchmarks/docking.py",
+        '"set_by_evaluation": by_evaluation,',
+        '"set_by_evaluation": False,',
+        "tests/test_benchmarks.py -k docking_quick",
+    ),
+    (
+        "docking_stall records the value before the step AHEAD as the value after it",
+        "benchmarks/docking_stall.py",
+        '"value_after_ahead": float(model.values(after[None, :, :, 0])[0]),',
+        '"value_after_ahead": float(model.values(frame[None])[0]),',
+        "tests/test_benchmarks.py -k docking_stall",
+    ),
 ]
 
 

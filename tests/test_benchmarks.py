@@ -241,6 +241,7 @@ def test_docking_stall_quick(tmp_path):
     assert [r["margin"] for r in data["criterion_by_margin"]] == [0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
     assert data["far_nearer_scores_higher"] in (0.0, 1 / 3, 2 / 3, 1.0)  # a share of the 3 runs
     assert all(s["dock_distance_m"] > 0.25 for s in data["stalls"])  # stalled before docking
+    assert all(s["value_after_ahead"] != s["value"] for s in data["stalls"])  # a new view, a new value
     held = data["margin_held_out"]
     assert [r["method"] for r in held] == ["DiVA (speed actions), margin 1", "DiVA (spin actions), margin 1"]
     for row in held:  # the held-out seeds, and the share the episodes give
