@@ -55,6 +55,15 @@ MAX_STEPS = 200
 DIAGNOSTIC_MARGIN = 1.0
 
 
+def diagnostic_specs(models: dict) -> list[PolicySpec]:
+    """Each model (by action set) with DIAGNOSTIC_MARGIN, named for it."""
+    margin = DIAGNOSTIC_MARGIN
+    return [
+        PolicySpec.from_model(f"DiVA ({a} actions), margin {margin:g}", m, margin=margin)
+        for a, m in models.items()
+    ]
+
+
 def diva_rows(runs: int, steps: int, grid: SelectionGrid, episodes: int, workers: int) -> tuple[list, dict]:
     """Record the naive runs, train the shipped pipeline, evaluate it beside the baselines."""
     started = time.perf_counter()
@@ -71,12 +80,7 @@ def diva_rows(runs: int, steps: int, grid: SelectionGrid, episodes: int, workers
         PolicySpec("GoAhead", "go_ahead"),
         PolicySpec("Random", "random"),
     ]
-    margin = DIAGNOSTIC_MARGIN
-    diagnostic = [
-        PolicySpec.from_model(f"DiVA ({a} actions), margin {margin:g}", m, margin=margin)
-        for a, m in shipped.models.items()
-        if holds_stop(a)
-    ]
+    diagnostic = diagnostic_specs({a: m for a, m in shipped.models.items() if holds_stop(a)})
     specs += diagnostic
     results = evaluate_policies(
         specs, episodes, EVAL_SEED, max_steps=MAX_STEPS, workers=workers, env_id=DOCK_ENV

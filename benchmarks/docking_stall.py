@@ -34,12 +34,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _provenance import RESULTS, Provenance, write_report  # noqa: E402
-from docking import DIAGNOSTIC_MARGIN, MAX_STEPS  # noqa: E402
+from docking import MAX_STEPS, diagnostic_specs  # noqa: E402
 
 import diva_gym  # noqa: E402, F401  (registers DiVADock-v0)
 from arena.actions import Action  # noqa: E402
 from diva.experiments.evaluation import evaluate_policies, summarise_docking  # noqa: E402
-from diva.experiments.policies import PolicySpec  # noqa: E402
 from diva.experiments.protocol import DOCK_ENV, EVAL_SEED, HELD_OUT_SEED  # noqa: E402
 from diva.experiments.recording import record_logs  # noqa: E402
 from diva.method.controller import DivaController  # noqa: E402
@@ -87,13 +86,7 @@ def stalls(model, episodes: int, max_steps: int) -> list[dict]:
 
 def criterion_by_margin(model, runs) -> list[dict]:
     """The in-sample displacement accuracy of the model's controller at each margin."""
-    per_run = [displaced_views(t.frames[:3], model.features, 64) for t in runs]
-    views = StackedViews(
-        [
-            (name, np.concatenate([v[c][1] for v in per_run]), correct)
-            for c, (name, _, correct) in enumerate(per_run[0])
-        ]
-    )
+    views = StackedViews.of_runs([displaced_views(t.frames[:3], model.features, 64) for t in runs])
     rows = []
     for margin in MARGINS:
         accuracy, classes = displacement_accuracy(DivaController(model, margin=margin), views)
@@ -115,11 +108,7 @@ def far_order(model, runs) -> float:
 
 def margin_held_out(models: dict, episodes: int) -> list[dict]:
     """Each model with DIAGNOSTIC_MARGIN on ``episodes`` held-out docking episodes."""
-    margin = DIAGNOSTIC_MARGIN
-    specs = [
-        PolicySpec.from_model(f"DiVA ({name} actions), margin {margin:g}", m, margin=margin)
-        for name, m in models.items()
-    ]
+    specs = diagnostic_specs(models)
     results = evaluate_policies(specs, episodes, HELD_OUT_SEED, max_steps=MAX_STEPS, env_id=DOCK_ENV)
     return [{"method": s.name, "seed": HELD_OUT_SEED, **summarise_docking(results[s.name])} for s in specs]
 

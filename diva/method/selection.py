@@ -238,6 +238,17 @@ class StackedViews:
             undoes[self.bounds[c] : self.bounds[c + 1], correct.astype(int)] = True
         self.undoes = undoes
 
+    @classmethod
+    def of_runs(cls, per_run: list[Views]) -> StackedViews:
+        """The displaced views of several runs (each from :func:`displaced_views`), class by
+        class, stacked."""
+        return cls(
+            [
+                (name, np.concatenate([views[c][1] for views in per_run]), correct)
+                for c, (name, _, correct) in enumerate(per_run[0])
+            ]
+        )
+
     def __iter__(self):
         for c, name in enumerate(self.names):
             grids = self.sparse[self.bounds[c] : self.bounds[c + 1]].toarray().reshape(self.shapes[c])
@@ -486,12 +497,7 @@ def _score_threshold(X, y, groups, fold_of_run, views, features, sets, grid) -> 
     for k in np.unique(fold_of_run):
         train, held = folds != k, folds == k
         held_runs = np.flatnonzero(fold_of_run == k)
-        held_views = StackedViews(
-            [
-                (name, np.concatenate([views[i][c][1] for i in held_runs]), correct)
-                for c, (name, _, correct) in enumerate(views[held_runs[0]])
-            ]
-        )
+        held_views = StackedViews.of_runs([views[i] for i in held_runs])
         counts.append(held_views.shapes[0][0])
         estimator = RankSVM(warm_start=True)
         for C in sorted(grid.Cs):
