@@ -361,6 +361,31 @@ BUGS = [
         '"value_after_ahead": float(model.values(frame[None])[0]),',
         "tests/test_benchmarks.py -k docking_stall",
     ),
+    (
+        "the docs' note of diva train's time swaps the fastest and the slowest run",
+        "docs/generate.py",
+        "({min(c['wall_s_all']):.1f} to {max(c['wall_s_all']):.1f} s)",
+        "({max(c['wall_s_all']):.1f} to {min(c['wall_s_all']):.1f} s)",
+        "tests/test_docs.py -k train_speed_note",
+    ),
+    (
+        "train_speed's whole-command CPU seconds read the command's own process, not its child",
+        "benchmarks/train_speed.py",
+        "before = resource.getrusage(resource.RUSAGE_CHILDREN)",
+        "before = resource.getrusage(resource.RUSAGE_SELF)",
+        "tests/test_benchmarks.py -k train_speed",
+        (
+            "after = resource.getrusage(resource.RUSAGE_CHILDREN)",
+            "after = resource.getrusage(resource.RUSAGE_SELF)",
+        ),
+    ),
+    (
+        "env_speed prints the threads row's baseline as its own rate",
+        "benchmarks/env_speed.py",
+        'f"native vector env x8, views rendered in 2 threads: {threaded[0]:.0f} env steps/s, "',
+        'f"native vector env x8, views rendered in 2 threads: {threaded[1]:.0f} env steps/s, "',
+        "tests/test_benchmarks.py -k env_speed",
+    ),
 ]
 
 

@@ -299,7 +299,9 @@ def test_train_speed_quick(tmp_path):
     assert "growth: train time ~ frames^" in stdout and data["provenance"]["cores"] >= 1
     command = data["whole_command_1x"]  # one fresh-process run in a quick run
     assert len(command["wall_s_all"]) == 1 and command["wall_s"] == command["wall_s_all"][0]
-    assert command["cpu_s"] > 0 and f"{command['wall_s']:.1f} s wall, the median of 1" in stdout
+    # the child's CPU: a fresh diva train is busy most of its wall time (the parent only waits)
+    assert command["cpu_s"] > 0.25 * command["wall_s"]
+    assert f"{command['wall_s']:.1f} s wall, the median of 1" in stdout
 
 
 def test_condition_grid_quick(tmp_path):
