@@ -1,0 +1,185 @@
+"""Where the shipped models go wrong online: their actions beside the Oracle's, step by step.
+
+The models of the three action sets that the shipped pipeline selects on the default
+recording (every setting from the logs alone; the spin set is what ``diva train`` ships)
+follow the Braitenberg leader in the lab on the development seeds (10000 on, at most 300
+steps). At each step with the leader in sight, the Oracle of the same action set says what
+it would do from the ground truth (it is not stepped); the step is binned by the leader's
+distance: "near" (under the Oracle's 0.45 m stop distance), "mid" (to 1 m), "far" (1 m on).
+Ground truth serves this diagnosis only; nothing here changes a model.
+
+The report gives, per action set: the confusion of the Oracle's actions (rows) against the
+model's (columns) in each band; the disagreements that occur most often; for the Oracle's
+turns, the share the model answered by not turning (AHEAD or STOP), left and right apart;
+and the band of the leader's last sighting in each episode that lost it.
+
+    python benchmarks/failure_modes.py [--episodes 100]
+    python benchmarks/failure_modes.py --quick    # a smoke run (CI)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _data import default_recording  # noqa: E402
+from _provenance import RESULTS, Provenance, write_report  # noqa: E402
+
+import diva_gym  # noqa: E402, F401  (registers DiVAFollow-v0)
+from arena.actions import Action  # noqa: E402
+from diva.experiments.policies import ORACLE_STOP_DISTANCE, OraclePolicy  # noqa: E402
+from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED, FOLLOW_ENV  # noqa: E402
+from diva.experiments.shipped import select_models  # noqa: E402
+from diva.method.controller import DivaController  # noqa: E402
+from diva.method.selection import SelectionGrid  # noqa: E402
+
+FAR_M = 1.0  # metres: the leader seen this far or farther is "far"
+BANDS = ("near", "mid", "far")
+TOP = 5  # the most frequent disagreements reported per action set
+
+
+def band_of(distance_m: float) -> str:
+    """The distance band of a leader ``distance_m`` metres from the camera."""
+    if distance_m < ORACLE_STOP_DISTANCE:
+        return "near"
+    return "mid" if distance_m < FAR_M else "far"
+
+
+def episode_steps(model, episodes: int, max_steps: int, seed: int = EVAL_SEED) -> tuple[list, list]:
+    """Run ``model``'s controller for ``episodes`` episodes (seeds ``seed`` on). Returns the
+    steps with the leader in sight, as (band, the Oracle's action, the model's action), and
+    per episode (follow steps, lost, the band of the leader's last sighting or None)."""
+    controller = DivaController(model)
+    actions = controller.settings.actions
+    oracle = OraclePolicy(actions)
+    env = gym.make(FOLLOW_ENV, actions=actions, max_episode_steps=max_steps)
+    seen, ends = [], []
+    for episode in range(episodes):
+        obs, info = env.reset(seed=seed + episode)
+        controller.reset()
+        last_band = None
+        while True:
+            action = controller.act(obs[:, :, 0])
+            if info["visible"]:
+                last_band = band_of(info["leader_distance"])
+                seen.append((last_band, int(oracle.act(obs, info)), int(action)))
+            obs, _, terminated, truncated, info = env.step(int(action))
+            if terminated or truncated:
+                break
+        ends.append((int(info["follow_steps"]), bool(terminated), last_band if terminated else None))
+    env.close()
+    return seen, ends
+
+
+def confusion(seen: list, action_values: list[int]) -> dict[str, list[list[int]]]:
+    """Per band, counts[i][j]: steps where the Oracle chose action_values[i] and the model
+    action_values[j]."""
+    index = {a: k for k, a in enumerate(action_values)}
+    out = {b: np.zeros((len(action_values), len(action_values)), dtype=np.int64) for b in BANDS}
+    for band, wanted, chosen in seen:
+        out[band][index[wanted], index[chosen]] += 1
+    return {b: m.tolist() for b, m in out.items()}
+
+
+def summary(seen: list, ends: list, action_values: list[int]) -> dict:
+    """The report of one action set (see the module docstring)."""
+    names = [Action(a).name for a in action_values]
+    counts = confusion(seen, action_values)
+    per_band = {}
+    for band in BANDS:
+        m = np.asarray(counts[band])
+        per_band[band] = {"steps": int(m.sum()), "agree": float(np.trace(m) / m.sum()) if m.sum() else None}
+    wrong = [
+        {"band": b, "oracle": names[i], "model": names[j], "steps": n, "of_oracle_row": n / sum(row)}
+        for b in BANDS
+        for i, row in enumerate(counts[b])
+        for j, n in enumerate(row)
+        if i != j and n
+    ]
+    wrong.sort(key=lambda w: (-w["steps"], w["band"], w["oracle"], w["model"]))
+    not_turning = {}
+    for turn in (Action.LEFT, Action.RIGHT):
+        rows = [(b, w, c) for b, w, c in seen if w == turn]
+        kept = sum(c in (Action.AHEAD, Action.STOP) for _, _, c in rows)
+        not_turning[turn.name] = {"steps": len(rows), "share": kept / len(rows) if rows else None}
+    lost = [band for _, was_lost, band in ends if was_lost]
+    return {
+        "actions": names,
+        "follow_steps_mean": float(np.mean([s for s, _, _ in ends])),
+        "episodes": len(ends),
+        "bands": per_band,
+        "confusion": counts,
+        "top_disagreements": wrong[:TOP],
+        "turns_answered_without_turning": not_turning,
+        "lost": {"episodes": len(lost), **{b: lost.count(b) for b in BANDS}, "never_seen": lost.count(None)},
+    }
+
+
+def print_report(name: str, shipped: bool, report: dict) -> None:
+    mark = " (shipped)" if shipped else ""
+    bands = ", ".join(
+        f"{b} {r['agree']:.0%} of {r['steps']}" for b, r in report["bands"].items() if r["steps"]
+    )
+    print(f"{name}{mark}: {report['follow_steps_mean']:.1f} follow steps; agrees with the Oracle: {bands}")
+    for w in report["top_disagreements"]:
+        print(
+            f"  {w['band']:4s} Oracle {w['oracle']:10s} -> model {w['model']:10s} "
+            f"{w['steps']:5d} steps ({w['of_oracle_row']:.0%} of the Oracle's)"
+        )
+    turns = report["turns_answered_without_turning"]
+    print(
+        "  the Oracle's turns answered with AHEAD or STOP: "
+        + ", ".join(f"{k} {v['share']:.0%} of {v['steps']}" for k, v in turns.items() if v["steps"])
+    )
+    lost = report["lost"]
+    print(
+        f"  lost the leader in {lost['episodes']} of {report['episodes']} episodes, last seen: "
+        + ", ".join(f"{b} {lost[b]}" for b in BANDS)
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--quick", action="store_true", help="2 + 2 runs of 16 frames, 2 short episodes")
+    parser.add_argument("--out", type=Path, help="report (default: results/failure_modes.json)")
+    args = parser.parse_args()
+    quick_out = Path("runs") / "failure_modes_quick.json"
+    out = args.out or (quick_out if args.quick else RESULTS / "failure_modes.json")
+    runs, frames = (2, 16) if args.quick else (11, 128)
+    episodes, max_steps = (2, 40) if args.quick else (args.episodes, EVAL_MAX_STEPS)
+    grid = SelectionGrid(thresholds=(120,), Cs=(1e-5,)) if args.quick else SelectionGrid()
+    with Provenance() as run:
+        with tempfile.TemporaryDirectory() as tmp:
+            shipped = select_models(default_recording(Path(tmp) / "logs", runs, frames), grid)
+        sets = {}
+        for name, model in shipped.models.items():
+            seen, ends = episode_steps(model, episodes, max_steps)
+            action_values = [int(a) for a in DivaController(model).actions]
+            sets[name] = summary(seen, ends, action_values)
+            print_report(name, name == shipped.shipped, sets[name])
+    report = {
+        "episodes": episodes,
+        "seed": EVAL_SEED,
+        "max_steps": max_steps,
+        "bands_m": {
+            "near": [0.0, ORACLE_STOP_DISTANCE],
+            "mid": [ORACLE_STOP_DISTANCE, FAR_M],
+            "far": [FAR_M, None],
+        },
+        "shipped": shipped.shipped,
+        "sets": sets,
+    }
+    write_report(out, report, run)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
