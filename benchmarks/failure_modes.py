@@ -13,6 +13,14 @@ model's (columns) in each band; the disagreements that occur most often; for the
 turns, the share the model answered by not turning (AHEAD or STOP), left and right apart;
 and the band of the leader's last sighting in each episode that lost it.
 
+A **decision map** tests the same models on still views: in the first frame of each of 20
+episodes (the follower's start pose, with a free runway ahead), the leader is put straight
+ahead at 0.3 to 2.2 m from the camera and the follower turned in place by -0.2 to 0.2 rad
+(positive: the leader appears to the right); each model decides on the frame as after a
+reset, and the Oracle decides from the ground truth of the same pose. The figure
+(``results/failure_modes.png``) shows each cell's most frequent decision and the share
+that agree with the Oracle.
+
     python benchmarks/failure_modes.py [--episodes 100]
     python benchmarks/failure_modes.py --quick    # a smoke run (CI)
 """
@@ -20,6 +28,7 @@ and the band of the leader's last sighting in each episode that lost it.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import tempfile
 from pathlib import Path
@@ -34,6 +43,8 @@ from _provenance import RESULTS, Provenance, write_report  # noqa: E402
 
 import diva_gym  # noqa: E402, F401  (registers DiVAFollow-v0)
 from arena.actions import Action  # noqa: E402
+from arena.sim import Arena  # noqa: E402
+from diva.experiments.figures import save  # noqa: E402
 from diva.experiments.policies import ORACLE_STOP_DISTANCE, OraclePolicy  # noqa: E402
 from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED, FOLLOW_ENV  # noqa: E402
 from diva.experiments.shipped import select_models  # noqa: E402
@@ -43,6 +54,9 @@ from diva.method.selection import SelectionGrid  # noqa: E402
 FAR_M = 1.0  # metres: the leader seen this far or farther is "far"
 BANDS = ("near", "mid", "far")
 TOP = 5  # the most frequent disagreements reported per action set
+MAP_DISTANCES_M = (0.3, 0.6, 0.8, 1.2, 1.6, 2.2)  # the leader ahead of the camera
+MAP_OFFSETS_RAD = (-0.2, -0.1, 0.0, 0.1, 0.2)  # the follower turned in place (+: leader right)
+MAP_POSES = 20
 
 
 def band_of(distance_m: float) -> str:
@@ -76,6 +90,72 @@ def episode_steps(model, episodes: int, max_steps: int, seed: int = EVAL_SEED) -
         ends.append((int(info["follow_steps"]), bool(terminated), last_band if terminated else None))
     env.close()
     return seen, ends
+
+
+def decision_map(models: dict, poses: int, seed: int = EVAL_SEED) -> dict:
+    """Each model's decisions on still views (see the module docstring): per action set,
+    ``cells[d][o]`` for distance MAP_DISTANCES_M[d] and offset MAP_OFFSETS_RAD[o] holds
+    the model's and the Oracle's action counts over the poses and the share that agree."""
+    arena = Arena(leader="braitenberg")
+    controllers = {name: DivaController(model) for name, model in models.items()}
+    oracles = {name: OraclePolicy(c.settings.actions) for name, c in controllers.items()}
+    cells = {name: [[[] for _ in MAP_OFFSETS_RAD] for _ in MAP_DISTANCES_M] for name in models}
+    camera_ahead = arena.config.robot.size / 2  # the camera sits on the follower's front edge
+    for pose in range(poses):
+        arena.reset(seed=seed + pose)
+        x, y, heading = arena.world.follower.pose.tolist()
+        ahead = np.array([math.cos(heading), math.sin(heading)])
+        for d, distance in enumerate(MAP_DISTANCES_M):
+            leader_xy = np.array([x, y]) + (camera_ahead + distance) * ahead
+            for o, offset in enumerate(MAP_OFFSETS_RAD):
+                arena.place(np.array([x, y, heading + offset]), np.array([*leader_xy, heading]))
+                frame, truth = arena.render_frame(), arena.ground_truth()
+                info = {
+                    "gt_action": truth.gt_action,
+                    "visible": truth.visible,
+                    "leader_distance": truth.distance,
+                }
+                for name, controller in controllers.items():
+                    controller.reset()
+                    chosen = controller.act(frame)
+                    cells[name][d][o].append((Action(oracles[name].act(None, info)).name, chosen.name))
+    return {name: [[_cell(pairs) for pairs in row] for row in rows] for name, rows in cells.items()}
+
+
+def _cell(pairs: list[tuple[str, str]]) -> dict:
+    """(Oracle's, model's) action names of one cell -> their counts and the share agreeing."""
+    oracle, model = [p[0] for p in pairs], [p[1] for p in pairs]
+    return {
+        "oracle": {a: oracle.count(a) for a in sorted(set(oracle))},
+        "model": {a: model.count(a) for a in sorted(set(model))},
+        "agree": sum(a == b for a, b in pairs) / len(pairs),
+    }
+
+
+def plot_maps(maps: dict, shipped: str, path: Path) -> Path:
+    """One panel per action set: each cell's agreement with the Oracle (colour) and the
+    model's most frequent decision (text)."""
+    import matplotlib.pyplot as plt
+
+    short = {"AHEAD": "A", "RIGHT": "R", "LEFT": "L", "STOP": "S", "SPIN_RIGHT": "sR", "SPIN_LEFT": "sL"}
+    fig, axes = plt.subplots(1, len(maps), figsize=(3.6 * len(maps), 3.6), squeeze=False)
+    for ax, (name, rows) in zip(axes[0], maps.items(), strict=True):
+        agree = np.array([[cell["agree"] for cell in row] for row in rows])
+        image = ax.imshow(agree, vmin=0, vmax=1, cmap="RdYlGn", origin="lower", aspect="auto")
+        for d, row in enumerate(rows):
+            for o, cell in enumerate(row):
+                top = max(cell["model"], key=lambda a: (cell["model"][a], a))
+                oracle = max(cell["oracle"], key=lambda a: (cell["oracle"][a], a))
+                ax.text(o, d, f"{short[top]}\n({short[oracle]})", ha="center", va="center", fontsize=7)
+        ax.set_xticks(range(len(MAP_OFFSETS_RAD)), [f"{v:+.1f}" for v in MAP_OFFSETS_RAD])
+        ax.set_yticks(range(len(MAP_DISTANCES_M)), [f"{v:g}" for v in MAP_DISTANCES_M])
+        ax.set_xlabel("follower turned (rad; +: leader to the right)")
+        ax.set_title(f"{name} actions" + (" (shipped)" if name == shipped else ""), fontsize=9)
+    axes[0][0].set_ylabel("leader ahead of the camera (m)")
+    fig.colorbar(image, ax=axes[0].tolist(), label="share agreeing with the Oracle")
+    fig.suptitle("Decisions on still views: the model's most frequent (the Oracle's)", fontsize=9)
+    save(fig, path)
+    return path
 
 
 def confusion(seen: list, action_values: list[int]) -> dict[str, list[list[int]]]:
@@ -145,6 +225,14 @@ def print_report(name: str, shipped: bool, report: dict) -> None:
     )
 
 
+def print_map(name: str, rows: list) -> None:
+    print(f"  still views, {name}: the model's most frequent decision (share agreeing with the Oracle)")
+    print("  " + " " * 7 + "".join(f"{o:>18.1f}" for o in MAP_OFFSETS_RAD))
+    for distance, row in zip(MAP_DISTANCES_M, rows, strict=True):
+        cells = [f"{max(c['model'], key=lambda a: (c['model'][a], a))} ({c['agree']:.0%})" for c in row]
+        print(f"  {distance:5.2f} m" + "".join(f"{c:>18s}" for c in cells))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
@@ -160,15 +248,23 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             shipped = select_models(default_recording(Path(tmp) / "logs", runs, frames), grid)
         sets = {}
+        maps = decision_map(shipped.models, 2 if args.quick else MAP_POSES)
         for name, model in shipped.models.items():
             seen, ends = episode_steps(model, episodes, max_steps)
             action_values = [int(a) for a in DivaController(model).actions]
-            sets[name] = summary(seen, ends, action_values)
+            sets[name] = {**summary(seen, ends, action_values), "decision_map": maps[name]}
             print_report(name, name == shipped.shipped, sets[name])
+            print_map(name, maps[name])
+    figure = plot_maps(maps, shipped.shipped, out.with_suffix(".png"))
     report = {
         "episodes": episodes,
         "seed": EVAL_SEED,
         "max_steps": max_steps,
+        "decision_map": {
+            "distances_m": list(MAP_DISTANCES_M),
+            "offsets_rad": list(MAP_OFFSETS_RAD),
+            "poses": 2 if args.quick else MAP_POSES,
+        },
         "bands_m": {
             "near": [0.0, ORACLE_STOP_DISTANCE],
             "mid": [ORACLE_STOP_DISTANCE, FAR_M],
@@ -178,7 +274,7 @@ def main() -> None:
         "sets": sets,
     }
     write_report(out, report, run)
-    print(f"wrote {out}")
+    print(f"wrote {out} and {figure}")
 
 
 if __name__ == "__main__":

@@ -386,6 +386,34 @@ BUGS = [
         'f"native vector env x8, views rendered in 2 threads: {threaded[1]:.0f} env steps/s, "',
         "tests/test_benchmarks.py -k env_speed",
     ),
+    (
+        "failure_modes counts the model's action as the Oracle's and the Oracle's as the model's",
+        "benchmarks/failure_modes.py",
+        "out[band][index[wanted], index[chosen]] += 1",
+        "out[band][index[chosen], index[wanted]] += 1",
+        "tests/test_benchmarks.py -k failure_modes",
+    ),
+    (
+        "failure_modes counts only AHEAD as not turning (STOP is not turning either)",
+        "benchmarks/failure_modes.py",
+        "kept = sum(c in (Action.AHEAD, Action.STOP) for _, _, c in rows)",
+        "kept = sum(c == Action.AHEAD for _, _, c in rows)",
+        "tests/test_benchmarks.py -k failure_modes",
+    ),
+    (
+        "failure_modes puts the leader at the Oracle's stop distance in the near band",
+        "benchmarks/failure_modes.py",
+        "if distance_m < ORACLE_STOP_DISTANCE:",
+        "if distance_m <= ORACLE_STOP_DISTANCE:",
+        "tests/test_benchmarks.py -k failure_modes",
+    ),
+    (
+        "failure_modes' decision map turns the follower the other way from what it reports",
+        "benchmarks/failure_modes.py",
+        "arena.place(np.array([x, y, heading + offset]), np.array([*leader_xy, heading]))",
+        "arena.place(np.array([x, y, heading - offset]), np.array([*leader_xy, heading]))",
+        "tests/test_benchmarks.py -k failure_modes",
+    ),
 ]
 
 

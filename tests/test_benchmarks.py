@@ -349,3 +349,100 @@ def test_lookahead_quick(tmp_path):
     for r in data["rows"]:
         assert r["share"] == pytest.approx(r["follow"]["mean"] / data["oracle"]["mean"])
         assert f"lookahead {r['lookahead']}: {r['follow']['mean']:6.1f} follow steps" in stdout
+
+
+def test_failure_modes_bins_and_counts_a_hand_worked_case():
+    sys.path.insert(0, str(BENCH))
+    from failure_modes import band_of, summary
+
+    from arena.actions import Action
+
+    assert [band_of(d) for d in (0.0, 0.4499, 0.45, 0.9999, 1.0, 3.0)] == [
+        "near", "near", "mid", "mid", "far", "far",
+    ]  # fmt: skip
+    A, R, L, S = (int(a) for a in (Action.AHEAD, Action.RIGHT, Action.LEFT, Action.STOP))
+    seen = [  # (band, Oracle's action, model's action)
+        *[("mid", A, A)] * 6,
+        *[("mid", A, S)] * 3,
+        *[("mid", L, A)] * 2,
+        ("mid", L, L),
+        *[("far", A, S)] * 4,
+        ("far", R, R),
+        ("near", S, S),
+        ("near", R, S),
+    ]
+    ends = [(300, False, None), (120, True, "far"), (80, True, "far"), (40, True, "near"), (0, True, None)]
+    report = summary(seen, ends, [A, R, L, S])
+    assert report["confusion"]["mid"] == [[6, 0, 0, 3], [0, 0, 0, 0], [2, 0, 1, 0], [0, 0, 0, 0]]
+    assert report["confusion"]["far"] == [[0, 0, 0, 4], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]]
+    assert report["bands"]["mid"] == {"steps": 12, "agree": 7 / 12}
+    assert report["bands"]["far"] == {"steps": 5, "agree": 1 / 5}
+    assert report["bands"]["near"] == {"steps": 2, "agree": 1 / 2}
+    top = [(w["band"], w["oracle"], w["model"], w["steps"]) for w in report["top_disagreements"]]
+    assert top == [
+        ("far", "AHEAD", "STOP", 4),
+        ("mid", "AHEAD", "STOP", 3),
+        ("mid", "LEFT", "AHEAD", 2),
+        ("near", "RIGHT", "STOP", 1),
+    ]
+    assert report["top_disagreements"][1]["of_oracle_row"] == 3 / 9
+    turns = report["turns_answered_without_turning"]
+    assert turns["LEFT"] == {"steps": 3, "share": 2 / 3}  # two AHEAD of three
+    assert turns["RIGHT"] == {"steps": 2, "share": 1 / 2}  # one STOP (near) of two
+    assert report["lost"] == {"episodes": 4, "near": 1, "mid": 0, "far": 2, "never_seen": 1}
+    assert report["follow_steps_mean"] == 108.0 and report["episodes"] == 5
+
+
+def test_failure_modes_quick(tmp_path):
+    stdout = quick_run("failure_modes.py", tmp_path)
+    data = json.loads((tmp_path / "runs" / "failure_modes_quick.json").read_text())
+    assert set(data["sets"]) == {"paper", "speed", "spin"} and data["shipped"] in data["sets"]
+    assert data["sets"]["spin"]["actions"] == ["AHEAD", "RIGHT", "LEFT", "STOP", "SPIN_RIGHT", "SPIN_LEFT"]
+    for name, report in data["sets"].items():
+        n = len(report["actions"])
+        steps = 0
+        for band, counts in report["confusion"].items():
+            assert np.shape(counts) == (n, n)
+            total = int(np.sum(counts))
+            assert report["bands"][band]["steps"] == total
+            if total:
+                assert report["bands"][band]["agree"] == pytest.approx(np.trace(counts) / total)
+            steps += total
+        assert steps > 0 and report["episodes"] == 2
+        assert f"{name}{' (shipped)' if name == data['shipped'] else ''}: " in stdout
+
+
+def test_failure_modes_decision_map_cells_by_hand():
+    sys.path.insert(0, str(BENCH))
+    from failure_modes import _cell
+
+    pairs = [("AHEAD", "STOP"), ("AHEAD", "AHEAD"), ("LEFT", "AHEAD"), ("AHEAD", "STOP")]
+    assert _cell(pairs) == {
+        "oracle": {"AHEAD": 3, "LEFT": 1},
+        "model": {"AHEAD": 2, "STOP": 2},
+        "agree": 0.25,
+    }
+
+
+def test_failure_modes_quick_decision_map_puts_the_leader_where_it_says(tmp_path):
+    """The map's poses, read through the ground truth: turned by -0.2 rad the follower sees
+    the leader on its left, by +0.2 on its right, and straight ahead it is centred; at 0.3 m
+    (under the Oracle's 0.45 m) the Oracles with STOP wait."""
+    quick_run("failure_modes.py", tmp_path)
+    data = json.loads((tmp_path / "runs" / "failure_modes_quick.json").read_text())
+    grid = data["decision_map"]
+    assert grid["distances_m"][0] == 0.3 and grid["offsets_rad"] == [-0.2, -0.1, 0.0, 0.1, 0.2]
+    poses = grid["poses"]
+    for name, left, right, wait in (
+        ("paper", "LEFT", "RIGHT", "AHEAD"),
+        ("speed", "LEFT", "RIGHT", "STOP"),
+        ("spin", "SPIN_LEFT", "SPIN_RIGHT", "STOP"),
+    ):
+        rows = data["sets"][name]["decision_map"]
+        assert np.shape(rows) == (len(grid["distances_m"]), 5)
+        assert all(sum(c["model"].values()) == sum(c["oracle"].values()) == poses for r in rows for c in r)
+        assert rows[0][0]["oracle"] == {left: poses} and rows[0][4]["oracle"] == {right: poses}
+        assert rows[0][2]["oracle"] == {wait: poses}
+        for row in rows[1:]:  # 0.6 m and farther: the forward turns, and AHEAD when centred
+            assert row[0]["oracle"] == {"LEFT": poses} and row[4]["oracle"] == {"RIGHT": poses}
+            assert row[2]["oracle"] == {"AHEAD": poses}
