@@ -414,6 +414,27 @@ BUGS = [
         "arena.place(np.array([x, y, heading - offset]), np.array([*leader_xy, heading]))",
         "tests/test_benchmarks.py -k failure_modes",
     ),
+    (
+        "a moving target zooms every view by scale once more instead of dividing it out",
+        "diva/method/transition.py",
+        'return own / float(self.scale) if self.target == "moving" else own',
+        'return own * float(self.scale) if self.target == "moving" else own',
+        "tests/test_transition.py tests/test_controller.py",
+    ),
+    (
+        "the criterion scores the candidates with the fitted model's moving target",
+        "diva/method/selection.py",
+        'controller = controller_settings(name, wrap, scales, grid, target="static")',
+        "controller = controller_settings(name, wrap, scales, grid)",
+        "tests/test_selection.py",
+    ),
+    (
+        "a moving target is not saved with the model",
+        "diva/method/transition.py",
+        'return out if self.target == "static" else {**out, "target": self.target}',
+        "return out",
+        "tests/test_transition.py",
+    ),
 ]
 
 

@@ -339,3 +339,22 @@ def test_a_near_leader_off_to_the_side_is_turned_to_in_place():
     v = spin.last_values
     assert v[Action.SPIN_RIGHT] > max(v[Action.RIGHT], v[Action.STOP], v[Action.AHEAD])
     assert DivaController(size_loving_model(SPEED)).act(frame) in (Action.RIGHT, Action.STOP)
+
+
+def test_a_moving_target_values_ahead_as_the_view_and_stop_as_it_recedes():
+    """With the leader driving on, V(AHEAD) is V of the view itself and V(STOP) that of the
+    view shrunk by 1 / scale; with the static world, V(AHEAD) is the view zoomed by scale and
+    V(STOP) the view (each computed here from the grid and the weights)."""
+    model = centre_loving_model()
+    grid = model.features(textured_blob(160)).astype(np.float64)
+    w, b = model.weight_grid, model.intercept
+    for target, ahead, stop in (
+        ("moving", grid, zoom(grid, 1 / 1.1)),
+        ("static", zoom(grid, 1.1), grid),
+    ):
+        transition = TransitionModel(64, wrap=False, scale=1.1, target=target)
+        controller = DivaController(model, mode="forward", actions="speed", transition=transition, margin=0.0)
+        controller.act(textured_blob(160))
+        values = controller.last_values  # AHEAD, RIGHT, LEFT, STOP
+        assert values[0] == pytest.approx(float((w * ahead).sum()) + b, rel=1e-12)
+        assert values[3] == pytest.approx(float((w * stop).sum()) + b, rel=1e-12)

@@ -76,6 +76,31 @@ def test_the_value_is_the_best_of_all_and_each_set_takes_its_options(selection):
     json.dumps(row)  # it goes into the model's JSON
 
 
+def test_the_criterion_scores_a_still_scene_and_the_model_with_stop_drives_on(logs, selection):
+    """grid.target is the fitted model's alone: the candidates score the same with a static
+    grid (the displaced views are still frames), the same value is chosen, and only its
+    transition model differs: the leader drives on for a set with STOP; the paper's set,
+    which does not loom, is the same either way."""
+    from dataclasses import replace
+
+    from diva.method.selection import fit_candidate
+
+    assert SMALL.target == "moving"
+    runs = read_trajectories([logs])
+    still = select_pipeline(runs, "auto", replace(SMALL, target="static"))
+    assert still.as_dict()["candidates"] == selection.as_dict()["candidates"]
+    assert still.best == selection.best and still.actions == selection.actions
+    np.testing.assert_array_equal(still.model.weights, selection.model.weights)
+    for actions, target in (("speed", "moving"), ("spin", "moving"), ("paper", "static")):
+        model = fit_candidate(runs, selection.best_of(actions), actions, SMALL)
+        assert model.controller.transition.target == target, actions
+        assert model.controller.transition.scale == (SMALL.scale if target == "moving" else 1.0)
+    assert selection.model.controller.transition.target == (
+        "static" if selection.actions == "paper" else "moving"
+    )
+    assert still.model.controller.transition.target == "static"
+
+
 def test_an_action_set_asked_for_keeps_the_value_of_the_best_of_all(logs, selection):
     paper = select_pipeline(read_trajectories([logs]), "paper", SMALL)
     assert paper.actions == "paper" and paper.model.controller.actions == "paper"
@@ -185,6 +210,7 @@ def test_folds_interleave_runs():
         ({"detector": "sift"}, "detector"),
         ({"block": 3}, "block"),
         ({"scale": 3.0}, "scale"),
+        ({"target": "running"}, "target"),
         ({"searches": ((0.01,),)}, "searches"),
     ],
 )

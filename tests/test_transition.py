@@ -109,9 +109,10 @@ def test_zoom_is_smooth_in_the_scale():
 @pytest.mark.parametrize("wrap", [True, False])
 @pytest.mark.parametrize("scale", [1.0, 1.1, 1.37])
 @pytest.mark.parametrize("block", [4, 16])
-def test_pull_back_is_the_transpose_of_predict(wrap, scale, block):
+@pytest.mark.parametrize("target", ["static", "moving"])
+def test_pull_back_is_the_transpose_of_predict(wrap, scale, block, target):
     rng = np.random.default_rng(int(scale * 100) + block)
-    model = TransitionModel(64, wrap, scale)
+    model = TransitionModel(64, wrap, scale, target=target)
     shape = (240 // block, 320 // block)
     for previous in Action:
         for action in Action:
@@ -136,9 +137,50 @@ def test_transition_model_predicts_each_action():
     np.testing.assert_array_equal(TransitionModel().predict(grid, A, 4), grid)  # the paper's model
 
 
+def test_a_moving_target_keeps_the_view_ahead_and_shrinks_it_standing_still():
+    """The same relative looming, anchored on the leader driving on: AHEAD and the arcs keep
+    the view's size, STOP and the spins see it shrink by 1 / scale (a zoom computed here
+    directly); the static model zooms AHEAD by scale and keeps STOP's view."""
+    rng = np.random.default_rng(3)
+    grid = rng.poisson(0.7, size=(60, 80)).astype(float)
+    moving = TransitionModel(64, wrap=False, scale=1.1, target="moving")
+    static = TransitionModel(64, wrap=False, scale=1.1)
+    np.testing.assert_array_equal(moving.predict(grid, A, 4), grid)
+    np.testing.assert_array_equal(moving.predict(grid, S, 4), zoom(grid, 1 / 1.1))
+    np.testing.assert_array_equal(moving.predict(grid, R, 4), shift(grid, 16, wrap=False))
+    spin = moving.predict(grid, Action.SPIN_LEFT, 4)
+    np.testing.assert_array_equal(spin, zoom(shift(grid, -16, wrap=False), 1 / 1.1))
+    np.testing.assert_array_equal(static.predict(grid, A, 4), zoom(grid, 1.1))
+    np.testing.assert_array_equal(static.predict(grid, S, 4), grid)
+    assert [moving.scale_of(a) for a in (A, R, L, S)] == [1.0, 1.0, 1.0, 1 / 1.1]
+    arcs_flat = TransitionModel(64, scale=1.1, turn_scale=False, target="moving")
+    assert [arcs_flat.scale_of(a) for a in (A, R, S)] == [1.0, 1 / 1.1, 1 / 1.1]
+    unscaled = TransitionModel(64, target="moving")  # no looming: the two targets agree
+    for action in Action:
+        np.testing.assert_array_equal(
+            unscaled.predict(grid, action, 4), TransitionModel().predict(grid, action, 4)
+        )
+
+
+def test_the_target_is_saved_only_when_it_moves():
+    """Static models' parameters read as before the field existed; a moving one round-trips."""
+    from diva.method.settings import ControllerSettings
+
+    static = TransitionModel(64, False, 1.1)
+    assert static.params() == {"delta_px": 64, "wrap": False, "scale": 1.1, "turn_scale": True}
+    moving = TransitionModel(64, False, 1.1, target="moving")
+    assert moving.params() == {**static.params(), "target": "moving"}
+    settings = ControllerSettings(actions="speed", transition=moving)
+    assert ControllerSettings.from_params(settings.params()).transition == moving
+    older = {**settings.params(), "transition": static.params()}  # a file from before the field
+    assert ControllerSettings.from_params(older).transition.target == "static"
+
+
 @pytest.mark.parametrize(
     "kwargs, field",
     [
+        ({"target": "moves"}, "target"),
+        ({"target": None}, "target"),
         ({"delta_px": 0}, "delta_px"),
         ({"delta_px": 64.0}, "delta_px"),
         ({"wrap": 1}, "wrap"),

@@ -56,6 +56,10 @@ from diva.method.transition import TransitionModel, grid_columns, shift, zoom
 # the naive runs' start distance (0.7 m from the camera in the simulated protocol) seen
 # after the follower advances 0.06 m (0.12 m/s for 0.5 s): 0.7 / 0.64.
 DEFAULT_SCALE = 1.1
+# In the naive runs the leader drives on (at the follower's speed in the go-ahead runs):
+# relative to it, driving AHEAD keeps the view and STOP lets it recede (TransitionModel's
+# target="moving"). The paper's static world puts the same relative zoom on AHEAD instead.
+DEFAULT_TARGET = "moving"
 SCALE_SEARCH = (1.0, 0.7, 0.5)  # the scale search tried for action sets without STOP
 SHIFT_STEPS = (1.0, 1.5, 2.0)  # displacements by this many turn steps, either way
 NEAR_FACTORS = (1.5, 2.0)  # "seen nearer": the start view's grid zoomed by these
@@ -73,7 +77,9 @@ class SelectionGrid:
     scale-search options, tried for action sets without STOP (``(1.0,)``: none);
     detector, block: the keypoint detector ("fast" or "orb", whose thresholds these are)
     and the block size d, both fixed; delta_px, scale: the transition model's turn shift
-    and forward looming; folds: grouped folds over runs; start_frames: the first views
+    and forward looming; target: what the leader does meanwhile in the fitted models'
+    transition model (the criterion scores every candidate in a still scene, "static");
+    folds: grouped folds over runs; start_frames: the first views
     of each run taken as ideal.
     """
 
@@ -85,6 +91,7 @@ class SelectionGrid:
     block: int = 4
     delta_px: int = 64
     scale: float = DEFAULT_SCALE
+    target: str = DEFAULT_TARGET
     folds: int = 5
     start_frames: int = 3
 
@@ -109,7 +116,7 @@ class SelectionGrid:
             )
         if self.block not in BLOCKS:
             raise ValueError(f"SelectionGrid.block must be one of {BLOCKS}, got {self.block!r}")
-        TransitionModel(self.delta_px, True, self.scale)  # validates delta_px and scale
+        TransitionModel(self.delta_px, True, self.scale, target=self.target)  # validates them
         grid_columns(self.delta_px, self.block)
         for name in ("folds", "start_frames"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
@@ -177,6 +184,7 @@ class PipelineSelection:
             "folds": self.grid.folds,
             "start_frames": self.grid.start_frames,
             "scale": self.grid.scale,
+            "target": self.grid.target,
             "best": self.best.as_dict(),
             "candidates": {name: [c.as_dict() for c in cands] for name, cands in self.candidates.items()},
         }
@@ -472,12 +480,18 @@ def explain_accuracy(accuracy: float, actions: str) -> str:
 
 
 def controller_settings(
-    actions: str, wrap: bool, scales: tuple[float, ...], grid: SelectionGrid
+    actions: str, wrap: bool, scales: tuple[float, ...], grid: SelectionGrid, target: str | None = None
 ) -> ControllerSettings:
     """The controller of a candidate: forward mode, no margin, and a transition model that
-    looms only where it decides something (with STOP, whose view does not loom)."""
-    scale = grid.scale if holds_stop(actions) else 1.0
-    transition = TransitionModel(grid.delta_px, bool(wrap), scale)
+    looms only where it decides something (with STOP: AHEAD's view against STOP's, one
+    step's looming apart). ``target`` (default ``grid.target``, the fitted model's) says
+    which of them keeps the view; the criterion passes "static": its displaced views are
+    still frames, in which nothing drives on."""
+    if holds_stop(actions):
+        target = grid.target if target is None else target
+        transition = TransitionModel(grid.delta_px, bool(wrap), grid.scale, target=target)
+    else:  # no zoom at all: a moving and a static target are the same
+        transition = TransitionModel(grid.delta_px, bool(wrap), 1.0)
     return ControllerSettings(
         actions=actions, mode="forward", margin=0.0, transition=transition, scales=scales
     )
@@ -504,7 +518,8 @@ def _score_threshold(X, y, groups, fold_of_run, views, features, sets, grid) -> 
             estimator.set_params(C=C).fit(X[train], y[train], groups[train])
             taus.setdefault(C, []).extend(_taus(X[held] @ estimator.coef_, y[held], groups[held]))
             for name, wrap, scales in options:
-                model = ValueModel(features, estimator, controller_settings(name, wrap, scales, grid))
+                controller = controller_settings(name, wrap, scales, grid, target="static")
+                model = ValueModel(features, estimator, controller)
                 classes = displacement_accuracy(DivaController(model), held_views)[1]
                 per_fold.setdefault((name, C, wrap, scales), []).append(classes)
     weights = np.asarray(counts, dtype=np.float64) / sum(counts)

@@ -11,7 +11,11 @@ Driving forward makes the view loom: ``zoom(grid, scale)`` moves every cell of a
 feature grid away from the image centre by ``scale`` (> 1), keeping the counts
 (a keypoint seen nearer is still one keypoint) and dropping what leaves the view.
 Standing still predicts the unchanged view, and a turn in place (a spin) the turn's shift
-without the looming.
+without the looming. That is the paper's static world. Following a leader that drives on
+at the robot's own speed (as in the naive go-ahead runs, whose views keep the leader's
+size), the same relative motion is anchored the other way (``target="moving"``): driving
+on keeps the view, and standing still (or turning in place) sees it recede by the
+inverse zoom.
 
 :class:`TransitionModel` puts these together per action. Each prediction is a
 linear map ``T_a`` of the flat grid, so ``V(T_a s) = <T_a^T w, s>``: the
@@ -40,6 +44,7 @@ _TURN_UNITS = {
     Action.SPIN_LEFT: -1,
 }
 FORWARD_ACTIONS = (Action.AHEAD, Action.RIGHT, Action.LEFT)  # the ones that drive forward
+TARGETS = ("static", "moving")  # what the followed object does while the robot acts
 
 
 def shift_units(previous: Action | int, candidate: Action | int) -> int:
@@ -154,12 +159,18 @@ class TransitionModel:
     turn_scale : bool
         Whether the turns loom too: they are arcs at the forward speed. STOP predicts the
         unchanged view, and a spin (a turn in place) the turn's shift alone.
+    target : str
+        What the followed object does meanwhile: ``"static"`` (the paper's model, above) or
+        ``"moving"``, on at the robot's forward speed: every zoom is divided by ``scale``, so
+        that AHEAD (and, with ``turn_scale``, the turns) keep the view's size and STOP and
+        the spins shrink it by ``1 / scale``. With ``scale = 1`` the two are the same.
     """
 
     delta_px: int = 64
     wrap: bool = True
     scale: float = 1.0
     turn_scale: bool = True
+    target: str = "static"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.delta_px, (int, np.integer)) and 0 < self.delta_px < 160):
@@ -172,20 +183,27 @@ class TransitionModel:
             raise ValueError(f"TransitionModel.scale must be a number in [1, 2), got {self.scale!r}")
         if not isinstance(self.turn_scale, (bool, np.bool_)):
             raise ValueError(f"TransitionModel.turn_scale must be a bool, got {self.turn_scale!r}")
+        if self.target not in TARGETS:
+            raise ValueError(f"TransitionModel.target must be one of {TARGETS}, got {self.target!r}")
 
     def params(self) -> dict:
-        return {
+        """The fields as JSON values; ``target`` only when it is not the paper's "static", so
+        that the files of static models read as before."""
+        out = {
             "delta_px": int(self.delta_px),
             "wrap": bool(self.wrap),
             "scale": float(self.scale),
             "turn_scale": bool(self.turn_scale),
         }
+        return out if self.target == "static" else {**out, "target": self.target}
 
     def scale_of(self, action: Action | int) -> float:
+        """The zoom of ``action``'s predicted view: ``scale`` for the forward motions and 1
+        for the others (static); each divided by ``scale`` for a moving target."""
         action = Action(action)
-        if action == Action.AHEAD or (self.turn_scale and action in FORWARD_ACTIONS):
-            return float(self.scale)
-        return 1.0
+        looms = action == Action.AHEAD or (self.turn_scale and action in FORWARD_ACTIONS)
+        own = float(self.scale) if looms else 1.0
+        return own / float(self.scale) if self.target == "moving" else own
 
     def predict(
         self, grid: np.ndarray, action: Action | int, block: int, previous: Action | int = Action.AHEAD
