@@ -138,7 +138,7 @@ def plot_maps(maps: dict, shipped: str, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     short = {"AHEAD": "A", "RIGHT": "R", "LEFT": "L", "STOP": "S", "SPIN_RIGHT": "sR", "SPIN_LEFT": "sL"}
-    fig, axes = plt.subplots(1, len(maps), figsize=(3.6 * len(maps), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(maps), figsize=(3.6 * len(maps), 4.0), squeeze=False)
     for ax, (name, rows) in zip(axes[0], maps.items(), strict=True):
         agree = np.array([[cell["agree"] for cell in row] for row in rows])
         image = ax.imshow(agree, vmin=0, vmax=1, cmap="RdYlGn", origin="lower", aspect="auto")
@@ -149,9 +149,9 @@ def plot_maps(maps: dict, shipped: str, path: Path) -> Path:
                 ax.text(o, d, f"{short[top]}\n({short[oracle]})", ha="center", va="center", fontsize=7)
         ax.set_xticks(range(len(MAP_OFFSETS_RAD)), [f"{v:+.1f}" for v in MAP_OFFSETS_RAD])
         ax.set_yticks(range(len(MAP_DISTANCES_M)), [f"{v:g}" for v in MAP_DISTANCES_M])
-        ax.set_xlabel("follower turned (rad; +: leader to the right)")
         ax.set_title(f"{name} actions" + (" (shipped)" if name == shipped else ""), fontsize=9)
     axes[0][0].set_ylabel("leader ahead of the camera (m)")
+    fig.supxlabel("follower turned in place (rad; +: the leader appears to the right)", fontsize=9)
     fig.colorbar(image, ax=axes[0].tolist(), label="share agreeing with the Oracle")
     fig.suptitle("Decisions on still views: the model's most frequent (the Oracle's)", fontsize=9)
     save(fig, path)

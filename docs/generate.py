@@ -415,6 +415,37 @@ def lookahead_table() -> str:
     )
 
 
+def failure_modes_table() -> str:
+    """Each shipped model's online actions beside its Oracle's: agreement by distance band,
+    the most frequent disagreement, the turns it did not take, and where it lost the leader."""
+    if missing := _not_yet("failure_modes"):
+        return missing
+    d = _load(BENCH / "failure_modes.json")
+    rows = []
+    for name, s in d["sets"].items():
+        bands = ", ".join(f"{b} {100 * r['agree']:.0f} %" for b, r in s["bands"].items() if r["steps"])
+        top = s["top_disagreements"][0]
+        worst = f"{top['band']}: {top['oracle']} → {top['model']} ({100 * top['of_oracle_row']:.0f} %)"
+        turns = s["turns_answered_without_turning"]
+        kept = " / ".join(f"{100 * turns[k]['share']:.0f} %" for k in ("LEFT", "RIGHT"))
+        lost = s["lost"]
+        where = f"{lost['episodes']}: " + ", ".join(f"{b} {lost[b]}" for b in ("near", "mid", "far"))
+        label = f"**{name}** (shipped)" if name == d["shipped"] else name
+        rows.append([label, f"{s['follow_steps_mean']:.1f}", bands, worst, kept, where])
+    header = [
+        "actions", "follow steps", "agrees with the Oracle", "most frequent disagreement",
+        "Oracle's LEFT / RIGHT not turned", "lost (last seen)",
+    ]  # fmt: skip
+    m = d["bands_m"]
+    note = (
+        f"\n{d['episodes']} episodes per set, seeds {d['seed']} on, at most {d['max_steps']} steps; "
+        f"bands of the leader's distance: near under {m['near'][1]:g} m (the Oracle's stop "
+        f"distance), mid to {m['mid'][1]:g} m, far beyond. The decision map: "
+        f"{d['decision_map']['poses']} start poses per cell.\n\n"
+    )
+    return table(header, rows) + note + provenance(d)
+
+
 def speed_table(name: str) -> str:
     """A speed benchmark's figures: each beside its baseline of the same run, as ratios."""
     if missing := _not_yet(name):
@@ -439,6 +470,7 @@ GENERATED: dict[str, Callable[[], str]] = {
     "condition_grid.md": condition_grid_table,
     "runs_recorded.md": runs_recorded_table,
     "lookahead.md": lookahead_table,
+    "failure_modes.md": failure_modes_table,
 }
 
 
