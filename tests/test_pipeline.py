@@ -101,10 +101,8 @@ def test_the_knee_is_the_runs_recorded_curves_and_fewer_runs_are_told_how_many_m
     shares = {r["runs"]: r["share"] for r in curve["rows"]}
     knee = min(n for n, share in shares.items() if share >= max(shares.values()) - 0.05)  # by the rule
     assert KNEE_RUNS == knee == 2 * curve["knee_runs_per_protocol"]
-    runs = read_trajectories([logs])
+    runs = read_trajectories([logs])[: KNEE_RUNS - 1]
     trained = train_pipeline(runs, TrainingRequest("speed", 120, 1e-6, False))
-    assert (
-        trained.runs == 6 and f"recording {KNEE_RUNS - 6} more" in trained.more_runs()
-    )  # 3 of each protocol
+    assert trained.runs == KNEE_RUNS - 1 and "recording 1 more" in trained.more_runs()
     enough = TrainedPipeline(trained.model, trained.settings, None, ALL_GIVEN, KNEE_RUNS, 0.0)
     assert enough.more_runs() is None

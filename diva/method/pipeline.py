@@ -36,11 +36,12 @@ from diva.method.selection import (
 from diva.method.settings import holds_stop
 from diva.method.training_data import Run
 
-# The knee of benchmarks/runs_recorded.py's curve: in the simulated lab, the shipped
-# pipeline trained on this many naive runs (half of each protocol) or more reached 78-82 %
-# of its Oracle on the held-out episodes, and on fewer 72-75 % (tests/test_pipeline.py
-# checks it against benchmarks/results/runs_recorded.json).
-KNEE_RUNS = 16
+# The knee of benchmarks/runs_recorded.py's curve: the fewest naive runs (half of each
+# protocol) whose model came within 5 points of the best share of its Oracle on the
+# held-out episodes. In the simulated lab every count measured, 4 to 88 runs, reached
+# 81-88 %; 4 is the smallest measured, so fewer are untested (tests/test_pipeline.py checks
+# it against benchmarks/results/runs_recorded.json).
+KNEE_RUNS = 4
 ALL_GIVEN = "every setting was given"
 ONE_RUN = "one run: nothing could be held out"
 
@@ -139,9 +140,10 @@ class TrainedPipeline:
             return None
         return (
             f"{self.runs} run{'s' if self.runs != 1 else ''}: in the simulated lab, models trained on "
-            f"{KNEE_RUNS} naive runs of 128 frames or more (half go-ahead, half speed-mismatch) "
-            f"followed the leader longer than on fewer (benchmarks/results/runs_recorded.json); "
-            f"recording {KNEE_RUNS - self.runs} more may help"
+            f"{KNEE_RUNS} or more naive runs of 128 frames (half go-ahead, half speed-mismatch) "
+            f"followed the leader nearly as long as on the most runs measured, and fewer were not "
+            f"measured (benchmarks/results/runs_recorded.json); recording {KNEE_RUNS - self.runs} "
+            f"more may help"
         )
 
     def summary(self) -> str:
