@@ -49,7 +49,7 @@ from diva.sources.read import read_trajectories  # noqa: E402
 RESULTS = Path(__file__).resolve().parent / "results"
 MAX_STEPS = 200
 # A diagnostic, not the shipped pipeline: the action sets with STOP stall before the dock,
-# STOP's view (the current one) scoring a little above AHEAD's predicted one. These rows run
+# STOP's predicted view scoring a little above AHEAD's. These rows run
 # the same models with a hysteresis toward AHEAD, a margin set by evaluation on seeds 10000
 # on, not from the logs (the criterion on the logs prefers a margin near 0).
 DIAGNOSTIC_MARGIN = 1.0
@@ -272,13 +272,31 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_sb3:
         rows += _sb3_rows(args, out, episodes)
         report["pooled"] = aggregate(rows)
-        for row in report["pooled"]:
-            print(line(row))
+    else:  # keep the SB3 rows of the results file this run replaces
+        report.update(earlier_sb3_rows(out / f"{tag}.json"))
+        rows += report.pop("sb3", [])
+    for row in report.get("pooled", []):
+        print(line(row))
     report["seconds"] = time.perf_counter() - started
     report["provenance"] = run.record()
     write_outputs(report, out, tag)
     print(f"wrote {out / tag}.json, .txt and .png ({report['seconds']:.0f} s)")
     return 0
+
+
+def earlier_sb3_rows(path: Path) -> dict:
+    """What a ``--no-sb3`` run keeps of the results file at ``path``, which it replaces: its
+    SB3 rows (``sb3``: the rows with a seed), their ``pooled`` rows as they were, and a note
+    (``sb3_rows``) on where they came from; nothing when there is no such file or no rows."""
+    if not path.exists():
+        return {}
+    earlier = json.loads(path.read_text())
+    sb3 = [r for r in earlier["rows"] if r["seed"] is not None]
+    if not sb3:
+        return {}
+    origin = earlier.get("sb3_rows") or f"measured with provenance {earlier.get('provenance')}"
+    note = f"the SB3 rows and pooled are kept by a --no-sb3 run from the file it replaced; there: {origin}"
+    return {"sb3": sb3, "pooled": earlier.get("pooled", []), "sb3_rows": note}
 
 
 def _sb3_rows(args, out: Path, episodes: int) -> list[dict]:

@@ -225,6 +225,18 @@ def test_docking_quick(tmp_path):
     assert [r["margin"] for r in data["rows"][:8]] == [0.0, 0.0, 0.0, None, None, None, 1.0, 1.0]
     oracle = data["rows"][3]
     assert oracle["docked_share"] == 1.0 and oracle["episodes"] == 4 and len(oracle["docked"]) == 4
+    again = subprocess.run(  # --no-sb3 measures DiVA again and keeps the SB3 rows it replaces
+        [sys.executable, str(BENCH / "docking.py"), "--quick", "--no-sb3"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert again.returncode == 0, again.stderr[-2000:]
+    kept = json.loads((tmp_path / "runs" / "docking_quick.json").read_text())
+    sb3 = [r for r in data["rows"] if r["seed"] is not None]
+    assert sb3 and [r for r in kept["rows"] if r["seed"] is not None] == sb3
+    assert kept["pooled"] == data["pooled"] and "kept by a --no-sb3 run" in kept["sb3_rows"]
+    assert [r["method"] for r in kept["rows"][:8]] == methods[:8]
     assert data["pooled"][0]["method"] == "PPO (1 seeds)" and "docked [95% CI]" in stdout
     assert (tmp_path / "runs" / "docking_quick.png").stat().st_size > 0
 
@@ -446,3 +458,31 @@ def test_failure_modes_quick_decision_map_puts_the_leader_where_it_says(tmp_path
         for row in rows[1:]:  # 0.6 m and farther: the forward turns, and AHEAD when centred
             assert row[0]["oracle"] == {"LEFT": poses} and row[4]["oracle"] == {"RIGHT": poses}
             assert row[2]["oracle"] == {"AHEAD": poses}
+
+
+def test_target_study_pairs_by_hand():
+    sys.path.insert(0, str(BENCH))
+    from target_study import paired_difference, with_target
+
+    from tests.test_controller import centre_loving_model
+
+    d = paired_difference([10, 20, 30, 40], [10, 10, 10, 10])
+    assert d["mean"] == 15.0 and 0.0 <= d["ci"][0] < 15.0 < d["ci"][1] <= 30.0  # resampled diffs 0..30
+    assert paired_difference([5, 5], [5, 5]) == {"mean": 0.0, "ci": [0.0, 0.0]}
+    model = centre_loving_model()
+    static = with_target(model, "static")
+    assert static.controller.transition.target == "static" and static.weights is model.weights
+    assert with_target(static, "moving").controller.transition.target == "moving"
+
+
+def test_target_study_quick(tmp_path):
+    stdout = quick_run("target_study.py", tmp_path, "--workers", "1")
+    data = json.loads((tmp_path / "runs" / "target_study_quick.json").read_text())
+    (recording,) = data["recordings"]
+    assert recording["record_seed"] == 0 and set(recording["sets"]) == {"speed", "spin"}
+    for actions, s in recording["sets"].items():
+        moving, static = s["moving"]["follow_steps"], s["static"]["follow_steps"]
+        assert len(moving) == len(static) == 2
+        assert s["moving_less_static"]["mean"] == pytest.approx(np.mean(moving) - np.mean(static))
+        assert f"  {actions}: moving {s['moving']['mean']:.1f}, static {s['static']['mean']:.1f}" in stdout
+    assert set(recording["criterion"]) == {"moving", "static"}
