@@ -265,10 +265,13 @@ def test_what_the_criterion_meant_in_the_lab_is_the_committed_study():
     assert all(row["settings"].startswith("actions=spin,") for row in curve["rows"])
     text = selection.explain_accuracy(0.549, "speed")
     assert "settings scoring 0.5-0.7 followed a leader for a median of 53 steps" in text
-    assert text.endswith("the shipped speed choice scored 0.93 and followed 190.")
+    assert text.endswith(
+        "the shipped speed choice scored 0.93 and followed 190 (the study predates the moving target)."
+    )
     spin = selection.explain_accuracy(0.943, "spin")
     assert spin.endswith(
-        "the shipped speed choice scored 0.93 and followed 190 (the study predates the spin set)."
+        "the shipped speed choice scored 0.93 and followed 190 "
+        "(the study predates the moving target and the spin set)."
     )
 
 

@@ -1,8 +1,9 @@
 """The DiVA controller: pick the action whose predicted view has the best value.
 
 Each action's next view is predicted from the current one by a
-:class:`~diva.method.transition.TransitionModel` (shifts for turns, a looming zoom for
-forward motion, the unchanged view for STOP). The predictions are linear maps of
+:class:`~diva.method.transition.TransitionModel` (shifts for turns; for forward motion a
+looming zoom and for STOP the unchanged view, or, with a target that drives on, the
+unchanged view and a receding zoom). The predictions are linear maps of
 the feature grid, so the controller pulls the value's weights back through each
 of them once, at construction: a decision then costs one feature extraction and
 one small matrix-vector product, ``V(T_a s) = <T_a^T w, s> + b`` for every action a.
@@ -107,7 +108,8 @@ class DivaController:
             searched = [transition.pull_back(w, a, block) for w in searched for a in self.actions]
         # per previous action, an (actions, candidates, n_features) array of pulled-back
         # weights; candidates: the distinct ones of the scales x (actions ^ (lookahead - 1))
-        # futures of each action (STOP then b pulls back as b then STOP does)
+        # futures of each action (with a static target STOP then b pulls back as b then STOP
+        # does; only exact duplicates are dropped)
         self._weights = {
             p: _distinct_futures(
                 [[transition.pull_back(w, a, block, p).ravel() for w in searched] for a in self.actions]

@@ -468,14 +468,16 @@ def explain_accuracy(accuracy: float, actions: str) -> str:
     bands = "; ".join(f"{lo:g}-{hi:g}: {steps:.0f}" for lo, hi, steps in ACCURACY_BANDS)
     band = next((b for b in ACCURACY_BANDS if b[0] <= accuracy < b[1]), ACCURACY_BANDS[-1])
     studied = actions if actions in LAB_CHOSEN else "speed"  # the study predates the spin set
+    # ... and the moving target: its models followed with the static one
     chosen_accuracy, chosen_steps = LAB_CHOSEN[studied]
     return (
         f"held-out displacement accuracy {accuracy:.3f}: the share of displaced start views (shifted, "
         "nearer, farther) that the controller undoes.\n"
         f"In the simulated lab, settings scoring {band[0]:g}-{band[1]:g} followed a leader for a median of "
         f"{band[2]:.0f} steps (by score, {bands}; driving straight ahead: {LAB_GO_AHEAD_STEPS:.0f}); the "
-        f"shipped {studied} choice scored {chosen_accuracy:.2f} and followed {chosen_steps:.0f}"
-        + ("." if studied == actions else f" (the study predates the {actions} set).")
+        f"shipped {studied} choice scored {chosen_accuracy:.2f} and followed {chosen_steps:.0f} "
+        + "(the study predates the moving target"
+        + (")." if studied == actions else f" and the {actions} set).")
     )
 
 
