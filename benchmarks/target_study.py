@@ -7,7 +7,8 @@ model, whose target drives on (``TransitionModel(target="moving")``), and with t
 weights and a static target (the paper's world: AHEAD looms, STOP keeps the view), on the
 development seeds (10000 on) behind the Braitenberg leader. The paper's set does not loom,
 so its two targets are the same model and it is not run. Each pair is compared on the same
-episodes: the mean difference with a 95 % paired bootstrap interval. Also recorded: the
+episodes: the mean difference with a 95 % paired bootstrap interval, per recording and
+pooled over them (the episode pairs of all three resampled together). Also recorded: the
 criterion's in-sample displacement accuracy of the shipped model with each target, and its
 "near x1.5" class, which a moving target fails.
 
@@ -126,7 +127,18 @@ def main() -> None:
                 f"  {actions}: moving {s['moving']['mean']:.1f}, static {s['static']['mean']:.1f}, "
                 f"difference {d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}]"
             )
-    report = {"episodes": episodes, "seed": EVAL_SEED, "recordings": recordings}
+    pooled = {
+        actions: paired_difference(
+            [n for r in recordings for n in r["sets"][actions]["moving"]["follow_steps"]],
+            [n for r in recordings for n in r["sets"][actions]["static"]["follow_steps"]],
+        )
+        for actions in ("speed", "spin")
+    }
+    for actions, d in pooled.items():
+        print(
+            f"pooled over the recordings, {actions}: {d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}]"
+        )
+    report = {"episodes": episodes, "seed": EVAL_SEED, "recordings": recordings, "pooled": pooled}
     write_report(out, report, run)
     print(f"wrote {out}")
 

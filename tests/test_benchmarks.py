@@ -486,3 +486,5 @@ def test_target_study_quick(tmp_path):
         assert s["moving_less_static"]["mean"] == pytest.approx(np.mean(moving) - np.mean(static))
         assert f"  {actions}: moving {s['moving']['mean']:.1f}, static {s['static']['mean']:.1f}" in stdout
     assert set(recording["criterion"]) == {"moving", "static"}
+    spin = recording["sets"]["spin"]  # one recording: the pooled difference is its own
+    assert data["pooled"]["spin"]["mean"] == pytest.approx(spin["moving_less_static"]["mean"])
