@@ -54,7 +54,7 @@ from diva.method.selection import SelectionGrid  # noqa: E402
 FAR_M = 1.0  # metres: the leader seen this far or farther is "far"
 BANDS = ("near", "mid", "far")
 TOP = 5  # the most frequent disagreements reported per action set
-MAP_DISTANCES_M = (0.3, 0.6, 0.8, 1.2, 1.6, 2.2)  # the leader ahead of the camera
+MAP_DISTANCES_M = (0.3, 0.6, 0.7, 0.8, 1.2, 1.6, 2.2)  # the leader ahead of the camera (0.7: the start)
 MAP_OFFSETS_RAD = (-0.2, -0.1, 0.0, 0.1, 0.2)  # the follower turned in place (+: leader right)
 MAP_POSES = 20
 
