@@ -66,15 +66,16 @@ def band_of(distance_m: float) -> str:
     return "mid" if distance_m < FAR_M else "far"
 
 
-def episode_steps(model, episodes: int, max_steps: int, seed: int = EVAL_SEED) -> tuple[list, list]:
+def episode_steps(model, episodes: int, max_steps: int, seed: int = EVAL_SEED) -> tuple[list, list, list]:
     """Run ``model``'s controller for ``episodes`` episodes (seeds ``seed`` on). Returns the
-    steps with the leader in sight, as (band, the Oracle's action, the model's action), and
-    per episode (follow steps, lost, the band of the leader's last sighting or None)."""
+    steps with the leader in sight, as (band, the Oracle's action, the model's action); per
+    episode (follow steps, lost, the band of the leader's last sighting or None); and the
+    leader's distance (m) at each step in sight."""
     controller = DivaController(model)
     actions = controller.settings.actions
     oracle = OraclePolicy(actions)
     env = gym.make(FOLLOW_ENV, actions=actions, max_episode_steps=max_steps)
-    seen, ends = [], []
+    seen, ends, distances = [], [], []
     for episode in range(episodes):
         obs, info = env.reset(seed=seed + episode)
         controller.reset()
@@ -83,13 +84,14 @@ def episode_steps(model, episodes: int, max_steps: int, seed: int = EVAL_SEED) -
             action = controller.act(obs[:, :, 0])
             if info["visible"]:
                 last_band = band_of(info["leader_distance"])
+                distances.append(float(info["leader_distance"]))
                 seen.append((last_band, int(oracle.act(obs, info)), int(action)))
             obs, _, terminated, truncated, info = env.step(int(action))
             if terminated or truncated:
                 break
         ends.append((int(info["follow_steps"]), bool(terminated), last_band if terminated else None))
     env.close()
-    return seen, ends
+    return seen, ends, distances
 
 
 def decision_map(models: dict, poses: int, seed: int = EVAL_SEED) -> dict:
@@ -208,6 +210,10 @@ def print_report(name: str, shipped: bool, report: dict) -> None:
         f"{b} {r['agree']:.0%} of {r['steps']}" for b, r in report["bands"].items() if r["steps"]
     )
     print(f"{name}{mark}: {report['follow_steps_mean']:.1f} follow steps; agrees with the Oracle: {bands}")
+    if "leader_distance_m" in report:
+        print(
+            f"  the leader in sight at {report['leader_distance_m']['mean']:.2f} m from the camera on average"
+        )
     for w in report["top_disagreements"]:
         print(
             f"  {w['band']:4s} Oracle {w['oracle']:10s} -> model {w['model']:10s} "
@@ -250,9 +256,16 @@ def main() -> None:
         sets = {}
         maps = decision_map(shipped.models, 2 if args.quick else MAP_POSES)
         for name, model in shipped.models.items():
-            seen, ends = episode_steps(model, episodes, max_steps)
+            seen, ends, distances = episode_steps(model, episodes, max_steps)
             action_values = [int(a) for a in DivaController(model).actions]
-            sets[name] = {**summary(seen, ends, action_values), "decision_map": maps[name]}
+            sets[name] = {
+                **summary(seen, ends, action_values),
+                "leader_distance_m": {
+                    "mean": float(np.mean(distances)),
+                    "median": float(np.median(distances)),
+                },
+                "decision_map": maps[name],
+            }
             print_report(name, name == shipped.shipped, sets[name])
             print_map(name, maps[name])
     figure = plot_maps(maps, shipped.shipped, out.with_suffix(".png"))

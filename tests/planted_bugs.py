@@ -435,6 +435,13 @@ BUGS = [
         "return out",
         "tests/test_transition.py",
     ),
+    (
+        "failure_modes records the leader's bearing as its distance",
+        "benchmarks/failure_modes.py",
+        'distances.append(float(info["leader_distance"]))',
+        'distances.append(float(info["leader_bearing"]))',
+        "tests/test_benchmarks.py -k failure_modes",
+    ),
 ]
 
 

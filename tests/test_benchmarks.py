@@ -488,3 +488,32 @@ def test_target_study_quick(tmp_path):
     assert set(recording["criterion"]) == {"moving", "static"}
     spin = recording["sets"]["spin"]  # one recording: the pooled difference is its own
     assert data["pooled"]["spin"]["mean"] == pytest.approx(spin["moving_less_static"]["mean"])
+
+
+def test_failure_modes_reads_the_distance_and_the_oracle_of_the_state_decided_on():
+    """episode_steps against a loop written out here: the same episode, each step's leader
+    distance and Oracle action taken from the info of the frame the model decides on."""
+    sys.path.insert(0, str(BENCH))
+    import gymnasium as gym
+    from failure_modes import band_of, episode_steps
+
+    import diva_gym  # noqa: F401
+    from diva.experiments.policies import OraclePolicy
+    from diva.method.controller import DivaController
+    from tests.test_controller import centre_loving_model
+
+    model = centre_loving_model()
+    seen, ends, distances = episode_steps(model, 1, 12, seed=7)
+    env, controller = gym.make("DiVAFollow-v0", actions="paper", max_episode_steps=12), DivaController(model)
+    obs, info = env.reset(seed=7)
+    expected = []
+    for _ in range(12):
+        action = controller.act(obs[:, :, 0])
+        if info["visible"]:
+            expected.append((info["leader_distance"], int(OraclePolicy("paper").act(obs, info)), int(action)))
+        obs, _, terminated, truncated, info = env.step(int(action))
+        if terminated or truncated:
+            break
+    assert distances == [d for d, _, _ in expected] and len(expected) > 0
+    assert seen == [(band_of(d), o, a) for d, o, a in expected]
+    assert ends == [(info["follow_steps"], terminated, band_of(expected[-1][0]) if terminated else None)]
