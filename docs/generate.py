@@ -424,10 +424,17 @@ def failure_modes_table() -> str:
     rows = []
     for name, s in d["sets"].items():
         bands = ", ".join(f"{b} {100 * r['agree']:.0f} %" for b, r in s["bands"].items() if r["steps"])
-        top = s["top_disagreements"][0]
-        worst = f"{top['band']}: {top['oracle']} → {top['model']} ({100 * top['of_oracle_row']:.0f} %)"
+        top = s["top_disagreements"][0] if s["top_disagreements"] else None
+        worst = (
+            f"{top['band']}: {top['oracle']} → {top['model']} ({100 * top['of_oracle_row']:.0f} %)"
+            if top
+            else "none"
+        )
         turns = s["turns_answered_without_turning"]
-        kept = " / ".join(f"{100 * turns[k]['share']:.0f} %" for k in ("LEFT", "RIGHT"))
+        kept = " / ".join(
+            "-" if turns[k]["share"] is None else f"{100 * turns[k]['share']:.0f} %"
+            for k in ("LEFT", "RIGHT")
+        )
         lost = s["lost"]
         where = f"{lost['episodes']}: " + ", ".join(f"{b} {lost[b]}" for b in ("near", "mid", "far"))
         label = f"**{name}** (shipped)" if name == d["shipped"] else name

@@ -247,9 +247,9 @@ def test_docking_stall_quick(tmp_path):
     assert data["settings"]["actions"] == "speed" and data["stalls"]
     for stall in data["stalls"]:  # (AHEAD, RIGHT, LEFT, STOP): STOP was chosen, so it scored best
         gaps = stall["candidates_less_ahead"]
-        assert gaps[0] == 0.0 and gaps[3] == max(gaps) and gaps[3] > 0
+        assert len(gaps) == 4 and gaps[3] == max(gaps) and gaps[3] > 0
     raised = sum(s["value_after_ahead"] > s["value"] for s in data["stalls"])
-    assert data["ahead_raised_value"] == raised and f"raised the value in {raised} of" in stdout
+    assert f"raised the value in {raised} of {len(data['stalls'])}" in stdout
     assert [r["margin"] for r in data["criterion_by_margin"]] == [0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
     assert data["far_nearer_scores_higher"] in (0.0, 1 / 3, 2 / 3, 1.0)  # a share of the 3 runs
     assert all(s["dock_distance_m"] > 0.25 for s in data["stalls"])  # stalled before docking

@@ -13,6 +13,7 @@ page does not show, says what the test changes::
 from __future__ import annotations
 
 import ast
+import json
 import os
 import re
 import shutil
@@ -239,3 +240,35 @@ def test_the_readme_is_a_newcomers_page():
         "## Stable-Baselines3",
         "## On your robot",
     ]
+
+
+def test_the_failure_modes_table_of_a_set_that_never_disagreed(tmp_path, monkeypatch):
+    """No disagreement and no Oracle turn: the row says so instead of failing the build."""
+    sys.path.insert(0, str(ROOT / "docs"))
+    try:
+        import generate
+    finally:
+        sys.path.remove(str(ROOT / "docs"))
+    quiet = {
+        "follow_steps_mean": 300.0,
+        "bands": {"near": {"steps": 0, "agree": None}, "mid": {"steps": 4, "agree": 1.0}},
+        "top_disagreements": [],
+        "turns_answered_without_turning": {
+            "LEFT": {"steps": 0, "share": None},
+            "RIGHT": {"steps": 2, "share": 0.5},
+        },
+        "lost": {"episodes": 0, "near": 0, "mid": 0, "far": 0, "never_seen": 0},
+    }
+    report = {
+        "sets": {"paper": quiet},
+        "shipped": "paper",
+        "episodes": 1,
+        "seed": 10000,
+        "max_steps": 300,
+        "bands_m": {"near": [0.0, 0.45], "mid": [0.45, 1.0], "far": [1.0, None]},
+        "decision_map": {"poses": 2},
+    }
+    (tmp_path / "failure_modes.json").write_text(json.dumps(report))
+    monkeypatch.setattr(generate, "BENCH", tmp_path)
+    row = generate.failure_modes_table().splitlines()[2]
+    assert row == "| **paper** (shipped) | 300.0 | mid 100 % | none | - / 50 % | 0: near 0, mid 0, far 0 |"
