@@ -134,6 +134,11 @@ def _cell(pairs: list[tuple[str, str]]) -> dict:
     }
 
 
+def most_frequent(counts: dict[str, int]) -> str:
+    """The action name with the largest count (on ties, the last in alphabetical order)."""
+    return max(counts, key=lambda a: (counts[a], a))
+
+
 def plot_maps(maps: dict, shipped: str, path: Path) -> Path:
     """One panel per action set: each cell's agreement with the Oracle (colour) and the
     model's most frequent decision (text)."""
@@ -146,8 +151,7 @@ def plot_maps(maps: dict, shipped: str, path: Path) -> Path:
         image = ax.imshow(agree, vmin=0, vmax=1, cmap="RdYlGn", origin="lower", aspect="auto")
         for d, row in enumerate(rows):
             for o, cell in enumerate(row):
-                top = max(cell["model"], key=lambda a: (cell["model"][a], a))
-                oracle = max(cell["oracle"], key=lambda a: (cell["oracle"][a], a))
+                top, oracle = most_frequent(cell["model"]), most_frequent(cell["oracle"])
                 ax.text(o, d, f"{short[top]}\n({short[oracle]})", ha="center", va="center", fontsize=7)
         ax.set_xticks(range(len(MAP_OFFSETS_RAD)), [f"{v:+.1f}" for v in MAP_OFFSETS_RAD])
         ax.set_yticks(range(len(MAP_DISTANCES_M)), [f"{v:g}" for v in MAP_DISTANCES_M])
@@ -235,7 +239,7 @@ def print_map(name: str, rows: list) -> None:
     print(f"  still views, {name}: the model's most frequent decision (share agreeing with the Oracle)")
     print("  " + " " * 7 + "".join(f"{o:>18.1f}" for o in MAP_OFFSETS_RAD))
     for distance, row in zip(MAP_DISTANCES_M, rows, strict=True):
-        cells = [f"{max(c['model'], key=lambda a: (c['model'][a], a))} ({c['agree']:.0%})" for c in row]
+        cells = [f"{most_frequent(c['model'])} ({c['agree']:.0%})" for c in row]
         print(f"  {distance:5.2f} m" + "".join(f"{c:>18s}" for c in cells))
 
 
