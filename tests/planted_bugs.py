@@ -442,6 +442,27 @@ BUGS = [
         'distances.append(float(info["leader_bearing"]))',
         "tests/test_benchmarks.py -k failure_modes",
     ),
+    (
+        "target_study's paired difference is static less moving",
+        "benchmarks/target_study.py",
+        "diff = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)",
+        "diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)",
+        "tests/test_benchmarks.py -k target_study_pairs",
+    ),
+    (
+        "docking.py --no-sb3 keeps the DiVA rows of the file it replaces instead of its SB3 rows",
+        "benchmarks/docking.py",
+        'sb3 = [r for r in earlier["rows"] if r["seed"] is not None]',
+        'sb3 = [r for r in earlier["rows"] if r["seed"] is None]',
+        "tests/test_benchmarks.py -k docking_quick",
+    ),
+    (
+        "the failure-modes table reads the first disagreement of a set that has none",
+        "docs/generate.py",
+        'top = s["top_disagreements"][0] if s["top_disagreements"] else None',
+        'top = s["top_disagreements"][0]',
+        "tests/test_docs.py -k failure_modes",
+    ),
 ]
 
 
