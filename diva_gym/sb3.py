@@ -84,19 +84,21 @@ class SB3VecEnv(VecEnv):
         return [None] * self.num_envs if pictures is None else list(pictures)
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self.venv.envs[i], attr_name) for i in self._get_indices(indices)]
+        values = self.venv.get_attr(attr_name)  # every arena's, wherever its process
+        return [values[i] for i in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        for i in self._get_indices(indices):
-            setattr(self.venv.envs[i], attr_name, value)
+        self.venv.call_at(sorted(set(self._get_indices(indices))), "__setattr__", attr_name, value)
 
     def env_method(
         self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs
     ) -> list[Any]:
-        return [
-            getattr(self.venv.envs[i], method_name)(*method_args, **method_kwargs)
-            for i in self._get_indices(indices)
-        ]
+        chosen = list(self._get_indices(indices))
+        arenas = sorted(set(chosen))
+        results = dict(
+            zip(arenas, self.venv.call_at(arenas, method_name, *method_args, **method_kwargs), strict=True)
+        )
+        return [results[i] for i in chosen]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]  # the arenas are bare envs

@@ -6,7 +6,6 @@
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import cv2
@@ -17,6 +16,7 @@ from gymnasium.vector.utils import batch_space
 
 from diva_gym.dock_env import DiVADockEnv
 from diva_gym.follow_env import DiVAFollowEnv
+from diva_gym.vector_workers import WorkerShards
 
 MAX_NUM_ENVS = 4096  # each arena holds its own world and camera buffers (about 1 MB)
 
@@ -28,10 +28,10 @@ class ArenaVectorEnv(VectorEnv):
     ``num_envs`` arenas of one task stepped together. Each arena is the same env as
     ``gymnasium.make(env_id)`` gives (the same class, arguments and ``TimeLimit``), so
     its episodes are equal, seed for seed, to those of a single env: the vector env
-    only removes the wrapper layers, and can render the arenas' views in a pool of
-    ``workers`` threads. The camera's compiled kernels, OpenCV and Chipmunk release Python's
-    lock, so the views of different arenas render on different cores; each arena
-    draws from its own ``np_random``, so the thread that steps it changes nothing.
+    only removes the wrapper layers, and can share the arenas between this process and
+    ``workers`` worker processes, which step them on other cores
+    (:mod:`diva_gym.vector_workers`). Each arena draws from its own ``np_random``, so the
+    process that steps it changes nothing.
 
     ## Action Space
 
@@ -56,16 +56,20 @@ class ArenaVectorEnv(VectorEnv):
 
     ```python
     gymnasium.make_vec("DiVAFollow-v0", num_envs=8, vectorization_mode="vector_entry_point",
-                       autoreset_mode="NextStep", workers=None, copy=True, resize=None,
-                       **env_kwargs)
+                       autoreset_mode="NextStep", workers=0, context=None, copy=True,
+                       resize=None, **env_kwargs)
     ```
 
     * ``num_envs``: arenas, 1 to 4096.
     * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value.
-    * ``workers``: threads that render the views while this thread runs the physics
-      (default 0: this thread renders them too). On a 2-core machine two threads measured
-      slower than none (``benchmarks/env_speed.py``, ``results/env_speed.json``): the
-      arenas' Python holds the interpreter's lock most of a step.
+    * ``workers``: worker processes, 0 to 1024 (at most ``num_envs - 1`` are started). The
+      arenas are split into ``workers + 1`` contiguous shares: this process steps the first,
+      each worker another. Default 0: every arena in this process. One worker per spare
+      core is the fastest (``workers=1`` on 2 cores; ``benchmarks/env_speed.py``); a worker
+      waiting for the next step polls for 0.5 ms before it sleeps, so more workers than
+      cores slow each other down.
+    * ``context``: the :mod:`multiprocessing` start method of the workers ("fork",
+      "forkserver", "spawn"; default the platform's), as ``AsyncVectorEnv``'s.
     * ``copy``: return a copy of the observation buffer (default) or the buffer itself,
       which the next step overwrites.
     * ``resize``: ``(height, width)`` of the observations, each frame resized by area as
@@ -86,7 +90,8 @@ class ArenaVectorEnv(VectorEnv):
         *,
         max_episode_steps: int | None = None,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-        workers: int | None = None,
+        workers: int = 0,
+        context: str | None = None,
         copy: bool = True,
         resize: tuple[int, int] | None = None,
         render_mode: str | None = None,
@@ -102,18 +107,42 @@ class ArenaVectorEnv(VectorEnv):
                 f"a vector env renders with render_mode='rgb_array' or None, got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self.envs = [self.env_class(render_mode=render_mode, **env_kwargs) for _ in range(self.num_envs)]
+        self.workers = min(_count("workers", workers, 1024, 0), self.num_envs - 1)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.copy = bool(copy)
         self.resize = _shape("resize", resize)
+        count = 1 if self.workers else self.num_envs  # with workers, one env here shows the spaces
+        self.envs = [self.env_class(render_mode=render_mode, **env_kwargs) for _ in range(count)]
         self._set_spaces()
-        self.workers = 0 if workers is None else _count("workers", workers, 1024, 0)
-        self._pool = ThreadPoolExecutor(self.workers) if self.workers > 0 else None
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._rewards = np.zeros(self.num_envs, dtype=np.float64)
         self._terminations = np.zeros(self.num_envs, dtype=np.bool_)
         self._truncations = np.zeros(self.num_envs, dtype=np.bool_)
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
+        self._shards = None
+        self._first_arena = 0  # the number of this env's first arena in the whole vector env
+        if self.workers:
+            self._start_workers(context, {"render_mode": render_mode, **env_kwargs})
+
+    def _start_workers(self, context: str | None, env_kwargs: dict[str, Any]) -> None:
+        """Share the arenas between this process and ``self.workers`` worker processes."""
+        for env in self.envs:  # the one env that showed the spaces
+            env.close()
+        self.envs = []
+        self._shards = WorkerShards(
+            type(self),
+            self.num_envs,
+            self.workers,
+            {
+                "max_episode_steps": self.max_episode_steps,
+                "autoreset_mode": self.autoreset_mode.value,
+                "resize": self.resize,
+                **env_kwargs,
+            },
+            self.observation_space.shape,
+            context,
+        )
+        self._observations = self._shards.observations
 
     def _set_spaces(self) -> None:
         first = self.envs[0]
@@ -138,7 +167,10 @@ class ArenaVectorEnv(VectorEnv):
         env = self.envs[i]
         if self._autoreset[i]:
             if self.autoreset_mode == AutoresetMode.DISABLED:
-                raise RuntimeError(f"arena {i}'s episode has ended: reset it (options={{'reset_mask': ...}})")
+                arena = self._first_arena + i
+                raise RuntimeError(
+                    f"arena {arena}'s episode has ended: reset it (options={{'reset_mask': ...}})"
+                )
             if self.autoreset_mode == AutoresetMode.NEXT_STEP:
                 self._rewards[i], self._terminations[i], self._truncations[i] = 0.0, False, False
                 return None
@@ -160,6 +192,15 @@ class ArenaVectorEnv(VectorEnv):
     def _render(self, i: int) -> np.ndarray:
         return self.envs[i].arena.render_frame()
 
+    def _attach(self, observations: np.ndarray, first_arena: int) -> None:
+        """Make this env a share of a larger vector env's arenas, from its arena
+        ``first_arena`` on: it writes its observations into ``observations``, its part of the
+        shared buffer."""
+        if observations.shape != self._observations.shape or observations.dtype != np.uint8:
+            raise ValueError(f"an observation buffer of {self._observations.shape} uint8 is needed")
+        self._observations = observations
+        self._first_arena = first_arena
+
     # -- the Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         seeds = _seeds(seed, self.num_envs)
@@ -171,59 +212,69 @@ class ArenaVectorEnv(VectorEnv):
             mask = np.asarray(mask)
             if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
                 raise ValueError(f"reset_mask must be a bool array of shape ({self.num_envs},), got {mask!r}")
-        env_options = options or None
-        infos = [
-            self._reset_one(i, seed, env_options) if wanted else None
+        if self._shards is None:
+            entries = self._reset_entries(seeds, mask, options or None)
+        else:
+            entries = self._shards.reset(seeds, mask, options or None)
+            self._rewards[mask], self._terminations[mask], self._truncations[mask] = 0.0, False, False
+        return self._output(), self._batched(entries)
+
+    def _reset_entries(self, seeds: list, mask: np.ndarray, options: dict | None) -> list[tuple[int, dict]]:
+        """Reset the arenas of ``mask``; their infos as (arena, info) pairs, in arena order."""
+        entries = [
+            (i, self._reset_one(i, seed, options))
             for i, (seed, wanted) in enumerate(zip(seeds, mask.tolist(), strict=True))
+            if wanted
         ]
         self._autoreset[mask] = False
         self._rewards[mask], self._terminations[mask], self._truncations[mask] = 0.0, False, False
-        vector_info: dict[str, Any] = {}
-        for i, info in enumerate(infos):
-            if info is not None:
-                vector_info = self._add_info(vector_info, info, i)
-        return self._output(), vector_info
+        return entries
 
     def step(self, actions):
-        """Step every arena: the physics one arena after the other in this thread, each
-        arena's view rendered in the pool as soon as its physics is done (the compiled
-        renderer runs without Python's lock, beside the next arena's physics)."""
+        """Step every arena (in the worker processes, with ``workers``)."""
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,):
             raise ValueError(f"actions must have shape ({self.num_envs},), got {actions.shape}")
-        infos: list[dict | None] = []
-        frames: list = []
-        for i, action in enumerate(actions.tolist()):
-            info = self._advance(i, action)
-            infos.append(info)
-            if info is None:  # a NEXT_STEP autoreset, in this thread: reset() renders
-                frames.append(None)
-            else:
-                frames.append(self._render(i) if self._pool is None else self._pool.submit(self._render, i))
-        batched: dict[str, Any] = {}
-        for i, (info, frame) in enumerate(zip(infos, frames, strict=True)):
-            if info is None:
-                info = self._reset_one(i, None, None)
-            else:
-                frame = frame if self._pool is None else frame.result()
-                self.envs[i]._frame = frame  # what the single env keeps for render()
-                if self.autoreset_mode == AutoresetMode.SAME_STEP and (
-                    self._terminations[i] or self._truncations[i]
-                ):
-                    final = {"final_obs": self._view(frame), "final_info": info}
-                    batched = self._add_info(batched, final, i)
-                    info = self._reset_one(i, None, None)
-                else:
-                    self._observations[i] = self._view(frame)
-            batched = self._add_info(batched, info, i)
-        self._autoreset = self._terminations | self._truncations
+        if self._shards is None:
+            entries = self._step_entries(actions)
+        else:
+            entries = self._shards.step(actions, self._rewards, self._terminations, self._truncations)
         return (
             self._output(),
             self._rewards.copy(),
             self._terminations.copy(),
             self._truncations.copy(),
-            batched,
+            self._batched(entries),
         )
+
+    def _step_entries(self, actions: np.ndarray) -> list[tuple[int, dict]]:
+        """Step every arena of this process; the infos to batch as (arena, info) pairs, in
+        arena order (with ``SameStep``, an ended arena's final step comes before its reset)."""
+        entries: list[tuple[int, dict]] = []
+        for i, action in enumerate(actions.tolist()):
+            info = self._advance(i, action)
+            if info is None:  # a NEXT_STEP autoreset: the action is unused
+                info = self._reset_one(i, None, None)
+            else:
+                frame = self._render(i)
+                self.envs[i]._frame = frame  # what the single env keeps for render()
+                if self.autoreset_mode == AutoresetMode.SAME_STEP and (
+                    self._terminations[i] or self._truncations[i]
+                ):
+                    entries.append((i, {"final_obs": self._view(frame), "final_info": info}))
+                    info = self._reset_one(i, None, None)
+                else:
+                    self._observations[i] = self._view(frame)
+            entries.append((i, info))
+        self._autoreset = self._terminations | self._truncations
+        return entries
+
+    def _batched(self, entries: list[tuple[int, dict]]) -> dict[str, Any]:
+        """The vector info, batched as ``SyncVectorEnv`` batches it."""
+        batched: dict[str, Any] = {}
+        for i, info in entries:
+            batched = self._add_info(batched, info, i)
+        return batched
 
     def _output(self) -> np.ndarray:
         return self._observations.copy() if self.copy else self._observations
@@ -232,14 +283,55 @@ class ArenaVectorEnv(VectorEnv):
         """Each arena's rgb_array picture, in arena order (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
             return None
+        if self._shards is not None:
+            return self._shards.render()
         return tuple(env.render() for env in self.envs)
 
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Each arena env's method ``name`` called with the arguments, or its attribute
+        ``name``, in arena order (as ``SyncVectorEnv.call``)."""
+        return self.call_at(range(self.num_envs), name, *args, **kwargs)
+
+    def call_at(self, arenas, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """:meth:`call` on the arenas numbered in ``arenas`` only (ascending), in that order."""
+        arenas = [int(i) for i in arenas]
+        if any(not 0 <= i < self.num_envs for i in arenas) or arenas != sorted(set(arenas)):
+            raise ValueError(f"arenas must be ascending numbers from 0 to {self.num_envs - 1}, got {arenas}")
+        if self._shards is not None:
+            return self._shards.call(arenas, name, args, kwargs)
+        results = []
+        for i in arenas:
+            value = getattr(self.envs[i], name)
+            results.append(value(*args, **kwargs) if callable(value) else value)
+        return tuple(results)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Each arena env's attribute ``name``, in arena order."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        """Set each arena env's attribute ``name``: ``values`` one per arena (a list or a
+        tuple), or one value for all."""
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"set_attr got {len(values)} values for {self.num_envs} envs")
+        if self._shards is not None:
+            self._shards.set_attr(name, list(values))
+            return
+        for env, value in zip(self.envs, values, strict=True):
+            setattr(env, name, value)
+
     def close_extras(self, **kwargs: Any) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        if self._shards is not None:
+            self._shards.close()
+            self._shards = None
         for env in self.envs:
             env.close()
+
+    def __del__(self) -> None:
+        if not getattr(self, "closed", True) and getattr(self, "_shards", None) is not None:
+            self.close()
 
 
 class DiVAFollowVectorEnv(ArenaVectorEnv):

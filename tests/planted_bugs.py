@@ -463,6 +463,47 @@ BUGS = [
         'top = s["top_disagreements"][0]',
         "tests/test_docs.py -k failure_modes",
     ),
+    (
+        "a worker's infos keep the worker's own arena numbers",
+        "diva_gym/vector_workers.py",
+        "(share.start + i, info)\n",
+        "(i, info)\n",
+        "tests/test_vector_env.py -k four_vector_episodes",
+    ),
+    (
+        "the workers get the actions of the share before theirs",
+        "diva_gym/vector_workers.py",
+        "[actions[s] for s in self.shares[1:]]",
+        "[actions[s] for s in self.shares[:-1]]",
+        "tests/test_vector_env.py -k four_vector_episodes",
+    ),
+    (
+        "a worker's errors number its arenas from 0",
+        "diva_gym/vector_workers.py",
+        "reshape(shape)[share], share.start)",
+        "reshape(shape)[share], 0)",
+        "tests/test_vector_env.py -k disabled_autoreset",
+    ),
+    (
+        "the SB3 adapter's set_attr reaches every arena",
+        "diva_gym/sb3.py",
+        'self.venv.call_at(sorted(set(self._get_indices(indices))), "__setattr__", attr_name, value)',
+        'self.venv.call_at(range(self.num_envs), "__setattr__", attr_name, value)',
+        "tests/test_vector_env.py -k sb3_adapter",
+    ),
+    (
+        "a long message is announced after the pipe is written",
+        "diva_gym/vector_workers.py",
+        """            control[1] = -1
+            control[0] += 1
+            self._ready.release()
+            self._writer.send_bytes(payload)""",
+        """            control[1] = -1
+            self._writer.send_bytes(payload)
+            control[0] += 1
+            self._ready.release()""",
+        "tests/test_vector_env.py -k longer_than_the_channel",
+    ),
 ]
 
 

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import hashlib
+import time
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import diva_gym
+from diva_gym import vector_workers
 from diva_gym.vector_env import DiVADockVectorEnv, DiVAFollowVectorEnv
 
 LIMIT = 9  # a short time limit: truncations, and so autoresets, within a few steps
@@ -79,12 +81,15 @@ def test_four_vector_episodes_equal_four_single_envs_across_autoresets(env_id, v
     assert resets >= n  # every env ended an episode at least once: the autoresets were exercised
 
 
-def test_threads_change_nothing_and_same_step_mode_keeps_the_last_step():
+def test_workers_change_nothing_and_same_step_mode_keeps_the_last_step(monkeypatch):
     n, steps = 3, 14
     actions = np.random.default_rng(1).integers(0, 3, size=(steps, n))
     runs = {}
+    # a channel of 2 KB: the answers that carry a final_obs (76.8 KB) go through the pipe
+    monkeypatch.setattr(vector_workers, "MESSAGE_BYTES", 2048)
     for workers in (0, 3):
         venv = DiVAFollowVectorEnv(n, max_episode_steps=5, workers=workers, autoreset_mode="SameStep")
+        assert venv.workers == min(workers, n - 1)
         obs, _ = venv.reset(seed=[3, 9, 11])
         trace = [digest(obs)]
         finals = []
@@ -118,8 +123,11 @@ def test_threads_change_nothing_and_same_step_mode_keeps_the_last_step():
     venv.close()
 
 
-def test_disabled_autoreset_refuses_a_finished_env_and_resets_by_mask():
-    venv = DiVAFollowVectorEnv(2, max_episode_steps=2, autoreset_mode="Disabled")
+@pytest.mark.parametrize("workers", [0, 1])
+def test_disabled_autoreset_refuses_a_finished_env_and_resets_by_mask(workers):
+    """With a worker, arena 1 is the worker's: its error reaches the vector env, numbered as
+    the vector env numbers it."""
+    venv = DiVAFollowVectorEnv(2, max_episode_steps=2, autoreset_mode="Disabled", workers=workers)
     venv.reset(seed=0)
     venv.step(np.array([0, 0]))
     obs, _, _, truncated, _ = venv.step(np.array([0, 0]))
@@ -163,14 +171,17 @@ def test_wrong_actions_and_seeds_are_named():
     venv.close()
 
 
-def test_the_sb3_adapter_gives_what_dummy_vec_env_gives():
+@pytest.mark.parametrize("workers", [0, 2])
+def test_the_sb3_adapter_gives_what_dummy_vec_env_gives(workers):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from diva_gym.sb3 import make_sb3_vec_env
 
     n, steps = 3, 16
-    ours = make_sb3_vec_env(diva_gym.ENV_ID, n_envs=n, seed=21, max_episode_steps=6, actions="speed")
+    ours = make_sb3_vec_env(
+        diva_gym.ENV_ID, n_envs=n, seed=21, max_episode_steps=6, actions="speed", workers=workers
+    )
     theirs = DummyVecEnv(
         [lambda: gym.make(diva_gym.ENV_ID, max_episode_steps=6, actions="speed") for _ in range(n)]
     )
@@ -191,6 +202,14 @@ def test_the_sb3_adapter_gives_what_dummy_vec_env_gives():
         assert ours.reset_infos == theirs.reset_infos
         ends += int(expected[2].sum())
     assert ends >= n
+    # attributes and methods reach the arena named, in whichever process it is
+    for env in (ours, theirs):
+        env.set_attr("tag", 0)
+        env.set_attr("tag", 5, indices=[1])
+    assert ours.get_attr("tag") == theirs.get_attr("tag") == [0, 5, 0]
+    assert ours.get_attr("tag", indices=[2, 1]) == [0, 5]
+    assert ours.env_method("__getattribute__", "tag", indices=[1]) == [5]
+    assert [type(s).__name__ for s in ours.get_attr("np_random")] == ["Generator"] * n
     ours.close()
     theirs.close()
 
@@ -209,6 +228,35 @@ def test_ppo_trains_on_the_vector_env_through_the_adapter():
     assert model.num_timesteps == 32
     assert any(not np.array_equal(b.numpy(), a.detach().numpy()) for b, a in zip(before, after, strict=True))
     env.close()
+
+
+def test_a_worker_that_dies_is_named_and_close_stops_the_others():
+    venv = DiVAFollowVectorEnv(3, workers=2)
+    venv.reset(seed=0)
+    processes = list(venv._shards._processes)
+    processes[1].kill()
+    processes[1].join()
+    with pytest.raises(RuntimeError, match="DiVAFollowVectorEnv-worker-2 exited"):
+        venv.step(np.zeros(3, dtype=int))
+    venv.close()
+    assert not any(p.is_alive() for p in processes)
+
+
+def test_a_message_longer_than_the_channel_goes_through_the_pipe(monkeypatch):
+    import multiprocessing
+    import threading
+
+    monkeypatch.setattr(vector_workers, "MESSAGE_BYTES", 64)
+    channel = vector_workers.Channel(multiprocessing.get_context())
+    long = np.arange(100_000, dtype=np.int64)  # 800 KB: more than a pipe holds
+    writer = threading.Thread(target=channel.put, args=({"long": long},), daemon=True)
+    writer.start()
+    deadline = time.monotonic() + 20  # a writer blocked on the full pipe would never announce it
+    got = channel.get(alive=lambda: time.monotonic() < deadline)
+    writer.join()
+    channel.put("short")
+    assert np.array_equal(got["long"], long) and channel.get() == "short"
+    channel.close()
 
 
 def test_resized_observations_are_gymnasiums_resize_of_the_single_envs():
