@@ -2,12 +2,12 @@
 
 As a single env and as ``gymnasium.make_vec(..., num_envs=2, vectorization_mode="async")``
 beside CarRacing-v3 the same way; and the native vector env (``make_vec(...,
-num_envs=8)``, :mod:`diva_gym.vector_env`) beside ``SyncVectorEnv`` of the same 8 envs
-and beside CarRacing-v3's single env; and the native vector env with its views rendered in
-a pool of 2 threads (``workers=2``) beside the same without threads. Random actions (seeded). The two envs are
-timed in turns, repeat after repeat, so that both see the same state of this
-shared, noisy machine; each repeat gives one ratio, and the figures printed are
-medians over the repeats.
+num_envs=8)``, :mod:`diva_gym.vector_env`), in one process and with its arenas shared with
+one worker process per spare core (``workers=cores - 1``), beside ``SyncVectorEnv`` of the
+same 8 envs; and the faster of the two beside CarRacing-v3's single env. Random actions
+(seeded). The two envs are timed in turns, repeat after repeat (which goes first
+alternates), so that both see the same state of this shared, noisy machine; each repeat
+gives one ratio, and the figures printed are medians over the repeats.
 
     python benchmarks/env_speed.py
 """
@@ -15,6 +15,7 @@ medians over the repeats.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -25,6 +26,9 @@ from _provenance import Provenance, add_out_argument, speed_row, write_report
 import diva_gym  # noqa: F401  (registers DiVAFollow-v0)
 
 TARGET = 25.0  # x CarRacing-v3's single-env rate (issue 30's floor)
+VECTOR_TARGET = 2.0  # the native vector env x8 against SyncVectorEnv x8 (issue 30's floor)
+VECTOR_CAR_TARGET = 50.0  # the native vector env x8 against CarRacing-v3's single env
+WORKERS = max((os.cpu_count() or 1) - 1, 1)  # one worker process per spare core
 
 
 def single_env(env_id: str, seed: int = 0) -> Callable[[int], float]:
@@ -80,6 +84,30 @@ def vector_envs(env_id: str, mode: str, num_envs: int = 8, seed: int = 0, **kwar
     return run
 
 
+def ppo_learning(workers: int, num_envs: int = 8, seed: int = 0) -> Callable[[int], float] | None:
+    """A timer for SB3's PPO (``CnnPolicy`` on 84 x 84 views, CPU) learning on the native
+    vector env with ``workers``: ``run(n)`` learns about n env steps (whole rollouts of 64
+    steps per env) and returns env steps per second, the policy's time included; ``None``
+    without stable-baselines3."""
+    try:
+        from stable_baselines3 import PPO
+
+        from diva_gym.sb3 import make_sb3_vec_env
+    except ImportError:
+        return None
+    env = make_sb3_vec_env("DiVAFollow-v0", n_envs=num_envs, seed=seed, resize=(84, 84), workers=workers)
+    model = PPO("CnnPolicy", env, n_steps=64, batch_size=256, n_epochs=1, seed=seed, device="cpu")
+    rollout = 64 * num_envs
+
+    def run(n: int) -> float:
+        steps = max(n // rollout, 1) * rollout
+        start = time.perf_counter()
+        model.learn(steps, reset_num_timesteps=False)
+        return steps / (time.perf_counter() - start)
+
+    return run
+
+
 def paired_rates(
     ours: Callable[[int], float],
     baseline: Callable[[int], float],
@@ -90,7 +118,13 @@ def paired_rates(
     """Median rates of both, and the median of the per-repeat ratios ours / baseline."""
     ours(max(steps // 10, 10))  # warm up (compiled kernels, first frames)
     baseline(max(baseline_steps // 10, 5))
-    pairs = [(ours(steps), baseline(baseline_steps)) for _ in range(repeats)]
+    pairs = []
+    for repeat in range(repeats):
+        if repeat % 2 == 0:
+            pairs.append((ours(steps), baseline(baseline_steps)))
+        else:
+            rate = baseline(baseline_steps)
+            pairs.append((ours(steps), rate))
     return (
         statistics.median(a for a, _ in pairs),
         statistics.median(b for _, b in pairs),
@@ -119,26 +153,29 @@ def main() -> None:
             args.steps,
             args.repeats,
         )
-        threaded = paired_rates(
-            vector_envs("DiVAFollow-v0", "vector_entry_point", workers=2),
-            vector_envs("DiVAFollow-v0", "vector_entry_point"),
+        shared = paired_rates(
+            vector_envs("DiVAFollow-v0", "vector_entry_point", workers=WORKERS),
+            vector_envs("DiVAFollow-v0", "sync"),
             args.steps,
             args.steps,
             args.repeats,
         )
+        fastest = {"workers": WORKERS} if shared[0] >= native[0] else {}
+        learners = ppo_learning(WORKERS), ppo_learning(0)
+        ppo = None if None in learners else paired_rates(*learners, 1024, 1024, max(args.repeats // 2, 1))
         against_car = paired_rates(
-            vector_envs("DiVAFollow-v0", "vector_entry_point"),
+            vector_envs("DiVAFollow-v0", "vector_entry_point", **fastest),
             single_env("CarRacing-v3"),
             args.steps,
             car_steps,
             args.repeats,
         )
-    report_rates(args, (single, vector, native, threaded, against_car), run)
+    report_rates(args, (single, vector, native, shared, against_car, ppo), fastest.get("workers", 0), run)
 
 
-def report_rates(args, rates, run) -> None:
+def report_rates(args, rates, fastest_workers: int, run) -> None:
     """Print the table and write the results file."""
-    single, vector, native, threaded, against_car = rates
+    single, vector, native, shared, against_car, ppo = rates
     print(f"env steps per second, random actions, medians over {args.repeats} paired repeats")
     print(f"{'env':>16} {'single':>9} {'async x2':>9}")
     print(f"{'DiVAFollow-v0':>16} {single[0]:9.0f} {vector[0]:9.0f}")
@@ -146,12 +183,17 @@ def report_rates(args, rates, run) -> None:
     print(f"{'ratio':>16} {single[2]:8.1f}x {vector[2]:8.1f}x")
     print(f"target >= {TARGET:.0f}x CarRacing-v3 single-env rate: {single[2] >= TARGET}")
     print(
-        f"native vector env x8: {native[0]:.0f} env steps/s, {native[2]:.2f}x SyncVectorEnv x8 "
-        f"({native[1]:.0f}), {against_car[2]:.1f}x CarRacing-v3's single env ({against_car[1]:.1f})"
+        f"native vector env x8, one process: {native[0]:.0f} env steps/s, "
+        f"{native[2]:.2f}x SyncVectorEnv x8 ({native[1]:.0f})"
     )
     print(
-        f"native vector env x8, views rendered in 2 threads: {threaded[0]:.0f} env steps/s, "
-        f"{threaded[2]:.2f}x the same without threads ({threaded[1]:.0f})"
+        f"native vector env x8, workers={WORKERS}: {shared[0]:.0f} env steps/s, "
+        f"{shared[2]:.2f}x SyncVectorEnv x8 ({shared[1]:.0f})"
+    )
+    print(
+        f"native vector env x8, workers={fastest_workers}: {against_car[2]:.1f}x CarRacing-v3's "
+        f"single env ({against_car[1]:.1f} steps/s); targets >= {VECTOR_TARGET:.0f}x Sync and "
+        f">= {VECTOR_CAR_TARGET:.0f}x CarRacing-v3"
     )
     rows = [
         {
@@ -164,23 +206,27 @@ def report_rates(args, rates, run) -> None:
         },
         {
             **speed_row(
-                "DiVAFollow-v0, native vector x8", native[0], native[1], "steps/s", "SyncVectorEnv x8"
+                "DiVAFollow-v0, native vector x8, workers=0",
+                native[0],
+                native[1],
+                "steps/s",
+                "SyncVectorEnv x8",
             ),
             "ratio": native[2],
         },
         {
             **speed_row(
-                "DiVAFollow-v0, native vector x8, workers=2",
-                threaded[0],
-                threaded[1],
+                f"DiVAFollow-v0, native vector x8, workers={WORKERS}",
+                shared[0],
+                shared[1],
                 "steps/s",
-                "native vector x8, no threads",
+                "SyncVectorEnv x8",
             ),
-            "ratio": threaded[2],
+            "ratio": shared[2],
         },
         {
             **speed_row(
-                "DiVAFollow-v0, native vector x8",
+                f"DiVAFollow-v0, native vector x8, workers={fastest_workers}",
                 against_car[0],
                 against_car[1],
                 "steps/s",
@@ -189,7 +235,26 @@ def report_rates(args, rates, run) -> None:
             "ratio": against_car[2],
         },
     ]
-    write_report(args.out, {"repeats": args.repeats, "steps": args.steps, "rows": rows}, run)
+    if ppo is not None:
+        print(
+            f"SB3 PPO learning on the native vector env x8, workers={WORKERS}: {ppo[0]:.0f} env steps/s, "
+            f"{ppo[2]:.2f}x workers=0 ({ppo[1]:.0f})"
+        )
+        rows.append(
+            {
+                **speed_row(
+                    f"SB3 PPO (CnnPolicy, 84 x 84) learning on native vector x8, workers={WORKERS}",
+                    ppo[0],
+                    ppo[1],
+                    "env steps/s",
+                    "the same, workers=0",
+                ),
+                "ratio": ppo[2],
+            }
+        )
+    write_report(
+        args.out, {"repeats": args.repeats, "steps": args.steps, "workers": WORKERS, "rows": rows}, run
+    )
     print(f"wrote {args.out}")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -121,13 +122,22 @@ def test_env_speed_prints_paired_ratios(tmp_path):
     assert float(rows["ratio"][0].rstrip("x")) == pytest.approx(single_ratio, rel=0.02)
     report = provenance_of(tmp_path / "e.json")
     assert report["rows"][0]["ratio"] == pytest.approx(single_ratio, rel=0.02)
-    native = re.search(r"native vector env x8: (\d+) env steps/s, ([\d.]+)x SyncVectorEnv x8 \((\d+)\)", out)
-    assert float(native[2]) == pytest.approx(float(native[1]) / float(native[3]), rel=0.02)
-    threaded = re.search(r"2 threads: (\d+) env steps/s, ([\d.]+)x the same without threads \((\d+)\)", out)
-    assert float(threaded[2]) == pytest.approx(float(threaded[1]) / float(threaded[3]), rel=0.02)
-    row = report["rows"][2]
-    assert row["what"] == "DiVAFollow-v0, native vector x8" and row["baseline"].startswith("SyncVectorEnv x8")
-    assert row["ratio"] == pytest.approx(row["value"] / row["baseline_value"])
+    for label in ("one process", f"workers={report['workers']}"):
+        native = re.search(
+            rf"native vector env x8, {label}: (\d+) env steps/s, ([\d.]+)x SyncVectorEnv x8 \((\d+)\)", out
+        )
+        assert float(native[2]) == pytest.approx(float(native[1]) / float(native[3]), rel=0.02)
+    assert report["workers"] == max((os.cpu_count() or 1) - 1, 1)
+    for row in report["rows"][2:4]:
+        assert row["what"].startswith("DiVAFollow-v0, native vector x8") and row["baseline"].startswith(
+            "SyncVectorEnv x8"
+        )
+        assert row["ratio"] == pytest.approx(row["value"] / row["baseline_value"])
+    # the row against CarRacing-v3 names the faster native configuration of the two above
+    faster = max(report["rows"][2:4], key=lambda row: row["value"])
+    assert report["rows"][4]["what"] == faster["what"] and report["rows"][4]["baseline"].startswith(
+        "CarRacing"
+    )
 
 
 def test_ranksvm_speed_reports_the_c_grid(tmp_path):
