@@ -10,9 +10,11 @@ written into one buffer in shared memory.
 Messages go through shared memory too (:class:`Channel`): on the 2-core VMs this was built
 on, a message through a pipe between two processes took 150-480 us, a third of the time of
 stepping an arena, while a sequence number in shared memory is seen within 2 us by a process
-that is spinning on it. Each side spins for ``SPIN_SECONDS`` (0.5 ms) before it sleeps:
-long enough to catch the next step of a loop that only steps, short enough to leave the
-core to a policy that runs between steps (``benchmarks/env_speed.py`` times both).
+that is spinning on it. A worker waiting for the next request polls for ``SPIN_SECONDS``
+(0.5 ms) before it sleeps: long enough to catch the next step of a loop that only steps,
+short enough to leave the core to a policy that runs between steps
+(``benchmarks/env_speed.py`` times both). The vector env, which has nothing else to do
+while its workers finish a step, polls for up to ``ANSWER_SPIN_SECONDS`` (50 ms).
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-SPIN_SECONDS = 0.0005  # how long a side waiting for a message polls before it sleeps
+SPIN_SECONDS = 0.0005  # how long a worker waiting for a request polls before it sleeps
+ANSWER_SPIN_SECONDS = 0.05  # how long the vector env waiting for its workers polls
 MESSAGE_BYTES = 1 << 20  # a message's room in shared memory; a longer one goes through a pipe
 
 
@@ -60,11 +63,12 @@ class Channel:
             self._ready.release()
             self._writer.send_bytes(payload)
 
-    def get(self, alive=None) -> Any:
-        """The next message; while it waits, ``alive()`` (if given) is asked every 0.1 s whether
-        the writer still runs, and a ``ConnectionError`` is raised when it does not."""
+    def get(self, alive=None, spin: float = SPIN_SECONDS) -> Any:
+        """The next message, polled for up to ``spin`` seconds before this process sleeps on
+        it; while it sleeps, ``alive()`` (if given) is asked every 0.1 s whether the writer
+        still runs, and a ``ConnectionError`` is raised when it does not."""
         control = np.frombuffer(self._control, dtype=np.int64)
-        deadline = time.perf_counter() + SPIN_SECONDS
+        deadline = time.perf_counter() + spin
         while control[0] == self._taken and time.perf_counter() < deadline:
             pass
         while not self._ready.acquire(timeout=0.1):
@@ -154,7 +158,7 @@ class WorkerShards:
         answers = [] if local is None else [local]
         for process, channel in zip(self._processes, self._answers, strict=True):
             try:
-                answers.append(channel.get(process.is_alive))
+                answers.append(channel.get(process.is_alive, ANSWER_SPIN_SECONDS))
             except ConnectionError:
                 answers.append(("error", RuntimeError(f"{process.name} exited (code {process.exitcode})")))
         for status, value in answers:
@@ -279,4 +283,4 @@ def _work(
         venv.close()
 
 
-__all__ = ["Channel", "MESSAGE_BYTES", "SPIN_SECONDS", "WorkerShards"]
+__all__ = ["ANSWER_SPIN_SECONDS", "Channel", "MESSAGE_BYTES", "SPIN_SECONDS", "WorkerShards"]

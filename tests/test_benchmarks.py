@@ -138,6 +138,9 @@ def test_env_speed_prints_paired_ratios(tmp_path):
     assert report["rows"][4]["what"] == faster["what"] and report["rows"][4]["baseline"].startswith(
         "CarRacing"
     )
+    learning = report["rows"][5]  # stable-baselines3 comes with the bench extra, as Box2D does
+    assert learning["what"].startswith("SB3 PPO") and learning["baseline"].startswith("the same, workers=0")
+    assert learning["ratio"] == pytest.approx(learning["value"] / learning["baseline_value"])
 
 
 def test_ranksvm_speed_reports_the_c_grid(tmp_path):
