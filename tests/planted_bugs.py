@@ -380,10 +380,10 @@ BUGS = [
         ),
     ),
     (
-        "env_speed prints the threads row's baseline as its own rate",
+        "env_speed prints the workers row's baseline as its own rate",
         "benchmarks/env_speed.py",
-        'f"native vector env x8, views rendered in 2 threads: {threaded[0]:.0f} env steps/s, "',
-        'f"native vector env x8, views rendered in 2 threads: {threaded[1]:.0f} env steps/s, "',
+        'f"native vector env x8, workers={WORKERS}: {shared[0]:.0f} env steps/s, "',
+        'f"native vector env x8, workers={WORKERS}: {shared[1]:.0f} env steps/s, "',
         "tests/test_benchmarks.py -k env_speed",
     ),
     (
@@ -503,6 +503,13 @@ BUGS = [
             control[0] += 1
             self._ready.release()""",
         "tests/test_vector_env.py -k longer_than_the_channel",
+    ),
+    (
+        "the thresholds scored in processes come back in reverse order",
+        "diva/method/selection.py",
+        "yield from pool.map(_forked_task, items)",
+        "yield from reversed(list(pool.map(_forked_task, items)))",
+        "tests/test_selection.py -k processes",
     ),
 ]
 

@@ -18,6 +18,7 @@ from diva.method.selection import (
     displaced_views,
     displacement_accuracy,
     fold_of_runs,
+    scored_in_processes,
     select_pipeline,
 )
 from diva.method.transition import TransitionModel, shift, zoom
@@ -151,6 +152,31 @@ def test_the_selection_never_reads_reward_or_ground_truth(logs, selection, tmp_p
 def test_the_selection_is_deterministic(logs, selection):
     again = select_pipeline(read_trajectories([logs]), "auto", SMALL)
     assert again.as_dict() == selection.as_dict()
+
+
+def test_thresholds_scored_in_processes_give_the_same_selection(logs, selection):
+    again = select_pipeline(read_trajectories([logs]), "auto", SMALL, workers=2)
+    assert again.as_dict() == selection.as_dict()
+    np.testing.assert_array_equal(again.model.weights, selection.model.weights)
+
+
+def test_scored_in_processes_keeps_the_order_and_forks():
+    import multiprocessing
+    import os
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform: everything runs in this process")
+    held = {"offset": 1000}  # inherited by the forked processes, never pickled
+
+    def task(item):
+        return item + held["offset"], os.getpid()
+
+    items = list(range(7))
+    forked = list(scored_in_processes(task, items, workers=2))
+    assert [value for value, _ in forked] == [1000 + i for i in items]
+    assert os.getpid() not in {pid for _, pid in forked}
+    here = list(scored_in_processes(task, items, workers=1))
+    assert here == [(1000 + i, os.getpid()) for i in items]
 
 
 def test_displaced_views_and_what_undoes_them():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from diva.cli.common import (
@@ -30,6 +31,12 @@ def add_parser(sub, sources) -> None:
         required=True,
         type=path,
         help="model path (.npz; a readable .json copy is written beside it)",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive(int),
+        default=os.cpu_count() or 1,
+        help="processes that score the selection's thresholds (default: one per core; the same scores)",
     )
     _add_setting_options(p)
     _add_paper_options(p)
@@ -123,7 +130,7 @@ def train_selected(args, trajs) -> int:
     out, quiet = args.out, args.quiet
     steps = request.steps(len(trajs))  # no bar when nothing is selected
     with tqdm(total=steps, desc="selection", unit="threshold", disable=quiet or not steps) as bar:
-        trained = train_pipeline(trajs, request, bar.update)
+        trained = train_pipeline(trajs, request, bar.update, args.workers)
     if trained.not_selected == ONE_RUN:
         print(
             "one run: nothing can be held out to choose by, so the settings not given take the ones "

@@ -162,11 +162,14 @@ class TrainedPipeline:
 
 
 def train_pipeline(
-    runs: list[Run], request: TrainingRequest, progress: Callable[[int], None] | None = None
+    runs: list[Run],
+    request: TrainingRequest,
+    progress: Callable[[int], None] | None = None,
+    workers: int = 1,
 ) -> TrainedPipeline:
     """Fit the shipped pipeline on ``runs`` with what ``request`` fixed, the rest chosen
     from the runs alone (see the module's docstring). ``progress(1)`` is called after each
-    threshold the selection scores."""
+    threshold the selection scores; ``workers`` processes score them (the same scores)."""
     settings = request.given()
     if settings is None and len(runs) < 2:
         scales = request.scale_search
@@ -174,7 +177,7 @@ def train_pipeline(
         return _fitted(runs, settings, request.grid(), ONE_RUN)
     if settings is not None:
         return _fitted(runs, settings, request.grid(), ALL_GIVEN)
-    selection = select_pipeline(runs, request.actions, request.grid(), progress)
+    selection = select_pipeline(runs, request.actions, request.grid(), progress, workers)
     best = selection.best
     chosen = Settings(selection.actions, best.threshold, best.C, best.wrap, best.scales)
     return TrainedPipeline(selection.model, chosen, selection, None, len(runs), selection.blind_share)

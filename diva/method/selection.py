@@ -292,6 +292,7 @@ def select_pipeline(
     actions: str = "auto",
     grid: SelectionGrid | None = None,
     progress: Callable[[int], None] | None = None,
+    workers: int = 1,
 ) -> PipelineSelection:
     """Score every candidate of ``grid``, for every action set, by held-out displacement
     accuracy, and fit the chosen one on all ``trajectories``.
@@ -301,7 +302,8 @@ def select_pipeline(
     orders distance). For it, each action set takes its best wrap and scale search; then
     ``actions`` is that set, or with "auto" the set whose candidate scores best. Ties go
     to the earlier set, then to the earlier candidate in grid order. ``progress(1)`` is
-    called after each threshold."""
+    called after each threshold. ``workers`` > 1 scores the thresholds in that many forked
+    processes (:func:`scored_in_processes`), with the same scores."""
     grid = grid or SelectionGrid()
     if actions != "auto":
         holds_stop(actions)  # refuses an unknown set, naming it
@@ -311,7 +313,7 @@ def select_pipeline(
     short = [i for i, t in enumerate(trajectories) if len(t) < 2]
     if short:
         raise LogError(f"run {short[0]} has fewer than two frames: it gives no pair to rank")
-    scored, data, y, groups = _score_grid(trajectories, grid, sets, progress)
+    scored, data, y, groups = _score_grid(trajectories, grid, sets, progress, workers)
     value = max((c for cands in scored.values() for c in cands), key=lambda c: c.accuracy)  # keeps the first
     at_value = {
         name: max(
@@ -326,14 +328,16 @@ def select_pipeline(
     return PipelineSelection(chosen, grid, scored, best, model, keypointless_share(X))
 
 
-def _score_grid(trajectories: list[Run], grid: SelectionGrid, sets: tuple[str, ...], progress):
+def _score_grid(
+    trajectories: list[Run], grid: SelectionGrid, sets: tuple[str, ...], progress, workers: int = 1
+):
     """Every candidate of ``grid`` scored, by action set in grid order; each threshold's
     training features X (float64 CSR (N, n_features), by threshold); y and groups. FAST's
     keypoints are found once beforehand (:class:`KeypointTable`); the thresholds are then
-    scored one after the other, BLAS held to one thread (process-wide), so that the scores
-    do not depend on the machine's threads. Threads do not pay here: the work is thousands
-    of short steps that take Python's lock back (measured on the default recording, 2
-    cores: 4.4-5.4 s of wall for the selection in one thread, 6.2-6.3 s in two)."""
+    scored one after the other, or in ``workers`` processes, BLAS held to one thread, so
+    that the scores do not depend on the machine's threads. Threads do not pay here: the
+    work is thousands of short steps that take Python's lock back (measured on the default
+    recording, 2 cores: 4.4-5.4 s of wall for the selection in one thread, 6.2-6.3 s in two)."""
     from threadpoolctl import threadpool_limits
 
     fold = fold_of_runs(len(trajectories), grid.folds)
@@ -350,15 +354,46 @@ def _score_grid(trajectories: list[Run], grid: SelectionGrid, sets: tuple[str, .
 
     scored: dict[str, list[Candidate]] = {name: [] for name in sets}
     data = {}
+    thresholds = [int(t) for t in grid.thresholds]
     with threadpool_limits(1, user_api="blas"):
-        for threshold in (int(t) for t in grid.thresholds):
-            X, scores = score(threshold)
+        for threshold, (X, scores) in zip(
+            thresholds, scored_in_processes(score, thresholds, workers), strict=True
+        ):
             data[threshold] = X
             for (name, C, wrap, scales), values in scores:
                 scored[name].append(Candidate(threshold, C, wrap, scales, *values))
             if progress:
                 progress(1)
     return scored, data, y, groups
+
+
+_FORKED_TASK: Callable | None = None  # what the forked processes of scored_in_processes call
+
+
+def scored_in_processes(task: Callable, items: list, workers: int):
+    """``task(item)`` for each of ``items``, in order, as they come: in this process, or
+    with ``workers`` > 1 (and more than one item) in that many processes forked from this
+    one, which inherit ``task`` and what it holds (the keypoint table, the runs' views)
+    instead of receiving it pickled. Only the results travel back. Where processes cannot
+    be forked (Windows, macOS's default), or ``workers`` is 1, in this process."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    if workers <= 1 or len(items) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        yield from map(task, items)
+        return
+    global _FORKED_TASK
+    _FORKED_TASK = task
+    try:
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(min(workers, len(items)), mp_context=context) as pool:
+            yield from pool.map(_forked_task, items)
+    finally:
+        _FORKED_TASK = None
+
+
+def _forked_task(item):
+    return _FORKED_TASK(item)
 
 
 def _keypoint_table(trajectories: list[Run], grid: SelectionGrid) -> KeypointTable | None:
