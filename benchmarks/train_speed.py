@@ -6,7 +6,9 @@ logs are longer than the paper's) and times, in this process and in the same run
 
 - reading the log folder (PNG decoding) and the shipped pipeline
   (:func:`diva.method.pipeline.train_pipeline`: the selection over the whole grid and
-  the final fit), median wall and CPU seconds over repeats;
+  the final fit), with the thresholds scored in one process per core as ``diva train``
+  scores them, median wall and CPU seconds over repeats;
+- at 1x, the same training with the thresholds scored in this one process, as a ratio;
 - the growth: each scale's training time against the 1x one, and the exponent b of
   time ~ frames^b fitted on all scales;
 - at 1x, the features of the grid's nine thresholds from one FAST detection (the
@@ -22,6 +24,7 @@ logs are longer than the paper's) and times, in this process and in the same run
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import statistics
 import subprocess
@@ -43,6 +46,7 @@ from diva.method.selection import SelectionGrid  # noqa: E402
 from diva.sources.read import read_trajectories  # noqa: E402
 
 DEFAULT_STEPS = 128  # diva record's frames per run
+WORKERS = os.cpu_count() or 1  # diva train's default: one process per core
 
 
 def main() -> None:
@@ -65,20 +69,37 @@ def main() -> None:
         given = ("--threshold", "120", "--C", "1e-5") if args.quick else ()
         request = TrainingRequest(threshold=120, C=1e-5) if args.quick else TrainingRequest()
         rows = [measure_scale(Path(tmp), runs, base_steps * k, repeats, request) for k in scales]
+        one_process = measure_scale(Path(tmp), runs, base_steps, repeats, request, workers=1)
         features = feature_sharing(Path(tmp) / f"steps_{base_steps}", repeats)
         command_repeats = 1 if args.quick else max(repeats, 5)
         folder = Path(tmp) / f"steps_{base_steps}"
         command = whole_command(folder, Path(tmp) / "cli.npz", given, command_repeats)
     report = summarise(rows, scales, features, command, repeats)
+    report["one_process_1x"] = one_process
+    report["speed"].append(
+        speed_row(
+            f"train on 1x, thresholds scored in {WORKERS} processes",
+            rows[0]["train_s"],
+            one_process["train_s"],
+            "s",
+            "in one process",
+        )
+    )
     print_report(report)
     write_report(out, report, run)
     print(f"wrote {out}")
 
 
-def measure_scale(tmp: Path, runs: int, steps: int, repeats: int, request: TrainingRequest) -> dict:
-    """Record 2 x ``runs`` runs of ``steps`` frames, then time reading and training them."""
+def measure_scale(
+    tmp: Path, runs: int, steps: int, repeats: int, request: TrainingRequest, workers: int | None = None
+) -> dict:
+    """Record 2 x ``runs`` runs of ``steps`` frames (once), then time reading them and
+    training on them with the thresholds scored in ``workers`` processes (default: as
+    ``diva train``, one per core)."""
+    workers = WORKERS if workers is None else workers
     folder = tmp / f"steps_{steps}"
-    record_logs(folder, runs, steps, seed=0, protocol="both")
+    if not folder.exists():
+        record_logs(folder, runs, steps, seed=0, protocol="both")
     read_s, train_s, train_cpu = [], [], []
     settings = None
     for _ in range(repeats):
@@ -86,7 +107,7 @@ def measure_scale(tmp: Path, runs: int, steps: int, repeats: int, request: Train
         trajectories = read_trajectories([folder])
         read_s.append(time.perf_counter() - start)
         start, cpu = time.perf_counter(), cpu_seconds()
-        trained = train_pipeline(trajectories, request)
+        trained = train_pipeline(trajectories, request, workers=workers)
         train_s.append(time.perf_counter() - start)
         train_cpu.append(cpu_seconds() - cpu)
         settings = trained.settings.describe()
@@ -102,6 +123,7 @@ def measure_scale(tmp: Path, runs: int, steps: int, repeats: int, request: Train
         "train_cpu_s": statistics.median(train_cpu),
         "train_s_all": train_s,
         "settings": settings,
+        "workers": workers,
     }
 
 
@@ -177,6 +199,12 @@ def print_report(report: dict) -> None:
             f"(CPU {row['train_cpu_s']:.1f} s), {ratio:.2f}x the 1x time; {row['settings']}"
         )
     print(f"growth: train time ~ frames^{report['growth_exponent']:.2f}")
+    if "one_process_1x" in report:
+        one = report["one_process_1x"]["train_s"]
+        print(
+            f"1x with the thresholds in one process: {one:.2f} s; in {WORKERS}: "
+            f"{report['rows'][0]['train_s']:.2f} s ({one / report['rows'][0]['train_s']:.2f}x)"
+        )
     f = report["features"]
     print(
         f"features of the nine thresholds: one detection {f['shared_s']:.2f} s against a detection per "

@@ -327,6 +327,10 @@ def test_train_speed_quick(tmp_path):
     # the child's CPU: a fresh diva train is busy most of its wall time (the parent only waits)
     assert command["cpu_s"] > 0.25 * command["wall_s"]
     assert f"{command['wall_s']:.1f} s wall, the median of 1" in stdout
+    one, rows = data["one_process_1x"], data["rows"]
+    assert one["workers"] == 1 and rows[0]["workers"] == data["provenance"]["cores"]
+    assert one["settings"] == rows[0]["settings"]  # the same model, whatever the processes
+    assert data["speed"][-1]["ratio"] == pytest.approx(rows[0]["train_s"] / one["train_s"])
 
 
 def test_condition_grid_quick(tmp_path):
