@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
 
 from diva.cli.common import (
     LOGS_HELP,
@@ -109,13 +110,25 @@ def _add_paper_options(p) -> None:
 
 def run(args) -> int:
     check_model_output(args.out, tuple(args.logs))
-    trajs = load_logs(args, args.logs)
     paper = args.paper or args.method == "reg" or args.noisy or args.noisy_frames
+    importing = threading.Thread(target=_import_the_method, daemon=True)
+    importing.start()  # the method's imports (scikit-learn, SciPy) overlap the logs' decoding
+    trajs = load_logs(args, args.logs)
+    importing.join()
     if paper:
         return train_paper(args, trajs)
     if args.detector != "fast":
         raise CommandError("the selection tunes FAST thresholds: pass --paper to train with another detector")
     return train_selected(args, trajs)
+
+
+def _import_the_method() -> None:
+    """Import what training needs (about 1.5 s, scikit-learn most of it); an import error
+    is left for the import that needs it to raise."""
+    try:
+        import diva.method.pipeline  # noqa: F401
+    except ImportError:
+        pass
 
 
 def train_selected(args, trajs) -> int:
