@@ -195,67 +195,46 @@ def report_rates(args, rates, fastest_workers: int, run) -> None:
         f"single env ({against_car[1]:.1f} steps/s); targets >= {VECTOR_TARGET:.0f}x Sync and "
         f">= {VECTOR_CAR_TARGET:.0f}x CarRacing-v3"
     )
-    rows = [
-        {
-            **speed_row("DiVAFollow-v0, one env", single[0], single[1], "steps/s", "CarRacing-v3"),
-            "ratio": single[2],
-        },
-        {
-            **speed_row("DiVAFollow-v0, async x2", vector[0], vector[1], "steps/s", "CarRacing-v3 async x2"),
-            "ratio": vector[2],
-        },
-        {
-            **speed_row(
-                "DiVAFollow-v0, native vector x8, workers=0",
-                native[0],
-                native[1],
-                "steps/s",
-                "SyncVectorEnv x8",
-            ),
-            "ratio": native[2],
-        },
-        {
-            **speed_row(
-                f"DiVAFollow-v0, native vector x8, workers={WORKERS}",
-                shared[0],
-                shared[1],
-                "steps/s",
-                "SyncVectorEnv x8",
-            ),
-            "ratio": shared[2],
-        },
-        {
-            **speed_row(
-                f"DiVAFollow-v0, native vector x8, workers={fastest_workers}",
-                against_car[0],
-                against_car[1],
-                "steps/s",
-                "CarRacing-v3, one env",
-            ),
-            "ratio": against_car[2],
-        },
-    ]
     if ppo is not None:
         print(
             f"SB3 PPO learning on the native vector env x8, workers={WORKERS}: {ppo[0]:.0f} env steps/s, "
             f"{ppo[2]:.2f}x workers=0 ({ppo[1]:.0f})"
         )
-        rows.append(
-            {
-                **speed_row(
-                    f"SB3 PPO (CnnPolicy, 84 x 84) learning on native vector x8, workers={WORKERS}",
-                    ppo[0],
-                    ppo[1],
-                    "env steps/s",
-                    "the same, workers=0",
-                ),
-                "ratio": ppo[2],
-            }
-        )
+    rows = result_rows(rates, fastest_workers)
     write_report(
         args.out, {"repeats": args.repeats, "steps": args.steps, "workers": WORKERS, "rows": rows}, run
     )
     print(f"wrote {args.out}")
+
+
+def result_rows(rates, fastest_workers: int) -> list[dict]:
+    """The results file's rows: (what, rates (ours, baseline, median ratio), baseline)."""
+    single, vector, native, shared, against_car, ppo = rates
+    named = [
+        ("DiVAFollow-v0, one env", single, "CarRacing-v3", "steps/s"),
+        ("DiVAFollow-v0, async x2", vector, "CarRacing-v3 async x2", "steps/s"),
+        ("DiVAFollow-v0, native vector x8, workers=0", native, "SyncVectorEnv x8", "steps/s"),
+        (f"DiVAFollow-v0, native vector x8, workers={WORKERS}", shared, "SyncVectorEnv x8", "steps/s"),
+        (
+            f"DiVAFollow-v0, native vector x8, workers={fastest_workers}",
+            against_car,
+            "CarRacing-v3, one env",
+            "steps/s",
+        ),
+    ]
+    if ppo is not None:
+        named.append(
+            (
+                f"SB3 PPO (CnnPolicy, 84 x 84) learning on native vector x8, workers={WORKERS}",
+                ppo,
+                "the same, workers=0",
+                "env steps/s",
+            )
+        )
+    return [
+        {**speed_row(what, rate[0], rate[1], unit, baseline), "ratio": rate[2]}
+        for what, rate, baseline, unit in named
+    ]
 
 
 if __name__ == "__main__":
