@@ -230,6 +230,22 @@ def test_ppo_trains_on_the_vector_env_through_the_adapter():
     env.close()
 
 
+def test_workers_started_by_spawn_step_as_forked_ones_do():
+    """Windows' and macOS's start method: the workers build their arenas from the pickled
+    arguments, and the episodes do not change."""
+    runs = []
+    for kwargs in ({}, {"workers": 1, "context": "spawn"}):
+        venv = DiVAFollowVectorEnv(2, max_episode_steps=4, actions="speed", **kwargs)
+        obs, _ = venv.reset(seed=12)
+        trace = [digest(obs)]
+        for a in np.random.default_rng(3).integers(0, 4, size=(7, 2)):
+            obs, rewards, terminated, truncated, info = venv.step(a)
+            trace.append((digest(obs), rewards.tolist(), truncated.tolist(), info["follow_steps"].tolist()))
+        venv.close()
+        runs.append(trace)
+    assert runs[0] == runs[1]
+
+
 def test_a_worker_that_dies_is_named_and_close_stops_the_others():
     venv = DiVAFollowVectorEnv(3, workers=2)
     venv.reset(seed=0)
