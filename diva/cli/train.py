@@ -138,6 +138,8 @@ def train_selected(args, trajs) -> int:
 
     from diva.method.pipeline import ONE_RUN, train_pipeline
 
+    tqdm.monitor_interval = 0  # no monitor thread: the selection forks its workers
+
     request = _request(args)
     notes = {"logs": [str(p) for p in args.logs]}
     out, quiet = args.out, args.quiet
