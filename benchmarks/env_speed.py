@@ -162,7 +162,12 @@ def main() -> None:
         )
         fastest = {"workers": WORKERS} if shared[0] >= native[0] else {}
         learners = ppo_learning(WORKERS), ppo_learning(0)
-        ppo = None if None in learners else paired_rates(*learners, 1024, 1024, max(args.repeats // 2, 1))
+        ppo_steps = 2 * args.steps  # whole rollouts of 512 env steps: 3 by default, 1 in a smoke run
+        ppo = (
+            None
+            if None in learners
+            else paired_rates(*learners, ppo_steps, ppo_steps, max(args.repeats // 2, 1))
+        )
         against_car = paired_rates(
             vector_envs("DiVAFollow-v0", "vector_entry_point", **fastest),
             single_env("CarRacing-v3"),
