@@ -163,7 +163,7 @@ class ArenaVectorEnv(VectorEnv):
 
     def _advance(self, i: int, action) -> dict | None:
         """Arena i's physics, ground truth and outcome for ``action`` (its frame is rendered
-        later, in the pool); its info, or ``None`` when the autoreset mode resets it instead."""
+        after); its info, or ``None`` when the autoreset mode resets it instead."""
         env = self.envs[i]
         if self._autoreset[i]:
             if self.autoreset_mode == AutoresetMode.DISABLED:
