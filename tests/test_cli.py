@@ -698,3 +698,16 @@ def test_the_default_sim_robot_takes_each_action_as_it_is_sent():
     speeds = Speeds(0.12, 0.454)
     for action in Action:  # a model of any set: its Twist comes back as its own action
         assert speeds.action_of(*speeds.of(action), robot) == action
+
+
+def test_train_uses_the_cores_this_process_may_run_on(monkeypatch):
+    """A container or ``taskset`` that grants 3 of 64 cores: the selection starts 3 processes."""
+    import os
+
+    from diva.cli import train
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {1, 4, 7}, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    assert train.usable_cores() == 3
+    monkeypatch.delattr(os, "sched_getaffinity")
+    assert train.usable_cores() == 64

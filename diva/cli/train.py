@@ -36,12 +36,22 @@ def add_parser(sub, sources) -> None:
     p.add_argument(
         "--workers",
         type=positive(int),
-        default=os.cpu_count() or 1,
-        help="processes that score the selection's thresholds (default: one per core; the same scores)",
+        default=usable_cores(),
+        help="processes that score the selection's thresholds (default: one per core this process may use; "
+        "the same scores)",
     )
     _add_setting_options(p)
     _add_paper_options(p)
     p.set_defaults(func=run)
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, as ``taskset`` or a container's
+    cpuset sets it), or all the machine's where the platform does not say."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
 
 
 def _add_setting_options(p) -> None:
