@@ -511,6 +511,21 @@ BUGS = [
         "yield from reversed(list(pool.map(_forked_task, items)))",
         "tests/test_selection.py -k processes",
     ),
+    (
+        "the workers' pictures come before the vector env's own",
+        "diva_gym/vector_workers.py",
+        "return tuple(picture for part in answers for picture in part)",
+        "return tuple(picture for part in answers[1:] + answers[:1] for picture in part)",
+        "tests/test_vector_env.py -k pictures",
+    ),
+    (
+        "a vector env collected without close() leaves its workers running",
+        "diva_gym/vector_env.py",
+        """        if not getattr(self, "closed", True) and getattr(self, "_shards", None) is not None:
+            self.close()""",
+        """        pass""",
+        "tests/test_vector_env.py -k pictures",
+    ),
 ]
 
 

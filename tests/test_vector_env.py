@@ -246,6 +246,26 @@ def test_workers_started_by_spawn_step_as_forked_ones_do():
     assert runs[0] == runs[1]
 
 
+def test_pictures_and_a_forgotten_close_with_workers():
+    """render() gives every arena's picture in arena order from whichever process holds it;
+    a vector env dropped without close() stops its workers when it is collected."""
+    import gc
+
+    pictures = []
+    for workers in (0, 1):
+        venv = DiVAFollowVectorEnv(3, render_mode="rgb_array", workers=workers)
+        venv.reset(seed=[4, 8, 15])
+        venv.step(np.array([0, 1, 2]))
+        pictures.append([digest(p) for p in venv.render()])
+        processes = [] if workers == 0 else list(venv._shards._processes)
+        del venv
+        gc.collect()
+        for process in processes:
+            process.join(10)
+            assert not process.is_alive()
+    assert pictures[0] == pictures[1] and len(set(pictures[0])) == 3
+
+
 def test_a_worker_that_dies_is_named_and_close_stops_the_others():
     venv = DiVAFollowVectorEnv(3, workers=2)
     venv.reset(seed=0)
