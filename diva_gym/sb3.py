@@ -84,8 +84,16 @@ class SB3VecEnv(VecEnv):
         return [None] * self.num_envs if pictures is None else list(pictures)
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        values = self.venv.get_attr(attr_name)  # every arena's, wherever its process
-        return [values[i] for i in self._get_indices(indices)]
+        """The attribute itself, as ``DummyVecEnv`` gives it (a method is not called)."""
+        chosen = list(self._get_indices(indices))
+        arenas = sorted(set(chosen))
+        values = dict(zip(arenas, self.venv.call_at(arenas, "__getattribute__", attr_name), strict=True))
+        return [values[i] for i in chosen]
+
+    def has_attr(self, attr_name: str) -> bool:
+        """Whether every arena's env has ``attr_name``, asked of their names (a method or an
+        attribute that cannot travel from a worker process is still found)."""
+        return all(attr_name in names for names in self.venv.call("__dir__"))
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         self.venv.call_at(sorted(set(self._get_indices(indices))), "__setattr__", attr_name, value)
@@ -93,12 +101,11 @@ class SB3VecEnv(VecEnv):
     def env_method(
         self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs
     ) -> list[Any]:
+        """One call per index given, in that order, as ``DummyVecEnv`` makes them."""
         chosen = list(self._get_indices(indices))
-        arenas = sorted(set(chosen))
-        results = dict(
-            zip(arenas, self.venv.call_at(arenas, method_name, *method_args, **method_kwargs), strict=True)
-        )
-        return [results[i] for i in chosen]
+        if len(set(chosen)) == len(chosen) and chosen == sorted(chosen):  # one round for them all
+            return list(self.venv.call_at(chosen, method_name, *method_args, **method_kwargs))
+        return [self.venv.call_at([i], method_name, *method_args, **method_kwargs)[0] for i in chosen]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]  # the arenas are bare envs

@@ -22,6 +22,7 @@ from __future__ import annotations
 import ctypes
 import multiprocessing
 import pickle
+import signal
 import time
 from typing import Any
 
@@ -33,12 +34,14 @@ MESSAGE_BYTES = 1 << 20  # a message's room in shared memory; a longer one goes 
 
 
 class Channel:
-    """Messages from one process to another: pickled into a shared buffer.
+    """Messages from one process to another, as bytes in a shared buffer.
 
     ``put`` writes a message and raises a semaphore; ``get`` polls the message count for up
     to ``SPIN_SECONDS`` (so a message sent soon after is read without a wake-up), then waits
     on the semaphore, which also orders the reads after the writes. A message longer than
-    ``MESSAGE_BYTES`` goes through a pipe instead.
+    ``MESSAGE_BYTES`` goes through a pipe instead. Each process closes the pipe's end it does
+    not use (:meth:`keep_reader`, :meth:`keep_writer`), so that a reader whose writer has
+    exited sees the pipe end rather than waiting.
     """
 
     def __init__(self, ctx) -> None:
@@ -49,8 +52,13 @@ class Channel:
         self._reader, self._writer = ctx.Pipe(duplex=False)
         self._taken = 0
 
-    def put(self, message: Any) -> None:
-        payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    def keep_reader(self) -> None:
+        self._writer.close()
+
+    def keep_writer(self) -> None:
+        self._reader.close()
+
+    def put(self, payload: bytes) -> None:
         control = np.frombuffer(self._control, dtype=np.int64)
         if len(payload) <= self._capacity:
             np.frombuffer(self._data, dtype=np.uint8)[: len(payload)] = np.frombuffer(payload, np.uint8)
@@ -63,26 +71,52 @@ class Channel:
             self._ready.release()
             self._writer.send_bytes(payload)
 
-    def get(self, alive=None, spin: float = SPIN_SECONDS) -> Any:
+    def get(self, alive=None, spin: float = SPIN_SECONDS) -> bytes:
         """The next message, polled for up to ``spin`` seconds before this process sleeps on
         it; while it sleeps, ``alive()`` (if given) is asked every 0.1 s whether the writer
-        still runs, and a ``ConnectionError`` is raised when it does not."""
+        still runs, and a ``ConnectionError`` is raised when it does not (after a last look:
+        a writer may send, then exit)."""
         control = np.frombuffer(self._control, dtype=np.int64)
         deadline = time.perf_counter() + spin
         while control[0] == self._taken and time.perf_counter() < deadline:
             pass
         while not self._ready.acquire(timeout=0.1):
-            if alive is not None and not alive():
+            if alive is not None and not alive() and not self._ready.acquire(False):
                 raise ConnectionError("the other end of the channel has exited")
         self._taken += 1
         length = int(control[1])
-        if length < 0:
-            return pickle.loads(self._reader.recv_bytes())
-        return pickle.loads(bytes(np.frombuffer(self._data, dtype=np.uint8)[:length]))
+        if length >= 0:
+            return bytes(np.frombuffer(self._data, dtype=np.uint8)[:length])
+        while not self._reader.poll(0.1):
+            if alive is not None and not alive():
+                raise ConnectionError("the other end of the channel exited while it sent a message")
+        try:
+            return self._reader.recv_bytes()
+        except EOFError:
+            raise ConnectionError("the other end of the channel exited while it sent a message") from None
 
     def close(self) -> None:
         self._reader.close()
         self._writer.close()
+
+
+def encode(number: int, status: str, value: Any) -> bytes:
+    """A message: its request number, "ok" or "error", and the value pickled on its own, so
+    that a value that cannot be read back still leaves the number and status readable."""
+    try:
+        inner = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as error:  # noqa: BLE001  (a value that cannot be sent is reported instead)
+        status = "error"
+        inner = pickle.dumps(RuntimeError(f"{type(value).__name__} cannot be sent: {error}"))
+    return pickle.dumps((number, status, inner), protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def decode(message: bytes) -> tuple[int, str, Any]:
+    number, status, inner = pickle.loads(message)
+    try:
+        return number, status, pickle.loads(inner)
+    except Exception as error:  # noqa: BLE001  (e.g. an exception class whose arguments differ)
+        return number, "error", RuntimeError(f"a worker's answer could not be read: {error!r}")
 
 
 class WorkerShards:
@@ -113,6 +147,8 @@ class WorkerShards:
         self._requests: list[Channel] = []
         self._answers: list[Channel] = []
         self._processes: list = []
+        self._number = 0  # the current request's number; the workers' ready answers are 0
+        self._unanswered: list[int | None] = []  # per worker: the request it has not answered
         try:
             for share in self.shares[1:]:
                 requests, answers = Channel(ctx), Channel(ctx)
@@ -131,6 +167,9 @@ class WorkerShards:
                     daemon=True,
                 )
                 process.start()
+                requests.keep_writer()
+                answers.keep_reader()
+                self._unanswered.append(0)
                 self._requests.append(requests)
                 self._answers.append(answers)
                 self._processes.append(process)
@@ -143,28 +182,65 @@ class WorkerShards:
 
     def _ask(self, command: str, payloads: list, local_call) -> list:
         """Send each worker its payload, run ``local_call()`` on this process's share
-        meanwhile, and return every share's answer in share order."""
-        for channel, payload in zip(self._requests, payloads, strict=True):
-            channel.put((command, payload))
+        meanwhile, and return every share's answer in share order.
+
+        Every request is numbered. A request whose answer was left unread (by an interrupt
+        between the two) is waited for before the worker gets the next one, since a channel
+        holds one message at a time, and its answer is dropped: the channels stay in step
+        whatever happens between a request and its answer."""
+        self._number += 1
+        messages = [encode(self._number, command, payload) for payload in payloads]  # all, before sending any
+        sent = []
+        for i, (process, channel, message) in enumerate(
+            zip(self._processes, self._requests, messages, strict=True)
+        ):
+            earlier = self._unanswered[i]
+            if earlier is not None:
+                status, value = self._answer(i, earlier)
+                if status == "lost":
+                    sent.append(("error", value))
+                    continue
+            try:
+                channel.put(message)
+                self._unanswered[i] = self._number
+                sent.append(None)
+            except OSError as error:  # the worker is gone
+                sent.append(("error", RuntimeError(f"{process.name} cannot be reached ({error})")))
         try:
             local = ("ok", local_call())
         except Exception as error:  # noqa: BLE001  (raised once the workers have answered)
             local = ("error", error)
-        return self._gather(local)
+        return self._gather(local, sent)
 
-    def _gather(self, local) -> list:
-        """The workers' answers after ``local`` (this process's, or None); the first error is
-        raised once all have answered, so that the channels stay in step."""
+    def _gather(self, local, sent: list | None = None) -> list:
+        """The workers' answers to the current request after ``local`` (this process's, or
+        None); ``sent`` holds, for each worker, None, or the error that kept its request from
+        it. The first error is raised once all have answered."""
         answers = [] if local is None else [local]
-        for process, channel in zip(self._processes, self._answers, strict=True):
-            try:
-                answers.append(channel.get(process.is_alive, ANSWER_SPIN_SECONDS))
-            except ConnectionError:
-                answers.append(("error", RuntimeError(f"{process.name} exited (code {process.exitcode})")))
+        for i in range(len(self._processes)):
+            if sent is not None and sent[i] is not None:
+                answers.append(sent[i])
+                continue
+            status, value = self._answer(i, self._number)
+            answers.append(("error" if status == "lost" else status, value))
         for status, value in answers:
             if status == "error":
                 raise value
         return [value for _, value in answers]
+
+    def _answer(self, i: int, number: int) -> tuple[str, Any]:
+        """Worker i's answer to request ``number``, earlier ones dropped; ("lost", None) when
+        the worker has exited."""
+        process, channel = self._processes[i], self._answers[i]
+        while True:
+            try:
+                got, status, value = decode(channel.get(process.is_alive, ANSWER_SPIN_SECONDS))
+            except ConnectionError:
+                self._unanswered[i] = None
+                return "lost", RuntimeError(f"{process.name} exited (code {process.exitcode})")
+            if got == number:
+                self._unanswered[i] = None
+                return status, value
 
     def _entries(self, answers: list) -> list[tuple[int, dict]]:
         """The shares' (arena, info) pairs, the arenas numbered in the whole vector env."""
@@ -224,7 +300,10 @@ class WorkerShards:
         """Stop the workers (those that do not stop within 5 s are terminated)."""
         for process, channel in zip(self._processes, self._requests, strict=True):
             if process.is_alive():
-                channel.put(("close", None))
+                try:
+                    channel.put(encode(0, "close", None))
+                except OSError:
+                    pass
         for process in self._processes:
             process.join(5)
             if process.is_alive():
@@ -249,14 +328,25 @@ def _work(
     requests: Channel, answers: Channel, vector_class: type, share: slice, env_kwargs, buffer, shape
 ) -> None:
     """A worker: the arenas of ``share`` in a vector env of its own, answering the requests
-    of :class:`WorkerShards` until it is told to close."""
+    of :class:`WorkerShards` until it is told to close or the vector env's process is gone.
+    Ctrl-C is left to the vector env's process, which can go on after it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    requests.keep_reader()
+    answers.keep_writer()
     try:
         venv = vector_class(share.stop - share.start, workers=0, copy=False, **env_kwargs)
         venv._attach(np.frombuffer(buffer, dtype=np.uint8).reshape(shape)[share], share.start)
     except Exception as error:  # noqa: BLE001  (sent to the vector env, which raises it)
-        answers.put(("error", error))
+        answers.put(encode(0, "error", error))
         return
-    answers.put(("ok", None))
+    answers.put(encode(0, "ok", None))
+    try:
+        _answer_requests(venv, requests, answers)
+    finally:
+        venv.close()
+
+
+def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
     handlers = {
         "reset": lambda p: venv._reset_entries(list(p[0]), np.asarray(p[1]), p[2]),
         "step": lambda p: _stepped(venv, p),
@@ -265,22 +355,21 @@ def _work(
         "set_attr": lambda p: venv.set_attr(*p),
     }
     parent = multiprocessing.parent_process()
-    try:
-        while True:
-            try:
-                command, payload = requests.get(None if parent is None else parent.is_alive)
-            except ConnectionError:  # the vector env's process is gone
-                break
-            if command == "close":
-                break
-            try:
-                answers.put(("ok", handlers[command](payload)))
-            except Exception as error:  # noqa: BLE001  (sent to the vector env, which raises it)
-                answers.put(("error", error))
-    except KeyboardInterrupt:  # the user's Ctrl-C reaches the workers too: the vector env handles it
-        pass
-    finally:
-        venv.close()
+    while True:
+        try:
+            number, command, payload = decode(requests.get(None if parent is None else parent.is_alive))
+        except ConnectionError:  # the vector env's process is gone
+            return
+        if command == "close":
+            return
+        try:
+            answer = encode(number, "ok", handlers[command](payload))
+        except Exception as error:  # noqa: BLE001  (sent to the vector env, which raises it)
+            answer = encode(number, "error", error)
+        try:
+            answers.put(answer)
+        except OSError:  # the vector env's process is gone
+            return
 
 
 __all__ = ["ANSWER_SPIN_SECONDS", "Channel", "MESSAGE_BYTES", "SPIN_SECONDS", "WorkerShards"]

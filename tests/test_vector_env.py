@@ -208,7 +208,17 @@ def test_the_sb3_adapter_gives_what_dummy_vec_env_gives(workers):
         env.set_attr("tag", 5, indices=[1])
     assert ours.get_attr("tag") == theirs.get_attr("tag") == [0, 5, 0]
     assert ours.get_attr("tag", indices=[2, 1]) == [0, 5]
+    assert ours.get_attr("tag", indices=[1, 1, 0]) == theirs.get_attr("tag", indices=[1, 1, 0]) == [5, 5, 0]
     assert ours.env_method("__getattribute__", "tag", indices=[1]) == [5]
+    twice = ours.env_method("__getattribute__", "tag", indices=[2, 1, 1])
+    assert twice == theirs.env_method("__getattribute__", "tag", indices=[2, 1, 1]) == [0, 5, 5]
+    # a method is found, not called: the next step is the one the episodes were at
+    assert ours.has_attr("reset") and theirs.has_attr("reset") and not ours.has_attr("no_such_thing")
+    if workers == 0:
+        assert all(callable(method) for method in ours.get_attr("reset"))
+        theirs.get_attr("reset")
+    still = np.zeros(n, dtype=int)
+    assert np.array_equal(ours.step(still)[0], theirs.step(still)[0])
     assert [type(s).__name__ for s in ours.get_attr("np_random")] == ["Generator"] * n
     ours.close()
     theirs.close()
@@ -282,17 +292,82 @@ def test_a_message_longer_than_the_channel_goes_through_the_pipe(monkeypatch):
     import multiprocessing
     import threading
 
+    from diva_gym.vector_workers import decode, encode
+
     monkeypatch.setattr(vector_workers, "MESSAGE_BYTES", 64)
     channel = vector_workers.Channel(multiprocessing.get_context())
     long = np.arange(100_000, dtype=np.int64)  # 800 KB: more than a pipe holds
-    writer = threading.Thread(target=channel.put, args=({"long": long},), daemon=True)
+    writer = threading.Thread(target=channel.put, args=(encode(7, "ok", {"long": long}),), daemon=True)
     writer.start()
     deadline = time.monotonic() + 20  # a writer blocked on the full pipe would never announce it
-    got = channel.get(alive=lambda: time.monotonic() < deadline)
+    number, status, got = decode(channel.get(alive=lambda: time.monotonic() < deadline))
     writer.join()
-    channel.put("short")
-    assert np.array_equal(got["long"], long) and channel.get() == "short"
+    channel.put(encode(8, "ok", "short"))
+    assert (number, status) == (7, "ok") and np.array_equal(got["long"], long)
+    assert decode(channel.get()) == (8, "ok", "short")
     channel.close()
+
+
+def test_an_answer_left_unread_by_an_interrupt_is_dropped(monkeypatch):
+    """Ctrl-C while the vector env waits for its workers: the step happened, its answers
+    were not read. The next step must still return its own results, not the earlier ones,
+    as in one process given the same steps."""
+    actions = np.random.default_rng(4).integers(0, 3, size=(8, 3))
+    runs = []
+    for workers in (0, 2):
+        venv = DiVAFollowVectorEnv(3, max_episode_steps=5, workers=workers)
+        obs, _ = venv.reset(seed=30)
+        trace = []
+        for t, a in enumerate(actions):
+            if t == 3 and workers:
+                gather = venv._shards._gather
+
+                def interrupted(*args, **kwargs):
+                    raise KeyboardInterrupt
+
+                monkeypatch.setattr(venv._shards, "_gather", interrupted)
+                with pytest.raises(KeyboardInterrupt):
+                    venv.step(a)
+                monkeypatch.setattr(venv._shards, "_gather", gather)
+                continue
+            obs, rewards, terminated, truncated, info = venv.step(a)
+            if t != 3:
+                trace.append(
+                    (digest(obs), rewards.tolist(), truncated.tolist(), info["follow_steps"].tolist())
+                )
+        venv.close()
+        runs.append(trace)
+    assert runs[0] == runs[1]
+
+
+def test_an_error_in_one_worker_leaves_the_channels_in_step():
+    venv = DiVAFollowVectorEnv(3, workers=2)
+    venv.reset(seed=0)
+    with pytest.raises(AttributeError, match="no_such_method"):
+        venv.call_at([2], "no_such_method")  # arena 2 is the second worker's
+    obs, *_ = venv.step(np.zeros(3, dtype=int))
+    reference = DiVAFollowVectorEnv(3)
+    reference.reset(seed=0)
+    assert digest(obs) == digest(reference.step(np.zeros(3, dtype=int))[0])
+    venv.close()
+    reference.close()
+
+
+class TwoArgumentError(Exception):
+    """Pickled with one argument (its message), so it cannot be made again from its pickle."""
+
+    def __init__(self, what, where):
+        super().__init__(f"{what} at {where}")
+
+
+def test_an_answer_that_cannot_be_read_back_becomes_a_named_error():
+    from diva_gym.vector_workers import decode, encode
+
+    number, status, value = decode(encode(5, "error", TwoArgumentError("bad", "arena 2")))
+    assert (number, status) == (5, "error") and isinstance(value, RuntimeError)
+    assert "could not be read" in str(value) and "TwoArgumentError" in str(value)
+    number, status, value = decode(encode(6, "ok", lambda: 1))  # a lambda cannot be pickled
+    assert (number, status) == (6, "error") and "cannot be sent" in str(value)
 
 
 def test_resized_observations_are_gymnasiums_resize_of_the_single_envs():
