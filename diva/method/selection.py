@@ -35,6 +35,7 @@ all runs.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -374,12 +375,14 @@ def scored_in_processes(task: Callable, items: list, workers: int):
     """``task(item)`` for each of ``items``, in order, as they come: in this process, or
     with ``workers`` > 1 (and more than one item) in that many processes forked from this
     one, which inherit ``task`` and what it holds (the keypoint table, the runs' views)
-    instead of receiving it pickled. Only the results travel back. Where processes cannot
-    be forked (Windows, macOS's default), or ``workers`` is 1, in this process."""
+    instead of receiving it pickled. Only the results travel back. Off Linux (macOS's
+    system libraries are not safe to fork, Windows cannot), or with ``workers`` 1, in this
+    process. Not re-entrant: a task must not call it again."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    if workers <= 1 or len(items) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+    forkable = sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+    if workers <= 1 or len(items) < 2 or not forkable:
         yield from map(task, items)
         return
     global _FORKED_TASK
