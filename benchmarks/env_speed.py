@@ -15,7 +15,6 @@ gives one ratio, and the figures printed are medians over the repeats.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 from collections.abc import Callable
@@ -24,11 +23,12 @@ import gymnasium as gym
 from _provenance import Provenance, add_out_argument, speed_row, write_report
 
 import diva_gym  # noqa: F401  (registers DiVAFollow-v0)
+from diva.cli.common import usable_cores
 
 TARGET = 25.0  # x CarRacing-v3's single-env rate (issue 30's floor)
 VECTOR_TARGET = 2.0  # the native vector env x8 against SyncVectorEnv x8 (issue 30's floor)
 VECTOR_CAR_TARGET = 50.0  # the native vector env x8 against CarRacing-v3's single env
-WORKERS = max((os.cpu_count() or 1) - 1, 1)  # one worker process per spare core
+WORKERS = max(usable_cores() - 1, 1)  # one worker process per spare core
 
 
 def single_env(env_id: str, seed: int = 0) -> Callable[[int], float]:

@@ -24,7 +24,6 @@ logs are longer than the paper's) and times, in this process and in the same run
 from __future__ import annotations
 
 import argparse
-import os
 import resource
 import statistics
 import subprocess
@@ -39,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _provenance import RESULTS, Provenance, cpu_seconds, speed_row, write_report  # noqa: E402
 
+from diva.cli.common import usable_cores  # noqa: E402
 from diva.experiments.recording import record_logs  # noqa: E402
 from diva.method.features import KeypointGrid, KeypointTable  # noqa: E402
 from diva.method.pipeline import TrainingRequest, train_pipeline  # noqa: E402
@@ -46,7 +46,7 @@ from diva.method.selection import SelectionGrid  # noqa: E402
 from diva.sources.read import read_trajectories  # noqa: E402
 
 DEFAULT_STEPS = 128  # diva record's frames per run
-WORKERS = os.cpu_count() or 1  # diva train's default: one process per core
+WORKERS = usable_cores()  # diva train's default: one process per core it may use
 
 
 def main() -> None:

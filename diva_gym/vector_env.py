@@ -64,10 +64,11 @@ class ArenaVectorEnv(VectorEnv):
     * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value.
     * ``workers``: worker processes, 0 to 1024 (at most ``num_envs - 1`` are started). The
       arenas are split into ``workers + 1`` contiguous shares: this process steps the first,
-      each worker another. Default 0: every arena in this process. One worker per spare
-      core is the fastest (``workers=1`` on 2 cores; ``benchmarks/env_speed.py``); a worker
-      waiting for the next step polls for 0.5 ms before it sleeps, so more workers than
-      cores slow each other down.
+      each worker another. Default 0: every arena in this process. On 2 cores,
+      ``workers=1`` stepped 1.45 to 1.64 times as fast as ``SyncVectorEnv``
+      (``benchmarks/env_speed.py``; more cores were not measured); a worker waiting for
+      the next step polls for 0.5 ms before it sleeps, so more workers than cores slow
+      each other down.
     * ``context``: the :mod:`multiprocessing` start method of the workers ("fork",
       "forkserver", "spawn"; default the platform's), as ``AsyncVectorEnv``'s.
     * ``copy``: return a copy of the observation buffer (default) or the buffer itself,

@@ -8,13 +8,13 @@ seeds, the actions and the order of the infos are the vector env's. The observat
 written into one buffer in shared memory.
 
 Messages go through shared memory too (:class:`Channel`): on the 2-core VMs this was built
-on, a message through a pipe between two processes took 150-480 us, a third of the time of
-stepping an arena, while a sequence number in shared memory is seen within 2 us by a process
-that is spinning on it. A worker waiting for the next request polls for ``SPIN_SECONDS``
-(0.5 ms) before it sleeps: long enough to catch the next step of a loop that only steps,
-short enough to leave the core to a policy that runs between steps
-(``benchmarks/env_speed.py`` times both). The vector env, which has nothing else to do
-while its workers finish a step, polls for up to ``ANSWER_SPIN_SECONDS`` (50 ms).
+on, a message through a pipe between two processes took 150-480 us (timed by hand), a
+third of the time of stepping an arena, while a sequence number in shared memory is seen
+within 2 us by a process that is spinning on it. A worker waiting for the next request
+polls for ``SPIN_SECONDS`` (0.5 ms) before it sleeps: long enough to catch the next step
+of a loop that only steps, short enough to leave the core to a policy that runs between
+steps (``benchmarks/env_speed.py`` times both). The vector env, which has nothing else to
+do while its workers finish a step, polls for up to ``ANSWER_SPIN_SECONDS`` (50 ms).
 """
 
 from __future__ import annotations

@@ -526,6 +526,20 @@ BUGS = [
         """        pass""",
         "tests/test_vector_env.py -k pictures",
     ),
+    (
+        "a request left unanswered by an interrupt is not waited for before the next",
+        "diva_gym/vector_workers.py",
+        "            if earlier is not None:",
+        "            if False:",
+        "tests/test_vector_env.py -k interrupt",
+    ),
+    (
+        "the SB3 adapter's get_attr calls a method instead of returning it",
+        "diva_gym/sb3.py",
+        'self.venv.call_at(arenas, "__getattribute__", attr_name)',
+        "self.venv.call_at(arenas, attr_name)",
+        "tests/test_vector_env.py -k sb3_adapter",
+    ),
 ]
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -127,7 +126,7 @@ def test_env_speed_prints_paired_ratios(tmp_path):
             rf"native vector env x8, {label}: (\d+) env steps/s, ([\d.]+)x SyncVectorEnv x8 \((\d+)\)", out
         )
         assert float(native[2]) == pytest.approx(float(native[1]) / float(native[3]), rel=0.02)
-    assert report["workers"] == max((os.cpu_count() or 1) - 1, 1)
+    assert f"workers={report['workers']}" in report["rows"][3]["what"]  # the row names what ran
     for row in report["rows"][2:4]:
         assert row["what"].startswith("DiVAFollow-v0, native vector x8") and row["baseline"].startswith(
             "SyncVectorEnv x8"

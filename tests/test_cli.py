@@ -704,7 +704,7 @@ def test_train_uses_the_cores_this_process_may_run_on(monkeypatch):
     """A container or ``taskset`` that grants 3 of 64 cores: the selection starts 3 processes."""
     import os
 
-    from diva.cli import train
+    from diva.cli import common as train
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {1, 4, 7}, raising=False)
     monkeypatch.setattr(os, "cpu_count", lambda: 64)

@@ -308,18 +308,30 @@ def test_a_message_longer_than_the_channel_goes_through_the_pipe(monkeypatch):
     channel.close()
 
 
-def test_an_answer_left_unread_by_an_interrupt_is_dropped(monkeypatch):
-    """Ctrl-C while the vector env waits for its workers: the step happened, its answers
-    were not read. The next step must still return its own results, not the earlier ones,
-    as in one process given the same steps."""
+@pytest.mark.parametrize("paused", [False, True])
+def test_an_answer_left_unread_by_an_interrupt_is_dropped(monkeypatch, paused):
+    """Ctrl-C while the vector env waits for its workers: the step happened (or, with the
+    workers paused, is still to happen), its answers were not read. The next steps must
+    return their own results, as in one process given the same steps; with the workers
+    paused, the next request must not overwrite the one they have not read yet."""
+    import os
+    import signal
+    import threading
+
+    if paused and not hasattr(signal, "SIGSTOP"):
+        pytest.skip("no SIGSTOP to pause a worker on this platform")
     actions = np.random.default_rng(4).integers(0, 3, size=(8, 3))
     runs = []
     for workers in (0, 2):
         venv = DiVAFollowVectorEnv(3, max_episode_steps=5, workers=workers)
-        obs, _ = venv.reset(seed=30)
+        venv.reset(seed=30)
         trace = []
         for t, a in enumerate(actions):
             if t == 3 and workers:
+                pids = [p.pid for p in venv._shards._processes]
+                if paused:
+                    for pid in pids:
+                        os.kill(pid, signal.SIGSTOP)
                 gather = venv._shards._gather
 
                 def interrupted(*args, **kwargs):
@@ -329,6 +341,10 @@ def test_an_answer_left_unread_by_an_interrupt_is_dropped(monkeypatch):
                 with pytest.raises(KeyboardInterrupt):
                     venv.step(a)
                 monkeypatch.setattr(venv._shards, "_gather", gather)
+                if paused:  # the workers go on while the vector env already sends the next step
+                    threading.Timer(
+                        0.3, lambda pids=pids: [os.kill(pid, signal.SIGCONT) for pid in pids]
+                    ).start()
                 continue
             obs, rewards, terminated, truncated, info = venv.step(a)
             if t != 3:

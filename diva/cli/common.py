@@ -329,3 +329,12 @@ def warn_blind(blind: int, decisions: int) -> None:
             "or train with a lower --threshold)",
             stacklevel=2,
         )
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, as ``taskset`` or a container's
+    cpuset sets it), or all the machine's where the platform does not say."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import threading
 
@@ -17,6 +16,7 @@ from diva.cli.common import (
     non_negative,
     path,
     positive,
+    usable_cores,
 )
 
 
@@ -43,15 +43,6 @@ def add_parser(sub, sources) -> None:
     _add_setting_options(p)
     _add_paper_options(p)
     p.set_defaults(func=run)
-
-
-def usable_cores() -> int:
-    """The cores this process may run on (its CPU affinity, as ``taskset`` or a container's
-    cpuset sets it), or all the machine's where the platform does not say."""
-    try:
-        return max(len(os.sched_getaffinity(0)), 1)
-    except AttributeError:  # macOS, Windows
-        return os.cpu_count() or 1
 
 
 def _add_setting_options(p) -> None:
