@@ -65,7 +65,7 @@ class ArenaVectorEnv(VectorEnv):
     * ``workers``: worker processes, 0 to 1024 (at most ``num_envs - 1`` are started). The
       arenas are split into ``workers + 1`` contiguous shares: this process steps the first,
       each worker another. Default 0: every arena in this process. On 2 cores,
-      ``workers=1`` stepped 1.45 to 1.64 times as fast as ``SyncVectorEnv``
+      ``workers=1`` stepped 1.23 to 1.64 times as fast as ``SyncVectorEnv``
       (``benchmarks/env_speed.py``; more cores were not measured); a worker waiting for
       the next step polls for 0.5 ms before it sleeps, so more workers than cores slow
       each other down.
