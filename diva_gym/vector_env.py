@@ -216,8 +216,7 @@ class ArenaVectorEnv(VectorEnv):
         if self._shards is None:
             entries = self._reset_entries(seeds, mask, options or None)
         else:
-            entries = self._shards.reset(seeds, mask, options or None)
-            self._rewards[mask], self._terminations[mask], self._truncations[mask] = 0.0, False, False
+            entries = self._shards.reset(seeds, mask, options or None)  # each share keeps its own state
         return self._output(), self._batched(entries)
 
     def _reset_entries(self, seeds: list, mask: np.ndarray, options: dict | None) -> list[tuple[int, dict]]:
@@ -307,7 +306,8 @@ class ArenaVectorEnv(VectorEnv):
         return tuple(results)
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
-        """Each arena env's attribute ``name``, in arena order."""
+        """Each arena env's attribute ``name``, in arena order; a method is called, as
+        ``SyncVectorEnv.get_attr`` calls it (SB3's adapter returns it uncalled)."""
         return self.call(name)
 
     def set_attr(self, name: str, values: Any) -> None:

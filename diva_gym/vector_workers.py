@@ -229,8 +229,8 @@ class WorkerShards:
         return [value for _, value in answers]
 
     def _answer(self, i: int, number: int) -> tuple[str, Any]:
-        """Worker i's answer to request ``number``, earlier ones dropped; ("lost", None) when
-        the worker has exited."""
+        """Worker i's answer to request ``number``, earlier ones dropped; ("lost", the error
+        that names it) when the worker has exited."""
         process, channel = self._processes[i], self._answers[i]
         while True:
             try:
