@@ -540,6 +540,20 @@ BUGS = [
         "self.venv.call_at(arenas, attr_name)",
         "tests/test_vector_env.py -k sb3_adapter",
     ),
+    (
+        "a worker builds its arenas without the env's arguments",
+        "diva_gym/vector_workers.py",
+        "venv = vector_class(share.stop - share.start, workers=0, copy=False, **env_kwargs)",
+        "venv = vector_class(share.stop - share.start, workers=0, copy=False)",
+        "tests/test_vector_env.py -k spawn",
+    ),
+    (
+        "diva train counts the machine's cores, not the ones it may use",
+        "diva/cli/common.py",
+        "return max(len(os.sched_getaffinity(0)), 1)",
+        "return os.cpu_count() or 1",
+        "tests/test_cli.py -k cores",
+    ),
 ]
 
 
