@@ -271,7 +271,7 @@ def render_columns(
     )
     side, centre = np.int32(blur_taps[0]), np.int32(blur_taps[1])
     texels = np.empty(height_px, dtype=np.uint32)
-    sampled = np.empty(height_px, dtype=np.int32)
+    sampled = np.empty(height_px, dtype=np.float32)
     along = np.empty((width, height_px), dtype=np.uint16)
     for c in range(width):
         floor_and_ceiling_column(floor_t[c], floor_a[c], cu, su, gu, gv, ceiling, n_columns, n_rows, texels)
