@@ -159,7 +159,7 @@ class Camera:
         if leader_pose is None:
             leader = self._no_leader
         else:
-            lx, ly, heading = (float(v) for v in leader_pose)
+            lx, ly, heading = np.asarray(leader_pose, dtype=np.float64).tolist()
             leader = np.array([lx, ly, math.cos(heading), math.sin(heading)])
         moving = slice(len(self._static.start), None)
         moving_surfaces(

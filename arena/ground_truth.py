@@ -33,8 +33,9 @@ def ground_truth_action(bearing: float, turn_angle: float) -> Action:
     return Action.RIGHT if bearing < 0 else Action.LEFT
 
 
-def relative_bearing_distance(camera_pose: np.ndarray, target: np.ndarray) -> tuple[float, float]:
-    """Bearing (rad, left positive) and distance (m) of ``target`` (x, y) from ``camera_pose``."""
+def relative_bearing_distance(camera_pose, target) -> tuple[float, float]:
+    """Bearing (rad, left positive) and distance (m) of ``target`` (x, y) from ``camera_pose``
+    (x, y, heading): arrays or sequences of floats."""
     dx, dy = float(target[0] - camera_pose[0]), float(target[1] - camera_pose[1])
     heading = float(camera_pose[2])
     bearing = math.atan2(dy, dx) - heading

@@ -12,15 +12,11 @@ import math
 import numpy as np
 import pymunk
 
+from arena.chipmunk import body_angle, body_pose, set_body_velocity
 from arena.config import DriftConfig, RobotConfig
 
 ROBOT_CATEGORY = 0b01
 OBSTACLE_CATEGORY = 0b10
-
-# pymunk routes every attribute assignment through a Python-level __setattr__ (a typing
-# helper); the hot paths call the properties' setters directly, which is what it ends in.
-SET_VELOCITY = pymunk.Body.velocity.fset
-SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
 
 
 class DiffDriveRobot:
@@ -91,12 +87,14 @@ class DiffDriveRobot:
         """
         v = (self._left + self._right) / 2.0
         omega = (self._right - self._left) / self.config.wheel_base
-        angle = self.body.angle
-        SET_VELOCITY(self.control_body, (v * math.cos(angle), v * math.sin(angle)))
-        SET_ANGULAR_VELOCITY(self.control_body, omega)
+        angle = body_angle(self.body)
+        set_body_velocity(self.control_body, v * math.cos(angle), v * math.sin(angle), omega)
 
     @property
     def pose(self) -> np.ndarray:
         """(x, y, heading) in metres and radians."""
-        x, y = self.body.position
-        return np.array([x, y, self.body.angle])
+        return np.array(body_pose(self.body))
+
+    def pose_tuple(self) -> tuple[float, float, float]:
+        """(x, y, heading) in metres and radians, as floats: :attr:`pose` without the array."""
+        return body_pose(self.body)

@@ -117,19 +117,15 @@ class Arena:
         radius = self.config.robot.size * 0.75
         wanted = distance + runway
         state = self.rng.bit_generator.state
-        drawn: list[list[float]] = []
+        candidates = self._candidates(attempts)
+        drawn: list[list[float]] = candidates.tolist()
         chosen, made = None, attempts
-        for block in self._candidate_blocks(attempts):
-            first = len(drawn)
-            drawn.extend(block.tolist())
-            # A pose whose ray meets the room's walls sooner cannot have the runway (the free
-            # path of a disc is shorter): only the others are worth pymunk's queries.
-            for i in np.flatnonzero(self._distance_to_walls(block) >= wanted).tolist():
-                x, y, heading = drawn[first + i]
-                if world.is_free(x, y, radius) and world.clearance(x, y, heading, wanted, radius) >= wanted:
-                    chosen, made = (x, y, heading), first + i + 1
-                    break
-            if chosen is not None:
+        # A pose whose ray meets the room's walls sooner cannot have the runway (the free path
+        # of a disc is shorter): only the others are worth pymunk's queries, in draw order.
+        for i in np.flatnonzero(self._distance_to_walls(candidates) >= wanted).tolist():
+            x, y, heading = drawn[i]
+            if world.is_free(x, y, radius) and world.clearance(x, y, heading, wanted, radius) >= wanted:
+                chosen, made = (x, y, heading), i + 1
                 break
         if chosen is None:  # no runway anywhere: the longest free path, the first on ties
             best = None
@@ -148,13 +144,13 @@ class Arena:
         leader = np.array([x + distance * math.cos(heading), y + distance * math.sin(heading), heading])
         self.place(np.array([x, y, heading]), leader)
 
-    def _candidate_blocks(self, attempts: int, block: int = 32):
-        """Candidate start poses (x, y, heading), (n, 3) arrays of up to ``block`` rows, drawn
-        as needed: the same numbers, in the same order, as one scalar draw per coordinate."""
+    def _candidates(self, attempts: int) -> np.ndarray:
+        """``attempts`` candidate start poses (x m, y m, heading rad), shape (attempts, 3), in
+        one draw: the same numbers, in the same order, as one scalar draw per coordinate.
+        The caller puts back the stream's state and consumes only the attempts it made."""
         low = (0.4, 0.4, -math.pi)
         high = (self.layout.width - 0.4, self.layout.depth - 0.4, math.pi)
-        for first in range(0, attempts, block):
-            yield self.rng.uniform(low, high, size=(min(block, attempts - first), 3))
+        return self.rng.uniform(low, high, size=(attempts, 3))
 
     def _distance_to_walls(self, poses: np.ndarray) -> np.ndarray:
         """Metres from each pose (x, y, heading), shape (n, 3), inside the room, along its
@@ -196,7 +192,7 @@ class Arena:
     # -- sensing -----------------------------------------------------------------------------
     def camera_pose(self) -> np.ndarray:
         """The camera's (x, y, heading): the follower's front edge, looking along its heading."""
-        x, y, heading = self.world.follower.pose.tolist()
+        x, y, heading = self.world.follower.pose_tuple()
         ahead = self.config.robot.size / 2
         return np.array([x + ahead * math.cos(heading), y + ahead * math.sin(heading), heading])
 
@@ -224,11 +220,13 @@ class Arena:
         return self.camera.render(camera_pose, leader_pose, self.walker_legs(), self.rng if noise else None)
 
     def _truth(self, cam: np.ndarray, leader: np.ndarray) -> GroundTruth:
-        bearing, distance = relative_bearing_distance(cam, leader[:2])
+        cam_x, cam_y, cam_heading = cam.tolist()  # floats: the same arithmetic, fewer NumPy scalars
+        leader_x, leader_y, _ = leader.tolist()
+        bearing, distance = relative_bearing_distance((cam_x, cam_y, cam_heading), (leader_x, leader_y))
         visible = (
             abs(bearing) <= self._half_fov
             and distance <= self.config.camera.max_range
-            and self.world.line_of_sight(cam[:2], leader[:2])
+            and self.world.line_of_sight((cam_x, cam_y), (leader_x, leader_y))
         )
         return GroundTruth(bearing, distance, bool(visible), ground_truth_action(bearing, self._turn_angle))
 

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pymunk
 
+from arena.chipmunk import SpaceQueries, body_pose, set_body_velocity, step_space
 from arena.config import ArenaConfig
 from arena.layout import Layout
-from arena.robot import OBSTACLE_CATEGORY, ROBOT_CATEGORY, SET_VELOCITY, DiffDriveRobot
+from arena.robot import OBSTACLE_CATEGORY, ROBOT_CATEGORY, DiffDriveRobot
 
 WALL_RADIUS = 0.02
 # Walkers stop when a robot comes this close (m): people step around robots,
@@ -73,10 +74,10 @@ class WalkerBody:
         if self.length < 1e-6:
             self.body.velocity = (0.0, 0.0)
             return
-        hx, hy = self.body.position
+        hx, hy, _ = body_pose(self.body)
         ahead = behind = False
         for robot in robots:
-            rx, ry = robot.body.position
+            rx, ry, _ = body_pose(robot.body)
             if math.hypot(rx - hx, ry - hy) < WALKER_CAUTION:
                 offset = np.array([rx, ry]) - np.array([hx, hy])
                 if offset @ self._heading() >= 0:
@@ -92,7 +93,7 @@ class WalkerBody:
         old_x, old_y = self._position()
         self.progress += self.walker.speed * dt
         x, y = self._position()
-        SET_VELOCITY(self.body, ((x - old_x) / dt, (y - old_y) / dt))
+        set_body_velocity(self.body, (x - old_x) / dt, (y - old_y) / dt, 0.0)
 
     def _heading(self) -> np.ndarray:
         p = self.progress % (2 * self.length)
@@ -105,7 +106,7 @@ class WalkerBody:
         angle is set once, so its rotation is too, and the legs sit at (0, +-stance/2).
         The arithmetic is Chipmunk's, so the result is the same to the last bit (tested).
         """
-        x, y = self.body.position
+        x, y, _ = body_pose(self.body)
         return [(x + self._minus_sin * side, y + self._cos * side) for side in self._leg_sides]
 
 
@@ -132,6 +133,7 @@ class World:
             shape.friction = 0.6
             shape.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
         self.space.add(*shapes)
+        self.queries = SpaceQueries(self.space)
         self._static_shape_count = len(shapes)
         self.walkers = [WalkerBody(self.space, w, float(rng.uniform(0.0, 1.0))) for w in layout.walkers]
         self.leader = DiffDriveRobot(self.space, config.robot, "leader", group=1)
@@ -182,25 +184,30 @@ class World:
         dt = self.config.step_seconds / self.config.substeps
         for walker in self.walkers:  # people decide once a step; they are slow
             walker.advance(self.config.step_seconds, self.robots)
-        for _ in range(self.config.substeps):
-            for robot in self.robots:
+        robots = self.robots
+        for substep in range(self.config.substeps):
+            for robot in robots:
                 robot.drive()
-            self.space.step(dt)
+            if substep == 0:  # pymunk's bookkeeping, once a control step: nothing changes between
+                self.space.step(dt)
+            else:
+                step_space(self.space, dt)
         self.time += self.config.step_seconds
 
     def clearance(self, x: float, y: float, heading: float, length: float, radius: float) -> float:
         """Free distance (m, at most ``length``) from (x, y) along ``heading`` for a disc."""
         end = (x + length * math.cos(heading), y + length * math.sin(heading))
-        hit = self.space.segment_query_first((x, y), end, radius, OBSTACLES_ONLY)
-        return length if hit is None else hit.alpha * length
+        alpha = self.queries.first_hit((x, y), end, radius, OBSTACLES_ONLY)
+        return length if alpha is None else alpha * length
 
     def is_free(self, x: float, y: float, radius: float) -> bool:
         """Whether a disc of ``radius`` at (x, y) touches no obstacle or wall."""
         return not self.space.point_query((x, y), radius, OBSTACLES_ONLY)
 
-    def line_of_sight(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """Whether the straight line from a to b crosses no obstacle, wall or walker."""
-        return self.space.segment_query_first(tuple(a), tuple(b), 0.0, OBSTACLES_ONLY) is None
+    def line_of_sight(self, a, b) -> bool:
+        """Whether the straight line from a to b, each (x, y) m, crosses no obstacle, wall or
+        walker."""
+        return self.queries.first_hit(tuple(a), tuple(b), 0.0, OBSTACLES_ONLY) is None
 
     def proximity(self, robot: DiffDriveRobot, angles: np.ndarray, reach: float) -> np.ndarray:
         """Proximity readings in [0, 1] (1 = touching) along ``angles`` (rad, robot frame).
@@ -208,16 +215,17 @@ class World:
         Rays start at the robot's front edge and see obstacles and the other robot, not
         the robot itself (its shape has a collision group of its own).
         """
-        x, y, heading = robot.pose.tolist()
+        x, y, heading = robot.pose_tuple()
         start_offset = robot.config.size / 2 + 0.01
         readings = np.zeros(len(angles))
+        first_hit = self.queries.first_hit
         for i, angle in enumerate(angles.tolist()):
             direction = (math.cos(heading + angle), math.sin(heading + angle))
             a = (x + start_offset * direction[0], y + start_offset * direction[1])
             b = (a[0] + reach * direction[0], a[1] + reach * direction[1])
-            hit = self.space.segment_query_first(a, b, 0.0, robot.sensor_filter)
-            if hit is not None:
-                readings[i] = 1.0 - hit.alpha
+            alpha = first_hit(a, b, 0.0, robot.sensor_filter)
+            if alpha is not None:
+                readings[i] = 1.0 - alpha
         return readings
 
 

@@ -1,0 +1,90 @@
+"""The arena's hot physics calls, straight into Chipmunk through pymunk's own cffi bindings.
+
+pymunk wraps each Chipmunk call in Python: a segment query builds a result object with
+two vectors (3.0 µs against Chipmunk's 0.9 µs, measured on the 2-core EPYC host of
+``benchmarks/env_speed.py``), a space step does its bookkeeping of deferred additions,
+removals and callbacks (4.0 µs against 1.4 µs), a pose read builds a ``Vec2d``. An
+arena step makes about thirty such calls, so the wrappers cost more than a tenth of it.
+
+The functions here call the same C functions with the same arguments, so every result
+is the same to the last bit (the tests compare them with pymunk's API, and the episodes
+with their recorded hashes). Where pymunk's bindings lack a function (another pymunk
+release), each falls back to pymunk's public API.
+"""
+
+from __future__ import annotations
+
+import pymunk
+
+_NAMES = (
+    "cpSpaceSegmentQueryFirst",
+    "cpSpaceStep",
+    "cpBodyGetPosition",
+    "cpBodyGetAngle",
+    "cpBodySetVelocity",
+    "cpBodySetAngularVelocity",
+)
+try:
+    from pymunk._chipmunk import ffi, lib
+
+    DIRECT = all(hasattr(lib, name) for name in _NAMES)
+except ImportError:  # another pymunk: its public API throughout
+    DIRECT = False
+
+
+class SpaceQueries:
+    """Segment queries of one pymunk space that return only what the arena reads: how far
+    along a segment the first hit is."""
+
+    def __init__(self, space: pymunk.Space) -> None:
+        self.space = space
+        if DIRECT:
+            self._space = space._space
+            self._segment_info = ffi.new("cpSegmentQueryInfo *")
+
+    def first_hit(
+        self, start: tuple[float, float], end: tuple[float, float], radius: float, shape_filter
+    ) -> float | None:
+        """The fraction (0..1) of the way from ``start`` to ``end`` (m) at which a disc of
+        ``radius`` (m) first touches a shape that ``shape_filter`` lets through, or None;
+        pymunk's ``segment_query_first(...).alpha``."""
+        if not DIRECT:
+            hit = self.space.segment_query_first(start, end, radius, shape_filter)
+            return None if hit is None else hit.alpha
+        info = self._segment_info
+        shape = lib.cpSpaceSegmentQueryFirst(self._space, start, end, radius, shape_filter, info)
+        return None if shape == ffi.NULL else info.alpha
+
+
+def step_space(space: pymunk.Space, dt: float) -> None:
+    """Chipmunk's step of ``dt`` seconds, without pymunk's bookkeeping: call it only between
+    two calls of ``space.step`` that had nothing added, removed or called back in between
+    (a substep of the arena's control step)."""
+    if DIRECT:
+        lib.cpSpaceStep(space._space, dt)
+    else:
+        space.step(dt)
+
+
+def body_pose(body: pymunk.Body) -> tuple[float, float, float]:
+    """A body's x, y (m) and angle (rad)."""
+    if DIRECT:
+        position = lib.cpBodyGetPosition(body._body)
+        return position.x, position.y, lib.cpBodyGetAngle(body._body)
+    x, y = body.position
+    return x, y, body.angle
+
+
+def body_angle(body: pymunk.Body) -> float:
+    """A body's angle (rad)."""
+    return lib.cpBodyGetAngle(body._body) if DIRECT else body.angle
+
+
+def set_body_velocity(body: pymunk.Body, vx: float, vy: float, angular: float) -> None:
+    """Set a body's velocity (m/s) and angular velocity (rad/s)."""
+    if DIRECT:
+        lib.cpBodySetVelocity(body._body, (vx, vy))
+        lib.cpBodySetAngularVelocity(body._body, angular)
+    else:
+        body.velocity = (vx, vy)
+        body.angular_velocity = angular

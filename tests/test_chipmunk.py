@@ -1,0 +1,114 @@
+"""The arena's direct Chipmunk calls (:mod:`arena.chipmunk`) against pymunk's API, and the
+episodes of every layout, leader and action set against hashes recorded before the
+arena's overhead was cut (at 543ace5), so that the speed-ups changed no episode."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import arena.chipmunk as chipmunk
+import diva_gym  # noqa: F401  (registers the envs)
+from arena.config import ArenaConfig
+from arena.layout import make_layout
+from arena.world import OBSTACLES_ONLY, World
+
+# (env id, layout, action set, leader, the first 16 hex digits of the episode's sha256)
+RECORDED = [
+    ("DiVAFollow-v0", "lab", "paper", "braitenberg", "753bf0eeb266d866"),
+    ("DiVAFollow-v0", "lab", "paper", "go_ahead", "e517bc0392c68c54"),
+    ("DiVADock-v0", "lab", "paper", None, "c4542f36c514e5df"),
+    ("DiVAFollow-v0", "lab", "speed", "braitenberg", "3a8d8a48b1e3227d"),
+    ("DiVAFollow-v0", "lab", "speed", "go_ahead", "3a8d8a48b1e3227d"),
+    ("DiVADock-v0", "lab", "speed", None, "582178b96830223e"),
+    ("DiVAFollow-v0", "lab", "spin", "braitenberg", "02125a9e7b140cba"),
+    ("DiVAFollow-v0", "lab", "spin", "go_ahead", "f981684669537d3e"),
+    ("DiVADock-v0", "lab", "spin", None, "3ca8622440abc88f"),
+    ("DiVAFollow-v0", "empty", "paper", "braitenberg", "a6e3d5f241503478"),
+    ("DiVAFollow-v0", "empty", "paper", "go_ahead", "a6e3d5f241503478"),
+    ("DiVADock-v0", "empty", "paper", None, "3e0f39249c5a1906"),
+    ("DiVAFollow-v0", "empty", "speed", "braitenberg", "60db7635578665a1"),
+    ("DiVAFollow-v0", "empty", "speed", "go_ahead", "60db7635578665a1"),
+    ("DiVADock-v0", "empty", "speed", None, "c5607e31777c87a0"),
+    ("DiVAFollow-v0", "empty", "spin", "braitenberg", "bf6988743013afaf"),
+    ("DiVAFollow-v0", "empty", "spin", "go_ahead", "bf6988743013afaf"),
+    ("DiVADock-v0", "empty", "spin", None, "fd06d17390e8eba1"),
+    ("DiVAFollow-v0", None, "paper", "braitenberg", "d94902b386c39fb1"),
+    ("DiVAFollow-v0", None, "paper", "go_ahead", "26ebceaad563189a"),
+    ("DiVADock-v0", None, "paper", None, "9b087f476f8bd796"),
+    ("DiVAFollow-v0", None, "speed", "braitenberg", "f90aa13a01faec65"),
+    ("DiVAFollow-v0", None, "speed", "go_ahead", "f7f333abfb9fc2c6"),
+    ("DiVADock-v0", None, "speed", None, "e7ed9bd78d6f5593"),
+    ("DiVAFollow-v0", None, "spin", "braitenberg", "388f9e77a0658cdd"),
+    ("DiVAFollow-v0", None, "spin", "go_ahead", "dca9924d80377c0d"),
+    ("DiVADock-v0", None, "spin", None, "874aaab1b9bd3c3c"),
+]
+
+
+def episode_hash(env_id: str, steps: int = 60, **kwargs) -> str:
+    """The sha256 of 60 seeded random steps' observations, rewards, ends and infos."""
+    env = gym.make(env_id, **kwargs)
+    rng = np.random.default_rng(7)
+    h = hashlib.sha256()
+    obs, info = env.reset(seed=5)
+    h.update(obs.tobytes())
+    h.update(json.dumps(info, sort_keys=True).encode())
+    for _ in range(steps):
+        obs, r, terminated, truncated, info = env.step(int(rng.integers(env.action_space.n)))
+        h.update(obs.tobytes())
+        h.update(json.dumps([r, terminated, truncated, info], sort_keys=True).encode())
+        if terminated or truncated:
+            obs, info = env.reset()
+            h.update(obs.tobytes())
+            h.update(json.dumps(info, sort_keys=True).encode())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize(("env_id", "layout", "actions", "leader", "expected"), RECORDED)
+def test_episodes_equal_their_recorded_hashes(env_id, layout, actions, leader, expected):
+    kwargs = {"layout": layout, "actions": actions}
+    if leader is not None:
+        kwargs["leader"] = leader
+    assert episode_hash(env_id, **kwargs) == expected
+
+
+def test_episodes_are_the_same_through_pymunks_api(monkeypatch):
+    """Without the direct calls (as with a pymunk whose bindings lack them), the same episodes."""
+    assert chipmunk.DIRECT  # this pymunk has them: the comparison below means something
+    direct = episode_hash("DiVAFollow-v0", layout="lab", actions="spin")
+    monkeypatch.setattr(chipmunk, "DIRECT", False)
+    assert episode_hash("DiVAFollow-v0", layout="lab", actions="spin") == direct
+
+
+def test_segment_queries_equal_pymunks():
+    world = World(make_layout("lab", np.random.default_rng(0)), ArenaConfig(), np.random.default_rng(1))
+    world.leader.place(2.0, 2.0, 0.3)
+    world.follower.place(3.0, 2.5, -1.0)
+    world.step()
+    rng = np.random.default_rng(2)
+    hits = 0
+    for _ in range(400):
+        a, b = rng.uniform((0, 0), (8, 6), size=(2, 2)).tolist()
+        radius = float(rng.choice([0.0, 0.05, 0.2]))
+        for shape_filter in (OBSTACLES_ONLY, world.leader.sensor_filter):
+            expected = world.space.segment_query_first(tuple(a), tuple(b), radius, shape_filter)
+            got = world.queries.first_hit(tuple(a), tuple(b), radius, shape_filter)
+            assert got == (None if expected is None else expected.alpha)
+            hits += expected is not None
+    assert 100 < hits < 700  # both outcomes are exercised
+
+
+def test_body_pose_and_velocity_equal_pymunks():
+    world = World(make_layout("empty", np.random.default_rng(0)), ArenaConfig(), np.random.default_rng(1))
+    body = world.follower.body
+    world.follower.place(1.5, 2.5, 0.7)
+    chipmunk.set_body_velocity(body, 0.25, -0.5, 1.5)
+    assert (body.velocity.x, body.velocity.y, body.angular_velocity) == (0.25, -0.5, 1.5)
+    world.step()
+    assert chipmunk.body_pose(body) == (body.position.x, body.position.y, body.angle)
+    assert chipmunk.body_angle(body) == body.angle
+    assert world.follower.pose.tolist() == [body.position.x, body.position.y, body.angle]
