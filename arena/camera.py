@@ -150,6 +150,7 @@ class Camera:
         n = np.clip(np.rint(n), -40, 40)
         self._noise_pos = np.maximum(n, 0).astype(np.uint8)
         self._noise_neg = np.maximum(-n, 0).astype(np.uint8)
+        self._noise_offsets = size - self.config.width * self.config.height  # a frame's offsets
 
     def scene(self, eye: np.ndarray, leader_pose: np.ndarray | None, walker_legs: np.ndarray) -> Segments:
         """Every surface seen from ``eye``: static ones, billboards, and the leader.
@@ -215,7 +216,7 @@ class Camera:
         frame = cv2.transpose(self._columns)
         if rng is not None and cam.noise_std > 0:
             size = frame.size
-            offset = int(rng.integers(0, len(self._noise_pos) - size))
+            offset = int(rng.integers(0, self._noise_offsets))
             cv2.add(frame, self._noise_pos[offset : offset + size].reshape(frame.shape), dst=frame)
             cv2.subtract(frame, self._noise_neg[offset : offset + size].reshape(frame.shape), dst=frame)
         return frame

@@ -23,6 +23,8 @@ _NAMES = (
     "cpBodyGetAngle",
     "cpBodySetVelocity",
     "cpBodySetAngularVelocity",
+    "cpBodySetPosition",
+    "cpBodySetAngle",
 )
 try:
     from pymunk._chipmunk import ffi, lib
@@ -88,3 +90,16 @@ def set_body_velocity(body: pymunk.Body, vx: float, vy: float, angular: float) -
     else:
         body.velocity = (vx, vy)
         body.angular_velocity = angular
+
+
+def place_body(body: pymunk.Body, x: float, y: float, angle: float) -> None:
+    """Put a body at (x, y) m with ``angle`` (rad), at rest."""
+    if DIRECT:
+        lib.cpBodySetPosition(body._body, (x, y))
+        lib.cpBodySetAngle(body._body, angle)
+        set_body_velocity(body, 0.0, 0.0, 0.0)
+    else:
+        body.position = (x, y)
+        body.angle = angle
+        body.velocity = (0.0, 0.0)
+        body.angular_velocity = 0.0

@@ -55,7 +55,8 @@ class Braitenberg:
 
     def wheel_speeds(self, world: World, robot: DiffDriveRobot) -> tuple[float, float]:
         speed = robot.config.speed
-        left_near, left_far, right_far, right_near = world.proximity(robot, self.ANGLES, self.reach)
+        readings = world.proximity(robot, self.ANGLES, self.reach).tolist()  # floats: faster arithmetic
+        left_near, left_far, right_far, right_near = readings
         on_left = 0.7 * left_near + 1.0 * left_far
         on_right = 0.7 * right_near + 1.0 * right_far
         turn = self.gain * (on_left - on_right)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pymunk
 
-from arena.chipmunk import body_angle, body_pose, set_body_velocity
+from arena.chipmunk import body_angle, body_pose, place_body, set_body_velocity
 from arena.config import DriftConfig, RobotConfig
 
 ROBOT_CATEGORY = 0b01
@@ -55,14 +55,13 @@ class DiffDriveRobot:
         self.calibration = 0.0
         self._left = 0.0
         self._right = 0.0
+        self._speed = 0.0  # m/s, forward, and rad/s, turning: from the commanded wheels
+        self._turn_rate = 0.0
 
     def place(self, x: float, y: float, heading: float) -> None:
         """Put the robot at rest at (x, y) m with the given heading (rad)."""
         for body in (self.body, self.control_body):
-            body.position = (x, y)
-            body.angle = heading
-            body.velocity = (0.0, 0.0)
-            body.angular_velocity = 0.0
+            place_body(body, x, y, heading)
 
     def reset_drift(self, drift: DriftConfig, rng: np.random.Generator) -> None:
         """Draw this episode's right/left wheel calibration mismatch."""
@@ -74,9 +73,11 @@ class DiffDriveRobot:
         """Command the wheels (m/s) for the next control step, drift and slip included."""
         if not (math.isfinite(left) and math.isfinite(right)):
             raise ValueError(f"wheel speeds must be finite, got left={left!r}, right={right!r}")
-        slip = rng.normal(0.0, drift.slip_std, size=2)
-        self._left = left * (1.0 - self.calibration / 2) * (1.0 + slip[0])
-        self._right = right * (1.0 + self.calibration / 2) * (1.0 + slip[1])
+        slip_left, slip_right = rng.normal(0.0, drift.slip_std, size=2).tolist()
+        self._left = left * (1.0 - self.calibration / 2) * (1.0 + slip_left)
+        self._right = right * (1.0 + self.calibration / 2) * (1.0 + slip_right)
+        self._speed = (self._left + self._right) / 2.0
+        self._turn_rate = (self._right - self._left) / self.config.wheel_base
 
     def drive(self) -> None:
         """Apply the commanded wheel speeds to the control body; call before each substep.
@@ -85,10 +86,8 @@ class DiffDriveRobot:
         position correction (``max_bias = 0``), so the control body's own pose never
         enters the solver.
         """
-        v = (self._left + self._right) / 2.0
-        omega = (self._right - self._left) / self.config.wheel_base
-        angle = body_angle(self.body)
-        set_body_velocity(self.control_body, v * math.cos(angle), v * math.sin(angle), omega)
+        v, angle = self._speed, body_angle(self.body)
+        set_body_velocity(self.control_body, v * math.cos(angle), v * math.sin(angle), self._turn_rate)
 
     @property
     def pose(self) -> np.ndarray:

@@ -118,18 +118,17 @@ class Arena:
         wanted = distance + runway
         state = self.rng.bit_generator.state
         candidates = self._candidates(attempts)
-        drawn: list[list[float]] = candidates.tolist()
         chosen, made = None, attempts
         # A pose whose ray meets the room's walls sooner cannot have the runway (the free path
         # of a disc is shorter): only the others are worth pymunk's queries, in draw order.
         for i in np.flatnonzero(self._distance_to_walls(candidates) >= wanted).tolist():
-            x, y, heading = drawn[i]
+            x, y, heading = candidates[i].tolist()
             if world.is_free(x, y, radius) and world.clearance(x, y, heading, wanted, radius) >= wanted:
                 chosen, made = (x, y, heading), i + 1
                 break
         if chosen is None:  # no runway anywhere: the longest free path, the first on ties
             best = None
-            for x, y, heading in drawn:
+            for x, y, heading in candidates.tolist():
                 if world.is_free(x, y, radius):
                     free = world.clearance(x, y, heading, wanted, radius)
                     if best is None or free > best[0]:

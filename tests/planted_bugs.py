@@ -554,6 +554,34 @@ BUGS = [
         "return os.cpu_count() or 1",
         "tests/test_cli.py -k cores",
     ),
+    (
+        "a segment query with no hit reports the last hit's distance",
+        "arena/chipmunk.py",
+        "return None if shape == ffi.NULL else info.alpha",
+        "return info.alpha",
+        "tests/test_chipmunk.py -k segment_queries",
+    ),
+    (
+        "the blur rounds half to even instead of half up",
+        "arena/imaging.py",
+        "out[r] = np.uint8(min(np.floor((total + _HALF) * _SCALE), np.float32(255.0)))",
+        "out[r] = np.uint8(min(np.rint(total * _SCALE), np.float32(255.0)))",
+        "tests/test_imaging.py",
+    ),
+    (
+        "the robots drive at the commanded speed, the wheels' slip left out",
+        "arena/robot.py",
+        "self._speed = (self._left + self._right) / 2.0",
+        "self._speed = (left + right) / 2.0",
+        "tests/test_chipmunk.py -k recorded",
+    ),
+    (
+        "the start placement consumes one draw too few",
+        "arena/sim.py",
+        "chosen, made = (x, y, heading), i + 1",
+        "chosen, made = (x, y, heading), i",
+        "tests/test_chipmunk.py -k recorded",
+    ),
 ]
 
 
