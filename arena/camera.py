@@ -16,6 +16,7 @@ a bearing to the left of the optical axis is positive and shows left of centre.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -86,6 +87,15 @@ class Camera:
         self._init_billboards()
         self._init_rays()
         self._init_noise(noise_rng_seed)
+
+    def twin(self) -> Camera:
+        """A camera of the same scene with buffers of its own: it shares this camera's tables,
+        which rendering only reads (the texture atlas, the rays' floor tables, the noise),
+        so that cameras of one scene can render in turn, or in threads, from one copy."""
+        twin = copy.copy(self)
+        twin._init_billboards()
+        twin._columns = np.empty_like(self._columns)
+        return twin
 
     def _init_billboards(self) -> None:
         """The posts' and the walkers' legs (billboards that face the eye) and the leader's

@@ -582,6 +582,20 @@ BUGS = [
         "chosen, made = (x, y, heading), i",
         "tests/test_chipmunk.py -k recorded",
     ),
+    (
+        "the arenas of a named layout share one camera's buffers, not only its tables",
+        "arena/camera.py",
+        "        twin._init_billboards()\n",
+        "",
+        "tests/test_arena.py -k share_one_atlas",
+    ),
+    (
+        "a named layout's camera is shared whatever the camera's configuration",
+        "arena/sim.py",
+        "self.config.layout, self.config.camera, self.config.robot",
+        "self.config.layout, CameraConfig(), self.config.robot",
+        "tests/test_arena.py -k share_one_atlas",
+    ),
 ]
 
 

@@ -526,3 +526,26 @@ def test_the_camera_sees_the_leader_at_most_20_m_away():
     for bad in (20.5, 1e9, 0.0):
         with pytest.raises(ValueError, match="max_range"):
             CameraConfig(max_range=bad)
+
+
+def test_arenas_of_a_named_layout_share_one_atlas_and_render_as_alone():
+    """Two arenas of the lab render from one texture atlas (kept once in the CPU's caches),
+    each with buffers of its own: frames rendered in turn equal those of an arena alone."""
+    first, second = Arena(ArenaConfig(layout="lab")), Arena(ArenaConfig(layout="lab"))
+    first.reset(seed=1)
+    second.reset(seed=2)
+    a, b = first.camera, second.camera
+    assert a._atlas_columns is b._atlas_columns and a._floor_t is b._floor_t
+    for own in ("_columns", "_post_centres"):
+        assert not np.shares_memory(getattr(a, own), getattr(b, own))
+    assert not np.shares_memory(a._scene_buf.start, b._scene_buf.start)
+    interleaved = []
+    for t in range(6):
+        interleaved.append((first.step(t % 3)[0], second.step((t + 1) % 3)[0]))
+    alone = Arena(ArenaConfig(layout="lab"))
+    alone.reset(seed=2)
+    for t, (_, frame) in enumerate(interleaved):
+        np.testing.assert_array_equal(alone.step((t + 1) % 3)[0], frame)
+    other = Arena(ArenaConfig(layout="lab", camera=CameraConfig(blur_sigma=0.0)))
+    other.reset(seed=1)
+    assert other.camera._atlas_columns is not a._atlas_columns  # another camera: its own tables
