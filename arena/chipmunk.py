@@ -44,6 +44,12 @@ class SpaceQueries:
             self._space = space._space
             self._segment_info = ffi.new("cpSegmentQueryInfo *")
 
+    def __getstate__(self) -> dict:  # Chipmunk's pointers do not pickle: the space does
+        return {"space": self.space}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["space"])
+
     def first_hit(
         self, start: tuple[float, float], end: tuple[float, float], radius: float, shape_filter
     ) -> float | None:
