@@ -94,6 +94,39 @@ def test_drift_calibration_prints_the_paper_beside_the_simulation(tmp_path):
     assert report["rows"][0]["ratio"] == pytest.approx(steps.mean() / PAPER_MEAN)
 
 
+def test_step_breakdown_shares_one_step(tmp_path):
+    import gymnasium as gym
+
+    import diva_gym  # noqa: F401
+
+    out = subprocess.run(
+        [sys.executable, str(BENCH / "step_breakdown.py"), "--steps", "60", "--repeats", "1"]
+        + ["--out", str(tmp_path / "b.json")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    ).stdout
+    report = provenance_of(tmp_path / "b.json")
+    shares = {row["part"]: row["share"] for row in report["rows"]}
+    assert sum(shares.values()) == pytest.approx(1.0)
+    assert all(shares[part] > 0 for part in list(shares)[:4])  # each part was timed
+    for part, share in shares.items():
+        assert f"{part}" in out and f"{100 * share:5.1f} %" in out
+    # the resets counted: the same seeded actions, replayed here
+    env = gym.make("DiVAFollow-v0")
+    env.reset(seed=0)
+    env.step(0)
+    actions = np.random.default_rng(0).integers(0, 3, size=60).tolist()
+    ends = 0
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+            ends += 1
+    assert report["resets_per_step"] == ends / 60
+
+
 def test_env_speed_prints_paired_ratios(tmp_path):
     pytest.importorskip("Box2D")  # CarRacing-v3, the baseline
     out = subprocess.run(
