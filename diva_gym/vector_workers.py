@@ -24,6 +24,7 @@ import multiprocessing
 import pickle
 import signal
 import time
+import traceback
 from typing import Any
 
 import numpy as np
@@ -346,6 +347,17 @@ def _work(
         venv.close()
 
 
+def with_worker_traceback(error: BaseException) -> BaseException:
+    """``error`` with a note of where in this worker it was raised: a traceback does not
+    pickle, so the vector env's process would otherwise show only its own frames (as
+    ``multiprocessing.Pool`` does with its ``RemoteTraceback``). Python 3.11 and later show
+    the note under the error; 3.10 keeps the error as it is."""
+    if hasattr(error, "add_note"):
+        where = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+        error.add_note(f"raised in {multiprocessing.current_process().name}:\n{where.rstrip()}")
+    return error
+
+
 def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
     handlers = {
         "reset": lambda p: venv._reset_entries(list(p[0]), np.asarray(p[1]), p[2]),
@@ -365,7 +377,7 @@ def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
         try:
             answer = encode(number, "ok", handlers[command](payload))
         except Exception as error:  # noqa: BLE001  (sent to the vector env, which raises it)
-            answer = encode(number, "error", error)
+            answer = encode(number, "error", with_worker_traceback(error))
         try:
             answers.put(answer)
         except OSError:  # the vector env's process is gone

@@ -596,6 +596,13 @@ BUGS = [
         "self.config.layout, CameraConfig(), self.config.robot",
         "tests/test_arena.py -k share_one_atlas",
     ),
+    (
+        "a worker's error reaches the vector env without the worker's traceback",
+        "diva_gym/vector_workers.py",
+        'answer = encode(number, "error", with_worker_traceback(error))',
+        'answer = encode(number, "error", error)',
+        "tests/test_vector_env.py -k error_in_one_worker",
+    ),
 ]
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import sys
 import time
 
 import gymnasium as gym
@@ -359,8 +360,15 @@ def test_an_answer_left_unread_by_an_interrupt_is_dropped(monkeypatch, paused):
 def test_an_error_in_one_worker_leaves_the_channels_in_step():
     venv = DiVAFollowVectorEnv(3, workers=2)
     venv.reset(seed=0)
-    with pytest.raises(AttributeError, match="no_such_method"):
+    with pytest.raises(AttributeError, match="no_such_method") as raised:
         venv.call_at([2], "no_such_method")  # arena 2 is the second worker's
+    if sys.version_info >= (3, 11):  # where in the worker: its own frames, in a note
+        (note,) = raised.value.__notes__
+        assert note.startswith("raised in ") and "-worker-2:" in note.splitlines()[0]
+        assert "_answer_requests" in note and "call_at" in note
+    with pytest.raises(AttributeError, match="no_such_method") as raised:
+        venv.call_at([0], "no_such_method")  # the vector env's own share: its traceback is real
+    assert not getattr(raised.value, "__notes__", None)
     obs, *_ = venv.step(np.zeros(3, dtype=int))
     reference = DiVAFollowVectorEnv(3)
     reference.reset(seed=0)
