@@ -73,9 +73,11 @@ class DiffDriveRobot:
         """Command the wheels (m/s) for the next control step, drift and slip included."""
         if not (math.isfinite(left) and math.isfinite(right)):
             raise ValueError(f"wheel speeds must be finite, got left={left!r}, right={right!r}")
-        slip_left, slip_right = rng.normal(0.0, drift.slip_std, size=2).tolist()
-        self._left = left * (1.0 - self.calibration / 2) * (1.0 + slip_left)
-        self._right = right * (1.0 + self.calibration / 2) * (1.0 + slip_right)
+        slip = rng.normal(0.0, drift.slip_std, size=2)
+        # float64 arithmetic whatever the commands' type (a float32 command is promoted by the
+        # slip), kept as floats for the substeps' arithmetic
+        self._left = float(left * (1.0 - self.calibration / 2) * (1.0 + slip[0]))
+        self._right = float(right * (1.0 + self.calibration / 2) * (1.0 + slip[1]))
         self._speed = (self._left + self._right) / 2.0
         self._turn_rate = (self._right - self._left) / self.config.wheel_base
 

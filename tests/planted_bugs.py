@@ -597,6 +597,13 @@ BUGS = [
         "tests/test_arena.py -k share_one_atlas",
     ),
     (
+        "twin cameras render into one frame buffer",
+        "arena/camera.py",
+        "        twin._columns = np.empty_like(self._columns)\n",
+        "",
+        "tests/test_arena.py -k twin_cameras",
+    ),
+    (
         "a worker's error reaches the vector env without the worker's traceback",
         "diva_gym/vector_workers.py",
         'answer = encode(number, "error", with_worker_traceback(error))',

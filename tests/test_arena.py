@@ -549,3 +549,31 @@ def test_arenas_of_a_named_layout_share_one_atlas_and_render_as_alone():
     other = Arena(ArenaConfig(layout="lab", camera=CameraConfig(blur_sigma=0.0)))
     other.reset(seed=1)
     assert other.camera._atlas_columns is not a._atlas_columns  # another camera: its own tables
+
+
+def test_twin_cameras_render_in_threads_as_alone():
+    """The frame kernel releases the GIL: two twins rendering at once in threads give the
+    frames each renders alone (shared buffers would mix their scenes)."""
+    import threading
+
+    arenas = [Arena(ArenaConfig(layout="lab")) for _ in range(2)]
+    for seed, arena in enumerate(arenas):
+        arena.reset(seed=seed + 3)
+        for t in range(4):
+            arena.step((t + seed) % 3)
+    assert arenas[0].camera._atlas_columns is arenas[1].camera._atlas_columns
+    alone = [arena.render_frame(noise=False) for arena in arenas]
+    assert not np.array_equal(alone[0], alone[1])
+    mismatches = []
+
+    def render(arena, expected):
+        for _ in range(40):
+            if not np.array_equal(arena.render_frame(noise=False), expected):
+                mismatches.append(arena)
+
+    threads = [threading.Thread(target=render, args=pair) for pair in zip(arenas, alone, strict=True)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert mismatches == []

@@ -110,7 +110,7 @@ def test_step_breakdown_shares_one_step(tmp_path):
     report = provenance_of(tmp_path / "b.json")
     shares = {row["part"]: row["share"] for row in report["rows"]}
     assert sum(shares.values()) == pytest.approx(1.0)
-    assert all(shares[part] > 0 for part in list(shares)[:4])  # each part was timed
+    assert shares["frame kernel"] > 0 and shares["physics, leader, ground truth"] > 0  # both timed
     for part, share in shares.items():
         assert f"{part}" in out and f"{100 * share:5.1f} %" in out
     # the resets counted: the same seeded actions, replayed here

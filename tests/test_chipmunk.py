@@ -78,7 +78,8 @@ def test_episodes_equal_their_recorded_hashes(env_id, layout, actions, leader, e
 
 def test_episodes_are_the_same_through_pymunks_api(monkeypatch):
     """Without the direct calls (as with a pymunk whose bindings lack them), the same episodes."""
-    assert chipmunk.DIRECT  # this pymunk has them: the comparison below means something
+    if not chipmunk.DIRECT:
+        pytest.skip("this pymunk's bindings lack the direct calls: only the fallback runs")
     direct = episode_hash("DiVAFollow-v0", layout="lab", actions="spin")
     monkeypatch.setattr(chipmunk, "DIRECT", False)
     assert episode_hash("DiVAFollow-v0", layout="lab", actions="spin") == direct
