@@ -186,29 +186,23 @@ class Camera:
         )
         return self._scene_without_leader if leader_pose is None else self._scene_buf
 
-    def render(
-        self,
-        pose: np.ndarray,
-        leader_pose: np.ndarray | None,
-        walker_legs: np.ndarray,
-        rng: np.random.Generator | None,
-    ) -> np.ndarray:
-        """The camera frame, uint8 (height, width), seen from ``pose`` = (x, y, heading).
-
-        ``rng`` draws this frame's sensor noise; ``None`` renders without noise.
-        """
+    def kernel_arguments(
+        self, pose: np.ndarray, leader_pose: np.ndarray | None, walker_legs: np.ndarray
+    ) -> tuple:
+        """The arguments of the frame kernel (:func:`arena.raycast.render_columns`) for the
+        scene seen from ``pose`` = (x, y, heading); the kernel writes this camera's
+        column-major frame buffer, which :meth:`render` transposes and adds noise to."""
         pose = np.asarray(pose, dtype=np.float64)
         x, y, heading = pose.tolist()
         seg = self.scene(pose[:2], leader_pose, walker_legs)
-        cam = self.config
         fx0, fy0 = self.atlas.floor_origin
         ceiling_u, ceiling_v = self.atlas.ceiling
-        render_columns(
+        return (
             (seg.start, seg.extent, seg.height, seg.u0, seg.u_scale),
             pose,
             self._k,
             self._y,
-            (cam.mount_height, self.focal, PX_PER_M / self.focal, self._surface_alpha),
+            (self.config.mount_height, self.focal, PX_PER_M / self.focal, self._surface_alpha),
             self._floor_t,
             self._floor_a,
             (
@@ -223,6 +217,20 @@ class Camera:
             self._blur_taps,
             self._columns,
         )
+
+    def render(
+        self,
+        pose: np.ndarray,
+        leader_pose: np.ndarray | None,
+        walker_legs: np.ndarray,
+        rng: np.random.Generator | None,
+    ) -> np.ndarray:
+        """The camera frame, uint8 (height, width), seen from ``pose`` = (x, y, heading).
+
+        ``rng`` draws this frame's sensor noise; ``None`` renders without noise.
+        """
+        render_columns(*self.kernel_arguments(pose, leader_pose, walker_legs))
+        cam = self.config
         frame = cv2.transpose(self._columns)
         if rng is not None and cam.noise_std > 0:
             size = frame.size

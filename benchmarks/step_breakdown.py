@@ -18,7 +18,6 @@ shares of its own whole step; the figures are medians over the repeats.
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import time
 
@@ -28,7 +27,6 @@ from _provenance import Provenance, add_out_argument, write_report
 
 import diva_gym  # noqa: F401  (registers DiVAFollow-v0)
 from arena.raycast import render_columns
-from arena.textures import FLOOR_PX_PER_M, PX_PER_M
 
 PARTS = (
     "frame kernel",
@@ -41,32 +39,9 @@ PARTS = (
 
 def kernel_call(arena):
     """A call of the frame kernel with the arena's current scene, as ``Camera.render`` makes it."""
-    cam, pose = arena.camera, arena.camera_pose()
-    seg = cam.scene(pose[:2], arena.world.leader.pose, arena.walker_legs())
-    x, y, heading = pose.tolist()
-    fx0, fy0 = cam.atlas.floor_origin
-    ceiling_u, ceiling_v = cam.atlas.ceiling
-    args = (
-        (seg.start, seg.extent, seg.height, seg.u0, seg.u_scale),
-        pose,
-        cam._k,
-        cam._y,
-        (cam.config.mount_height, cam.focal, PX_PER_M / cam.focal, cam._surface_alpha),
-        cam._floor_t,
-        cam._floor_a,
-        (
-            math.cos(heading),
-            math.sin(heading),
-            fx0 + x * FLOOR_PX_PER_M,
-            fy0 + y * FLOOR_PX_PER_M,
-            ceiling_u,
-            ceiling_v,
-        ),
-        cam._atlas_columns,
-        cam._blur_taps,
-        cam._columns,
-    )
-    return lambda: render_columns(*args)
+    pose, leader = arena.camera_pose(), arena.world.leader.pose
+    arguments = arena.camera.kernel_arguments(pose, leader, arena.walker_legs())
+    return lambda: render_columns(*arguments)
 
 
 def per_call(call, n: int) -> float:
