@@ -53,8 +53,6 @@ class DiffDriveRobot:
         self.parts = (self.control_body, self.body, self.shape, pivot, gear)
         space.add(*self.parts)
         self.calibration = 0.0
-        self._left = 0.0
-        self._right = 0.0
         self._speed = 0.0  # m/s, forward, and rad/s, turning: from the commanded wheels
         self._turn_rate = 0.0
 
@@ -76,10 +74,10 @@ class DiffDriveRobot:
         slip = rng.normal(0.0, drift.slip_std, size=2)
         # float64 arithmetic whatever the commands' type (a float32 command is promoted by the
         # slip), kept as floats for the substeps' arithmetic
-        self._left = float(left * (1.0 - self.calibration / 2) * (1.0 + slip[0]))
-        self._right = float(right * (1.0 + self.calibration / 2) * (1.0 + slip[1]))
-        self._speed = (self._left + self._right) / 2.0
-        self._turn_rate = (self._right - self._left) / self.config.wheel_base
+        left = float(left * (1.0 - self.calibration / 2) * (1.0 + slip[0]))
+        right = float(right * (1.0 + self.calibration / 2) * (1.0 + slip[1]))
+        self._speed = (left + right) / 2.0
+        self._turn_rate = (right - left) / self.config.wheel_base
 
     def drive(self) -> None:
         """Apply the commanded wheel speeds to the control body; call before each substep.

@@ -569,10 +569,10 @@ BUGS = [
         "tests/test_imaging.py",
     ),
     (
-        "the robots drive at the commanded speed, the wheels' slip left out",
+        "the robots drive without the left wheel's slip",
         "arena/robot.py",
-        "self._speed = (self._left + self._right) / 2.0",
-        "self._speed = (left + right) / 2.0",
+        "left = float(left * (1.0 - self.calibration / 2) * (1.0 + slip[0]))",
+        "left = float(left * (1.0 - self.calibration / 2))",
         "tests/test_chipmunk.py -k recorded",
     ),
     (
