@@ -610,6 +610,20 @@ BUGS = [
         'answer = encode(number, "error", error)',
         "tests/test_vector_env.py -k error_in_one_worker",
     ),
+    (
+        "pymunk's API as the fallback reads a body's angle with the wrong sign",
+        "arena/chipmunk.py",
+        "    return x, y, body.angle\n",
+        "    return x, y, -body.angle\n",
+        "tests/test_chipmunk.py -k through_pymunks_api",
+    ),
+    (
+        "step_breakdown counts one reset too many",
+        "benchmarks/step_breakdown.py",
+        "    step = (time.perf_counter() - start) / len(actions)\n",
+        "    step = (time.perf_counter() - start) / len(actions)\n    resets += 1\n",
+        "tests/test_benchmarks.py -k step_breakdown",
+    ),
 ]
 
 
