@@ -44,16 +44,37 @@ class DiffDriveRobot:
         # it lets the robot's own sensors look past its body.
         self.shape.filter = pymunk.ShapeFilter(group=group, categories=ROBOT_CATEGORY)
         self.sensor_filter = pymunk.ShapeFilter(group=group)
-        pivot = pymunk.PivotJoint(self.control_body, self.body, (0, 0), (0, 0))
-        pivot.max_bias = 0.0
-        pivot.max_force = 5.0 * config.mass  # about 10 N of wheel traction
-        gear = pymunk.GearJoint(self.control_body, self.body, 0.0, 1.0)
-        gear.max_bias = 0.0  # a pure angular-velocity constraint: no angle correction
-        gear.max_force = 100.0 * moment
-        self.parts = (self.control_body, self.body, self.shape, pivot, gear)
+        self.parts = (self.control_body, self.body, self.shape, *self._new_joints())
         space.add(*self.parts)
         self.calibration = 0.0
         self._speed = 0.0  # m/s, forward, and rad/s, turning: from the commanded wheels
+        self._turn_rate = 0.0
+
+    def _new_joints(self) -> tuple[pymunk.PivotJoint, pymunk.GearJoint]:
+        """The pivot and gear joints by which the control body drags the robot along."""
+        pivot = pymunk.PivotJoint(self.control_body, self.body, (0, 0), (0, 0))
+        pivot.max_bias = 0.0
+        pivot.max_force = 5.0 * self.config.mass  # about 10 N of wheel traction
+        gear = pymunk.GearJoint(self.control_body, self.body, 0.0, 1.0)
+        gear.max_bias = 0.0  # a pure angular-velocity constraint: no angle correction
+        gear.max_force = 100.0 * self.body.moment
+        return pivot, gear
+
+    def rejoin(self, space: pymunk.Space) -> None:
+        """Add the robot, taken out of ``space`` with ``space.remove(*robot.parts)``, back in
+        as a new robot would be added: at the origin at rest, with no drift, and with new
+        joints, since Chipmunk's joints keep the impulses they accumulated. Keeping the
+        bodies and the shape spares a reset about a third of its physics (pymunk's objects
+        are slow to make)."""
+        for body in (self.control_body, self.body):
+            # A step of no time moves nothing and clears the bias velocity that the contact
+            # solver left on the body for the next step's position (a new body has none).
+            pymunk.Body.update_position(body, 0.0)
+            place_body(body, 0.0, 0.0, 0.0)
+        self.parts = (self.control_body, self.body, self.shape, *self._new_joints())
+        space.add(*self.parts)
+        self.calibration = 0.0
+        self._speed = 0.0
         self._turn_rate = 0.0
 
     def place(self, x: float, y: float, heading: float) -> None:

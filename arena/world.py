@@ -147,14 +147,15 @@ class World:
 
     def restart(self, rng: np.random.Generator) -> None:
         """Start again from what ``World(self.layout, self.config, rng)`` would be, in a fraction
-        of its time: the static shapes and the walkers stay, the robots are made anew.
+        of its time: the static shapes, the walkers and the robots' bodies stay.
 
         Chipmunk's solver depends on more than the bodies' states: on the ids it gave the
         shapes, its step counter, the previous step's length, cached contacts and the joints'
         accumulated impulses, and the bias velocities the contact solver leaves on a dynamic
-        body. Removing every moving part clears the contacts; the robots are made anew (new
-        bodies and joints start with none of that); the walkers, kinematic, are put back at
-        rest; the counters are put back where a fresh space has them.
+        body. Removing every moving part clears the contacts; the robots get new joints and
+        their bodies lose their bias velocities (:meth:`DiffDriveRobot.rejoin`); the walkers,
+        kinematic, are put back at rest; the counters are put back where a fresh space has
+        them. Parts are added back in the order of a fresh world, so the shapes get its ids.
         The tests check that episodes are then identical, step by step, to those of fresh
         worlds.
         """
@@ -171,8 +172,8 @@ class World:
         set_time_step(space._space, 0.0)
         for walker in self.walkers:  # in the order, and with the draws, of a fresh world
             walker.add_to(space, float(rng.uniform(0.0, 1.0)))
-        self.leader = DiffDriveRobot(space, self.config.robot, "leader", group=1)
-        self.follower = DiffDriveRobot(space, self.config.robot, "follower", group=2)
+        for robot in self.robots:  # in the order of a fresh world: the leader first
+            robot.rejoin(space)
         self.time = 0.0
 
     @property
