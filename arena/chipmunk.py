@@ -18,6 +18,7 @@ import pymunk
 
 _NAMES = (
     "cpSpaceSegmentQueryFirst",
+    "cpSpacePointQueryNearest",
     "cpSpaceStep",
     "cpBodyGetPosition",
     "cpBodyGetAngle",
@@ -62,6 +63,14 @@ class SpaceQueries:
         info = self._segment_info
         shape = lib.cpSpaceSegmentQueryFirst(self._space, start, end, radius, shape_filter, info)
         return None if shape == ffi.NULL else info.alpha
+
+    def any_within(self, point: tuple[float, float], distance: float, shape_filter) -> bool:
+        """Whether a shape that ``shape_filter`` lets through is closer than ``distance`` (m)
+        to ``point``: ``bool(space.point_query(...))``, without the list of hits. Chipmunk's
+        nearest-shape query makes the same test (``distance < max_distance``) of each shape."""
+        if not DIRECT:
+            return bool(self.space.point_query(point, distance, shape_filter))
+        return lib.cpSpacePointQueryNearest(self._space, point, distance, shape_filter, ffi.NULL) != ffi.NULL
 
 
 def step_space(space: pymunk.Space, dt: float) -> None:

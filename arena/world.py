@@ -203,7 +203,7 @@ class World:
 
     def is_free(self, x: float, y: float, radius: float) -> bool:
         """Whether a disc of ``radius`` at (x, y) touches no obstacle or wall."""
-        return not self.space.point_query((x, y), radius, OBSTACLES_ONLY)
+        return not self.queries.any_within((x, y), radius, OBSTACLES_ONLY)
 
     def line_of_sight(self, a, b) -> bool:
         """Whether the straight line from a to b, each (x, y) m, crosses no obstacle, wall or

@@ -103,6 +103,28 @@ def test_segment_queries_equal_pymunks():
     assert 100 < hits < 700  # both outcomes are exercised
 
 
+def test_point_queries_equal_pymunks():
+    """``any_within`` is ``bool(space.point_query(...))``: on random points and radii, and at
+    each point's exact distance to its nearest shape, where the test is strict (< radius)."""
+    world = World(make_layout("lab", np.random.default_rng(0)), ArenaConfig(), np.random.default_rng(1))
+    world.leader.place(2.0, 2.0, 0.3)
+    world.step()
+    rng = np.random.default_rng(3)
+    outcomes = []
+    for _ in range(300):
+        point = tuple(rng.uniform((0, 0), (8, 6)).tolist())
+        nearest = world.space.point_query_nearest(point, 10.0, OBSTACLES_ONLY)
+        radii = [float(rng.choice([0.0, 0.1, 0.3, 0.6]))]
+        if nearest is not None and nearest.distance > 0:  # at the boundary, and one ulp past it
+            radii += [nearest.distance, float(np.nextafter(nearest.distance, np.inf))]
+        for radius in radii:
+            for shape_filter in (OBSTACLES_ONLY, world.follower.sensor_filter):
+                expected = bool(world.space.point_query(point, radius, shape_filter))
+                assert world.queries.any_within(point, radius, shape_filter) is expected
+                outcomes.append(expected)
+    assert 200 < sum(outcomes) < len(outcomes) - 200  # both outcomes are exercised
+
+
 def test_body_pose_and_velocity_equal_pymunks():
     world = World(make_layout("empty", np.random.default_rng(0)), ArenaConfig(), np.random.default_rng(1))
     body = world.follower.body
