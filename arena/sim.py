@@ -133,7 +133,7 @@ class Arena:
         chosen, made = None, attempts
         # A pose whose ray meets the room's walls sooner cannot have the runway (the free path
         # of a disc is shorter): only the others are worth pymunk's queries, in draw order.
-        for i in np.flatnonzero(self._distance_to_walls(candidates) >= wanted).tolist():
+        for i in np.flatnonzero(self._walls_allow(candidates, wanted)).tolist():
             x, y, heading = candidates[i].tolist()
             if world.is_free(x, y, radius) and world.clearance(x, y, heading, wanted, radius) >= wanted:
                 chosen, made = (x, y, heading), i + 1
@@ -157,21 +157,24 @@ class Arena:
 
     def _candidates(self, attempts: int) -> np.ndarray:
         """``attempts`` candidate start poses (x m, y m, heading rad), shape (attempts, 3), in
-        one draw: the same numbers, in the same order, as one scalar draw per coordinate.
-        The caller puts back the stream's state and consumes only the attempts it made."""
-        low = (0.4, 0.4, -math.pi)
-        high = (self.layout.width - 0.4, self.layout.depth - 0.4, math.pi)
-        return self.rng.uniform(low, high, size=(attempts, 3))
+        one draw: the same numbers, in the same order, as one scalar ``uniform`` draw per
+        coordinate (``Generator.uniform`` is ``low + (high - low) * random()``, written out
+        here: half its time). The caller puts back the stream's state and consumes only the
+        attempts it made."""
+        low = np.array((0.4, 0.4, -math.pi))
+        span = np.array((self.layout.width - 0.4, self.layout.depth - 0.4, math.pi)) - low
+        return low + span * self.rng.random((attempts, 3))
 
-    def _distance_to_walls(self, poses: np.ndarray) -> np.ndarray:
-        """Metres from each pose (x, y, heading), shape (n, 3), inside the room, along its
-        heading to the room's walls, shape (n,)."""
+    def _walls_allow(self, poses: np.ndarray, length: float) -> np.ndarray:
+        """Whether the room's walls are at least ``length`` m from each pose (x, y, heading),
+        shape (n, 3), along its heading, shape (n,) bool: a pose that fails cannot have the
+        free path of a disc, which meets a wall a radius sooner than the ray, so rounding
+        here changes no start. Products rather than quotients: no division by a zero cosine."""
         x, y, heading = poses.T
         c, s = np.cos(heading), np.sin(heading)
         gap_x = np.where(c > 0, self.layout.width - x, x)  # to the wall ahead, across x
         gap_y = np.where(s > 0, self.layout.depth - y, y)
-        with np.errstate(divide="ignore"):  # along an axis: no wall across the other one
-            return np.minimum(gap_x / np.abs(c), gap_y / np.abs(s))
+        return (gap_x >= length * np.abs(c)) & (gap_y >= length * np.abs(s))
 
     def place(self, follower_pose: np.ndarray, leader_pose: np.ndarray) -> None:
         """Put both robots at rest at the given (x, y, heading) poses (metres, radians)."""
