@@ -14,6 +14,8 @@ release), each falls back to pymunk's public API.
 
 from __future__ import annotations
 
+import math
+
 import pymunk
 
 _NAMES = (
@@ -105,6 +107,20 @@ def set_body_velocity(body: pymunk.Body, vx: float, vy: float, angular: float) -
     else:
         body.velocity = (vx, vy)
         body.angular_velocity = angular
+
+
+def steer(steering: list[tuple[pymunk.Body, pymunk.Body, float]]) -> None:
+    """For each (body, control body, speed m/s): set the control body's velocity to ``speed``
+    along the body's heading (its angular velocity is left as it is)."""
+    if DIRECT:
+        get_angle, set_velocity = lib.cpBodyGetAngle, lib.cpBodySetVelocity
+        for body, control, speed in steering:
+            angle = get_angle(body._body)
+            set_velocity(control._body, (speed * math.cos(angle), speed * math.sin(angle)))
+    else:
+        for body, control, speed in steering:
+            angle = body.angle
+            control.velocity = (speed * math.cos(angle), speed * math.sin(angle))
 
 
 def place_body(body: pymunk.Body, x: float, y: float, angle: float) -> None:

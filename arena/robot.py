@@ -101,7 +101,9 @@ class DiffDriveRobot:
         self._turn_rate = (right - left) / self.config.wheel_base
 
     def drive(self) -> None:
-        """Apply the commanded wheel speeds to the control body; call before each substep.
+        """Apply the commanded wheel speeds to the control body; call before a control step's
+        first substep, and :meth:`steering` through :func:`arena.chipmunk.steer` before the
+        others.
 
         Only velocities matter: both joints anchor at the bodies' centres and have no
         position correction (``max_bias = 0``), so the control body's own pose never
@@ -109,6 +111,12 @@ class DiffDriveRobot:
         """
         v, angle = self._speed, body_angle(self.body)
         set_body_velocity(self.control_body, v * math.cos(angle), v * math.sin(angle), self._turn_rate)
+
+    def steering(self) -> tuple[pymunk.Body, pymunk.Body, float]:
+        """What :func:`arena.chipmunk.steer` takes to keep the control body's velocity along
+        the robot's heading between substeps: the turn rate, set by :meth:`drive`, stays, as
+        the solver changes no kinematic body's velocity."""
+        return self.body, self.control_body, self._speed
 
     @property
     def pose(self) -> np.ndarray:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pymunk
 
-from arena.chipmunk import SpaceQueries, body_pose, set_body_velocity, step_space
+from arena.chipmunk import SpaceQueries, body_pose, set_body_velocity, steer, step_space
 from arena.config import ArenaConfig
 from arena.layout import Layout
 from arena.robot import OBSTACLE_CATEGORY, ROBOT_CATEGORY, DiffDriveRobot
@@ -186,13 +186,13 @@ class World:
         for walker in self.walkers:  # people decide once a step; they are slow
             walker.advance(self.config.step_seconds, self.robots)
         robots = self.robots
-        for substep in range(self.config.substeps):
-            for robot in robots:
-                robot.drive()
-            if substep == 0:  # pymunk's bookkeeping, once a control step: nothing changes between
-                self.space.step(dt)
-            else:
-                step_space(self.space, dt)
+        for robot in robots:
+            robot.drive()
+        self.space.step(dt)  # pymunk's bookkeeping, once a control step: nothing changes between
+        steering = [robot.steering() for robot in robots]
+        for _ in range(1, self.config.substeps):
+            steer(steering)
+            step_space(self.space, dt)
         self.time += self.config.step_seconds
 
     def clearance(self, x: float, y: float, heading: float, length: float, radius: float) -> float:
