@@ -78,11 +78,39 @@ class SpaceQueries:
 def step_space(space: pymunk.Space, dt: float) -> None:
     """Chipmunk's step of ``dt`` seconds, without pymunk's bookkeeping: call it only between
     two calls of ``space.step`` that had nothing added, removed or called back in between
-    (a substep of the arena's control step)."""
+    (a substep of the arena's control step), or after :func:`needs_pymunk_step` said no."""
     if DIRECT:
         lib.cpSpaceStep(space._space, dt)
     else:
         space.step(dt)
+
+
+_BOOKKEEPING = (
+    "_bodies_to_check",
+    "_removed_shapes",
+    "_add_later",
+    "_remove_later",
+    "_post_step_callbacks",
+    "_handlers",
+)
+_CAN_TELL = DIRECT and all(hasattr(pymunk.Space(), name) for name in _BOOKKEEPING)
+
+
+def needs_pymunk_step(space: pymunk.Space) -> bool:
+    """Whether pymunk's ``space.step`` would do more than Chipmunk's step: check bodies added
+    since the last step, let go of shapes removed, add or remove objects or run callbacks
+    deferred, or lock the space for collision handlers' callbacks. True when it cannot tell
+    (another pymunk)."""
+    if not _CAN_TELL:
+        return True
+    return bool(
+        space._bodies_to_check
+        or space._removed_shapes
+        or space._add_later
+        or space._remove_later
+        or space._post_step_callbacks
+        or space._handlers
+    )
 
 
 def body_pose(body: pymunk.Body) -> tuple[float, float, float]:

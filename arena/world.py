@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pymunk
 
-from arena.chipmunk import SpaceQueries, body_pose, set_body_velocity, steer, step_space
+from arena.chipmunk import SpaceQueries, body_pose, needs_pymunk_step, set_body_velocity, steer, step_space
 from arena.config import ArenaConfig
 from arena.layout import Layout
 from arena.robot import OBSTACLE_CATEGORY, ROBOT_CATEGORY, DiffDriveRobot
@@ -188,7 +188,10 @@ class World:
         robots = self.robots
         for robot in robots:
             robot.drive()
-        self.space.step(dt)  # pymunk's bookkeeping, once a control step: nothing changes between
+        if needs_pymunk_step(self.space):  # after a (re)start: its bookkeeping, once
+            self.space.step(dt)
+        else:
+            step_space(self.space, dt)
         steering = [robot.steering() for robot in robots]
         for _ in range(1, self.config.substeps):
             steer(steering)

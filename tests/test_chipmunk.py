@@ -9,6 +9,7 @@ import json
 
 import gymnasium as gym
 import numpy as np
+import pymunk
 import pytest
 
 import arena.chipmunk as chipmunk
@@ -123,6 +124,27 @@ def test_point_queries_equal_pymunks():
                 assert world.queries.any_within(point, radius, shape_filter) is expected
                 outcomes.append(expected)
     assert 200 < sum(outcomes) < len(outcomes) - 200  # both outcomes are exercised
+
+
+@pytest.mark.skipif(not chipmunk.DIRECT, reason="this pymunk lacks the direct calls")
+def test_pymunks_step_is_needed_exactly_when_it_has_bookkeeping_to_do():
+    """Chipmunk's bare step may replace pymunk's only when pymunk's would do nothing more:
+    after bodies are added (pymunk checks their mass), shapes removed (pymunk keeps them
+    until its step), or with a collision handler (whose callbacks need pymunk's lock)."""
+    space = pymunk.Space()
+    assert not chipmunk.needs_pymunk_step(space)
+    body = pymunk.Body(1.0, 1.0)
+    shape = pymunk.Circle(body, 0.1)
+    space.add(body, shape)
+    assert chipmunk.needs_pymunk_step(space)
+    space.step(0.01)
+    assert not chipmunk.needs_pymunk_step(space)
+    space.remove(shape)
+    assert chipmunk.needs_pymunk_step(space)
+    space.step(0.01)
+    assert not chipmunk.needs_pymunk_step(space)
+    space.on_collision(1, 2, begin=lambda arbiter, space, data: None)
+    assert chipmunk.needs_pymunk_step(space)
 
 
 def test_body_pose_and_velocity_equal_pymunks():
