@@ -624,6 +624,48 @@ BUGS = [
         "    step = (time.perf_counter() - start) / len(actions)\n    resets += 1\n",
         "tests/test_benchmarks.py -k step_breakdown",
     ),
+    (
+        "a restarted robot keeps its old joints and their accumulated impulses",
+        "arena/robot.py",
+        "        self.parts = (self.control_body, self.body, self.shape, *self._new_joints())\n        space.add(*self.parts)\n        self.calibration = 0.0\n        self._speed = 0.0\n",
+        "        self.parts = (self.control_body, self.body, self.shape, *self.parts[3:])\n        space.add(*self.parts)\n        self.calibration = 0.0\n        self._speed = 0.0\n",
+        "tests/test_arena.py -k restarted",
+    ),
+    (
+        "a restarted robot keeps the bias velocity the contact solver left on it",
+        "arena/robot.py",
+        "            pymunk.Body.update_position(body, 0.0)\n",
+        "            pass\n",
+        "tests/test_arena.py -k restarted",
+    ),
+    (
+        "the substeps steer the control body along its own heading, not the robot's",
+        "arena/chipmunk.py",
+        "            angle = get_angle(body._body)\n",
+        "            angle = get_angle(control._body)\n",
+        "tests/test_chipmunk.py -k recorded",
+    ),
+    (
+        "is_free's direct query takes a shape at exactly the radius as touching",
+        "arena/chipmunk.py",
+        "lib.cpSpacePointQueryNearest(self._space, point, distance, shape_filter, ffi.NULL)",
+        "lib.cpSpacePointQueryNearest(self._space, point, distance * (1 + 2**-40), shape_filter, ffi.NULL)",
+        "tests/test_chipmunk.py -k point_queries",
+    ),
+    (
+        "the start search's wall test drops poses whose runway ends near a wall",
+        "arena/sim.py",
+        "return (gap_x >= length * np.abs(c)) & (gap_y >= length * np.abs(s))",
+        "return (gap_x >= (length + 1.0) * np.abs(c)) & (gap_y >= (length + 1.0) * np.abs(s))",
+        "tests/test_arena.py -k start_pose",
+    ),
+    (
+        "pymunk's step is skipped after shapes were removed",
+        "arena/chipmunk.py",
+        "        or space._removed_shapes\n",
+        "",
+        "tests/test_chipmunk.py -k bookkeeping",
+    ),
 ]
 
 
