@@ -22,6 +22,10 @@ _NAMES = (
     "cpSpaceSegmentQueryFirst",
     "cpSpacePointQueryNearest",
     "cpSpaceStep",
+    "cpSpaceAddBody",
+    "cpSpaceAddShape",
+    "cpSpaceRemoveBody",
+    "cpSpaceRemoveShape",
     "cpBodyGetPosition",
     "cpBodyGetAngle",
     "cpBodySetVelocity",
@@ -149,6 +153,40 @@ def steer(steering: list[tuple[pymunk.Body, pymunk.Body, float]]) -> None:
         for body, control, speed in steering:
             angle = body.angle
             control.velocity = (speed * math.cos(angle), speed * math.sin(angle))
+
+
+def take_out(space: pymunk.Space, objects) -> None:
+    """Remove bodies, shapes and constraints from ``space``, as ``space.remove(*objects)``,
+    in their order; the bodies and shapes only from Chipmunk's space, not from pymunk's books,
+    to be put back with :func:`put_back` before anything steps or queries the space (which
+    spares pymunk's bookkeeping, most of the cost of taking them out and putting them back).
+    """
+    if not DIRECT:
+        space.remove(*objects)
+        return
+    for thing in objects:
+        if isinstance(thing, pymunk.Body):
+            lib.cpSpaceRemoveBody(space._space, thing._body)
+        elif isinstance(thing, pymunk.Shape):
+            lib.cpSpaceRemoveShape(space._space, thing._shape)
+        else:
+            space.remove(thing)
+
+
+def put_back(space: pymunk.Space, objects) -> None:
+    """Add back bodies and shapes taken out with :func:`take_out`, and new constraints, in the
+    order of ``space.add(*objects)``: the bodies first, then the rest in their order."""
+    if not DIRECT:
+        space.add(*objects)
+        return
+    for thing in objects:
+        if isinstance(thing, pymunk.Body):
+            lib.cpSpaceAddBody(space._space, thing._body)
+    for thing in objects:
+        if isinstance(thing, pymunk.Shape):
+            lib.cpSpaceAddShape(space._space, thing._shape)
+        elif not isinstance(thing, pymunk.Body):
+            space.add(thing)
 
 
 def place_body(body: pymunk.Body, x: float, y: float, angle: float) -> None:

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pymunk
 
-from arena.chipmunk import body_angle, body_pose, place_body, set_body_velocity
+from arena.chipmunk import body_angle, body_pose, place_body, put_back, set_body_velocity
 from arena.config import DriftConfig, RobotConfig
 
 ROBOT_CATEGORY = 0b01
@@ -61,7 +61,7 @@ class DiffDriveRobot:
         return pivot, gear
 
     def rejoin(self, space: pymunk.Space) -> None:
-        """Add the robot, taken out of ``space`` with ``space.remove(*robot.parts)``, back in
+        """Add the robot, taken out of ``space`` with ``take_out(space, robot.parts)``, back in
         as a new robot would be added: at the origin at rest, with no drift, and with new
         joints, since Chipmunk's joints keep the impulses they accumulated. Keeping the
         bodies and the shape spares a reset about a third of its physics (pymunk's objects
@@ -72,7 +72,7 @@ class DiffDriveRobot:
             pymunk.Body.update_position(body, 0.0)
             place_body(body, 0.0, 0.0, 0.0)
         self.parts = (self.control_body, self.body, self.shape, *self._new_joints())
-        space.add(*self.parts)
+        put_back(space, self.parts)
         self.calibration = 0.0
         self._speed = 0.0
         self._turn_rate = 0.0

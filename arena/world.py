@@ -7,7 +7,16 @@ import math
 import numpy as np
 import pymunk
 
-from arena.chipmunk import SpaceQueries, body_pose, needs_pymunk_step, set_body_velocity, steer, step_space
+from arena.chipmunk import (
+    SpaceQueries,
+    body_pose,
+    needs_pymunk_step,
+    put_back,
+    set_body_velocity,
+    steer,
+    step_space,
+    take_out,
+)
 from arena.config import ArenaConfig
 from arena.layout import Layout
 from arena.robot import OBSTACLE_CATEGORY, ROBOT_CATEGORY, DiffDriveRobot
@@ -56,10 +65,14 @@ class WalkerBody:
 
     def add_to(self, space: pymunk.Space, phase: float) -> None:
         """Add the walker to ``space`` at ``phase`` (0..1) of its out-and-back loop, at rest."""
+        self.rest_at(phase)
+        space.add(self.body, *self.legs)
+
+    def rest_at(self, phase: float) -> None:
+        """Put the walker at ``phase`` (0..1) of its out-and-back loop, at rest."""
         self.progress = phase * 2 * max(self.length, 1e-9)  # position along the out-and-back loop
         self.body.position = self._position()
         self.body.velocity = (0.0, 0.0)
-        space.add(self.body, *self.legs)
 
     def _position(self) -> tuple[float, float]:
         loop = 2 * max(self.length, 1e-9)
@@ -163,15 +176,16 @@ class World:
             raise RuntimeError("World.restart needs pymunk's Chipmunk setters; build a new World instead")
         space = self.space
         for walker in self.walkers:
-            space.remove(walker.body, *walker.legs)
+            take_out(space, (walker.body, *walker.legs))
         for robot in self.robots:
-            space.remove(*robot.parts)
+            take_out(space, robot.parts)
         set_shape_ids, set_timestamp, set_time_step = _CLOCK_SETTERS
         set_shape_ids(space._space, self._static_shape_count)
         set_timestamp(space._space, 0)
         set_time_step(space._space, 0.0)
         for walker in self.walkers:  # in the order, and with the draws, of a fresh world
-            walker.add_to(space, float(rng.uniform(0.0, 1.0)))
+            walker.rest_at(float(rng.uniform(0.0, 1.0)))
+            put_back(space, (walker.body, *walker.legs))
         for robot in self.robots:  # in the order of a fresh world: the leader first
             robot.rejoin(space)
         self.time = 0.0

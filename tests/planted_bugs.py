@@ -666,6 +666,13 @@ BUGS = [
         "",
         "tests/test_chipmunk.py -k bookkeeping",
     ),
+    (
+        "restart takes the old joints out of Chipmunk's space but not out of pymunk's books",
+        "arena/chipmunk.py",
+        "        else:\n            space.remove(thing)\n",
+        "        else:\n            lib.cpSpaceRemoveConstraint(space._space, thing._constraint)\n",
+        "tests/test_arena.py -k books",
+    ),
 ]
 
 

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import arena.chipmunk as chipmunk
 from arena import Action
 from arena.calibration import PAPER_MEAN, PAPER_STD, go_ahead_follow_steps
 from arena.config import MAX_SPEED, ArenaConfig, CameraConfig, DriftConfig, RobotConfig
@@ -18,6 +19,7 @@ from arena.ground_truth import FollowTracker, ground_truth_action
 from arena.layout import Box, Layout, make_layout
 from arena.robot import OBSTACLE_CATEGORY
 from arena.sim import Arena
+from arena.world import World
 
 
 def fast_count(frame: np.ndarray, region: tuple[slice, slice] | None = None) -> int:
@@ -98,6 +100,32 @@ def test_restarted_world_steps_exactly_as_a_fresh_one(layout):
             steps_in_contact += bool(touching)
         assert reused.rng.random() == fresh.rng.random()
     assert steps > 1000 and steps_in_contact > 100
+
+
+@pytest.mark.skipif(not chipmunk.DIRECT, reason="this pymunk lacks the direct calls")
+def test_restart_leaves_pymunks_books_and_chipmunks_space_alike():
+    """restart takes the moving parts out of Chipmunk's space behind pymunk's back and puts
+    them back: afterwards pymunk must list exactly what Chipmunk holds, as many of each as
+    in a fresh world, and neither may hold the old joints."""
+    arena = Arena(ArenaConfig(layout="lab"), leader="braitenberg")
+    arena.reset(seed=0)
+    for _ in range(5):
+        arena.step(0, render=False)
+    old_joints = [joint for robot in arena.world.robots for joint in robot.parts[3:]]
+    arena.reset(seed=1)
+    space = arena.world.space
+    fresh = World(arena.layout, arena.config, np.random.default_rng(0)).space
+    lib = chipmunk.lib
+    assert all(lib.cpSpaceContainsBody(space._space, body._body) for body in space.bodies)
+    assert all(lib.cpSpaceContainsShape(space._space, shape._shape) for shape in space.shapes)
+    assert all(lib.cpSpaceContainsConstraint(space._space, joint._constraint) for joint in space.constraints)
+    assert (len(space.bodies), len(space.shapes), len(space.constraints)) == (
+        len(fresh.bodies),
+        len(fresh.shapes),
+        len(fresh.constraints),
+    )
+    assert not any(lib.cpSpaceContainsConstraint(space._space, joint._constraint) for joint in old_joints)
+    assert not set(old_joints) & set(space.constraints)
 
 
 def test_without_chipmunk_setters_each_episode_builds_a_fresh_world(monkeypatch):
