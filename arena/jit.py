@@ -2,13 +2,67 @@
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numba
 from numba import types
 from numba.extending import intrinsic
 
+# The files the kernels are compiled from: a kernel inlines the compiled functions it calls,
+# from whichever of these files they come.
+KERNEL_SOURCES = tuple(Path(__file__).with_name(name) for name in ("imaging.py", "jit.py", "raycast.py"))
+
+
+def kernel_sources_digest() -> bytes:
+    """SHA-256 over the kernel files' names and contents."""
+    digest = hashlib.sha256()
+    for path in KERNEL_SOURCES:
+        digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.digest()
+
+
+try:
+    from numba.core.caching import CacheImpl, _CacheLocator
+except ImportError:  # another numba: its own locators, stamped with each kernel's file alone
+    CacheImpl = None
+else:
+
+    class KernelSourcesLocator(_CacheLocator):
+        """Where numba's own locators would cache an arena kernel, with a source stamp over
+        every kernel file (:data:`KERNEL_SOURCES`): numba stamps a kernel with its own file
+        only, so an edit of a function it inlines from another file would leave it stale."""
+
+        def __init__(self, inner: _CacheLocator) -> None:
+            self._inner = inner
+
+        def get_cache_path(self):
+            return self._inner.get_cache_path()
+
+        def get_source_stamp(self):
+            return self._inner.get_source_stamp(), kernel_sources_digest()
+
+        def get_disambiguator(self):
+            return self._inner.get_disambiguator()
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if Path(py_file).resolve() not in {path.resolve() for path in KERNEL_SOURCES}:
+                return None
+            for locator_class in CacheImpl._locator_classes:
+                if locator_class is not cls:
+                    inner = locator_class.from_function(py_func, py_file)
+                    if inner is not None:
+                        return cls(inner)
+            return None
+
+    if not any(c.__name__ == "KernelSourcesLocator" for c in CacheImpl._locator_classes):
+        CacheImpl._locator_classes.insert(0, KernelSourcesLocator)
+
 
 def compile_kernel(func):
-    """numba's nopython JIT, cached on disk wherever numba finds a writable cache folder."""
+    """numba's nopython JIT, cached on disk wherever numba finds a writable cache folder, the
+    cache stamped with every kernel file (:class:`KernelSourcesLocator`)."""
     options = {"nogil": True, "error_model": "numpy"}  # numpy: x / 0 gives inf, as in NumPy
     try:
         return numba.njit(cache=True, **options)(func)

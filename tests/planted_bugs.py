@@ -673,6 +673,13 @@ BUGS = [
         "        else:\n            lib.cpSpaceRemoveConstraint(space._space, thing._constraint)\n",
         "tests/test_arena.py -k books",
     ),
+    (
+        "the kernels' cache is stamped with each kernel's own file only, as numba's is",
+        "arena/jit.py",
+        "            return self._inner.get_source_stamp(), kernel_sources_digest()\n",
+        "            return self._inner.get_source_stamp()\n",
+        "tests/test_raycast.py -k inlines",
+    ),
 ]
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -67,6 +68,39 @@ def test_renders_where_numba_finds_no_writable_cache_folder():
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "(240, 320) uint8"
+
+
+def test_an_edit_of_a_function_the_kernel_inlines_from_another_file_recompiles_it(tmp_path):
+    """render_columns (raycast.py) inlines the blur of imaging.py; numba stamps its cache with
+    raycast.py alone, so the kernel's cache is stamped with every kernel file. In a copy of
+    the package: a frame rendered and cached, then the blur's rounding edited in imaging.py,
+    must give the frame that a compile without any cache gives, not the cached one."""
+    root = Path(__file__).resolve().parents[1]
+    shutil.copytree(root / "arena", tmp_path / "arena", ignore=shutil.ignore_patterns("__pycache__"))
+    code = (
+        "import hashlib; from arena.sim import Arena; frame, _ = Arena().reset(seed=0); "
+        "print(hashlib.sha256(frame.tobytes()).hexdigest())"
+    )
+
+    def frame_hash(**extra) -> str:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(root)]), **extra)
+        env.pop("NUMBA_CACHE_DIR", None)
+        done = subprocess.run(
+            [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+        )
+        assert done.returncode == 0, done.stderr
+        return done.stdout.strip()
+
+    before = frame_hash()
+    assert list((tmp_path / "arena" / "__pycache__").glob("raycast.render_columns-*.nbi"))
+    imaging = tmp_path / "arena" / "imaging.py"
+    text = imaging.read_text()
+    rounding = "_HALF = np.float32(32768.0)"
+    assert text.count(rounding) == 1
+    imaging.write_text(text.replace(rounding, "_HALF = np.float32(0.0)"))  # the blur floors
+    after = frame_hash()
+    uncached = frame_hash(NUMBA_CACHE_LOCATOR_CLASSES="tests.no_numba_cache.NoCacheFolder")
+    assert after == uncached != before
 
 
 @pytest.mark.parametrize("size", [0.25, 0.34])
