@@ -135,7 +135,7 @@ def paired_rates(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000, help="DiVAFollow-v0 steps per repeat")
-    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--repeats", type=int, default=15)
     add_out_argument(parser, "env_speed")
     args = parser.parse_args()
     car_steps = max(args.steps // 6, 30)
