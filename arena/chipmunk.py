@@ -6,10 +6,12 @@ two vectors (3.0 µs against Chipmunk's 0.9 µs, measured on the 2-core EPYC hos
 removals and callbacks (4.0 µs against 1.4 µs), a pose read builds a ``Vec2d``. An
 arena step makes about thirty such calls, so the wrappers cost more than a tenth of it.
 
-The functions here call the same C functions with the same arguments, so every result
-is the same to the last bit (the tests compare them with pymunk's API, and the episodes
-with their recorded hashes). Where pymunk's bindings lack a function (another pymunk
-release), each falls back to pymunk's public API.
+The functions here call the C functions that pymunk's API calls, or (the point query, the
+bare steps, taking parts out of a space and putting them back) ones that make the same
+tests or leave the space as pymunk's calls would, so every result is the same to the last
+bit (the tests compare them with pymunk's API, and the episodes with their recorded
+hashes). Where pymunk's bindings lack a function (another pymunk release), each falls back
+to pymunk's public API.
 """
 
 from __future__ import annotations
@@ -42,8 +44,8 @@ except ImportError:  # another pymunk: its public API throughout
 
 
 class SpaceQueries:
-    """Segment queries of one pymunk space that return only what the arena reads: how far
-    along a segment the first hit is."""
+    """Segment and point queries of one pymunk space that return only what the arena reads:
+    how far along a segment the first hit is, and whether any shape is near a point."""
 
     def __init__(self, space: pymunk.Space) -> None:
         self.space = space
@@ -98,6 +100,13 @@ _BOOKKEEPING = (
     "_handlers",
 )
 _CAN_TELL = DIRECT and all(hasattr(pymunk.Space(), name) for name in _BOOKKEEPING)
+
+
+def has_collision_handlers(space: pymunk.Space) -> bool:
+    """Whether ``space`` has collision handlers, whose callbacks may add or remove objects and
+    so need pymunk's step, which locks the space, for every substep; True when it cannot
+    tell (another pymunk)."""
+    return bool(space._handlers) if _CAN_TELL else True
 
 
 def needs_pymunk_step(space: pymunk.Space) -> bool:
@@ -190,13 +199,16 @@ def put_back(space: pymunk.Space, objects) -> None:
 
 
 def place_body(body: pymunk.Body, x: float, y: float, angle: float) -> None:
-    """Put a body at (x, y) m with ``angle`` (rad), at rest."""
+    """Put a body at (x, y) m with ``angle`` (rad), at rest. The angle is set first: Chipmunk
+    places a body through its rotation, which a body that diverged (a NaN angle) has lost.
+    For the arena's bodies, whose centre of gravity is their origin, the order changes no
+    bit of the pose."""
     if DIRECT:
-        lib.cpBodySetPosition(body._body, (x, y))
         lib.cpBodySetAngle(body._body, angle)
+        lib.cpBodySetPosition(body._body, (x, y))
         set_body_velocity(body, 0.0, 0.0, 0.0)
     else:
-        body.position = (x, y)
         body.angle = angle
+        body.position = (x, y)
         body.velocity = (0.0, 0.0)
         body.angular_velocity = 0.0

@@ -45,15 +45,25 @@ else:
         def get_disambiguator(self):
             return self._inner.get_disambiguator()
 
+        _delegating = False  # another locator that delegates as this one does must not loop
+
         @classmethod
         def from_function(cls, py_func, py_file):
+            """A locator for a function of a kernel file, when all of them are files that can
+            be read (not in a zip); else None, and numba's own locators take over."""
+            if cls._delegating or not all(path.is_file() for path in KERNEL_SOURCES):
+                return None
             if Path(py_file).resolve() not in {path.resolve() for path in KERNEL_SOURCES}:
                 return None
-            for locator_class in CacheImpl._locator_classes:
-                if locator_class is not cls:
-                    inner = locator_class.from_function(py_func, py_file)
-                    if inner is not None:
-                        return cls(inner)
+            cls._delegating = True
+            try:
+                for locator_class in CacheImpl._locator_classes:
+                    if locator_class is not cls:
+                        inner = locator_class.from_function(py_func, py_file)
+                        if inner is not None:
+                            return cls(inner)
+            finally:
+                cls._delegating = False
             return None
 
     if not any(c.__name__ == "KernelSourcesLocator" for c in CacheImpl._locator_classes):
@@ -62,7 +72,8 @@ else:
 
 def compile_kernel(func):
     """numba's nopython JIT, cached on disk wherever numba finds a writable cache folder, the
-    cache stamped with every kernel file (:class:`KernelSourcesLocator`)."""
+    cache stamped with every kernel file (:class:`KernelSourcesLocator`; numba's own stamp
+    when ``NUMBA_CACHE_LOCATOR_CLASSES`` names the locators)."""
     options = {"nogil": True, "error_model": "numpy"}  # numpy: x / 0 gives inf, as in NumPy
     try:
         return numba.njit(cache=True, **options)(func)

@@ -159,7 +159,8 @@ class Arena:
         """``attempts`` candidate start poses (x m, y m, heading rad), shape (attempts, 3), in
         one draw: the same numbers, in the same order, as one scalar ``uniform`` draw per
         coordinate (``Generator.uniform`` is ``low + (high - low) * random()``, written out
-        here: half its time). The caller puts back the stream's state and consumes only the
+        here: half its time, and two roundings on every platform, where a compiler may fuse
+        uniform's into one). The caller puts back the stream's state and consumes only the
         attempts it made."""
         low = np.array((0.4, 0.4, -math.pi))
         span = np.array((self.layout.width - 0.4, self.layout.depth - 0.4, math.pi)) - low

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 import pymunk
@@ -10,6 +11,7 @@ import pymunk
 from arena.chipmunk import (
     SpaceQueries,
     body_pose,
+    has_collision_handlers,
     needs_pymunk_step,
     put_back,
     set_body_velocity,
@@ -132,6 +134,10 @@ class World:
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.iterations = 15
+        if hasattr(
+            self.space, "solver_mode"
+        ):  # pymunk 7.4's default, pinned: another would change every episode
+            self.space.solver_mode = pymunk.SolverMode.BASELINE
         self.space.collision_slop = 0.001
         self.space.damping = 1.0
         static = self.space.static_body
@@ -152,11 +158,14 @@ class World:
         self.leader = DiffDriveRobot(self.space, config.robot, "leader", group=1)
         self.follower = DiffDriveRobot(self.space, config.robot, "follower", group=2)
         self.time = 0.0
+        self._restarting = False
 
     @property
     def can_restart(self) -> bool:
-        """Whether :meth:`restart` is available with this pymunk."""
-        return _CLOCK_SETTERS is not None
+        """Whether :meth:`restart` is available: with this pymunk, and unless a restart was
+        interrupted (an exception between taking the moving parts out of Chipmunk's space and
+        putting them back), after which only a new World is sound."""
+        return _CLOCK_SETTERS is not None and not self._restarting
 
     def restart(self, rng: np.random.Generator) -> None:
         """Start again from what ``World(self.layout, self.config, rng)`` would be, in a fraction
@@ -172,9 +181,13 @@ class World:
         The tests check that episodes are then identical, step by step, to those of fresh
         worlds.
         """
-        if _CLOCK_SETTERS is None:
-            raise RuntimeError("World.restart needs pymunk's Chipmunk setters; build a new World instead")
+        if not self.can_restart:
+            raise RuntimeError(
+                "World.restart needs pymunk's Chipmunk setters and a world whose last restart "
+                "finished; build a new World instead"
+            )
         space = self.space
+        self._restarting = True  # until the parts are back: an interrupted restart is not resumed
         for walker in self.walkers:
             take_out(space, (walker.body, *walker.legs))
         for robot in self.robots:
@@ -189,6 +202,7 @@ class World:
         for robot in self.robots:  # in the order of a fresh world: the leader first
             robot.rejoin(space)
         self.time = 0.0
+        self._restarting = False
 
     @property
     def robots(self) -> list[DiffDriveRobot]:
@@ -207,9 +221,10 @@ class World:
         else:
             step_space(self.space, dt)
         steering = [robot.steering() for robot in robots]
+        substep = self.space.step if has_collision_handlers(self.space) else partial(step_space, self.space)
         for _ in range(1, self.config.substeps):
             steer(steering)
-            step_space(self.space, dt)
+            substep(dt)
         self.time += self.config.step_seconds
 
     def clearance(self, x: float, y: float, heading: float, length: float, radius: float) -> float:

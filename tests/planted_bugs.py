@@ -627,8 +627,8 @@ BUGS = [
     (
         "a restarted robot keeps its old joints and their accumulated impulses",
         "arena/robot.py",
-        "        self.parts = (self.control_body, self.body, self.shape, *self._new_joints())\n        space.add(*self.parts)\n        self.calibration = 0.0\n        self._speed = 0.0\n",
-        "        self.parts = (self.control_body, self.body, self.shape, *self.parts[3:])\n        space.add(*self.parts)\n        self.calibration = 0.0\n        self._speed = 0.0\n",
+        "*self._new_joints())\n        put_back(space, self.parts)\n",
+        "*self.parts[3:])\n        put_back(space, self.parts)\n",
         "tests/test_arena.py -k restarted",
     ),
     (
@@ -679,6 +679,27 @@ BUGS = [
         "            return self._inner.get_source_stamp(), kernel_sources_digest()\n",
         "            return self._inner.get_source_stamp()\n",
         "tests/test_raycast.py -k inlines",
+    ),
+    (
+        "the substeps after the first are Chipmunk's bare steps even with collision handlers",
+        "arena/world.py",
+        "self.space.step if has_collision_handlers(self.space) else partial(step_space, self.space)",
+        "partial(step_space, self.space)",
+        "tests/test_arena.py -k lock",
+    ),
+    (
+        "an interrupted restart is resumed by the next reset",
+        "arena/world.py",
+        "self._restarting = True  # until the parts are back: an interrupted restart is not resumed\n",
+        "",
+        "tests/test_arena.py -k interrupted",
+    ),
+    (
+        "place_body sets the position before the angle, through a diverged body's NaN rotation",
+        "arena/chipmunk.py",
+        "        lib.cpBodySetAngle(body._body, angle)\n        lib.cpBodySetPosition(body._body, (x, y))\n",
+        "        lib.cpBodySetPosition(body._body, (x, y))\n        lib.cpBodySetAngle(body._body, angle)\n",
+        "tests/test_chipmunk.py -k diverged",
     ),
 ]
 

@@ -102,30 +102,166 @@ def test_restarted_world_steps_exactly_as_a_fresh_one(layout):
     assert steps > 1000 and steps_in_contact > 100
 
 
-@pytest.mark.skipif(not chipmunk.DIRECT, reason="this pymunk lacks the direct calls")
-def test_restart_leaves_pymunks_books_and_chipmunks_space_alike():
-    """restart takes the moving parts out of Chipmunk's space behind pymunk's back and puts
-    them back: afterwards pymunk must list exactly what Chipmunk holds, as many of each as
-    in a fresh world, and neither may hold the old joints."""
+@pytest.mark.parametrize("direct", [True, False])
+def test_restarted_docking_world_steps_exactly_as_a_fresh_one(monkeypatch, direct):
+    """Docking pushes the robot into the parked dock, so contacts between the two robots end
+    its episodes; through Chipmunk's calls and through pymunk's API (the fallback), every
+    pose and velocity after a restart must be a fresh world's."""
+    from arena.docking import Parked, place_for_docking
+
+    monkeypatch.setattr(chipmunk, "DIRECT", direct and chipmunk.DIRECT)
+    reused = Arena(ArenaConfig(layout="lab"), leader=Parked())
+    fresh = Arena(ArenaConfig(layout="lab"), leader=Parked())
+    place_for_docking(reused, np.random.default_rng(0))
+    space = reused.world.space
+    steps_touching = 0
+    for episode in range(8):
+        fresh.world = None  # forces World(...)
+        place_for_docking(reused, np.random.default_rng(episode))
+        place_for_docking(fresh, np.random.default_rng(episode))
+        assert reused.world.space is space
+        for action in [int(Action.AHEAD)] * 50:  # into the dock, and still pushing at the end
+            reused.step(action, render=False)
+            fresh.step(action, render=False)
+            for a, b in zip(reused.world.robots, fresh.world.robots, strict=True):
+                assert (*a.body.position, a.body.angle) == (*b.body.position, b.body.angle)
+                assert (*a.body.velocity, a.body.angular_velocity) == (
+                    *b.body.velocity,
+                    b.body.angular_velocity,
+                )
+            touching = []
+            reused.world.follower.body.each_arbiter(touching.append)
+            steps_touching += any(
+                arbiter.shapes[1] is reused.world.leader.shape
+                or arbiter.shapes[0] is reused.world.leader.shape
+                for arbiter in touching
+            )
+    assert steps_touching > 50  # the robots pushed into each other
+
+
+def test_collision_callbacks_always_run_under_pymunks_lock():
+    """A collision handler's callback may add or remove objects, which pymunk defers only
+    while its own step holds the space locked: with a handler, every substep must be
+    pymunk's (Chipmunk's bare step would let the callback act inside the step)."""
     arena = Arena(ArenaConfig(layout="lab"), leader="braitenberg")
     arena.reset(seed=0)
-    for _ in range(5):
-        arena.step(0, render=False)
-    old_joints = [joint for robot in arena.world.robots for joint in robot.parts[3:]]
-    arena.reset(seed=1)
-    space = arena.world.space
-    fresh = World(arena.layout, arena.config, np.random.default_rng(0)).space
-    lib = chipmunk.lib
+    locked = []
+
+    def begin(arbiter, space, data):
+        locked.append(space._locked)
+
+    arena.world.space.on_collision(begin=begin)
+    for action in np.random.default_rng(11).integers(0, 3, 150):
+        arena.step(int(action), render=False)
+    assert len(locked) >= 5 and all(locked)
+
+
+def test_an_interrupted_restart_is_followed_by_a_fresh_world(monkeypatch):
+    """An error between taking the moving parts out of Chipmunk's space and putting them back
+    leaves the space unsound: the next reset must build a new World, whose episode is a
+    fresh one's."""
+    interrupted = Arena(ArenaConfig(layout="lab"), leader="braitenberg")
+    interrupted.reset(seed=0)
+    old = interrupted.world
+    original = type(old.follower).rejoin
+
+    def fail_for_the_follower(robot, space):
+        if robot.name == "follower":
+            raise KeyboardInterrupt
+        original(robot, space)
+
+    monkeypatch.setattr(type(old.follower), "rejoin", fail_for_the_follower)
+    with pytest.raises(KeyboardInterrupt):
+        interrupted.reset(seed=1)
+    monkeypatch.setattr(type(old.follower), "rejoin", original)
+    assert not old.can_restart
+    with pytest.raises(RuntimeError, match="restart"):
+        old.restart(np.random.default_rng(0))
+    fresh = Arena(ArenaConfig(layout="lab"), leader="braitenberg")
+    interrupted.reset(seed=2)
+    fresh.reset(seed=2)
+    assert interrupted.world is not old
+    for action in np.random.default_rng(6).integers(0, 3, 40):
+        interrupted.step(int(action), render=False)
+        fresh.step(int(action), render=False)
+    for a, b in zip(interrupted.world.robots, fresh.world.robots, strict=True):
+        assert (*a.body.position, a.body.angle) == (*b.body.position, b.body.angle)
+
+
+def _chipmunk_listing(world: World) -> dict:
+    """What Chipmunk's space holds, in its own order, each part named by its role: the bodies,
+    the shapes with their hash ids, the joints, and the cached contacts."""
+    ffi, lib = chipmunk.ffi, chipmunk.lib
+    names = {}
+
+    def name(thing, label: str) -> None:
+        if isinstance(thing, pymunk.Body):
+            pointer = thing._body
+        else:
+            pointer = thing._shape if isinstance(thing, pymunk.Shape) else thing._constraint
+        names[int(ffi.cast("uintptr_t", pointer))] = label
+
+    for k, walker in enumerate(world.walkers):
+        name(walker.body, f"walker{k}")
+        for j, leg in enumerate(walker.legs):
+            name(leg, f"walker{k}.leg{j}")
+    for robot in world.robots:
+        for part, role in zip(robot.parts, ("control", "body", "shape", "pivot", "gear"), strict=True):
+            name(part, f"{robot.name}.{role}")
+    listing = {"bodies": [], "shapes": [], "joints": [], "contacts": []}
+
+    def named(pointer) -> str:
+        return names.get(int(ffi.cast("uintptr_t", pointer)), "static")
+
+    each = [
+        (lib.cpSpaceEachBody, "void(cpBody *, void *)", lambda b: listing["bodies"].append(named(b))),
+        (
+            lib.cpSpaceEachShape,
+            "void(cpShape *, void *)",
+            lambda s: listing["shapes"].append((named(s), lib.cpShapeGetHashID(s))),
+        ),
+        (
+            lib.cpSpaceEachConstraint,
+            "void(cpConstraint *, void *)",
+            lambda c: listing["joints"].append(named(c)),
+        ),
+        (lib.cpSpaceEachCachedArbiter, "void(cpArbiter *, void *)", lambda a: listing["contacts"].append(1)),
+    ]
+    for iterate, signature, record in each:
+        callback = ffi.callback(signature, lambda thing, _, record=record: record(thing))
+        iterate(world.space._space, callback, ffi.NULL)
+    return listing
+
+
+@pytest.mark.skipif(not chipmunk.DIRECT, reason="this pymunk lacks the direct calls")
+def test_restart_leaves_chipmunks_space_as_a_fresh_worlds_and_pymunks_books_alike():
+    """restart takes the moving parts out of Chipmunk's space behind pymunk's back and puts
+    them back: after an episode with contacts, Chipmunk must hold what a fresh world holds,
+    in its order and with its shape ids, and no cached contact; pymunk must list what
+    Chipmunk holds, and neither the old joints."""
+    arena = Arena(ArenaConfig(layout="lab"), leader="braitenberg")
+    arena.reset(seed=0)
+    world, rng = arena.world, np.random.default_rng(11)
+    touched = 0
+    for action in rng.integers(0, 3, 150):
+        arena.step(int(action), render=False)
+        touched += bool(_chipmunk_listing(world)["contacts"])
+    assert touched > 10  # the episode had contacts to forget
+    old_joints = [joint for robot in world.robots for joint in robot.parts[3:]]
+    world.restart(np.random.default_rng(3))
+    fresh = World(arena.layout, arena.config, np.random.default_rng(3))
+    listing = _chipmunk_listing(world)
+    assert listing == _chipmunk_listing(fresh)
+    assert (
+        len(listing["bodies"]) == len(world.walkers) + 5 and len(listing["joints"]) == 4
+    )  # + the static body
+    assert listing["contacts"] == []
+    space, lib = world.space, chipmunk.lib
     assert all(lib.cpSpaceContainsBody(space._space, body._body) for body in space.bodies)
     assert all(lib.cpSpaceContainsShape(space._space, shape._shape) for shape in space.shapes)
-    assert all(lib.cpSpaceContainsConstraint(space._space, joint._constraint) for joint in space.constraints)
-    assert (len(space.bodies), len(space.shapes), len(space.constraints)) == (
-        len(fresh.bodies),
-        len(fresh.shapes),
-        len(fresh.constraints),
-    )
+    assert len(space.bodies) == len(listing["bodies"]) - 1 and len(space.shapes) == len(listing["shapes"])
+    assert set(space.constraints) == {joint for robot in world.robots for joint in robot.parts[3:]}
     assert not any(lib.cpSpaceContainsConstraint(space._space, joint._constraint) for joint in old_joints)
-    assert not set(old_joints) & set(space.constraints)
 
 
 def test_without_chipmunk_setters_each_episode_builds_a_fresh_world(monkeypatch):

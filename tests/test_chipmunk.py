@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -145,6 +146,24 @@ def test_pymunks_step_is_needed_exactly_when_it_has_bookkeeping_to_do():
     assert not chipmunk.needs_pymunk_step(space)
     space.on_collision(1, 2, begin=lambda arbiter, space, data: None)
     assert chipmunk.needs_pymunk_step(space)
+
+
+@pytest.mark.parametrize("direct", [True, False])
+def test_place_body_puts_a_diverged_body_where_it_is_told(monkeypatch, direct):
+    """A body whose velocity went NaN has a NaN pose and rotation after a step; placing it
+    must give exactly the pose asked for (Chipmunk places a body through its rotation, so
+    the angle is set first), as a rejoining robot needs before its shape goes back into the
+    space's tree."""
+    monkeypatch.setattr(chipmunk, "DIRECT", direct and chipmunk.DIRECT)
+    space = pymunk.Space()
+    body = pymunk.Body(1.0, 1.0)
+    space.add(body, pymunk.Circle(body, 0.1))
+    chipmunk.set_body_velocity(body, math.nan, math.nan, math.nan)
+    space.step(0.1)
+    assert math.isnan(body.angle) and math.isnan(body.position.x)
+    chipmunk.place_body(body, 1.5, -0.25, 0.5)
+    assert chipmunk.body_pose(body) == (1.5, -0.25, 0.5)
+    assert (*body.velocity, body.angular_velocity) == (0.0, 0.0, 0.0)
 
 
 def test_body_pose_and_velocity_equal_pymunks():
