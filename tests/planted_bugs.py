@@ -701,6 +701,20 @@ BUGS = [
         "        lib.cpBodySetPosition(body._body, (x, y))\n        lib.cpBodySetAngle(body._body, angle)\n",
         "tests/test_chipmunk.py -k diverged",
     ),
+    (
+        "diva train warns of a late value peak whatever the actions, STOP or not",
+        "diva/method/pipeline.py",
+        "if not holds_stop(self.settings.actions) or 2 * len(late) <= len(self.peak_frames):",
+        "if 2 * len(late) <= len(self.peak_frames):",
+        "tests/test_pipeline.py -k peak",
+    ),
+    (
+        "the value's peak along a run is read one frame off",
+        "diva/method/selection.py",
+        "int(np.argmax(values[end - n : end]))",
+        "int(np.argmax(values[end - n : end])) + 1",
+        "tests/test_pipeline.py -k peak",
+    ),
 ]
 
 

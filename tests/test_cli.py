@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import sys
+import warnings
 
 import cv2
 import numpy as np
@@ -589,6 +590,22 @@ def test_train_warns_when_the_model_is_blind(tmp_path, capsys):
     messages = [str(w.message) for w in warned]
     assert any("100% of the frames have no FAST keypoint at threshold 120" in m for m in messages)
     assert any("every weight of the model is zero" in m for m in messages)
+
+
+def test_train_warns_when_the_value_peaks_past_the_start_of_the_runs(tmp_path):
+    """Undocking runs begin at the goal, where FAST at threshold 120 finds few keypoints, so a
+    linear value over their counts peaks later in the runs, and a model that can STOP stops
+    there (the docking stall); following runs' values peak at their start: no warning."""
+    given = ["--actions", "speed", "--threshold", "120", "--C", "1e-6", "--no-wrap", "--no-scale-search"]
+    dock, follow = tmp_path / "dock", tmp_path / "follow"
+    record = ["-q", "record", "--trajectories", "6", "--steps", "96"]
+    assert main([*record, "--task", "dock", "--out", str(dock)]) == 0
+    assert main([*record, "--out", str(follow)]) == 0
+    with pytest.warns(UserWarning, match="the value peaks at frame [1-9][0-9]* of the logged runs"):
+        assert main(["-q", "train", str(dock), *given, "--out", str(tmp_path / "d.npz")]) == 0
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="the value peaks")
+        assert main(["-q", "train", str(follow), *given, "--out", str(tmp_path / "f.npz")]) == 0
 
 
 def test_every_option_has_help_and_the_help_ends_with_examples():

@@ -106,3 +106,28 @@ def test_the_knee_is_the_runs_recorded_curves_and_fewer_runs_are_told_how_many_m
     assert trained.runs == KNEE_RUNS - 1 and "recording 1 more" in trained.more_runs()
     enough = TrainedPipeline(trained.model, trained.settings, None, ALL_GIVEN, KNEE_RUNS, 0.0)
     assert enough.more_runs() is None
+
+
+def test_value_peaks_are_each_runs_argmax_by_hand():
+    from types import SimpleNamespace
+
+    from diva.method.selection import value_peaks
+
+    X = np.array([[1, 0], [3, 1], [2, 0], [0, 0], [5, 5], [1, 1], [4, 0]], dtype=np.float64)
+    model = SimpleNamespace(weights=np.array([1.0, -1.0]))  # values 1, 2, 2, 0, 0, 0, 4
+    assert value_peaks(model, X, [3, 3, 1]) == (1, 0, 0)  # the first of ties, in each run
+    assert value_peaks(model, sp.csr_matrix(X), [3, 3, 1]) == (1, 0, 0)
+
+
+def test_a_value_peaking_past_the_runs_start_warns_only_a_model_that_can_stop():
+    def trained(actions, peaks):
+        settings = Settings(actions, 120, 1e-6, False, (1.0,))
+        return TrainedPipeline(None, settings, None, ALL_GIVEN, len(peaks), 0.0, peaks)
+
+    warning = trained("speed", (3, 18, 0, 40, 27)).stops_short()
+    assert warning.startswith("the value peaks at frame 18 of the logged runs (the median over 5)")
+    assert "speed actions" in warning
+    assert trained("spin", (0, 9, 12)).stops_short() is not None
+    assert trained("paper", (3, 18, 0, 40, 27)).stops_short() is None  # it cannot stop
+    assert trained("speed", (0, 1, 2, 30, 40)).stops_short() is None  # most runs peak at the start
+    assert trained("speed", (0, 30, 3, 2)).stops_short() is None  # half is not most

@@ -160,6 +160,10 @@ def train_selected(args, trajs) -> int:
     if trained.more_runs() is not None and not quiet:
         print(trained.more_runs(), file=sys.stderr)
     _warn_if_blind(trained.model, trained.blind_share)
+    if trained.stops_short() is not None:
+        import warnings
+
+        warnings.warn(trained.stops_short(), stacklevel=2)
     return 0
 
 

@@ -32,6 +32,7 @@ from diva.method.selection import (
     keypointless_share,
     select_pipeline,
     single_run_settings,
+    value_peaks,
 )
 from diva.method.settings import holds_stop
 from diva.method.training_data import Run
@@ -112,7 +113,8 @@ class TrainedPipeline:
 
     model: the fitted model; settings: its settings; selection: the selection that chose
     them (None when none ran); not_selected: why none ran (None when one did); runs: the
-    number of runs fitted on; blind_share: the share of their frames without a keypoint.
+    number of runs fitted on; blind_share: the share of their frames without a keypoint;
+    peak_frames: the frame at which the value peaks in each run (0 = its first).
     """
 
     model: ValueModel
@@ -121,6 +123,7 @@ class TrainedPipeline:
     not_selected: str | None
     runs: int
     blind_share: float
+    peak_frames: tuple[int, ...] = ()
 
     def notes(self) -> dict:
         """The model file's notes on how it was trained (without the logs' names)."""
@@ -144,6 +147,23 @@ class TrainedPipeline:
             f"followed the leader nearly as long as on the most runs measured, and fewer were not "
             f"measured (benchmarks/results/runs_recorded.json); recording {KNEE_RUNS - self.runs} "
             f"more may help"
+        )
+
+    def stops_short(self, start_frames: int = SelectionGrid.start_frames) -> str | None:
+        """A warning when the value peaks past the first ``start_frames`` frames in most runs
+        and the model's actions hold STOP, else None: the runs begin at the goal (Murphy's
+        law), and a controller that can wait stops where the value peaks, short of it."""
+        late = [frame for frame in self.peak_frames if frame >= start_frames]
+        if not holds_stop(self.settings.actions) or 2 * len(late) <= len(self.peak_frames):
+            return None
+        median = sorted(self.peak_frames)[len(self.peak_frames) // 2]
+        return (
+            f"the value peaks at frame {median} of the logged runs (the median over "
+            f"{len(self.peak_frames)}), not at their start, which the time order ranks first: a "
+            f"controller that can STOP ({self.settings.actions} actions) stops where the value "
+            "peaks, short of where the runs began. In the simulated docking task such models "
+            "stall 0.9-1.7 m from the dock, and the paper's actions, which cannot stop, dock; "
+            "try --actions paper, or another --threshold"
         )
 
     def summary(self) -> str:
@@ -180,9 +200,12 @@ def train_pipeline(
     selection = select_pipeline(runs, request.actions, request.grid(), progress, workers)
     best = selection.best
     chosen = Settings(selection.actions, best.threshold, best.C, best.wrap, best.scales)
-    return TrainedPipeline(selection.model, chosen, selection, None, len(runs), selection.blind_share)
+    return TrainedPipeline(
+        selection.model, chosen, selection, None, len(runs), selection.blind_share, selection.peak_frames
+    )
 
 
 def _fitted(runs: list[Run], settings: Settings, grid: SelectionGrid, why: str) -> TrainedPipeline:
     model, X = fit_settings(runs, settings, grid)
-    return TrainedPipeline(model, settings, None, why, len(runs), keypointless_share(X))
+    peaks = value_peaks(model, X, [len(run) for run in runs])
+    return TrainedPipeline(model, settings, None, why, len(runs), keypointless_share(X), peaks)

@@ -161,7 +161,8 @@ class Candidate:
 class PipelineSelection:
     """What :func:`select_pipeline` found: the chosen action set, every scored candidate
     (by action set, in grid order), the best, the model fitted with it on all runs, and
-    the share of the runs' frames in which its features find no keypoint."""
+    the share of the runs' frames in which its features find no keypoint, and the frame at
+    which its value peaks in each run (:func:`value_peaks`)."""
 
     actions: str
     grid: SelectionGrid
@@ -169,6 +170,7 @@ class PipelineSelection:
     best: Candidate
     model: ValueModel
     blind_share: float = 0.0
+    peak_frames: tuple[int, ...] = ()
 
     def best_of(self, actions: str) -> Candidate:
         """The best candidate of one action set for the chosen value (its threshold and C):
@@ -326,7 +328,8 @@ def select_pipeline(
     best = at_value[chosen]
     settings = Settings(chosen, best.threshold, best.C, best.wrap, best.scales)
     model, X = fit_settings(trajectories, settings, grid, (data[best.threshold], y, groups))
-    return PipelineSelection(chosen, grid, scored, best, model, keypointless_share(X))
+    peaks = value_peaks(model, X, [len(t) for t in trajectories])
+    return PipelineSelection(chosen, grid, scored, best, model, keypointless_share(X), peaks)
 
 
 def _score_grid(
@@ -484,6 +487,15 @@ def fit_settings(
     estimator = RankSVM(C=settings.C).fit(sp.csr_matrix(X, dtype=np.float64), y, groups)
     controller = controller_settings(settings.actions, settings.wrap, settings.scales, grid)
     return ValueModel(features, estimator, controller), X
+
+
+def value_peaks(model: ValueModel, X, lengths: list[int]) -> tuple[int, ...]:
+    """The frame (0 = the first) at which ``model``'s value is highest in each run, the
+    first of ties: X (N, n_features), dense or CSR, the runs' features stacked in order,
+    ``lengths`` their numbers of frames. By Murphy's law it is the first frame."""
+    values = np.asarray(X @ model.weights, dtype=np.float64).ravel()
+    ends = np.cumsum(lengths)
+    return tuple(int(np.argmax(values[end - n : end])) for n, end in zip(lengths, ends, strict=True))
 
 
 def keypointless_share(X) -> float:
