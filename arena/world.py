@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import numpy as np
 import pymunk
@@ -134,9 +133,7 @@ class World:
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.iterations = 15
-        if hasattr(
-            self.space, "solver_mode"
-        ):  # pymunk 7.4's default, pinned: another would change every episode
+        if hasattr(self.space, "solver_mode"):  # pymunk 7.4's default, pinned: another changes every episode
             self.space.solver_mode = pymunk.SolverMode.BASELINE
         self.space.collision_slop = 0.001
         self.space.damping = 1.0
@@ -221,10 +218,13 @@ class World:
         else:
             step_space(self.space, dt)
         steering = [robot.steering() for robot in robots]
-        substep = self.space.step if has_collision_handlers(self.space) else partial(step_space, self.space)
+        locked = has_collision_handlers(self.space)  # their callbacks need pymunk's lock
         for _ in range(1, self.config.substeps):
             steer(steering)
-            substep(dt)
+            if locked:
+                self.space.step(dt)
+            else:
+                step_space(self.space, dt)
         self.time += self.config.step_seconds
 
     def clearance(self, x: float, y: float, heading: float, length: float, radius: float) -> float:

@@ -683,8 +683,8 @@ BUGS = [
     (
         "the substeps after the first are Chipmunk's bare steps even with collision handlers",
         "arena/world.py",
-        "self.space.step if has_collision_handlers(self.space) else partial(step_space, self.space)",
-        "partial(step_space, self.space)",
+        "        locked = has_collision_handlers(self.space)  # their callbacks need pymunk's lock\n",
+        "        locked = False\n",
         "tests/test_arena.py -k lock",
     ),
     (

@@ -160,10 +160,7 @@ def train_selected(args, trajs) -> int:
     if trained.more_runs() is not None and not quiet:
         print(trained.more_runs(), file=sys.stderr)
     _warn_if_blind(trained.model, trained.blind_share)
-    if trained.stops_short() is not None:
-        import warnings
-
-        warnings.warn(trained.stops_short(), stacklevel=2)
+    _warn_if_it_stops_short(trained.stops_short())
     return 0
 
 
@@ -206,6 +203,14 @@ def _warn_if_blind(model, share: float) -> None:
             "every weight of the model is zero: it gives every view the same value and always drives AHEAD",
             stacklevel=2,
         )
+
+
+def _warn_if_it_stops_short(warning: str | None) -> None:
+    """The warning of a value that peaks past the runs' start (``TrainedPipeline.stops_short``)."""
+    import warnings
+
+    if warning is not None:
+        warnings.warn(warning, stacklevel=3)
 
 
 def train_paper(args, trajs) -> int:
