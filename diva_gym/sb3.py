@@ -1,4 +1,4 @@
-"""The native vector env as a Stable-Baselines3 ``VecEnv`` (needs ``diva-rl[rl]``).
+"""The native vector env as a Stable-Baselines3 ``VecEnv`` (needs ``diva-rl[bench]``: SB3 and torch).
 
     from stable_baselines3 import PPO
     from diva_gym.sb3 import make_sb3_vec_env
@@ -37,6 +37,8 @@ class SB3VecEnv(VecEnv):
                 "SB3VecEnv needs a vector env made with autoreset_mode='SameStep', "
                 f"got {venv.autoreset_mode.value!r}"
             )
+        if not venv.copy:  # SB3 keeps the last observations while the next step is taken
+            raise ValueError("SB3VecEnv needs a vector env made with copy=True, got copy=False")
         self.venv = venv
         self.render_mode = venv.render_mode
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)

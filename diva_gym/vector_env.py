@@ -9,11 +9,14 @@ from __future__ import annotations
 from typing import Any
 
 import cv2
+import gymnasium as gym
 import numpy as np
+from gymnasium.error import ClosedEnvironmentError
 from gymnasium.spaces import Box
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from diva_gym import DOCK_ENV_ID, ENV_ID
 from diva_gym.dock_env import DiVADockEnv
 from diva_gym.follow_env import DiVAFollowEnv
 from diva_gym.vector_workers import WorkerShards
@@ -83,6 +86,7 @@ class ArenaVectorEnv(VectorEnv):
     """
 
     env_class: type = DiVAFollowEnv
+    env_id: str = ENV_ID  # whose registered time limit applies
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(
@@ -99,6 +103,8 @@ class ArenaVectorEnv(VectorEnv):
         **env_kwargs: Any,
     ) -> None:
         self.num_envs = _count("num_envs", num_envs, MAX_NUM_ENVS)
+        if max_episode_steps is None:  # as gymnasium.make: the registered time limit
+            max_episode_steps = registered_time_limit(self.env_id)
         self.max_episode_steps = (
             None if max_episode_steps is None else _count("max_episode_steps", max_episode_steps, 10**9)
         )
@@ -204,15 +210,21 @@ class ArenaVectorEnv(VectorEnv):
 
     # -- the Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        self._check_open("reset")
         seeds = _seeds(seed, self.num_envs)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset options must be a dict, got {type(options).__name__}: {options!r}")
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if mask is None:
             mask = np.ones(self.num_envs, dtype=np.bool_)
-        else:
-            mask = np.asarray(mask)
-            if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
-                raise ValueError(f"reset_mask must be a bool array of shape ({self.num_envs},), got {mask!r}")
+        elif (
+            not (isinstance(mask, np.ndarray) and mask.shape == (self.num_envs,) and mask.dtype == np.bool_)
+            or not mask.any()
+        ):  # as SyncVectorEnv checks it
+            raise ValueError(
+                f"reset_mask must be a numpy bool array of shape ({self.num_envs},) with a True, got {mask!r}"
+            )
         if self._shards is None:
             entries = self._reset_entries(seeds, mask, options or None)
         else:
@@ -232,6 +244,7 @@ class ArenaVectorEnv(VectorEnv):
 
     def step(self, actions):
         """Step every arena (in the worker processes, with ``workers``)."""
+        self._check_open("step")
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,):
             raise ValueError(f"actions must have shape ({self.num_envs},), got {actions.shape}")
@@ -276,6 +289,10 @@ class ArenaVectorEnv(VectorEnv):
             batched = self._add_info(batched, info, i)
         return batched
 
+    def _check_open(self, what: str) -> None:
+        if self.closed:
+            raise ClosedEnvironmentError(f"{type(self).__name__}.{what}() after close()")
+
     def _output(self) -> np.ndarray:
         return self._observations.copy() if self.copy else self._observations
 
@@ -283,6 +300,7 @@ class ArenaVectorEnv(VectorEnv):
         """Each arena's rgb_array picture, in arena order (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
             return None
+        self._check_open("render")
         if self._shards is not None:
             return self._shards.render()
         return tuple(env.render() for env in self.envs)
@@ -297,12 +315,15 @@ class ArenaVectorEnv(VectorEnv):
         arenas = [int(i) for i in arenas]
         if any(not 0 <= i < self.num_envs for i in arenas) or arenas != sorted(set(arenas)):
             raise ValueError(f"arenas must be ascending numbers from 0 to {self.num_envs - 1}, got {arenas}")
+        self._check_open("call")
         if self._shards is not None:
             return self._shards.call(arenas, name, args, kwargs)
         results = []
         for i in arenas:
             value = getattr(self.envs[i], name)
             results.append(value(*args, **kwargs) if callable(value) else value)
+            if name == "reset":  # as in SyncVectorEnv, whose TimeLimit wrapper restarts its count
+                self._elapsed[i] = 0
         return tuple(results)
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
@@ -317,6 +338,7 @@ class ArenaVectorEnv(VectorEnv):
             values = [values] * self.num_envs
         if len(values) != self.num_envs:
             raise ValueError(f"set_attr got {len(values)} values for {self.num_envs} envs")
+        self._check_open("set_attr")
         if self._shards is not None:
             self._shards.set_attr(name, list(values))
             return
@@ -338,11 +360,19 @@ class ArenaVectorEnv(VectorEnv):
 class DiVAFollowVectorEnv(ArenaVectorEnv):
     __doc__ = ArenaVectorEnv.__doc__
     env_class = DiVAFollowEnv
+    env_id = ENV_ID
 
 
 class DiVADockVectorEnv(ArenaVectorEnv):
     __doc__ = ArenaVectorEnv.__doc__
     env_class = DiVADockEnv
+    env_id = DOCK_ENV_ID
+
+
+def registered_time_limit(env_id: str) -> int | None:
+    """``env_id``'s registered ``max_episode_steps`` (None if it has none or is not registered)."""
+    spec = gym.registry.get(env_id)
+    return None if spec is None else spec.max_episode_steps
 
 
 def _shape(name: str, value) -> tuple[int, int] | None:
@@ -379,4 +409,10 @@ def _seeds(seed: int | list[int | None] | None, n: int) -> list[int | None]:
     return seeds
 
 
-__all__ = ["ArenaVectorEnv", "DiVADockVectorEnv", "DiVAFollowVectorEnv", "MAX_NUM_ENVS"]
+__all__ = [
+    "ArenaVectorEnv",
+    "DiVADockVectorEnv",
+    "DiVAFollowVectorEnv",
+    "MAX_NUM_ENVS",
+    "registered_time_limit",
+]

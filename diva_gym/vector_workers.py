@@ -112,6 +112,18 @@ def encode(number: int, status: str, value: Any) -> bytes:
     return pickle.dumps((number, status, inner), protocol=pickle.HIGHEST_PROTOCOL)
 
 
+def encode_request(number: int, command: str, payload: Any) -> bytes:
+    """A request, as :func:`encode` makes an answer, but a payload that cannot be pickled
+    raises a TypeError naming the command, so that nothing is sent or run."""
+    try:
+        inner = pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as error:  # noqa: BLE001  (pickle raises several kinds)
+        raise TypeError(
+            f"the vector env's {command!r} request cannot be sent to its workers: {error}"
+        ) from error
+    return pickle.dumps((number, command, inner), protocol=pickle.HIGHEST_PROTOCOL)
+
+
 def decode(message: bytes) -> tuple[int, str, Any]:
     number, status, inner = pickle.loads(message)
     try:
@@ -190,7 +202,8 @@ class WorkerShards:
         holds one message at a time, and its answer is dropped: the channels stay in step
         whatever happens between a request and its answer."""
         self._number += 1
-        messages = [encode(self._number, command, payload) for payload in payloads]  # all, before sending any
+        # all, before sending any or running local_call: a payload that cannot be sent changes nothing
+        messages = [encode_request(self._number, command, payload) for payload in payloads]
         sent = []
         for i, (process, channel, message) in enumerate(
             zip(self._processes, self._requests, messages, strict=True)

@@ -419,3 +419,96 @@ def test_resized_observations_are_gymnasiums_resize_of_the_single_envs():
                 single = env.reset()[0]
             np.testing.assert_array_equal(obs[i], single)
     assert venv.observation_space.contains(obs)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "vector_class", "limit"),
+    [
+        ("DiVAFollow-v0", DiVAFollowVectorEnv, 1000),
+        ("DiVADock-v0", DiVADockVectorEnv, 200),
+    ],
+)
+def test_no_time_limit_given_is_the_registered_one_as_in_gymnasium_make(env_id, vector_class, limit):
+    """gymnasium.make(id, max_episode_steps=None) keeps the registered limit (1000 and 200 steps,
+    diva_gym's registration table); so do make_vec and the class itself."""
+    assert gym.make(env_id, max_episode_steps=None)._max_episode_steps == limit
+    for venv in (gym.make_vec(env_id, num_envs=1, max_episode_steps=None), vector_class(1)):
+        assert venv.max_episode_steps == limit
+        venv.close()
+
+
+def test_the_sb3_adapter_refuses_a_vector_env_that_returns_its_own_buffer():
+    """SB3 keeps the last observations while it takes the next step: a buffer that the step
+    overwrites would pair each action with the next view."""
+    pytest.importorskip("stable_baselines3")
+    from diva_gym.sb3 import SB3VecEnv, make_sb3_vec_env
+
+    with pytest.raises(ValueError, match="copy=True, got copy=False"):
+        make_sb3_vec_env("DiVAFollow-v0", n_envs=1, copy=False)
+    venv = DiVAFollowVectorEnv(1, autoreset_mode="SameStep")
+    env = SB3VecEnv(venv)  # copy=True, the default: observations are the caller's
+    first = env.reset()
+    kept = first.copy()
+    env.step(np.array([1]))
+    np.testing.assert_array_equal(first, kept)
+    env.close()
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_calling_reset_restarts_the_time_limit_as_in_sync_vector_env(workers):
+    """SyncVectorEnv.call("reset") reaches each env through its TimeLimit, which restarts its
+    count: the step after it is not truncated."""
+    sync = gym.make_vec("DiVAFollow-v0", num_envs=2, vectorization_mode="sync", max_episode_steps=3)
+    venv = DiVAFollowVectorEnv(2, max_episode_steps=3, workers=workers)
+    truncations = []
+    for env in (sync, venv):
+        env.reset(seed=0)
+        env.step(np.array([0, 0]))
+        env.step(np.array([0, 0]))
+        env.call("reset", seed=5)
+        truncations.append(env.step(np.array([0, 0]))[3].tolist())
+        env.close()
+    assert truncations == [[False, False], [False, False]]
+
+
+def test_a_request_that_cannot_be_sent_changes_no_arena():
+    """A value for the worker's arena that cannot be pickled is refused before this process's
+    share is touched, with the request named."""
+    venv = DiVAFollowVectorEnv(2, workers=1)
+    venv.reset(seed=0)
+    with pytest.raises(TypeError, match="'set_attr' request cannot be sent"):
+        venv.set_attr("hook", [1, lambda: 1])  # arena 0 is this process's, arena 1 the worker's
+    assert not hasattr(venv._shards.local.envs[0], "hook")
+    venv.set_attr("hook", [1, 2])
+    assert venv.get_attr("hook") == (1, 2)
+    venv.step(np.array([0, 0]))  # the channels are still in step
+    venv.close()
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_a_closed_vector_env_says_so(workers):
+    from gymnasium.error import ClosedEnvironmentError
+
+    venv = DiVAFollowVectorEnv(2, workers=workers)
+    venv.reset(seed=0)
+    venv.close()
+    for call in (lambda: venv.step(np.array([0, 0])), lambda: venv.reset(seed=0), lambda: venv.call("steps")):
+        with pytest.raises(ClosedEnvironmentError, match="after close"):
+            call()
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ([1], "reset options must be a dict, got list"),
+        ([("start_distance", 1.2)], "reset options must be a dict, got list"),
+        ({"reset_mask": [True, False]}, "reset_mask must be a numpy bool array"),
+        ({"reset_mask": np.array([False, False])}, "with a True"),
+        ({"reset_mask": np.array([1, 0])}, "reset_mask must be a numpy bool array"),
+    ],
+)
+def test_reset_options_are_checked_as_sync_vector_env_checks_them(options, message):
+    venv = DiVAFollowVectorEnv(2)
+    with pytest.raises(ValueError, match=message):
+        venv.reset(seed=0, options=options)
+    venv.close()
