@@ -45,7 +45,11 @@ class DiVAFollowEnv(ArenaEnv):
     | 5   | SPIN_LEFT  | the same turn in place, counter-clockwise                    | spin               |
 
     13.0 deg = atan(64 / f) for the focal length f = 277 px: one turn shifts the view
-    by 64 px at its centre. An action outside the space raises a `ValueError`.
+    by 64 px at its centre. The robot reaches a new command within the first of the step's
+    five 0.1 s physics substeps, moving meanwhile as the last step left it: a fifth of each
+    action carries into the next step (without drift, from rest AHEAD moves 0.048 m, not
+    0.06; STOP after LEFT still moves 0.012 m and turns 2.6 deg). An action outside the
+    space raises a `ValueError`.
 
     ## Observation Space
 

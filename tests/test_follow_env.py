@@ -105,6 +105,32 @@ def test_spin_action_set_turns_in_place():
         speed.step(Action.SPIN_LEFT)  # the speed set has no spins
 
 
+def test_a_fifth_of_each_action_carries_into_the_next_step():
+    """Without drift, the robot reaches a new command within the first of the step's 5
+    substeps and keeps the last step's motion meanwhile (as the docs say): from rest, AHEAD
+    covers 4/5 of its 0.12 m/s x 0.5 s = 0.06 m; STOP after LEFT, 1/5 of LEFT's arc (0.012 m,
+    13.0 / 5 = 2.6 deg); LEFT after AHEAD turns 4/5 of 13.0 deg."""
+    env = gym.make(
+        "DiVAFollow-v0",
+        actions="speed",
+        leader="go_ahead",
+        layout="empty",
+        drift={"slip_std": 0.0, "calibration_std": 0.0},
+    ).unwrapped
+    env.reset(seed=3)
+    turn = np.degrees(np.arctan(64 / (160 / np.tan(np.radians(30)))))  # 13.0 deg
+    moves = []
+    for action in (Action.AHEAD, Action.LEFT, Action.STOP, Action.AHEAD):
+        before = env.arena.world.follower.pose.copy()
+        env.step(action)
+        after = env.arena.world.follower.pose
+        moves.append((np.hypot(*(after[:2] - before[:2])), np.degrees(after[2] - before[2])))
+    expected = [(0.048, 0.0), (0.06, 0.8 * turn), (0.012, 0.2 * turn), (0.048, 0.0)]
+    moves, expected = np.array(moves), np.array(expected)
+    np.testing.assert_allclose(moves[:, 0], expected[:, 0], atol=5e-4)  # m
+    np.testing.assert_allclose(moves[:, 1], expected[:, 1], atol=0.02)  # deg
+
+
 def test_the_paper_action_set_keeps_its_episodes():
     """Adding STOP to the arena changes nothing for the paper's three actions (recorded hash)."""
     env = gym.make("DiVAFollow-v0", layout=None)
