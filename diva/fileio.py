@@ -11,6 +11,16 @@ from pathlib import Path
 from typing import IO, Any
 
 
+def made_public(path: Path | str, folder: bool = False) -> Path:
+    """Give a file from ``mkstemp`` (0600) or a folder from ``mkdtemp`` (0700) the mode
+    ``open()`` or ``mkdir()`` would have given it: 0666 or 0777 less the process's umask,
+    so that what a command writes reads like anything else the user makes."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, (0o777 if folder else 0o666) & ~mask)
+    return Path(path)
+
+
 def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
     """Call ``write`` on a temporary file beside ``path``, then rename it onto ``path``.
 
@@ -20,7 +30,7 @@ def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
+        made_public(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -48,10 +58,17 @@ def write_json(path: Path, data: Any) -> None:
     atomic_write(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
 
 
+MAX_JSON_BYTES = 64 * 2**20  # a format-checked JSON file larger than this is refused unread
+
+
 def read_format_json(path: Path, fmt: str, version: int | tuple[int, ...], error: type[Exception]) -> dict:
     """Read a JSON object whose 'format' field must match and whose 'version' must be
-    ``version`` (or one of them); else ``error`` with a message naming the file and the field."""
+    ``version`` (or one of them); else ``error`` with a message naming the file and the field.
+    A file of more than MAX_JSON_BYTES is refused before it is read."""
     versions = (version,) if isinstance(version, int) else tuple(version)
+    size = path.stat().st_size
+    if size > MAX_JSON_BYTES:
+        raise error(f"{path}: {size:,} bytes; a {fmt} file of at most {MAX_JSON_BYTES:,} is read")
     try:
         meta = json.loads(path.read_text())
     except (ValueError, RecursionError) as exc:  # bad JSON or UTF-8, huge integers, nesting

@@ -229,7 +229,7 @@ def _edit_steps(path, row: int, column: str, value: str) -> None:
         ("bearing", "7", "'bearing' out of range"),
         ("gt_action", "9", "'gt_action' out of range"),
         ("visible", "2", "'visible' must be 0 or 1"),
-        ("action", "7", "actions must be among"),
+        ("action", "7", r"column 'action' out of range at row 3: 7 \(actions are 0 AHEAD"),
     ],
 )
 def test_steps_csv_columns_are_range_checked(tmp_path, column, value, message):
@@ -337,5 +337,37 @@ def test_image_names_with_other_digits_are_ordered_not_a_crash(tmp_path):
 def test_a_huge_action_value_is_a_log_error(tmp_path):
     path = write_trajectory(small_trajectory(5), tmp_path / "log")
     _edit_steps(path, 1, "action", "9" * 40)
-    with pytest.raises(LogError, match=r"log: actions must be integers"):
+    with pytest.raises(LogError, match=r"log/steps.csv: column 'action' must hold numbers"):
+        read_trajectory(path)
+
+
+def test_a_blank_line_ends_a_steps_csv_but_cannot_sit_between_rows(tmp_path):
+    path = write_trajectory(small_trajectory(5), tmp_path / "log")
+    steps = path / "steps.csv"
+    lines = steps.read_text().splitlines()
+    steps.write_text("\n".join(lines) + "\n\n\n")  # an editor's trailing newlines
+    assert len(read_trajectory(path)) == 5
+    steps.write_text("\n".join(lines[:3] + [""] + lines[3:]) + "\n")
+    with pytest.raises(LogError, match=r"steps.csv: row 2 is a blank line, and rows follow it"):
+        read_trajectory(path)
+
+
+def test_a_csv_field_over_the_csv_limit_is_named_as_such(tmp_path):
+    import csv
+
+    path = write_trajectory(small_trajectory(5), tmp_path / "log")
+    _edit_steps(path, 1, "time_s", "1" * (csv.field_size_limit() + 1))
+    with pytest.raises(LogError, match=r"steps.csv: not a readable CSV file \(field larger than field limit"):
+        read_trajectory(path)
+
+
+def test_a_huge_meta_json_is_refused_unread(tmp_path, monkeypatch):
+    import diva.fileio
+
+    path = write_trajectory(small_trajectory(3), tmp_path / "log")
+    size = (path / "meta.json").stat().st_size
+    monkeypatch.setattr(diva.fileio, "MAX_JSON_BYTES", size - 1)
+    with pytest.raises(
+        LogError, match=rf"meta.json: {size:,} bytes; a diva-trajectory file of at most {size - 1:,}"
+    ):
         read_trajectory(path)

@@ -215,7 +215,7 @@ def test_two_exports_to_one_video_leave_one_whole_run(tmp_path, logs):
 def test_evaluate_and_demo_refuse_a_folder_that_holds_anything(tmp_path, capsys):
     (tmp_path / "results.json").write_text("{}")
     for command in ("evaluate", "demo"):
-        err = one_line_error(capsys, "-q", command, "--out", str(tmp_path), "--trajectories", "1")
+        err = one_line_error(capsys, "-q", command, "--out", str(tmp_path), "--trajectories", "2")
         assert "holds" in err and "--out" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json"]
 
@@ -347,3 +347,175 @@ def test_a_version_1_models_metadata_has_a_size_cap(tmp_path, model):
     (tmp_path / "old.json").write_text(json.dumps(meta))
     with pytest.raises(ModelFileError, match="old.json: .*bytes, more than a model's metadata"):
         ValueModel.load(tmp_path / "old.npz")
+
+
+# --------------------------------------------------------------------------------------------
+# from a review of the command line (bad input, partial outputs)
+# --------------------------------------------------------------------------------------------
+def test_a_failed_evaluate_leaves_no_folder_that_would_block_its_rerun(tmp_path, capsys):
+    """A --logs folder that holds no run fails after the run made its folders: they go, so the
+    same command runs again once the logs are fixed."""
+    empty = tmp_path / "empty_logs"
+    empty.mkdir()
+    out = tmp_path / "results"
+    args = ["--out", str(out), "--logs", str(empty), "--trajectories", "2", "--steps", "8", "--episodes", "1"]
+    err = one_line_error(capsys, "-q", "evaluate", *args, "--held-out-episodes", "0", "--iterate-runs", "0")
+    assert "empty_logs" in err and not out.exists()
+    err = one_line_error(capsys, "-q", "demo", "--out", str(out), "--steps", "999999999")
+    assert "--steps: must be in [2, 1000000]" in err and not out.exists()
+
+
+def test_a_source_given_twice_or_inside_another_is_refused(tmp_path, capsys, logs):
+    for twice in (
+        [str(logs), str(logs / "traj_000")],
+        [str(logs / "traj_000"), str(logs / "traj_000") + "/"],
+    ):
+        err = one_line_error(capsys, "-q", "train", *twice, "--out", str(tmp_path / "m.npz"))
+        assert "which is or holds the same runs" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["train", "LOGS", "--threshold", "300"], "--threshold: must be in [1, 255], got 300"),
+        (["replay", "LOGS", "--model", "MODEL", "--gap", "1e300"], "--gap: must be in [0.001, 86400]"),
+        (["evaluate", "--trajectories", "1"], "--trajectories: must be in [2, 10000], got 1"),
+    ],
+)
+def test_options_out_of_range_are_refused_by_the_parser(tmp_path, capsys, logs, model, args, message):
+    given = [str(logs) if a == "LOGS" else str(model) if a == "MODEL" else a for a in args]
+    assert message in one_line_error(capsys, "-q", *given, "--out", str(tmp_path / "o.npz"))
+
+
+def test_record_under_a_file_names_the_file(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("")
+    err = one_line_error(capsys, "-q", "record", "--out", str(tmp_path / "notes.txt" / "logs"))
+    assert "notes.txt is a file, so no folder can be made under it" in err
+
+
+def test_export_checks_the_dataset_id_first_and_writes_the_video_at_its_frames_rate(tmp_path, capsys, logs):
+    """A bad --minari id is refused before the video is written; the video's rate is that of
+    the frames read: the log's own 2 Hz, though --rate asks for 4 (a log slower than the
+    control rate keeps its frames), and a 30 fps video read at 10 Hz is written at 10."""
+    video = tmp_path / "run.mkv"
+    err = one_line_error(
+        capsys, "-q", "export", str(logs / "traj_000"), "--video", str(video), "--minari", "bad id"
+    )
+    assert "must look like 'namespace/name-v0'" in err and not video.exists()
+    assert main(["-q", "export", str(logs / "traj_000"), "--video", str(video), "--rate", "4"]) == 0
+    assert cv2.VideoCapture(str(video)).get(cv2.CAP_PROP_FPS) == 2.0
+    fast = tmp_path / "fast.avi"  # 24 frames at 30 fps: 0.77 s, 8 control steps at 10 Hz
+    writer = cv2.VideoWriter(str(fast), cv2.VideoWriter_fourcc(*"FFV1"), 30, (320, 240), isColor=False)
+    for k in range(24):
+        writer.write(np.full((240, 320), 10 * k, np.uint8))
+    writer.release()
+    again = tmp_path / "again.mkv"
+    assert main(["-q", "export", str(fast), "--video", str(again), "--rate", "10"]) == 0
+    capture = cv2.VideoCapture(str(again))
+    assert (capture.get(cv2.CAP_PROP_FPS), capture.get(cv2.CAP_PROP_FRAME_COUNT)) == (10.0, 8.0)
+
+
+def test_what_commands_write_is_as_readable_as_what_the_user_makes(tmp_path, logs):
+    """mkdtemp and mkstemp make 0700 folders and 0600 files; the outputs get the umask's mode."""
+    old = os.umask(0o022)
+    try:
+        assert (
+            main(["-q", "record", "--out", str(tmp_path / "rec"), "--trajectories", "1", "--steps", "3"]) == 0
+        )
+        assert main(["-q", "export", str(logs / "traj_000"), "--video", str(tmp_path / "v.mkv")]) == 0
+    finally:
+        os.umask(old)
+    modes = {p.name: p.stat().st_mode & 0o777 for p in (tmp_path / "rec", tmp_path / "rec" / "traj_000")}
+    assert modes == {"rec": 0o755, "traj_000": 0o755}
+    assert (tmp_path / "v.mkv").stat().st_mode & 0o777 == 0o644
+
+
+def test_opencvs_own_log_lines_stay_off_standard_error(tmp_path, capfd, model):
+    """A file that is no video: FFmpeg would print "moov atom not found" before the error."""
+    fake = tmp_path / "fake.mp4"
+    fake.write_bytes(b"\0" * 4096)
+    code = subprocess.run(
+        [sys.executable, "-m", "diva", "replay", str(fake), "--model", str(model)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert code.returncode == 2 and code.stderr.count("\n") == 1, code.stderr
+    assert "fake.mp4: not a log folder nor a video" in code.stderr
+
+
+def test_padding_a_strip_is_bounded_before_it_is_made():
+    from diva.sources.trajectory import MAX_FRAME_PIXELS, fit_frame
+
+    strip = np.zeros((1, 100_000), np.uint8)  # padded to 4:3: 100000 x 75000 pixels
+    with pytest.raises(
+        LogError, match=r"strip: frame is 100000x1: padded to 4:3 it would hold 7,500,000,000"
+    ):
+        fit_frame(strip, "strip", False, "pad")
+    assert 100_000 * 75_000 > MAX_FRAME_PIXELS
+    assert fit_frame(strip, "strip", False, "crop")[0].shape == (240, 320)  # a crop allocates nothing
+
+
+def test_minari_infos_of_the_wrong_kind_or_length_and_huge_counts_are_named(tmp_path):
+    from diva.sources.minari_datasets import _trajectory, check_dataset_size
+
+    frames = np.zeros((3, 240, 320, 1), np.uint8)
+    for infos, message in (
+        ({"action": np.array([0, 0.5, 0])}, r"column 'action' out of range at row 1: 0.5"),
+        ({"bearing": np.array([b"a", b"b", b"c"])}, "column 'bearing' must hold numbers"),
+        ({"time_s": np.array(["0", "x", "1"])}, "column 'time_s' must hold numbers"),
+        ({"visible": np.array([1.0, 0.3, 0.0])}, r"column 'visible' out of range at row 1: 0.3"),
+        ({"distance": np.array([0.5, 0.5])}, r"infos\['distance'\] has shape \(2,\) for 3 observations"),
+    ):
+        with pytest.raises(LogError, match=message):
+            _trajectory(SimpleNamespace(observations=frames, infos=infos), {}, "ep 1", "crop")
+    with pytest.raises(LogError, match="ep 2: no observations"):
+        _trajectory(
+            SimpleNamespace(observations=np.zeros((0, 240, 320), np.uint8), infos={}), {}, "ep 2", "crop"
+        )
+    (tmp_path / "metadata.json").write_text(json.dumps({"total_episodes": 10**9}))
+    with pytest.raises(LogError, match="'total_episodes' is 1000000000; at most 100,000"):
+        check_dataset_size(tmp_path / "metadata.json", tmp_path)
+
+
+def test_an_image_folders_times_are_numbers_as_a_csv_writes_them(tmp_path, capsys, model):
+    for k in range(4):
+        cv2.imwrite(str(tmp_path / f"{k:03d}.png"), np.zeros((240, 320), np.uint8))
+    (tmp_path / "steps.csv").write_text("time_s\n0\n0.5\n1_0\n10.5\n")
+    err = one_line_error(capsys, "-q", "replay", str(tmp_path), "--model", str(model))
+    assert "column 'time_s' at row 2: '1_0' is not a number" in err
+
+
+def test_training_on_a_run_of_one_frame_names_its_source(tmp_path, capsys):
+    one = tmp_path / "one"
+    one.mkdir()
+    cv2.imwrite(str(one / "000.png"), np.zeros((240, 320), np.uint8))
+    err = one_line_error(capsys, "-q", "train", str(one), "--out", str(tmp_path / "m.npz"))
+    assert f"{one}: 1 step(s) at 2 Hz; each run needs 2 or more" in err
+
+
+def test_a_scale_search_of_too_many_zooms_is_refused():
+    from diva.method.settings import ControllerSettings
+
+    with pytest.raises(ValueError, match="scales must be a tuple of 1 to 16 numbers"):
+        ControllerSettings(actions="paper", scales=(1.0,) * 17)
+    assert ControllerSettings(actions="paper", scales=(1.0, 0.7)).scales == (1.0, 0.7)
+
+
+def test_a_multi_line_library_error_is_printed_on_one_line():
+    from diva.cli import one_line
+
+    assert (
+        one_line("Could not load YAML:\n  while parsing\n\n  line 2 ")
+        == "Could not load YAML:; while parsing; line 2"
+    )
+
+
+def test_workers_and_a_record_folder_that_exists_are_refused_plainly(tmp_path, capsys, model):
+    err = one_line_error(capsys, "-q", "run", "--model", str(model), "--workers", "100000")
+    assert "--workers: must be in [1, 256], got 100000" in err
+    taken = tmp_path / "seen"
+    taken.mkdir()
+    err = one_line_error(capsys, "-q", "live", "--model", str(model), "--source", "0", "--record", str(taken))
+    assert f"--record {taken}: already exists (give a new log folder)" in err

@@ -162,8 +162,13 @@ def test_a_folder_of_bags_and_log_folders_reads_as_all_of_them_by_name(recording
     assert [t.meta.get("origin", "").endswith("b_morning.bag") for t in read] == [False] * 3 + [True] * 3 + [
         False
     ]
-    (root / "notes").mkdir()  # a folder that is no run: the folder is not a folder of runs
-    with pytest.raises(LogError, match="robot_runs: holds neither"):
+    (root / "notes").mkdir()  # a folder that is no run among runs: named, not the folder
+    with pytest.raises(
+        LogError, match=r"robot_runs/notes: in the folder of runs .*robot_runs, not a run: it holds no"
+    ):
+        read_trajectories([root])
+    (root / "notes" / "meta.json").write_text("{}")  # a log folder that lost its steps.csv
+    with pytest.raises(LogError, match=r"robot_runs/notes: .* meta.json but no steps.csv"):
         read_trajectories([root])
 
 

@@ -53,6 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def one_line(message: str) -> str:
+    """An error message on one line: a library's multi-line text (a YAML parser's, say)
+    joined with "; "."""
+    return "; ".join(line.strip() for line in message.splitlines() if line.strip())
+
+
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
@@ -65,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     warnings.formatwarning = lambda message, *args, **kwargs: f"{prefix}: warning: {message}\n"
     from diva.errors import LogError
     from diva.method.model_file import ModelFileError
+    from diva.sources.video import quiet_video_logs
+
+    quiet_video_logs()
 
     try:
         return args.func(args)
@@ -72,7 +81,10 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     except (CommandError, LogError, ModelFileError, ValueError, OSError, RuntimeError) as exc:
-        print(f"{prefix}: error: {exc}", file=sys.stderr)
+        print(f"{prefix}: error: {one_line(str(exc))}", file=sys.stderr)
+        return 2
+    except MemoryError as exc:  # a source or a size beyond this machine's memory
+        print(f"{prefix}: error: out of memory ({one_line(str(exc)) or 'no detail'})", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("diva: interrupted", file=sys.stderr)

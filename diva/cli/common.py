@@ -13,6 +13,8 @@ import os
 from pathlib import Path
 
 MAX_EPISODES = 100_000  # per command: the seeded tasks are listed before the first one runs
+MAX_GAP_S = 86_400.0  # --gap: a day without a frame
+MAX_WORKERS = 256  # --workers: processes started at once
 
 LOGS_HELP = (
     "log folders, a folder of log folders, image folders, videos, ROS bags (.bag, ROS 2 bag folders) "
@@ -183,7 +185,7 @@ def source_options() -> argparse.ArgumentParser:
     group.add_argument("--topic", help="a ROS bag's image topic (default: the bag's only one)")
     group.add_argument(
         "--gap",
-        type=positive(float),
+        type=between(1e-3, MAX_GAP_S),
         default=DEFAULT_GAP_S,
         help="seconds without a frame that start a new trajectory in a ROS bag",
     )
@@ -200,9 +202,10 @@ def source_settings(args):
         raise CommandError(f"--rate/--fps: {exc}") from None
 
 
-def load_logs(args, paths: list[str]):
+def load_logs(args, paths: list[str], min_steps: int = 1):
     """The trajectories of ``paths`` read with the source options of ``args``; one line on
-    standard error for each path says what it held and what was kept."""
+    standard error for each path says what it held and what was kept. A run of fewer than
+    ``min_steps`` control steps is refused, naming its path."""
     import sys
 
     from diva.sources.minari_datasets import is_dataset
@@ -211,14 +214,37 @@ def load_logs(args, paths: list[str]):
     for p in paths:
         if not Path(p).exists() and not is_dataset(p):
             raise CommandError(f"{p}: no such log folder, video, ROS bag or local Minari dataset")
+    check_distinct_sources(paths)
     options = source_settings(args)
     out = []
     for p in paths:
         trajs = read_trajectories([p], options=options)
         if not args.quiet:
             print(describe_source(p, trajs, options.rate), file=sys.stderr)
+        short = next((k for k, t in enumerate(trajs) if len(t) < min_steps), None)
+        if short is not None:
+            which = f"run {short} of {p}" if len(trajs) > 1 else p
+            raise CommandError(
+                f"{which}: {len(trajs[short])} step(s) at {options.rate:g} Hz; each run needs "
+                f"{min_steps} or more (training ranks pairs of steps)"
+            )
         out += trajs
     return out
+
+
+def check_distinct_sources(paths: list[str]) -> None:
+    """Refuse a source given twice, or given beside a folder that holds it: its runs would
+    be ranked twice, and land in two folds of the selection."""
+    seen: list[tuple[Path, str]] = []
+    for given in paths:
+        where = _input_path(given).resolve()
+        for earlier, earlier_given in seen:
+            if where == earlier or earlier in where.parents or where in earlier.parents:
+                raise CommandError(
+                    f"{given}: given with {earlier_given}, which is or holds the same runs: "
+                    "each run would be counted twice"
+                )
+        seen.append((where, given))
 
 
 def describe_source(path: str, trajs: list, rate: float) -> str:
@@ -274,8 +300,12 @@ def check_model_output(out: str, inputs: tuple[str, ...]) -> None:
         check_output(str(file), "--out", inputs)
     copy = npz.with_suffix(".json")
     if copy.exists():
+        from diva.fileio import MAX_JSON_BYTES
+
         try:
-            ours = json.loads(copy.read_text()).get("format") == FORMAT
+            ours = (
+                copy.stat().st_size <= MAX_JSON_BYTES and json.loads(copy.read_text()).get("format") == FORMAT
+            )
         except (OSError, ValueError, AttributeError):
             ours = False
         if not ours:

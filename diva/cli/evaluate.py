@@ -6,9 +6,19 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from diva.cli.common import MAX_EPISODES, CommandError, bounded, check_output, non_negative, path, positive
+from diva.cli.common import (
+    MAX_EPISODES,
+    MAX_WORKERS,
+    CommandError,
+    bounded,
+    check_output,
+    non_negative,
+    path,
+    positive,
+)
 
 DEMO_DIR = "diva-demo"
+MAX_TRAJECTORIES = 10_000  # runs of each protocol: each is recorded, trained on and kept in memory
 COMMANDS = (
     ("evaluate", "run the whole paper experiment: results.json and figures", "diva-results"),
     ("demo", "the main job with every default: record, train, evaluate, figures, summary", DEMO_DIR),
@@ -23,12 +33,14 @@ def add_parsers(sub) -> None:
 
 
 def _add_arguments(p, name: str, default_out: str) -> None:
-    from diva.experiments.protocol import EVAL_MAX_STEPS
+    from diva.experiments.protocol import EVAL_MAX_STEPS, MAX_STEPS
 
     p.add_argument("--out", type=path, default=default_out, help=f"output folder (default: {default_out})")
     p.add_argument("--logs", help="reuse go-ahead logs instead of recording them")
-    p.add_argument("--trajectories", type=positive(int), default=11, help="runs of each protocol to record")
-    p.add_argument("--steps", type=positive(int), default=128, help="frames of each run")
+    p.add_argument(
+        "--trajectories", type=bounded(2, MAX_TRAJECTORIES), default=11, help="runs of each protocol"
+    )
+    p.add_argument("--steps", type=bounded(2, MAX_STEPS), default=128, help="frames of each run")
     p.add_argument("--episodes", type=bounded(1, MAX_EPISODES), default=100, help="evaluation episodes")
     p.add_argument(
         "--sweep-episodes", type=non_negative(int), default=50, help="episodes of each block size d"
@@ -53,7 +65,7 @@ def _add_arguments(p, name: str, default_out: str) -> None:
         default=11,
         help="closed-loop runs added for iterative DiVA (0: skip)",
     )
-    p.add_argument("--workers", type=positive(int), default=2, help="processes that run episodes")
+    p.add_argument("--workers", type=bounded(1, MAX_WORKERS), default=2, help="processes that run episodes")
 
 
 def experiment_config(args):
@@ -89,15 +101,40 @@ def run(args) -> int:
             f"--out {args.out}: holds files already, which the run would replace (logs, models, "
             "results.json): give a new folder, or remove it"
         )
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {args.out}: is a file, not a folder")
     check_output(str(out / "results.json"), "--out")
     start = time.perf_counter()
-    results = run_experiment(args.out, experiment_config(args), logs=args.logs, quiet=args.quiet)
+    config = experiment_config(args)
+    existed = out.exists()
+    try:
+        results = run_experiment(args.out, config, logs=args.logs, quiet=args.quiet)
+    except BaseException:
+        remove_empty_folders(out, keep_top=existed)  # what the run left empty would block a rerun
+        raise
     print(summary_table(results))
     print(
         f"\nresults: {Path(args.out) / 'results.json'}; figures: {Path(args.out) / 'figures'} "
         f"({time.perf_counter() - start:.0f} s)"
     )
     return 0
+
+
+def remove_empty_folders(top: Path, keep_top: bool = False) -> None:
+    """Remove the folders under ``top`` that hold no file, deepest first, then ``top`` if it
+    is empty and not ``keep_top``; a folder that holds a file, or cannot be removed, stays."""
+    if not top.is_dir():
+        return
+    for folder in sorted((p for p in top.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
+        try:
+            folder.rmdir()  # only an empty folder goes
+        except OSError:
+            pass
+    if not keep_top:
+        try:
+            top.rmdir()
+        except OSError:
+            pass
 
 
 def run_demo(args) -> int:

@@ -22,20 +22,49 @@ def add_parser(sub, sources) -> None:
 
 
 def run(args) -> int:
-    from diva.sources.minari_datasets import export_dataset
-    from diva.sources.video import write_video
+    from pathlib import Path
+
+    from diva.errors import LogError
+    from diva.sources.minari_datasets import check_dataset_id, export_dataset, require_minari
+    from diva.sources.video import VIDEO_SUFFIXES, write_video
 
     if not (args.minari or args.video):
         raise CommandError("give --minari ID, --video FILE or both")
     check_output(args.video, "--video", tuple(args.logs))
+    suffix = Path(args.video).suffix.lower() if args.video else None
+    if args.video and suffix not in VIDEO_SUFFIXES:
+        raise CommandError(
+            f"--video {args.video}: a lossless video is {' or '.join(VIDEO_SUFFIXES)} (FFV1), "
+            f"not {suffix or 'no suffix'!r}"
+        )
+    if args.minari:  # before any log is read or any file written
+        try:
+            check_dataset_id(args.minari, args.overwrite)
+        except LogError as error:
+            raise CommandError(
+                f"--minari: {str(error).replace('pass overwrite', 'pass --overwrite')}"
+            ) from None
+        require_minari()
     trajs = load_logs(args, args.logs)
     if args.video:
         if len(trajs) != 1:
             raise CommandError(f"--video writes one run; the logs hold {len(trajs)}")
-        write_video(trajs[0], args.video)
-        print(f"wrote {args.video} ({len(trajs[0])} frames at 2 fps, lossless)")
+        fps = frame_rate(trajs[0].times, args.rate)
+        write_video(trajs[0], args.video, fps=fps)
+        print(f"wrote {args.video} ({len(trajs[0])} frames at {fps:g} fps, lossless)")
     if args.minari:
         dataset = export_dataset(trajs, args.minari, overwrite=args.overwrite, author=args.author)
         steps = sum(len(t) - 1 for t in trajs)
         print(f"wrote Minari dataset {args.minari} ({len(trajs)} episodes, {steps} steps) to {dataset}")
     return 0
+
+
+def frame_rate(times, default: float) -> float:
+    """The frame rate (Hz) of a run read at the control rate, from its frame times (s): the
+    control rate, or a slower source's own rate, which reading keeps (``default`` for a
+    single frame)."""
+    import numpy as np
+
+    steps = np.diff(np.asarray(times, dtype=np.float64))
+    interval = float(np.median(steps)) if len(steps) else 0.0
+    return 1.0 / interval if interval > 0 else float(default)

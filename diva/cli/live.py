@@ -42,9 +42,9 @@ def run(args) -> int:
     from diva.method.model import ValueModel
     from diva.robot.live import StreamError, open_source, run_live
 
+    if args.record and Path(args.record).exists():  # a new log folder is made there
+        raise CommandError(f"--record {args.record}: already exists (give a new log folder)")
     check_output(args.record, "--record", (args.source, *model_files(args.model)))
-    if args.record and Path(args.record).exists():
-        raise CommandError(f"--record {args.record}: already exists")
     controller = DivaController(ValueModel.load(args.model))
     capture, is_file = open_source(args.source, args.timeout)
 

@@ -115,9 +115,9 @@ def run_node(args) -> int:
     from diva.robot.ros_node import run_node as drive
 
     import_ros()  # says how to install ROS before anything else
+    if args.record and Path(args.record).exists():  # a new log folder is made there
+        raise CommandError(f"--record {args.record}: already exists (give a new log folder)")
     check_output(args.record, "--record", model_files(args.model))
-    if args.record and Path(args.record).exists():
-        raise CommandError(f"--record {args.record}: already exists")
     speeds = Speeds(args.linear, args.angular)
     settings = NodeSettings(args.image, args.cmd, args.rate, args.timeout, args.fit, args.max_steps)
     blind = []

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from diva.cli.common import (
     MAX_EPISODES,
+    MAX_WORKERS,
     CommandError,
     add_layout,
     bounded,
@@ -56,7 +57,7 @@ def add_parser(sub) -> None:
         "--leader", choices=("braitenberg", "go_ahead"), default="braitenberg", help="the leader's policy"
     )
     add_layout(p)
-    p.add_argument("--workers", type=positive(int), default=2, help="processes that run episodes")
+    p.add_argument("--workers", type=bounded(1, MAX_WORKERS), default=2, help="processes that run episodes")
     p.add_argument("--video", type=path, help="write an MP4 of the first episode (top-down and camera)")
     p.add_argument("--json", type=path, help="write the follow durations as JSON")
     p.set_defaults(func=run)

@@ -8,6 +8,7 @@ import threading
 
 from diva.cli.common import (
     LOGS_HELP,
+    MAX_WORKERS,
     CommandError,
     between,
     bounded,
@@ -15,7 +16,6 @@ from diva.cli.common import (
     load_logs,
     non_negative,
     path,
-    positive,
     usable_cores,
 )
 
@@ -35,7 +35,7 @@ def add_parser(sub, sources) -> None:
     )
     p.add_argument(
         "--workers",
-        type=positive(int),
+        type=bounded(1, MAX_WORKERS),
         default=usable_cores(),
         help="processes that score the selection's thresholds (default: one per core this process may use; "
         "the same scores)",
@@ -59,7 +59,7 @@ def _add_setting_options(p) -> None:
     )
     group.add_argument(
         "--threshold",
-        type=positive(int),
+        type=bounded(1, 255),
         help="detector threshold (default: selected; with --paper 20, or 100 for hessian)",
     )
     group.add_argument("--C", type=between(1e-12, 1e12), help="RankSVM C (default: selected)")
@@ -114,7 +114,7 @@ def run(args) -> int:
     paper = args.paper or args.method == "reg" or args.noisy or args.noisy_frames
     importing = threading.Thread(target=_import_the_method, daemon=True)
     importing.start()  # the method's imports (scikit-learn, SciPy) overlap the logs' decoding
-    trajs = load_logs(args, args.logs)
+    trajs = load_logs(args, args.logs, min_steps=2)
     importing.join()
     if paper:
         return train_paper(args, trajs)

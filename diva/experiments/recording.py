@@ -215,6 +215,9 @@ def _record_folder(out_dir) -> Path:
     out = Path(out_dir).resolve()
     if out.exists() and not out.is_dir():
         raise LogError(f"{out_dir}: is a file, not a folder to record into")
+    above = next((a for a in out.parents if a.exists()), None)
+    if above is not None and not above.is_dir():
+        raise LogError(f"{out_dir}: {above} is a file, so no folder can be made under it")
     if out == Path.cwd().resolve() or out in Path.cwd().resolve().parents:
         raise LogError(f"{out_dir}: is the working folder or holds it; record into a folder of its own")
     return out

@@ -13,6 +13,7 @@ from diva.method.transition import TransitionModel
 from diva.method.validation import finite_number
 
 MODES = ("delayed", "forward")
+MAX_SCALES = 16  # the scale search's zooms: each is a pulled-back weight grid per action
 MAX_LOOKAHEAD = 3  # the candidates grow as (actions)^lookahead
 # The paper pipeline's controller: the best configuration the paper experiment measured
 # (diva evaluate; docs/results.md). The forward mode follows the Braitenberg leader far
@@ -77,10 +78,12 @@ class ControllerSettings:
             raise ValueError("the delayed mode predicts shifts only: it needs transition.scale = 1")
         if not (
             isinstance(self.scales, tuple)
-            and self.scales
+            and 0 < len(self.scales) <= MAX_SCALES
             and all(finite_number(k) and 0.2 <= k <= 2.0 for k in self.scales)
         ):
-            raise ValueError(f"scales must be a non-empty tuple of numbers in [0.2, 2], got {self.scales!r}")
+            raise ValueError(
+                f"scales must be a tuple of 1 to {MAX_SCALES} numbers in [0.2, 2], got {self.scales!r}"
+            )
         if not (isinstance(self.lookahead, (int, np.integer)) and not isinstance(self.lookahead, bool)
                 and 1 <= self.lookahead <= MAX_LOOKAHEAD):  # fmt: skip
             raise ValueError(f"lookahead must be an integer in [1, {MAX_LOOKAHEAD}], got {self.lookahead!r}")

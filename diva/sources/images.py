@@ -19,6 +19,7 @@ from diva.sources.trajectory import (
     MAX_FRAME_PIXELS,
     LogError,
     Trajectory,
+    csv_number,
     fit_frame,
     stack_frames,
 )
@@ -68,7 +69,7 @@ def _image_times(folder: Path, count: int, fps: float) -> np.ndarray:
     if len(rows) != count:
         raise LogError(f"{table}: {len(rows)}{'+' if len(rows) > count else ''} rows for {count} images")
     try:
-        times = np.array([float(t) for t in rows])
+        times = np.array([csv_number(t) for t in rows])
     except ValueError:
         bad_row = next(i for i, t in enumerate(rows) if not _is_number(t))
         raise LogError(
@@ -84,7 +85,7 @@ def _image_times(folder: Path, count: int, fps: float) -> np.ndarray:
 
 def _is_number(text: str) -> bool:
     try:
-        float(text)
+        csv_number(text)
     except ValueError:
         return False
     return True

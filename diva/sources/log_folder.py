@@ -26,14 +26,16 @@ import cv2
 import numpy as np
 
 from arena.actions import Action
-from diva.fileio import read_format_json, replace_folder
+from diva.fileio import made_public, read_format_json, replace_folder
 from diva.method.features import FRAME_SHAPE
 from diva.sources.images import read_images
 from diva.sources.trajectory import (
+    MAX_CONTROL_STEPS,
     TRUTH_COLUMNS,
     LogError,
     Trajectory,
     check_columns,
+    csv_number,
     json_default,
     stack_frames,
 )
@@ -73,8 +75,9 @@ class TrajectoryWriter:
             raise LogError(f"unknown ground-truth column {unknown[0]!r}; known: {TRUTH_COLUMNS}")
         self.columns = list(STEP_COLUMNS) + [c for c in TRUTH_COLUMNS if c in truth_columns]
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(
-            tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent)
+        self.tmp = made_public(
+            tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent),
+            folder=True,
         )
         (self.tmp / "frames").mkdir()
         self._steps = open(self.tmp / "steps.csv", "w", newline="")  # noqa: SIM115 (closed by close/abort)
@@ -159,13 +162,6 @@ def _integer(text: str) -> int:
     return int(text)
 
 
-def _number(text: str) -> float:
-    """A float as a CSV writes one: not '1_0', which Python's float() reads as 10.0."""
-    if "_" in text or text != text.strip():
-        raise ValueError(f"{text!r} is not a number")
-    return float(text)
-
-
 def read_steps(steps_path: Path, max_rows: int) -> tuple[list[str], list[list[str]]]:
     """The header and the rows of a steps.csv, each row as long as the header; a column
     named twice, a ragged row, or more rows than ``max_rows`` is a LogError (the rows are
@@ -181,7 +177,13 @@ def read_steps(steps_path: Path, max_rows: int) -> tuple[list[str], list[list[st
             if missing:
                 raise LogError(f"{steps_path}: missing column(s) {', '.join(missing)}")
             rows = []
+            blank = None  # the row of a blank line: allowed at the end only (an editor's newline)
             for row in reader:
+                if not row:
+                    blank = len(rows) if blank is None else blank
+                    continue
+                if blank is not None:
+                    raise LogError(f"{steps_path}: row {blank} is a blank line, and rows follow it")
                 if len(row) != len(header):
                     raise LogError(
                         f"{steps_path}: row {len(rows)} has {len(row)} fields, the header {len(header)}"
@@ -189,8 +191,10 @@ def read_steps(steps_path: Path, max_rows: int) -> tuple[list[str], list[list[st
                 if len(rows) == max_rows:
                     raise LogError(f"{steps_path}: more rows than frames/ holds frames ({max_rows})")
                 rows.append(row)
-    except (UnicodeDecodeError, csv.Error) as exc:
+    except UnicodeDecodeError as exc:
         raise LogError(f"{steps_path}: not a UTF-8 CSV file ({exc})") from None
+    except csv.Error as exc:  # a field over the csv module's limit, a stray quote, a NUL
+        raise LogError(f"{steps_path}: not a readable CSV file ({exc})") from None
     if not rows:
         raise LogError(f"{steps_path}: no steps (an empty trajectory)")
     return header, rows
@@ -199,10 +203,16 @@ def read_steps(steps_path: Path, max_rows: int) -> tuple[list[str], list[list[st
 def _columns(steps_path: Path, header: list[str], rows: list[list[str]]):
     """t, actions, times and the ground-truth columns of a steps.csv's rows, as arrays."""
     index = {name: header.index(name) for name in header}
-    casts = {"t": _integer, "action": _integer, "time_s": _number, "visible": _visible, "gt_action": _integer}
+    casts = {
+        "t": _integer,
+        "action": _integer,
+        "time_s": csv_number,
+        "visible": _visible,
+        "gt_action": _integer,
+    }
     out = {}
     for name in (*STEP_COLUMNS, *(c for c in TRUTH_COLUMNS if c in header)):
-        cast, k = casts.get(name, _number), index[name]
+        cast, k = casts.get(name, csv_number), index[name]
         try:
             out[name] = np.array([cast(r[k]) for r in rows])
         except (TypeError, ValueError, OverflowError) as exc:
@@ -231,9 +241,11 @@ def read_log_folder(path: Path, strict: bool = False, fit: str = "crop") -> Traj
     meta = read_format_json(meta_path, FORMAT, VERSION, LogError)
     frames_dir = path / "frames"
     held = len(list(frames_dir.glob("*.png"))) if frames_dir.is_dir() else 0
+    if held > MAX_CONTROL_STEPS:  # bounded before any frame is read
+        raise LogError(f"{frames_dir}: {held:,} frames; a trajectory holds at most {MAX_CONTROL_STEPS:,}")
     header, rows = read_steps(steps_path, max(held, 1))
     actions, times, truth = _columns(steps_path, header, rows)
-    check_columns(steps_path, times, truth)
+    check_columns(steps_path, times, truth, actions)
     extra = held - len(rows)
     if extra > 0:
         message = f"{path}: frames/ holds {extra} frame(s) beyond the last step of steps.csv; not read"

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from arena.actions import Action
+from diva.fileio import made_public
 from diva.sources.trajectory import (
     TRUTH_COLUMNS,
     LogError,
@@ -56,6 +57,8 @@ DATASET_ID = re.compile(
 ENV_ID = "diva_gym:DiVAFollow-v0"
 DESCRIPTION_FORMAT = "diva-minari-export"
 LOST_AFTER = 3
+MAX_EPISODES = 100_000  # episodes of one dataset, bounded before Minari reads them
+MAX_METADATA_BYTES = 16 * 2**20
 
 
 def require_minari() -> Any:
@@ -90,6 +93,7 @@ def read_dataset(path: str | os.PathLike, fit: str = "crop") -> list[Trajectory]
     folder = path if path.is_dir() else datasets_root() / path
     data = folder if folder.name == "data" and not (folder / "data").is_dir() else folder / "data"
     minari = require_minari()
+    check_dataset_size(data / "metadata.json", path)
     try:
         dataset = minari.MinariDataset(data)
         episodes = list(dataset.iterate_episodes())
@@ -100,6 +104,29 @@ def read_dataset(path: str | os.PathLike, fit: str = "crop") -> list[Trajectory]
         raise LogError(f"{path}: the Minari dataset holds no episodes")
     metas = _exported_metas(description, len(episodes))
     return [_trajectory(e, metas[i], f"{path} episode {e.id}", fit) for i, e in enumerate(episodes)]
+
+
+def check_dataset_size(metadata: Path, where: Path) -> None:
+    """The episode count a dataset's ``metadata.json`` declares, bounded before Minari
+    allocates for it: a whole number of at most MAX_EPISODES (a missing or unreadable file
+    is Minari's to judge)."""
+    try:
+        size = metadata.stat().st_size
+        if size > MAX_METADATA_BYTES:
+            raise LogError(
+                f"{metadata}: {size:,} bytes; a dataset's metadata of at most {MAX_METADATA_BYTES:,}"
+            )
+        declared = json.loads(metadata.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    episodes = declared.get("total_episodes") if isinstance(declared, dict) else None
+    if episodes is not None and not (
+        isinstance(episodes, int) and not isinstance(episodes, bool) and 0 <= episodes <= MAX_EPISODES
+    ):
+        raise LogError(
+            f"{where}: {metadata.name} field 'total_episodes' is {episodes!r}; "
+            f"at most {MAX_EPISODES:,} episodes are read"
+        )
 
 
 def _exported_metas(description: str, n: int) -> list[dict]:
@@ -116,6 +143,8 @@ def _exported_metas(description: str, n: int) -> list[dict]:
 
 def _trajectory(episode: Any, meta: dict, where: str, fit: str) -> Trajectory:
     observations = np.asarray(episode.observations)
+    if len(observations) == 0:
+        raise LogError(f"{where}: no observations")
     if observations.ndim not in (3, 4) or observations.dtype != np.uint8:
         raise LogError(
             f"{where}: observations must be 8-bit images, got {observations.dtype} {observations.shape}"
@@ -131,17 +160,22 @@ def _trajectory(episode: Any, meta: dict, where: str, fit: str) -> Trajectory:
     )
     infos = episode.infos or {}
     n = len(frames)
-    actions = np.asarray(infos["action"]) if "action" in infos else np.full(n, int(Action.AHEAD))
-    times = np.asarray(infos["time_s"], dtype=np.float64) if "time_s" in infos else None
-    truth = {c: np.asarray(infos[c]) for c in TRUTH_COLUMNS if c in infos}
+    columns = {}
+    for name in ("action", "time_s", *TRUTH_COLUMNS):
+        if name in infos:
+            columns[name] = np.asarray(infos[name])
+            if columns[name].shape != (n,):
+                raise LogError(
+                    f"{where}: infos[{name!r}] has shape {columns[name].shape} for {n} observations"
+                )
+    actions = columns.pop("action", np.full(n, int(Action.AHEAD)))
+    times = columns.pop("time_s", None)
+    truth = columns
+    check_columns(where, times if times is not None else np.zeros(n), truth, actions)
+    actions = actions.astype(np.int64)
+    times = None if times is None else times.astype(np.float64)
     if "visible" in truth:
         truth["visible"] = truth["visible"].astype(bool)
-    if times is not None or truth:
-        check_columns(
-            where,
-            times if times is not None else np.zeros(n),
-            {k: v for k, v in truth.items() if k != "visible"},
-        )
     try:
         return Trajectory(frames, actions, times, truth or None, {**meta, "origin": where})
     except LogError as exc:
@@ -228,7 +262,7 @@ def export_dataset(
     root = datasets_root()
     target = root / dataset_id
     root.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".diva-export.", dir=root))
+    staging = made_public(tempfile.mkdtemp(prefix=".diva-export.", dir=root), folder=True)
     try:
         with _root(staging), warnings.catch_warnings():
             # Minari's advice to give a code link, an e-mail and an eval env: logs have none

@@ -113,6 +113,15 @@ def runs_in(folder: Path) -> list[Path]:
     visible = [c for c in folder.iterdir() if not c.name.startswith(".")]
     subs = [d for d in visible if d.is_dir()]
     runs = subs + [f for f in visible if f.is_file() and f.suffix == ".bag"]
-    if runs and all((d / "steps.csv").exists() or ros_bags.is_bag(d) for d in subs):
+    is_run = {d: (d / "steps.csv").exists() or ros_bags.is_bag(d) for d in subs}
+    if runs and all(is_run.values()):
         return sorted(runs)
+    if any(is_run.values()):  # a folder of runs with a folder in it that is not one: name it
+        odd = min(d for d, run in is_run.items() if not run)
+        why = (
+            "it holds meta.json but no steps.csv (a log folder, broken)"
+            if (odd / "meta.json").exists()
+            else "it holds no steps.csv and is not a ROS 2 bag"
+        )
+        raise LogError(f"{odd}: in the folder of runs {folder}, not a run: {why}")
     return []

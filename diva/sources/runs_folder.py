@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from diva.fileio import replace_folder
+from diva.fileio import made_public, replace_folder
 from diva.sources.trajectory import LogError
 
 __all__ = ["debris", "folder_lock", "is_empty", "next_index", "replace_folder", "staging_folder"]
@@ -47,7 +47,9 @@ def is_empty(folder: Path) -> bool:
 def staging_folder(folder: Path) -> Path:
     """A new hidden folder beside ``folder`` to record a complete replacement into."""
     folder.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".recording", dir=folder.parent))
+    return made_public(
+        tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".recording", dir=folder.parent), folder=True
+    )
 
 
 def next_index(folder: Path, prefix: str) -> int:

@@ -69,7 +69,7 @@ class Trajectory:
 
 FITS = ("crop", "pad")  # how a frame of another aspect ratio becomes 4:3
 MAX_RATE_HZ = 1000.0  # a control rate above any camera's frame rate only repeats frames
-MAX_CONTROL_STEPS = 1_000_000  # control steps of one trajectory (about 10 GB of frames at most)
+MAX_CONTROL_STEPS = 100_000  # control steps of one trajectory: 7.7 GB of 320 x 240 frames at most
 MAX_SPAN_S = 1e8  # seconds a trajectory's frame times may span (three years)
 MAX_FRAME_PIXELS = 40_000_000  # a frame larger than this (about 7300 x 5500) is refused unread
 
@@ -99,6 +99,12 @@ def fit_frame(
         raise LogError(f"{where}: frame is {size}: it holds no pixel")
     done = f"{size} resized to 320x240"
     if width * 3 != height * 4:
+        padded = max(width, round(height * 4 / 3)) * max(height, round(width * 3 / 4))
+        if fit == "pad" and padded > MAX_FRAME_PIXELS:  # the padding's size, bounded before it is made
+            raise LogError(
+                f"{where}: frame is {size}: padded to 4:3 it would hold {padded:,} pixels, more than "
+                f"the {MAX_FRAME_PIXELS:,} read; crop it instead (--fit crop)"
+            )
         frame, done = _to_four_thirds(frame, fit)
     return cv2.resize(frame, (FRAME_SHAPE[1], FRAME_SHAPE[0]), interpolation=cv2.INTER_AREA), done
 
@@ -138,25 +144,49 @@ def stack_frames(read: list[tuple[np.ndarray, str | None]], where: Path) -> np.n
     return np.stack([frame for frame, _ in read])
 
 
-def check_columns(where: Path | str, times: np.ndarray, truth: dict[str, np.ndarray]) -> None:
-    """Every column of a log in its range, whatever the source (a steps.csv, a Minari
-    dataset's infos), or a LogError naming the column and the first bad row."""
+def check_columns(
+    where: Path | str, times: np.ndarray, truth: dict[str, np.ndarray], actions: np.ndarray | None = None
+) -> None:
+    """Every column of a log (its ``actions`` too, when given) numbers in their range,
+    whatever the source (a steps.csv, a Minari dataset's infos), or a LogError naming the
+    column and the first bad row and value."""
     # times may be negative (the NOISY lesion's frames come before the run starts); an
     # unknown bearing or distance is NaN (the irrelevant frames show no leader)
+    codes = [a.value for a in Action]
     in_range = {
+        "action": lambda v: np.isin(v, codes),
         "time_s": np.isfinite,
+        "visible": lambda v: np.isin(v, [0, 1]),
         "bearing": lambda v: np.isnan(v) | (np.abs(v) <= np.pi),
         "distance": lambda v: np.isnan(v) | (v >= 0) & np.isfinite(v),
-        "gt_action": lambda v: np.isin(v, [a.value for a in Action]),
+        "gt_action": lambda v: np.isin(v, codes),
     }
-    for column, values in {"time_s": times, **truth}.items():
+    columns = {"time_s": times, **truth} if actions is None else {"action": actions, "time_s": times, **truth}
+    for column, values in columns.items():
+        values = np.asarray(values)
+        if values.dtype.kind not in "biuf":
+            raise LogError(f"{where}: column {column!r} must hold numbers, not {values.dtype}")
         ok = in_range[column](values) if column in in_range else np.ones(len(values), dtype=bool)
         if not ok.all():
             row = int(np.flatnonzero(~ok)[0])
-            raise LogError(f"{where}: column {column!r} out of range at row {row}: {values[row]!r}")
+            value = values[row].item()
+            allowed = (
+                f" (actions are {', '.join(f'{a.value} {a.name}' for a in Action)})"
+                if "action" in column
+                else ""
+            )
+            raise LogError(f"{where}: column {column!r} out of range at row {row}: {value!r}{allowed}")
     if (np.diff(times) < 0).any():
         row = int(np.flatnonzero(np.diff(times) < 0)[0]) + 1
         raise LogError(f"{where}: column 'time_s' goes back in time at row {row}")
+
+
+def csv_number(text: str) -> float:
+    """A float as a CSV writes one: not '1_0', which Python's float() reads as 10.0, nor one
+    with spaces about it."""
+    if "_" in text or text != text.strip():
+        raise ValueError(f"{text!r} is not a number")
+    return float(text)
 
 
 def check_rate(rate: float, name: str = "rate") -> float:

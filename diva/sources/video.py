@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from diva.fileio import made_public
 from diva.sources.trajectory import (
     CONTROL_RATE_HZ,
     LogError,
@@ -23,6 +24,15 @@ from diva.sources.trajectory import (
 )
 
 VIDEO_SUFFIXES = (".mkv", ".avi")  # containers of the lossless FFV1 codec
+
+
+def quiet_video_logs() -> None:
+    """Keep FFmpeg's and OpenCV's own log lines (a broken file's "moov atom not found", a
+    missing camera's V4L warnings) off standard error, where a command reports what failed
+    in one line of its own; a user's OPENCV_FFMPEG_LOGLEVEL or OPENCV_LOG_LEVEL is kept."""
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET, read as a capture opens
+    if "OPENCV_LOG_LEVEL" not in os.environ:
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
 
 
 def read_video(
@@ -115,7 +125,7 @@ def write_frames(path: Path, frames, fourcc: str, fps: float) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".partial{path.suffix}", dir=path.parent)
     os.close(fd)
-    tmp = Path(name)
+    tmp = made_public(name)
     colour = np.asarray(frames[0]).ndim == 3
     size = (int(np.asarray(frames[0]).shape[1]), int(np.asarray(frames[0]).shape[0]))
     writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), fps, size, isColor=colour)
