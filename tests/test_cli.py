@@ -666,6 +666,9 @@ def test_run_looks_ahead_as_the_controller_does_and_only_for_diva(model, capsys,
     assert given[1].model().controller.lookahead == 1  # the model's own, greedy
     assert main(["-q", "run", "--controller", "oracle", "--lookahead", "2", "--episodes", "1"]) == 2
     assert "--lookahead is only for --controller diva" in capsys.readouterr().err
+    for option in (["--mode", "forward"], ["--margin", "0.5"]):  # were silently ignored
+        assert main(["-q", "run", "--controller", "go_ahead", *option, "--episodes", "1"]) == 2
+        assert f"{option[0]} is only for --controller diva, not go_ahead" in capsys.readouterr().err
     with pytest.raises(SystemExit) as refused:  # argparse: 1 to 3
         main(["-q", "run", "--model", str(model), "--lookahead", "4"])
     assert refused.value.code == 2 and "must be in [1, 3], got 4" in capsys.readouterr().err

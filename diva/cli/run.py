@@ -80,8 +80,9 @@ def policy_spec(args):
         return PolicySpec.from_model("DiVA", model, args.mode, args.margin, args.lookahead)
     if args.model:
         raise CommandError(f"--model is only for --controller diva, not {args.controller}")
-    if args.lookahead is not None:
-        raise CommandError(f"--lookahead is only for --controller diva, not {args.controller}")
+    for option, value in (("--lookahead", args.lookahead), ("--mode", args.mode), ("--margin", args.margin)):
+        if value is not None:
+            raise CommandError(f"{option} is only for --controller diva, not {args.controller}")
     return PolicySpec(args.controller, args.controller, seed=args.seed, actions=args.actions or "paper")
 
 
