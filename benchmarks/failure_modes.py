@@ -10,8 +10,11 @@ Ground truth serves this diagnosis only; nothing here changes a model.
 
 The report gives, per action set: the confusion of the Oracle's actions (rows) against the
 model's (columns) in each band; the disagreements that occur most often; for the Oracle's
-turns, the share the model answered by not turning (AHEAD or STOP), left and right apart;
-and the band of the leader's last sighting in each episode that lost it.
+turns, the share the model answered by not turning (AHEAD or STOP), left and right apart,
+and per band the share it answered with the other turn; per band the median difference
+between the model's two best candidate values (how clearly the value tells them apart); and
+the band and distance (m, camera to centre) of the leader's last sighting in each episode
+that lost it.
 
 A **decision map** tests the same models on still views: in the first frame of each of 20
 episodes (the follower's start pose, with a free runway ahead), the leader is put straight
@@ -68,8 +71,9 @@ def band_of(distance_m: float) -> str:
 
 def episode_steps(model, episodes: int, max_steps: int, seed: int = EVAL_SEED) -> tuple[list, list, list]:
     """Run ``model``'s controller for ``episodes`` episodes (seeds ``seed`` on). Returns the
-    steps with the leader in sight, as (band, the Oracle's action, the model's action); per
-    episode (follow steps, lost, the band of the leader's last sighting or None); and the
+    steps with the leader in sight, as (band, the Oracle's action, the model's action, the
+    model's two best candidate values' difference); per episode (follow steps, lost, the
+    band of the leader's last sighting or None, its distance there in m or None); and the
     leader's distance (m) at each step in sight."""
     controller = DivaController(model)
     actions = controller.settings.actions
@@ -79,17 +83,21 @@ def episode_steps(model, episodes: int, max_steps: int, seed: int = EVAL_SEED) -
     for episode in range(episodes):
         obs, info = env.reset(seed=seed + episode)
         controller.reset()
-        last_band = None
+        last_band, last_distance = None, None
         while True:
             action = controller.act(obs[:, :, 0])
             if info["visible"]:
-                last_band = band_of(info["leader_distance"])
-                distances.append(float(info["leader_distance"]))
-                seen.append((last_band, int(oracle.act(obs, info)), int(action)))
+                last_band, last_distance = band_of(info["leader_distance"]), float(info["leader_distance"])
+                distances.append(last_distance)
+                best, second = np.sort(controller.last_values)[::-1][:2]
+                seen.append((last_band, int(oracle.act(obs, info)), int(action), float(best - second)))
             obs, _, terminated, truncated, info = env.step(int(action))
             if terminated or truncated:
                 break
-        ends.append((int(info["follow_steps"]), bool(terminated), last_band if terminated else None))
+        lost = bool(terminated)
+        ends.append(
+            (int(info["follow_steps"]), lost, last_band if lost else None, last_distance if lost else None)
+        )
     env.close()
     return seen, ends, distances
 
@@ -169,7 +177,7 @@ def confusion(seen: list, action_values: list[int]) -> dict[str, list[list[int]]
     action_values[j]."""
     index = {a: k for k, a in enumerate(action_values)}
     out = {b: np.zeros((len(action_values), len(action_values)), dtype=np.int64) for b in BANDS}
-    for band, wanted, chosen in seen:
+    for band, wanted, chosen, _ in seen:
         out[band][index[wanted], index[chosen]] += 1
     return {b: m.tolist() for b, m in out.items()}
 
@@ -192,20 +200,51 @@ def summary(seen: list, ends: list, action_values: list[int]) -> dict:
     wrong.sort(key=lambda w: (-w["steps"], w["band"], w["oracle"], w["model"]))
     not_turning = {}
     for turn in (Action.LEFT, Action.RIGHT):
-        rows = [(b, w, c) for b, w, c in seen if w == turn]
+        rows = [(b, w, c) for b, w, c, _ in seen if w == turn]
         kept = sum(c in (Action.AHEAD, Action.STOP) for _, _, c in rows)
         not_turning[turn.name] = {"steps": len(rows), "share": kept / len(rows) if rows else None}
-    lost = [band for _, was_lost, band in ends if was_lost]
+    for band in BANDS:
+        per_band[band].update(turns_and_gaps([row for row in seen if row[0] == band]))
+    lost = [band for _, was_lost, band, _ in ends if was_lost]
+    lost_at = [d for _, was_lost, _, d in ends if was_lost and d is not None]
     return {
         "actions": names,
-        "follow_steps_mean": float(np.mean([s for s, _, _ in ends])),
+        "follow_steps_mean": float(np.mean([s for s, *_ in ends])),
         "episodes": len(ends),
         "bands": per_band,
         "confusion": counts,
         "top_disagreements": wrong[:TOP],
         "turns_answered_without_turning": not_turning,
-        "lost": {"episodes": len(lost), **{b: lost.count(b) for b in BANDS}, "never_seen": lost.count(None)},
+        "lost": {
+            "episodes": len(lost),
+            **{b: lost.count(b) for b in BANDS},
+            "never_seen": lost.count(None),
+            "last_seen_m": _spread(lost_at),
+        },
     }
+
+
+TURN_SIDE = {Action.LEFT: -1, Action.SPIN_LEFT: -1, Action.RIGHT: 1, Action.SPIN_RIGHT: 1}
+
+
+def turns_and_gaps(rows: list) -> dict:
+    """Of (band, Oracle's action, model's action, value gap) rows: the share of the Oracle's
+    turns the model answered by turning the other way, and the median difference between
+    the model's two best candidate values (how clearly it chose)."""
+    turns = [(w, c) for _, w, c, _ in rows if w in (Action.LEFT, Action.RIGHT)]
+    other_way = sum(TURN_SIDE.get(Action(c), 0) == -TURN_SIDE[Action(w)] for w, c in turns)
+    return {
+        "oracle_turns": len(turns),
+        "turned_the_other_way": other_way / len(turns) if turns else None,
+        "value_gap_median": float(np.median([g for *_, g in rows])) if rows else None,
+    }
+
+
+def _spread(values: list[float]) -> dict | None:
+    """min, median and max of ``values`` (m), or None."""
+    if not values:
+        return None
+    return {"min": float(min(values)), "median": float(np.median(values)), "max": float(max(values))}
 
 
 def print_report(name: str, shipped: bool, report: dict) -> None:
@@ -228,10 +267,21 @@ def print_report(name: str, shipped: bool, report: dict) -> None:
         "  the Oracle's turns answered with AHEAD or STOP: "
         + ", ".join(f"{k} {v['share']:.0%} of {v['steps']}" for k, v in turns.items() if v["steps"])
     )
+    print(
+        "  the Oracle's turns answered with the other turn, and the median gap of the two best values: "
+        + ", ".join(
+            f"{b} {r['turned_the_other_way']:.0%} of {r['oracle_turns']}, {r['value_gap_median']:.4f}"
+            for b, r in report["bands"].items()
+            if r["steps"] and r["oracle_turns"]
+        )
+    )
     lost = report["lost"]
+    where = lost["last_seen_m"]
+    at = f" ({where['min']:.2f}-{where['max']:.2f} m, median {where['median']:.2f})" if where else ""
     print(
         f"  lost the leader in {lost['episodes']} of {report['episodes']} episodes, last seen: "
         + ", ".join(f"{b} {lost[b]}" for b in BANDS)
+        + at
     )
 
 

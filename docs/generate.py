@@ -437,17 +437,24 @@ def failure_modes_table() -> str:
         )
         lost = s["lost"]
         where = f"{lost['episodes']}: " + ", ".join(f"{b} {lost[b]}" for b in ("near", "mid", "far"))
+        if spread := lost.get("last_seen_m"):
+            where += f" ({spread['min']:.2f}-{spread['max']:.2f} m)"
+        gaps = " / ".join(
+            "-" if r.get("value_gap_median") is None else f"{r['value_gap_median']:.4f}"
+            for r in s["bands"].values()
+        )
         label = f"**{name}** (shipped)" if name == d["shipped"] else name
-        rows.append([label, f"{s['follow_steps_mean']:.1f}", bands, worst, kept, where])
+        rows.append([label, f"{s['follow_steps_mean']:.1f}", bands, worst, kept, gaps, where])
     header = [
         "actions", "follow steps", "agrees with the Oracle", "most frequent disagreement",
-        "Oracle's LEFT / RIGHT not turned", "lost (last seen)",
+        "Oracle's LEFT / RIGHT not turned", "value gap near / mid / far", "lost (last seen)",
     ]  # fmt: skip
     m = d["bands_m"]
     note = (
         f"\n{d['episodes']} episodes per set, seeds {d['seed']} on, at most {d['max_steps']} steps; "
         f"bands of the leader's distance: near under {m['near'][1]:g} m (the Oracle's stop "
-        f"distance), mid to {m['mid'][1]:g} m, far beyond. The decision map: "
+        f"distance), mid to {m['mid'][1]:g} m, far beyond. The value gap: the median "
+        f"difference between the model's two best candidate values. The decision map: "
         f"{d['decision_map']['poses']} start poses per cell.\n\n"
     )
     return table(header, rows) + note + provenance(d)

@@ -813,6 +813,20 @@ BUGS = [
         "pass",
         "tests/test_robustness.py -k log_lines",
     ),
+    (
+        "failure_modes counts a turn the same way as a turn the other way",
+        "benchmarks/failure_modes.py",
+        "TURN_SIDE.get(Action(c), 0) == -TURN_SIDE[Action(w)]",
+        "TURN_SIDE.get(Action(c), 0) == TURN_SIDE[Action(w)]",
+        "tests/test_benchmarks.py -k failure_modes",
+    ),
+    (
+        "failure_modes reports the last episode's last sighting for every lost episode",
+        "benchmarks/failure_modes.py",
+        "lost_at = [d for _, was_lost, _, d in ends if was_lost and d is not None]",
+        "lost_at = [ends[-1][3] for _, was_lost, _, d in ends if was_lost and d is not None]",
+        "tests/test_benchmarks.py -k failure_modes",
+    ),
 ]
 
 

@@ -422,35 +422,55 @@ def test_failure_modes_bins_and_counts_a_hand_worked_case():
         "near", "near", "mid", "mid", "far", "far",
     ]  # fmt: skip
     A, R, L, S = (int(a) for a in (Action.AHEAD, Action.RIGHT, Action.LEFT, Action.STOP))
-    seen = [  # (band, Oracle's action, model's action)
-        *[("mid", A, A)] * 6,
-        *[("mid", A, S)] * 3,
-        *[("mid", L, A)] * 2,
-        ("mid", L, L),
-        *[("far", A, S)] * 4,
-        ("far", R, R),
-        ("near", S, S),
-        ("near", R, S),
+    seen = [  # (band, Oracle's action, model's action, the gap of its two best values)
+        *[("mid", A, A, 0.02)] * 6,
+        *[("mid", A, S, 0.01)] * 3,
+        *[("mid", L, A, 0.03)] * 2,
+        ("mid", L, L, 0.05),
+        *[("far", A, S, 0.1)] * 4,
+        ("far", R, R, 0.2),
+        ("near", S, S, 0.001),
+        ("near", R, S, 0.003),
+        ("near", L, R, 0.002),  # the other way
     ]
-    ends = [(300, False, None), (120, True, "far"), (80, True, "far"), (40, True, "near"), (0, True, None)]
+    ends = [
+        (300, False, None, None),
+        (120, True, "far", 1.5),
+        (80, True, "far", 1.1),
+        (40, True, "near", 0.2),
+        (0, True, None, None),
+    ]
     report = summary(seen, ends, [A, R, L, S])
     assert report["confusion"]["mid"] == [[6, 0, 0, 3], [0, 0, 0, 0], [2, 0, 1, 0], [0, 0, 0, 0]]
     assert report["confusion"]["far"] == [[0, 0, 0, 4], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]]
-    assert report["bands"]["mid"] == {"steps": 12, "agree": 7 / 12}
-    assert report["bands"]["far"] == {"steps": 5, "agree": 1 / 5}
-    assert report["bands"]["near"] == {"steps": 2, "agree": 1 / 2}
+    assert report["bands"]["mid"] == {
+        "steps": 12, "agree": 7 / 12,
+        "oracle_turns": 3, "turned_the_other_way": 0.0, "value_gap_median": 0.02,
+    }  # fmt: skip
+    assert report["bands"]["far"] == {
+        "steps": 5, "agree": 1 / 5,
+        "oracle_turns": 1, "turned_the_other_way": 0.0, "value_gap_median": 0.1,
+    }  # fmt: skip
+    assert report["bands"]["near"] == {
+        "steps": 3, "agree": 1 / 3,
+        "oracle_turns": 2, "turned_the_other_way": 1 / 2, "value_gap_median": 0.002,
+    }  # fmt: skip
     top = [(w["band"], w["oracle"], w["model"], w["steps"]) for w in report["top_disagreements"]]
     assert top == [
         ("far", "AHEAD", "STOP", 4),
         ("mid", "AHEAD", "STOP", 3),
         ("mid", "LEFT", "AHEAD", 2),
+        ("near", "LEFT", "RIGHT", 1),
         ("near", "RIGHT", "STOP", 1),
     ]
     assert report["top_disagreements"][1]["of_oracle_row"] == 3 / 9
     turns = report["turns_answered_without_turning"]
-    assert turns["LEFT"] == {"steps": 3, "share": 2 / 3}  # two AHEAD of three
+    assert turns["LEFT"] == {"steps": 4, "share": 2 / 4}  # two AHEAD of four
     assert turns["RIGHT"] == {"steps": 2, "share": 1 / 2}  # one STOP (near) of two
-    assert report["lost"] == {"episodes": 4, "near": 1, "mid": 0, "far": 2, "never_seen": 1}
+    assert report["lost"] == {
+        "episodes": 4, "near": 1, "mid": 0, "far": 2, "never_seen": 1,
+        "last_seen_m": {"min": 0.2, "median": 1.1, "max": 1.5},
+    }  # fmt: skip
     assert report["follow_steps_mean"] == 108.0 and report["episodes"] == 5
 
 
@@ -559,10 +579,20 @@ def test_failure_modes_reads_the_distance_and_the_oracle_of_the_state_decided_on
     for _ in range(12):
         action = controller.act(obs[:, :, 0])
         if info["visible"]:
-            expected.append((info["leader_distance"], int(OraclePolicy("paper").act(obs, info)), int(action)))
+            values = sorted(controller.last_values.tolist(), reverse=True)  # the best two apart
+            oracle = int(OraclePolicy("paper").act(obs, info))
+            expected.append((info["leader_distance"], oracle, int(action), values[0] - values[1]))
         obs, _, terminated, truncated, info = env.step(int(action))
         if terminated or truncated:
             break
-    assert distances == [d for d, _, _ in expected] and len(expected) > 0
-    assert seen == [(band_of(d), o, a) for d, o, a in expected]
-    assert ends == [(info["follow_steps"], terminated, band_of(expected[-1][0]) if terminated else None)]
+    assert distances == [d for d, *_ in expected] and len(expected) > 0
+    assert seen == [(band_of(d), o, a, g) for d, o, a, g in expected]
+    last = expected[-1][0]
+    assert ends == [
+        (
+            info["follow_steps"],
+            terminated,
+            band_of(last) if terminated else None,
+            last if terminated else None,
+        )
+    ]
