@@ -4,10 +4,10 @@
 * 22 go-ahead runs (2,816 frames: as many frames as the next, no distance drift);
 * 11 go-ahead + 11 speed-mismatch runs (2,816 frames: what ``diva record`` records).
 
-Each set goes through the shipped pipeline (the selection from the logs alone, both
-action sets); each chosen model then follows the Braitenberg leader for the same
-seeded episodes, beside both Oracles. The difference between the last two rows is
-what the distance drift teaches beyond the number of frames.
+Each set goes through the shipped pipeline (the selection from the logs alone, every
+action set with its own best setting); each chosen model then follows the Braitenberg
+leader for the same seeded episodes, beside the Oracle of its action set. The difference
+between the last two rows is what the distance drift teaches beyond the number of frames.
 
     python benchmarks/naive_protocols.py [--episodes 100]
     python benchmarks/naive_protocols.py --quick     # a smoke run (CI)
