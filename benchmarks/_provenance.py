@@ -19,14 +19,25 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def commit() -> str:
-    """The checkout's commit, with ``-dirty`` when files differ from it; "unknown" outside git."""
+#: Paths whose changes do not change what a benchmark measures: other benchmarks' reports
+#: and the docs generated from them (a run made while another's report awaits its commit
+#: ran the committed code).
+NOT_CODE = ("benchmarks/results", "docs/_generated")
+
+
+def commit(root: Path = ROOT) -> str:
+    """The checkout's commit, with ``-dirty`` when tracked files other than :data:`NOT_CODE`
+    differ from it; "unknown" outside git."""
     try:
         head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=True
         ).stdout.strip()
+        code = ["--", ".", *(f":!{path}" for path in NOT_CODE)]
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True
+            ["git", "status", "--porcelain", "--untracked-files=no", *code],
+            cwd=root,
+            capture_output=True,
+            text=True,
         ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
@@ -68,6 +79,7 @@ class Provenance:
         return cls().__enter__()
 
     def __enter__(self) -> Provenance:
+        self.commit = commit()  # the code that runs, read before the run writes anything
         self.start_wall, self.start_cpu, self.start_steal = (
             time.perf_counter(),
             cpu_seconds(),
@@ -86,7 +98,7 @@ class Provenance:
         if self.start_steal is not None and self.end_steal is not None:
             steal = round(self.end_steal - self.start_steal, 1)
         return {
-            "commit": commit(),
+            "commit": self.commit,
             "cores": os.cpu_count(),
             "cpu": cpu_model(),
             "wall_s": round(self.end_wall - self.start_wall, 1),

@@ -596,3 +596,34 @@ def test_failure_modes_reads_the_distance_and_the_oracle_of_the_state_decided_on
             last if terminated else None,
         )
     ]
+
+
+def test_provenance_marks_code_changes_dirty_but_not_other_reports(tmp_path):
+    """A run made while another benchmark's report awaits its commit ran the committed code:
+    its commit is clean; a changed source file makes it ``-dirty``."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        from _provenance import commit
+    finally:
+        sys.path.remove(str(BENCH))
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    (tmp_path / "benchmarks" / "results").mkdir(parents=True)
+    (tmp_path / "docs" / "_generated").mkdir(parents=True)
+    (tmp_path / "code.py").write_text("x = 1\n")
+    (tmp_path / "benchmarks" / "results" / "other.json").write_text("{}\n")
+    (tmp_path / "docs" / "_generated" / "table.md").write_text("|a|\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one")
+    head = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=tmp_path, capture_output=True, text=True
+    ).stdout.strip()
+    assert commit(tmp_path) == head
+    (tmp_path / "benchmarks" / "results" / "other.json").write_text('{"new": 1}\n')
+    (tmp_path / "docs" / "_generated" / "table.md").write_text("|b|\n")
+    assert commit(tmp_path) == head
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert commit(tmp_path) == head + "-dirty"
