@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 
 import gymnasium as gym
+import numpy as np
 from _provenance import Provenance, add_out_argument, speed_row, write_report
 
 import diva_gym  # noqa: F401  (registers DiVAFollow-v0)
@@ -114,8 +115,9 @@ def paired_rates(
     steps: int,
     baseline_steps: int,
     repeats: int,
-) -> tuple[float, float, float]:
-    """Median rates of both, and the median of the per-repeat ratios ours / baseline."""
+) -> tuple[float, float, float, list[float]]:
+    """Median rates of both, the median of the per-repeat ratios ours / baseline, and those
+    ratios in the order measured (the results file keeps them: the spread of one run)."""
     ours(max(steps // 10, 10))  # warm up (compiled kernels, first frames)
     baseline(max(baseline_steps // 10, 5))
     pairs = []
@@ -125,10 +127,12 @@ def paired_rates(
         else:
             rate = baseline(baseline_steps)
             pairs.append((ours(steps), rate))
+    ratios = [a / b for a, b in pairs]
     return (
         statistics.median(a for a, _ in pairs),
         statistics.median(b for _, b in pairs),
-        statistics.median(a / b for a, b in pairs),
+        statistics.median(ratios),
+        ratios,
     )
 
 
@@ -213,7 +217,8 @@ def report_rates(args, rates, fastest_workers: int, run) -> None:
 
 
 def result_rows(rates, fastest_workers: int) -> list[dict]:
-    """The results file's rows: (what, rates (ours, baseline, median ratio), baseline)."""
+    """The results file's rows: what, the rates (ours, baseline), the median ratio, each
+    repeat's ratio and their quartiles (numpy's linear interpolation)."""
     single, vector, native, shared, against_car, ppo = rates
     named = [
         ("DiVAFollow-v0, one env", single, "CarRacing-v3", "steps/s"),
@@ -237,7 +242,12 @@ def result_rows(rates, fastest_workers: int) -> list[dict]:
             )
         )
     return [
-        {**speed_row(what, rate[0], rate[1], unit, baseline), "ratio": rate[2]}
+        {
+            **speed_row(what, rate[0], rate[1], unit, baseline),
+            "ratio": rate[2],
+            "repeat_ratios": rate[3],
+            "ratio_quartiles": [float(q) for q in np.quantile(rate[3], [0.25, 0.75])],
+        }
         for what, rate, baseline, unit in named
     ]
 

@@ -465,8 +465,14 @@ def speed_table(name: str) -> str:
     if missing := _not_yet(name):
         return missing
     data = _load(BENCH / f"{name}.json")
+    header = ["measured", "figure", "baseline, same run", "ratio"]
     rows = [[r["what"], r["figure"], r["baseline"], f"{r['ratio']:.2f}×"] for r in data["rows"]]
-    return table(["measured", "figure", "baseline, same run", "ratio"], rows) + "\n" + provenance(data)
+    if all("ratio_quartiles" in r for r in data["rows"]):  # the spread over the run's paired repeats
+        header.append("ratio's quartiles over the paired repeats")
+        for row, r in zip(rows, data["rows"]):
+            low, high = r["ratio_quartiles"]
+            row.append(f"{low:.2f}–{high:.2f}× (n = {len(r['repeat_ratios'])})")
+    return table(header, rows) + "\n" + provenance(data)
 
 
 GENERATED: dict[str, Callable[[], str]] = {

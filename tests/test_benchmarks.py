@@ -170,6 +170,9 @@ def test_env_speed_prints_paired_ratios(tmp_path):
     assert report["rows"][4]["what"] == faster["what"] and report["rows"][4]["baseline"].startswith(
         "CarRacing"
     )
+    for row in report["rows"]:  # each row keeps its repeats' ratios, the median their median
+        assert len(row["repeat_ratios"]) == 1 and row["ratio"] == row["repeat_ratios"][0]
+        assert row["ratio_quartiles"] == [row["ratio"], row["ratio"]]
     learning = report["rows"][5]  # stable-baselines3 comes with the bench extra, as Box2D does
     assert learning["what"].startswith("SB3 PPO") and learning["baseline"].startswith("the same, workers=0")
     assert learning["ratio"] == pytest.approx(learning["value"] / learning["baseline_value"])
@@ -627,3 +630,21 @@ def test_provenance_marks_code_changes_dirty_but_not_other_reports(tmp_path):
     assert commit(tmp_path) == head
     (tmp_path / "code.py").write_text("x = 2\n")
     assert commit(tmp_path) == head + "-dirty"
+
+
+def test_env_speed_keeps_each_repeats_ratio_and_their_quartiles():
+    """Hand-worked: rates 10, 20, 30, 40 against 5, 5, 10, 8 give the ratios 2, 4, 3, 5 in
+    the order measured, their median 3.5, and quartiles 2.75 and 4.25 (linear)."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        from env_speed import paired_rates, result_rows
+    finally:
+        sys.path.remove(str(BENCH))
+    ours, baseline = iter([1.0, 10, 20, 30, 40]), iter([1.0, 5, 5, 10, 8])  # warm-ups first
+    rate = paired_rates(lambda n: next(ours), lambda n: next(baseline), 100, 20, 4)
+    assert rate == (25.0, 6.5, 3.5, [2.0, 4.0, 3.0, 5.0])
+    rows = result_rows((rate,) * 5 + (None,), 0)
+    assert len(rows) == 5
+    for row in rows:
+        assert row["ratio"] == 3.5 and row["repeat_ratios"] == [2.0, 4.0, 3.0, 5.0]
+        assert row["ratio_quartiles"] == pytest.approx([2.75, 4.25])
