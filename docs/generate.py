@@ -469,7 +469,7 @@ def speed_table(name: str) -> str:
     rows = [[r["what"], r["figure"], r["baseline"], f"{r['ratio']:.2f}×"] for r in data["rows"]]
     if all("ratio_quartiles" in r for r in data["rows"]):  # the spread over the run's paired repeats
         header.append("ratio's quartiles over the paired repeats")
-        for row, r in zip(rows, data["rows"]):
+        for row, r in zip(rows, data["rows"], strict=True):
             low, high = r["ratio_quartiles"]
             row.append(f"{low:.2f}–{high:.2f}× (n = {len(r['repeat_ratios'])})")
     return table(header, rows) + "\n" + provenance(data)
