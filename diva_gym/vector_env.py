@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import cv2
@@ -68,8 +69,8 @@ class ArenaVectorEnv(VectorEnv):
     * ``workers``: worker processes, 0 to 1024 (at most ``num_envs - 1`` are started). The
       arenas are split into ``workers + 1`` contiguous shares: this process steps the first,
       each worker another. Default 0: every arena in this process. On 2 cores,
-      ``workers=1`` stepped 1.23 to 1.64 times as fast as ``SyncVectorEnv``
-      (``benchmarks/env_speed.py``; more cores were not measured); a worker waiting for
+      ``workers=1`` stepped 1.54 times as fast as ``SyncVectorEnv`` in the committed run of
+      ``benchmarks/env_speed.py`` (more cores were not measured); a worker waiting for
       the next step polls for 0.5 ms before it sleeps, so more workers than cores slow
       each other down.
     * ``context``: the :mod:`multiprocessing` start method of the workers ("fork",
@@ -120,6 +121,9 @@ class ArenaVectorEnv(VectorEnv):
         self.resize = _shape("resize", resize)
         count = 1 if self.workers else self.num_envs  # with workers, one env here shows the spaces
         self.envs = [self.env_class(render_mode=render_mode, **env_kwargs) for _ in range(count)]
+        spec = arena_spec(self.env_id, self.max_episode_steps, render_mode, env_kwargs)
+        for env in self.envs:  # what get_attr("spec") gives, as gymnasium.make's env has it
+            env.spec = spec
         self._set_spaces()
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._rewards = np.zeros(self.num_envs, dtype=np.float64)
@@ -299,6 +303,7 @@ class ArenaVectorEnv(VectorEnv):
     def render(self) -> tuple[np.ndarray, ...] | None:
         """Each arena's rgb_array picture, in arena order (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode= to gymnasium.make_vec")
             return None
         self._check_open("render")
         if self._shards is not None:
@@ -367,6 +372,21 @@ class DiVADockVectorEnv(ArenaVectorEnv):
     __doc__ = ArenaVectorEnv.__doc__
     env_class = DiVADockEnv
     env_id = DOCK_ENV_ID
+
+
+def arena_spec(
+    env_id: str, max_episode_steps: int | None, render_mode: str | None, env_kwargs: dict[str, Any]
+) -> gym.envs.registration.EnvSpec | None:
+    """The spec ``gymnasium.make(env_id, max_episode_steps=..., render_mode=..., **env_kwargs)``
+    gives its env: the registered one with these arguments (None if ``env_id`` is not
+    registered)."""
+    registered = gym.registry.get(env_id)
+    if registered is None:
+        return None
+    kwargs = {**registered.kwargs, **env_kwargs}
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
+    return dataclasses.replace(registered, kwargs=kwargs, max_episode_steps=max_episode_steps)
 
 
 def registered_time_limit(env_id: str) -> int | None:

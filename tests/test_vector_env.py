@@ -512,3 +512,33 @@ def test_reset_options_are_checked_as_sync_vector_env_checks_them(options, messa
     with pytest.raises(ValueError, match=message):
         venv.reset(seed=0, options=options)
     venv.close()
+
+
+@pytest.mark.parametrize("env_id", ["DiVAFollow-v0", "DiVADock-v0"])
+def test_each_arena_has_the_spec_gymnasium_make_gives_its_env(env_id):
+    """get_attr("spec") gives, per arena and from whichever process holds it, the spec of
+    gymnasium.make with the same arguments (what SyncVectorEnv's get_attr gives), so that
+    ``gymnasium.make(spec)`` rebuilds the arena's env."""
+    kwargs = {"max_episode_steps": 50, "render_mode": "rgb_array", "layout": "empty"}
+    single = gym.make(env_id, **kwargs)
+    for workers in (0, 1):
+        venv = gym.make_vec(
+            env_id, num_envs=2, vectorization_mode="vector_entry_point", workers=workers, **kwargs
+        )
+        try:
+            assert venv.get_attr("spec") == (single.spec, single.spec)
+        finally:
+            venv.close()
+    venv = gym.make_vec(env_id, num_envs=1, vectorization_mode="vector_entry_point")
+    (spec,) = venv.get_attr("spec")
+    venv.close()
+    assert spec == gym.make(env_id).spec and spec.max_episode_steps == gym.spec(env_id).max_episode_steps
+    assert spec.kwargs == gym.spec(env_id).kwargs  # no arguments given: the registered ones
+
+
+def test_render_without_a_render_mode_warns_as_a_single_env_does():
+    venv = DiVAFollowVectorEnv(2)
+    venv.reset(seed=0)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert venv.render() is None
+    venv.close()
