@@ -41,9 +41,12 @@ def write_bag(
     storage: str = "sqlite3",
     encoding: str = "mono8",
     other_topics: tuple[str, ...] = (),
+    received: list[int] | None = None,
 ) -> Path:
     """Write ``topics`` (name: (frames, stamps in ns)) as a ROS 1 bag or a ROS 2 bag
-    (storage "sqlite3" or "mcap"); ``other_topics`` get one std_msgs/String each."""
+    (storage "sqlite3" or "mcap"); ``other_topics`` get one std_msgs/String each.
+    ``received``: the bag's receive times (ns) of each topic's messages, in order (default
+    their stamps)."""
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin
     from rosbags.rosbag2 import Writer as Writer2
@@ -64,7 +67,7 @@ def write_bag(
             writer.write(connection, 1, serialize(message, "std_msgs/msg/String"))
         for name, (frames, stamps) in topics.items():
             connection = writer.add_connection(name, msgtype, typestore=typestore)
-            for frame, stamp in zip(frames, stamps, strict=True):
+            for frame, stamp, at in zip(frames, stamps, received or stamps, strict=True):
                 message = image_message(typestore, frame, int(stamp), encoding)
-                writer.write(connection, int(stamp), serialize(message, msgtype))
+                writer.write(connection, int(at), serialize(message, msgtype))
     return path

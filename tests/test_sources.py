@@ -122,6 +122,23 @@ def test_gaps_in_the_stamps_split_trajectories_and_lone_steps_are_skipped(tmp_pa
     assert len(ros_bags.read_bag(bag, gap=20.0)) == 1  # a longer gap joins them
 
 
+def test_a_clock_that_starts_again_starts_a_new_run(tmp_path):
+    """Two episodes of a simulator whose stamps start again (received one after the other):
+    two runs, each in its own order, with a warning; a small step back is a reordering."""
+    frames = [np.full((240, 320), i, dtype=np.uint8) for i in range(9)]
+    seconds = [1.0, 1.5, 2.0, 2.5, 3.0, 1.0, 1.5, 2.2, 2.0]  # the last two swapped by 0.2 s
+    received = [BASE_NS + k * STEP_NS for k in range(9)]  # the recorder's clock goes on
+    stamps = [BASE_NS + int(s * 1e9) for s in seconds]
+    bag = write_bag(tmp_path / "restart.bag", {"/cam": (frames, stamps)}, received=received)
+    with pytest.warns(UserWarning, match=r"go back 2\.0 s at message 5; each restart"):
+        first, second = ros_bags.read_bag(bag)
+    assert [int(f[0, 0]) for f in first.frames] == [0, 1, 2, 3, 4]
+    # frames no faster than the control rate keep their own stamps, sorted: 1.0, 1.5, 2.0, 2.2 s
+    assert [int(f[0, 0]) for f in second.frames] == [5, 6, 8, 7]
+    assert np.allclose(second.times, (BASE_NS + np.array([1.0, 1.5, 2.0, 2.2]) * 1e9) * 1e-9)
+    assert second.meta["source_fps"] == pytest.approx(2.0)
+
+
 @pytest.mark.parametrize("encoding", ["mono8", "rgb8", "bgr8", "png", "jpeg"])
 def test_image_encodings_and_compressed_images(tmp_path, encoding, recording):
     frames = list(recording["trajs"][0].frames[:4])

@@ -7,7 +7,9 @@ ROS 1 ``.bag`` files and ROS 2 bags (a folder with ``metadata.yaml`` and ``.db3`
 receive time where a stamp is zero) and resampled to the control rate: the frame for
 control time t is the latest one stamped at or before t, what a controller running at
 that rate would have seen. A pause in the stamps longer than ``gap`` seconds ends one
-trajectory and starts the next; each trajectory is a naive run (every action AHEAD).
+trajectory and starts the next, and so does a stamp earlier by more than ``gap`` than the
+one received before it (a clock that started again, as a simulator's does each episode);
+each trajectory is a naive run (every action AHEAD).
 """
 
 from __future__ import annotations
@@ -83,8 +85,8 @@ def read_bag(
         stamps = np.array([_stamp(reader, c, t, raw) for c, t, raw in reader.messages([connection])])
         if len(stamps) == 0:
             raise LogError(f"{where}: holds no messages")
-        order = np.argsort(stamps, kind="stable")
-        segments = _segments(stamps[order], round(1e9 / rate), round(gap * 1e9), where)
+        order, restarts = _receive_pieces(stamps, round(gap * 1e9), where)
+        segments = _segments(stamps[order], round(1e9 / rate), round(gap * 1e9), where, restarts)
         wanted = {int(order[i]) for _, picks, _ in segments for i in picks}
         frames = dict(_decode(reader, connection, wanted, where, strict, fit))
     warn_resized(where, [size for _, size in frames.values() if size], stacklevel=2)
@@ -95,7 +97,7 @@ def read_bag(
             continue
         stack = np.stack([frames[int(order[i])][0] for i in picks])
         meta = {"source": "real", "origin": str(path), "topic": connection.topic, "rate_hz": rate}
-        meta.update(segment=k, source_frames=n_frames, source_fps=_fps(stamps))
+        meta.update(segment=k, source_frames=n_frames, source_fps=_fps(stamps[order]))
         trajectories.append(Trajectory(stack, np.zeros(len(stack), dtype=int), times_ns * 1e-9, meta=meta))
     if not trajectories:
         raise LogError(f"{where}: no segment spans two control steps at {rate:g} Hz")
@@ -146,13 +148,43 @@ def _stamp(reader: Any, connection: Any, received_ns: int, raw: bytes) -> int:
     return ns if ns > 0 else int(received_ns)
 
 
+def _receive_pieces(stamps_ns: np.ndarray, gap_ns: int, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The messages' order for :func:`_segments`, and where in it a clock restarts.
+
+    ``stamps_ns`` are in the bag's order (receive time). Wherever a stamp is earlier than
+    the one before it by more than ``gap_ns``, the camera's clock started again: a new
+    piece starts there, with a warning. Within a piece, messages are ordered by stamp
+    (stable: a smaller step back is a reordering, not a restart). Returns the message
+    indices in that order, shape (n,), and the positions in it where pieces start (after
+    the first), shape (pieces - 1,)."""
+    restarts = np.flatnonzero(np.diff(stamps_ns) < -gap_ns) + 1
+    if len(restarts):
+        back = (stamps_ns[restarts - 1] - stamps_ns[restarts]) * 1e-9
+        warnings.warn(
+            f"{where}: the stamps go back {back[0]:.1f} s at message {restarts[0]}"
+            + (f" and {len(restarts) - 1} more times" if len(restarts) > 1 else "")
+            + "; each restart of the clock starts a new run",
+            stacklevel=3,
+        )
+    bounds = np.r_[0, restarts, len(stamps_ns)]
+    order = np.concatenate(
+        [
+            lo + np.argsort(stamps_ns[lo:hi], kind="stable")
+            for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)
+        ]
+    )
+    return order, restarts
+
+
 def _segments(
-    stamps_ns: np.ndarray, period_ns: int, gap_ns: int, where: str
+    stamps_ns: np.ndarray, period_ns: int, gap_ns: int, where: str, restarts: np.ndarray = ()
 ) -> list[tuple[np.ndarray, np.ndarray, int]]:
-    """Split sorted stamps at gaps longer than ``gap_ns``; in each segment, the control
-    times (ns), the index (into the sorted stamps) of the frame each gets
+    """Split ordered stamps at gaps longer than ``gap_ns`` and at ``restarts`` (positions
+    where a new piece starts); in each segment, the control times (ns), the index (into
+    the ordered stamps) of the frame each gets
     (:func:`~diva.sources.trajectory.control_picks`), and the segment's number of frames."""
-    breaks = np.flatnonzero(np.diff(stamps_ns) > gap_ns) + 1
+    gaps = np.flatnonzero(np.diff(stamps_ns) > gap_ns) + 1
+    breaks = np.union1d(gaps, np.asarray(restarts, dtype=np.int64)).astype(np.int64)
     out = []
     for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, len(stamps_ns)], strict=True):
         times, picks = control_picks(stamps_ns[lo:hi], period_ns, where)
@@ -161,8 +193,9 @@ def _segments(
 
 
 def _fps(stamps_ns: np.ndarray) -> float | None:
-    """The median frame rate of a topic's stamps (Hz), None for a single frame."""
-    intervals = np.diff(np.sort(stamps_ns))
+    """The median frame rate of a topic's stamps in :func:`_receive_pieces`' order (Hz; the
+    steps back where a clock restarts are not intervals), None for a single frame."""
+    intervals = np.diff(stamps_ns)
     intervals = intervals[intervals > 0]
     return float(1e9 / np.median(intervals)) if len(intervals) else None
 
