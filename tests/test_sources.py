@@ -139,6 +139,31 @@ def test_a_clock_that_starts_again_starts_a_new_run(tmp_path):
     assert second.meta["source_fps"] == pytest.approx(2.0)
 
 
+def test_a_bag_of_diva_sim_ros_reads_back_as_one_run_per_episode(tmp_path):
+    """diva sim-ros stamps its frames with a clock that goes on across episodes: episodes of
+    4 and 3 frames (the last step shows no frame) at 5.0-6.5 s and, after 2 s of steps and
+    a 5 s pause, at 12.0-13.0 s. Read back: two runs, no warning."""
+    import warnings
+
+    from diva.robot.sim_ros import SimClock
+
+    clock, stamps = SimClock(), []
+    for shown in (4, 3):
+        stamps += [clock.at(step) for step in range(shown)]
+        clock.next_episode(shown)
+    assert stamps == [5.0, 5.5, 6.0, 6.5, 12.0, 12.5, 13.0]
+    frames = [np.full((240, 320), i, dtype=np.uint8) for i in range(7)]
+    bag = write_bag(
+        tmp_path / "sim.bag",
+        {"/camera/image_raw": (frames, [int(t * 1e9) for t in stamps])},
+        received=[BASE_NS + k * 10**8 for k in range(7)],  # the recorder's wall clock, faster
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        runs = ros_bags.read_bag(bag)
+    assert [[int(f[0, 0]) for f in run.frames] for run in runs] == [[0, 1, 2, 3], [4, 5, 6]]
+
+
 @pytest.mark.parametrize("encoding", ["mono8", "rgb8", "bgr8", "png", "jpeg"])
 def test_image_encodings_and_compressed_images(tmp_path, encoding, recording):
     frames = list(recording["trajs"][0].frames[:4])

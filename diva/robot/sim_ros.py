@@ -4,7 +4,10 @@ It publishes the follower's camera (``sensor_msgs/Image``, mono8, 320 x 240) and
 ``geometry_msgs/Twist`` commands, in lock-step: it publishes a frame, waits for the
 command that answers it, maps the command to the nearest action of its action set
 (:meth:`diva.robot.ros_node.Speeds.action_of`), steps the env (``DiVAFollow-v0``, 0.5 s of
-simulated time, stamped on the frames) and publishes the next frame. An episode over ROS
+simulated time) and publishes the next frame. The frames are stamped with the simulated
+time (:class:`SimClock`), which goes on across episodes with a pause of
+``EPISODE_PAUSE_S`` between them: a bag recorded from the camera topic reads back as one
+run per episode (:mod:`diva.sources.ros_bags` splits at pauses longer than 1 s). An episode over ROS
 is therefore the episode of ``diva run`` with the same seed. The ground truth goes on a
 topic of its own (``std_msgs/String``, one JSON object a step), for evaluation only.
 
@@ -28,6 +31,25 @@ from diva.errors import LogError
 from diva.robot.ros_node import Speeds, check_master, import_ros
 
 TRUTH_KEYS = ("visible", "leader_bearing", "leader_distance", "gt_action", "follow_steps")
+STEP_S = 0.5  # simulated seconds a step (DiVAFollow-v0's control step)
+EPISODE_PAUSE_S = 5.0  # simulated seconds between one episode's last frame and the next's first
+
+
+class SimClock:
+    """The simulated time stamped on the frames (s): the first episode's first frame at
+    ``EPISODE_PAUSE_S`` (a zero stamp means "no stamp" to a bag reader), ``STEP_S`` a
+    step, and ``EPISODE_PAUSE_S`` more before each later episode."""
+
+    def __init__(self) -> None:
+        self.start = EPISODE_PAUSE_S
+
+    def at(self, steps: int) -> float:
+        """The stamp of the frame after ``steps`` steps of this episode."""
+        return self.start + STEP_S * steps
+
+    def next_episode(self, steps: int) -> None:
+        """Move on past this episode, which took ``steps`` steps."""
+        self.start = self.at(steps) + EPISODE_PAUSE_S
 
 
 @dataclass(frozen=True)
@@ -123,11 +145,12 @@ def _episodes(env, robot: _Robot, settings: SimSettings, speeds: Speeds, emit) -
     actions = action_set(settings.actions)
     last = {"linear": 0.0, "angular": 0.0}
     received: set[tuple[float, float]] = set()  # every distinct command, to check their bounds
+    clock = SimClock()
     for k in range(settings.episodes):
         seed = settings.seed + k
         obs, info = env.reset(seed=seed)
         steps = 0
-        robot.show(obs, 0.0)
+        robot.show(obs, clock.at(0))
         while True:
             try:
                 linear, angular = robot.commands.get(timeout=settings.cmd_timeout)
@@ -145,7 +168,8 @@ def _episodes(env, robot: _Robot, settings: SimSettings, speeds: Speeds, emit) -
             robot.tell({"episode": k, "step": steps, **{key: info[key] for key in TRUTH_KEYS}})
             if terminated or truncated:
                 break
-            robot.show(obs, 0.5 * steps)
+            robot.show(obs, clock.at(steps))
+        clock.next_episode(steps)
         emit({"episode": k, "seed": seed, "follow_steps": int(info["follow_steps"]), "steps": steps})
     reason = f"{settings.episodes} episodes done"
     return {"event": "end", "reason": reason, "last_received": last, "received": sorted(received)}
