@@ -470,9 +470,16 @@ def test_an_image_folder_without_times_takes_fps_or_one_image_a_step(tmp_path):
     folder.mkdir()
     for i in range(20):
         cv2.imwrite(str(folder / f"{i}.png"), np.full((240, 320), i, np.uint8))
-    (plain,) = read_trajectories([folder])
+    with pytest.warns(
+        UserWarning, match=r"no steps.csv and no --fps: each image is taken as one control step"
+    ):
+        (plain,) = read_trajectories([folder])  # said: a 30 fps folder would be read 15 times too slow
     assert [int(f[0, 0]) for f in plain.frames] == list(range(20)) and plain.times[1] == 0.5
-    (at_10,) = read_trajectories([folder], options=SourceOptions(fps=10.0))  # 2 s of images
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # with --fps, nothing to say
+        (at_10,) = read_trajectories([folder], options=SourceOptions(fps=10.0))  # 2 s of images
     assert [int(f[0, 0]) for f in at_10.frames] == [0, 5, 10, 15]
 
 

@@ -8,6 +8,7 @@ import csv
 import os
 import re
 import struct
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -45,6 +46,12 @@ def read_image_folder(
     if not images:
         raise LogError(
             f"{path}: holds neither steps.csv and meta.json nor images ({', '.join(IMAGE_SUFFIXES)})"
+        )
+    if fps is None and not (path / TIMES_FILE).is_file():
+        warnings.warn(
+            f"{path}: no {TIMES_FILE} and no --fps: each image is taken as one control step "
+            f"({rate:g} Hz); give --fps for images taken faster",
+            stacklevel=2,
         )
     times = _image_times(path, len(images), fps if fps is not None else rate)
     frames = stack_frames(read_images(images, strict, fit), path)
