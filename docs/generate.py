@@ -439,9 +439,9 @@ def failure_modes_table() -> str:
         where = f"{lost['episodes']}: " + ", ".join(f"{b} {lost[b]}" for b in ("near", "mid", "far"))
         if spread := lost.get("last_seen_m"):
             where += f" ({spread['min']:.2f}-{spread['max']:.2f} m)"
+        gap_of = {b: r.get("value_gap_median") for b, r in s["bands"].items()}
         gaps = " / ".join(
-            "-" if r.get("value_gap_median") is None else f"{r['value_gap_median']:.4f}"
-            for r in s["bands"].values()
+            "-" if gap_of.get(b) is None else f"{gap_of[b]:.4f}" for b in ("near", "mid", "far")
         )
         label = f"**{name}** (shipped)" if name == d["shipped"] else name
         rows.append([label, f"{s['follow_steps_mean']:.1f}", bands, worst, kept, gaps, where])

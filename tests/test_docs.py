@@ -251,7 +251,10 @@ def test_the_failure_modes_table_of_a_set_that_never_disagreed(tmp_path, monkeyp
         sys.path.remove(str(ROOT / "docs"))
     quiet = {
         "follow_steps_mean": 300.0,
-        "bands": {"near": {"steps": 0, "agree": None}, "mid": {"steps": 4, "agree": 1.0}},
+        "bands": {
+            "near": {"steps": 0, "agree": None},
+            "mid": {"steps": 4, "agree": 1.0, "value_gap_median": 0.0123},
+        },  # no far band: its gap is "-" too
         "top_disagreements": [],
         "turns_answered_without_turning": {
             "LEFT": {"steps": 0, "share": None},
@@ -271,4 +274,7 @@ def test_the_failure_modes_table_of_a_set_that_never_disagreed(tmp_path, monkeyp
     (tmp_path / "failure_modes.json").write_text(json.dumps(report))
     monkeypatch.setattr(generate, "BENCH", tmp_path)
     row = generate.failure_modes_table().splitlines()[2]
-    assert row == "| **paper** (shipped) | 300.0 | mid 100 % | none | - / 50 % | 0: near 0, mid 0, far 0 |"
+    assert row == (
+        "| **paper** (shipped) | 300.0 | mid 100 % | none | - / 50 % | - / 0.0123 / - "
+        "| 0: near 0, mid 0, far 0 |"
+    )
