@@ -827,6 +827,62 @@ BUGS = [
         "lost_at = [ends[-1][3] for _, was_lost, _, d in ends if was_lost and d is not None]",
         "tests/test_benchmarks.py -k failure_modes",
     ),
+    (
+        "a ROS bag's restarted clock starts the new run one message early",
+        "diva/sources/ros_bags.py",
+        "restarts = np.flatnonzero(np.diff(stamps_ns) < -gap_ns) + 1",
+        "restarts = np.flatnonzero(np.diff(stamps_ns) < -gap_ns)",
+        "tests/test_sources.py -k clock_that_starts_again",
+    ),
+    (
+        "diva sim-ros starts its clock again each episode",
+        "diva/robot/sim_ros.py",
+        "self.start = self.at(steps) + EPISODE_PAUSE_S",
+        "self.start = EPISODE_PAUSE_S",
+        "tests/test_sources.py -k sim_ros_reads_back",
+    ),
+    (
+        "an image folder warns of one image a step when it has its times, not when it lacks them",
+        "diva/sources/images.py",
+        "if fps is None and not (path / TIMES_FILE).is_file():",
+        "if fps is None and (path / TIMES_FILE).is_file():",
+        "tests/test_sources.py -k image_folder_without_times",
+    ),
+    (
+        "provenance marks a run -dirty for another benchmark's report",
+        "benchmarks/_provenance.py",
+        'code = ["--", ".", *(f":!{path}" for path in NOT_CODE)]',
+        'code = ["--", "."]',
+        "tests/test_benchmarks.py -k provenance_marks",
+    ),
+    (
+        "env_speed's quartiles are the 10th and 90th percentiles",
+        "benchmarks/env_speed.py",
+        "np.quantile(rate[3], [0.25, 0.75])",
+        "np.quantile(rate[3], [0.1, 0.9])",
+        "tests/test_benchmarks.py -k env_speed_keeps",
+    ),
+    (
+        "a vector env's arenas carry the registered time limit, not the one given",
+        "diva_gym/vector_env.py",
+        "dataclasses.replace(registered, kwargs=kwargs, max_episode_steps=max_episode_steps)",
+        "dataclasses.replace(registered, kwargs=kwargs)",
+        "tests/test_vector_env.py -k spec_gymnasium_make",
+    ),
+    (
+        "the failure_modes table lists only the bands with a value gap",
+        "docs/generate.py",
+        '"-" if gap_of.get(b) is None else f"{gap_of[b]:.4f}" for b in ("near", "mid", "far")',
+        'f"{gap_of[b]:.4f}" for b in ("near", "mid", "far") if gap_of.get(b) is not None',
+        "tests/test_docs.py -k failure_modes",
+    ),
+    (
+        "the vector env's render() without a render_mode returns None without a word",
+        "diva_gym/vector_env.py",
+        'gym.logger.warn("render() called without a render_mode; pass render_mode= to gymnasium.make_vec")',
+        "pass",
+        "tests/test_vector_env.py -k render_without_a_render_mode",
+    ),
 ]
 
 
@@ -855,6 +911,8 @@ def caught(bug: tuple) -> tuple[bool, float]:
             capture_output=True,
             text=True,
         )
+        if done.returncode == 5:  # pytest's "no tests collected": a selector that misses
+            raise SystemExit(f"bug {bug[0]!r}: {bug[4]!r} selects no tests")
         return done.returncode != 0, time.perf_counter() - start
 
 
