@@ -121,8 +121,8 @@ BUGS = [
     (
         "one run trains at another threshold than the documented default",
         "diva/method/selection.py",
-        'SINGLE_RUN = {"actions": "speed", "threshold": 120, "C": 1e-7}',
-        'SINGLE_RUN = {"actions": "speed", "threshold": 100, "C": 1e-7}',
+        'SINGLE_RUN = {"actions": "spin", "threshold": 120, "C": 1e-7}',
+        'SINGLE_RUN = {"actions": "spin", "threshold": 100, "C": 1e-7}',
         "tests/test_cli.py tests/test_selection.py",
     ),
     (
@@ -205,8 +205,8 @@ BUGS = [
     (
         "the detector threads' blocks come back in the wrong order",
         "diva/method/features.py",
-        "return [points for block in pool.map(detect_block, blocks) for points in block]",
-        "return [points for block in list(pool.map(detect_block, blocks))[::-1] for points in block]",
+        "return [found for block in pool.map(detect_block, blocks) for found in block]",
+        "return [found for block in list(pool.map(detect_block, blocks))[::-1] for found in block]",
         "tests/test_features.py",
     ),
     (
@@ -293,9 +293,9 @@ BUGS = [
     (
         "a spin predicted with the looming of a forward step",
         "diva/method/transition.py",
-        "if action == Action.AHEAD or (self.turn_scale and action in FORWARD_ACTIONS):",
-        "if action in (Action.AHEAD, Action.SPIN_RIGHT, Action.SPIN_LEFT) or (\n"
-        "            self.turn_scale and action in FORWARD_ACTIONS\n        ):",
+        "looms = action == Action.AHEAD or (self.turn_scale and action in FORWARD_ACTIONS)",
+        "looms = action in (Action.AHEAD, Action.SPIN_RIGHT, Action.SPIN_LEFT) or (\n"
+        "            self.turn_scale and action in FORWARD_ACTIONS\n        )",
         "tests/test_transition.py tests/test_controller.py",
     ),
     (
@@ -438,8 +438,8 @@ BUGS = [
     (
         "failure_modes records the leader's bearing as its distance",
         "benchmarks/failure_modes.py",
-        'distances.append(float(info["leader_distance"]))',
-        'distances.append(float(info["leader_bearing"]))',
+        'float(info["leader_distance"])',
+        'float(info["leader_bearing"])',
         "tests/test_benchmarks.py -k failure_modes",
     ),
     (
