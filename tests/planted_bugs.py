@@ -830,8 +830,8 @@ BUGS = [
     (
         "a ROS bag's restarted clock starts the new run one message early",
         "diva/sources/ros_bags.py",
-        "restarts = np.flatnonzero(np.diff(stamps_ns) < -gap_ns) + 1",
-        "restarts = np.flatnonzero(np.diff(stamps_ns) < -gap_ns)",
+        "for i in (np.flatnonzero(np.diff(stamps_ns) < -gap_ns) + 1).tolist():",
+        "for i in np.flatnonzero(np.diff(stamps_ns) < -gap_ns).tolist():",
         "tests/test_sources.py -k clock_that_starts_again",
     ),
     (
@@ -879,9 +879,18 @@ BUGS = [
     (
         "the vector env's render() without a render_mode returns None without a word",
         "diva_gym/vector_env.py",
-        'gym.logger.warn("render() called without a render_mode; pass render_mode= to gymnasium.make_vec")',
+        "gym.logger.warn(\n"
+        '                "render() called without a render_mode; pass render_mode= to gymnasium.make_vec", '
+        "stacklevel=2\n            )",
         "pass",
         "tests/test_vector_env.py -k render_without_a_render_mode",
+    ),
+    (
+        "one message received late is read as a restart of the camera's clock",
+        "diva/sources/ros_bags.py",
+        "if i + 1 == n or stamps_ns[i + 1] < latest - gap_ns:",
+        "if True:",
+        "tests/test_sources.py -k received_late",
     ),
 ]
 

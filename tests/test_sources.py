@@ -139,6 +139,37 @@ def test_a_clock_that_starts_again_starts_a_new_run(tmp_path):
     assert second.meta["source_fps"] == pytest.approx(2.0)
 
 
+def test_one_message_received_late_is_no_clock_restart(tmp_path):
+    """A frame stamped 1.9 s that arrives after the one stamped 3.0 s, the stamps then going
+    on at 3.5 s: it is sorted into its place in the one run, without a restart warning (a
+    restart needs the stamps after it to stay below where the clock had got to)."""
+    import warnings
+
+    frames = [np.full((240, 320), i, dtype=np.uint8) for i in range(9)]
+    seconds = [1.0, 1.5, 2.0, 2.5, 3.0, 1.9, 3.5, 4.0, 4.5]
+    received = [BASE_NS + k * STEP_NS for k in range(9)]
+    stamps = [BASE_NS + int(s * 1e9) for s in seconds]
+    bag = write_bag(tmp_path / "late.bag", {"/cam": (frames, stamps)}, received=received)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        (run,) = ros_bags.read_bag(bag)
+    # frames no faster than the control rate keep their own stamps, sorted: 1.0, 1.5, 1.9, 2.0 s ...
+    assert [int(f[0, 0]) for f in run.frames] == [0, 1, 5, 2, 3, 4, 6, 7, 8]
+
+
+def test_a_restart_seen_at_the_last_message_still_splits(tmp_path):
+    """A clock that starts again at the bag's very last message: that message is a piece of
+    its own (dropped as one frame, with the warnings), the run before it stays whole."""
+    frames = [np.full((240, 320), i, dtype=np.uint8) for i in range(5)]
+    seconds = [1.0, 1.5, 2.0, 2.5, 0.0]
+    received = [BASE_NS + k * STEP_NS for k in range(5)]
+    stamps = [BASE_NS + int(s * 1e9) for s in seconds]
+    bag = write_bag(tmp_path / "end.bag", {"/cam": (frames, stamps)}, received=received)
+    with pytest.warns(UserWarning, match=r"go back 2\.5 s at message 4"):
+        (run,) = ros_bags.read_bag(bag)
+    assert [int(f[0, 0]) for f in run.frames] == [0, 1, 2, 3]
+
+
 def test_a_bag_of_diva_sim_ros_reads_back_as_one_run_per_episode(tmp_path):
     """diva sim-ros stamps its frames with a clock that goes on across episodes: episodes of
     4 and 3 frames (the last step shows no frame) at 5.0-6.5 s and, after 2 s of steps and

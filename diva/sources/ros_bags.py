@@ -151,13 +151,15 @@ def _stamp(reader: Any, connection: Any, received_ns: int, raw: bytes) -> int:
 def _receive_pieces(stamps_ns: np.ndarray, gap_ns: int, where: str) -> tuple[np.ndarray, np.ndarray]:
     """The messages' order for :func:`_segments`, and where in it a clock restarts.
 
-    ``stamps_ns`` are in the bag's order (receive time). Wherever a stamp is earlier than
-    the one before it by more than ``gap_ns``, the camera's clock started again: a new
-    piece starts there, with a warning. Within a piece, messages are ordered by stamp
+    ``stamps_ns`` are in the bag's order (receive time). Where a stamp is earlier than the
+    one before it by more than ``gap_ns`` and the next stamp stays that far below the
+    piece's latest (or there is no next), the camera's clock started again: a new piece
+    starts there, with a warning. A single message received late, after which the stamps
+    go on where they were, is no restart. Within a piece, messages are ordered by stamp
     (stable: a smaller step back is a reordering, not a restart). Returns the message
     indices in that order, shape (n,), and the positions in it where pieces start (after
     the first), shape (pieces - 1,)."""
-    restarts = np.flatnonzero(np.diff(stamps_ns) < -gap_ns) + 1
+    restarts = _clock_restarts(stamps_ns, gap_ns)
     if len(restarts):
         back = (stamps_ns[restarts - 1] - stamps_ns[restarts]) * 1e-9
         warnings.warn(
@@ -174,6 +176,21 @@ def _receive_pieces(stamps_ns: np.ndarray, gap_ns: int, where: str) -> tuple[np.
         ]
     )
     return order, restarts
+
+
+def _clock_restarts(stamps_ns: np.ndarray, gap_ns: int) -> np.ndarray:
+    """The positions (int64, ascending) where a restarted clock starts a new piece of the
+    receive-ordered ``stamps_ns``: a stamp more than ``gap_ns`` below the previous one, and
+    below the latest stamp of the piece it would leave, with the next stamp (if any) below
+    that latest one too."""
+    n = len(stamps_ns)
+    restarts, piece_start = [], 0
+    for i in (np.flatnonzero(np.diff(stamps_ns) < -gap_ns) + 1).tolist():
+        latest = stamps_ns[piece_start:i].max()
+        if i + 1 == n or stamps_ns[i + 1] < latest - gap_ns:
+            restarts.append(i)
+            piece_start = i
+    return np.asarray(restarts, dtype=np.int64)
 
 
 def _segments(
