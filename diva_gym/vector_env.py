@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import dataclasses
+from copy import deepcopy
 from typing import Any
 
 import cv2
@@ -123,7 +124,7 @@ class ArenaVectorEnv(VectorEnv):
         self.envs = [self.env_class(render_mode=render_mode, **env_kwargs) for _ in range(count)]
         spec = arena_spec(self.env_id, self.max_episode_steps, render_mode, env_kwargs)
         for env in self.envs:  # what get_attr("spec") gives, as gymnasium.make's env has it
-            env.spec = spec
+            env.spec = deepcopy(spec)  # one each, as gymnasium.make gives
         self._set_spaces()
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._rewards = np.zeros(self.num_envs, dtype=np.float64)
@@ -303,7 +304,9 @@ class ArenaVectorEnv(VectorEnv):
     def render(self) -> tuple[np.ndarray, ...] | None:
         """Each arena's rgb_array picture, in arena order (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode= to gymnasium.make_vec")
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode= to gymnasium.make_vec", stacklevel=2
+            )
             return None
         self._check_open("render")
         if self._shards is not None:

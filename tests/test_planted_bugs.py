@@ -23,6 +23,17 @@ def test_each_planted_bug_still_finds_its_text_once(number):
         text = text.replace(a, b)
 
 
+@pytest.mark.parametrize("number", range(1, len(planted_bugs.BUGS) + 1))
+def test_each_planted_bug_names_test_files_that_exist(number):
+    """A test path that does not exist makes pytest exit with 4, which a mutation run would
+    read as the bug caught."""
+    what, *_, selector = planted_bugs.BUGS[number - 1][:5]
+    paths = [token.split("::")[0] for token in selector.split() if token.startswith("tests/")]
+    assert paths, f"bug {number} ({what}) names no test file: {selector!r}"
+    for path in paths:
+        assert (ROOT / path).is_file(), f"bug {number} ({what}): {path} does not exist"
+
+
 def test_a_bug_whose_text_has_moved_on_is_named(tmp_path):
     """The check above on a bug written by hand against a file that no longer holds its text."""
     (tmp_path / "repo").mkdir()

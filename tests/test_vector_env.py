@@ -526,7 +526,9 @@ def test_each_arena_has_the_spec_gymnasium_make_gives_its_env(env_id):
             env_id, num_envs=2, vectorization_mode="vector_entry_point", workers=workers, **kwargs
         )
         try:
-            assert venv.get_attr("spec") == (single.spec, single.spec)
+            first, second = venv.get_attr("spec")
+            assert (first, second) == (single.spec, single.spec)
+            assert first is not second  # one each, as gymnasium.make gives: no arena shares it
         finally:
             venv.close()
     venv = gym.make_vec(env_id, num_envs=1, vectorization_mode="vector_entry_point")

@@ -6,7 +6,7 @@ command that answers it, maps the command to the nearest action of its action se
 (:meth:`diva.robot.ros_node.Speeds.action_of`), steps the env (``DiVAFollow-v0``, 0.5 s of
 simulated time) and publishes the next frame. The frames are stamped with the simulated
 time (:class:`SimClock`), which goes on across episodes with a pause of
-``EPISODE_PAUSE_S`` between them: a bag recorded from the camera topic reads back as one
+``EPISODE_PAUSE_S`` after each: a bag recorded from the camera topic reads back as one
 run per episode (:mod:`diva.sources.ros_bags` splits at pauses longer than 1 s). An episode over ROS
 is therefore the episode of ``diva run`` with the same seed. The ground truth goes on a
 topic of its own (``std_msgs/String``, one JSON object a step), for evaluation only.
@@ -32,7 +32,7 @@ from diva.robot.ros_node import Speeds, check_master, import_ros
 
 TRUTH_KEYS = ("visible", "leader_bearing", "leader_distance", "gt_action", "follow_steps")
 STEP_S = 0.5  # simulated seconds a step (DiVAFollow-v0's control step)
-EPISODE_PAUSE_S = 5.0  # simulated seconds between one episode's last frame and the next's first
+EPISODE_PAUSE_S = 5.0  # simulated seconds after an episode's last step before the next's first frame
 
 
 class SimClock:

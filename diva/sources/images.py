@@ -51,7 +51,7 @@ def read_image_folder(
         warnings.warn(
             f"{path}: no {TIMES_FILE} and no --fps: each image is taken as one control step "
             f"({rate:g} Hz); give --fps for images taken faster",
-            stacklevel=2,
+            stacklevel=3,
         )
     times = _image_times(path, len(images), fps if fps is not None else rate)
     frames = stack_frames(read_images(images, strict, fit), path)
