@@ -1,6 +1,6 @@
 """Plant bugs one at a time and check that the tests catch each (a mutation run, by hand).
 
-    python tests/planted_bugs.py            # every bug below, about 10 min on 2 cores
+    python tests/planted_bugs.py            # every bug below, about 30 min on 2 cores
     python tests/planted_bugs.py 3 5        # only bugs 3 and 5
 
 Each bug is a small edit of one file (the old text must occur exactly once). For each, a
