@@ -44,6 +44,24 @@ def commit(root: Path = ROOT) -> str:
     return head + ("-dirty" if dirty else "")
 
 
+def uncommitted(path: Path) -> bool:
+    """Whether ``path`` (a tracked file) differs from its committed copy: a report a run reads
+    as input (``docking.py --no-sb3`` keeps the SB3 rows of the file it replaces) is not
+    covered by :func:`commit`'s ``-dirty``, which ignores :data:`NOT_CODE`. False outside git."""
+    path = Path(path).resolve()
+    try:
+        changed = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", path.name],
+            cwd=path.parent,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return False
+    return bool(changed)
+
+
 def cpu_model() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

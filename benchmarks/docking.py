@@ -32,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # sb3_baselines, when run from elsewhere
 
-from _provenance import Provenance  # noqa: E402
+from _provenance import Provenance, uncommitted  # noqa: E402
 from _sweep import add_sweep_arguments, result_of, run_sweep  # noqa: E402
 
 from diva.experiments.evaluation import evaluate_policies, summarise_docking  # noqa: E402
@@ -296,6 +296,8 @@ def earlier_sb3_rows(path: Path) -> dict:
         return {}
     origin = earlier.get("sb3_rows") or f"measured with provenance {earlier.get('provenance')}"
     note = f"the SB3 rows and pooled are kept by a --no-sb3 run from the file it replaced; there: {origin}"
+    if uncommitted(path):
+        note += f" (read from {path.name} with uncommitted changes)"
     return {"sb3": sb3, "pooled": earlier.get("pooled", []), "sb3_rows": note}
 
 

@@ -892,6 +892,13 @@ BUGS = [
         "if True:",
         "tests/test_sources.py -k received_late",
     ),
+    (
+        "docking --no-sb3 keeps the rows of an edited report without a word",
+        "benchmarks/_provenance.py",
+        "    return bool(changed)",
+        "    return False",
+        "tests/test_benchmarks.py -k report_read",
+    ),
 ]
 
 

@@ -632,6 +632,33 @@ def test_provenance_marks_code_changes_dirty_but_not_other_reports(tmp_path):
     assert commit(tmp_path) == head + "-dirty"
 
 
+def test_a_report_read_as_input_says_when_it_was_edited(tmp_path):
+    """docking.py --no-sb3 keeps the SB3 rows of the file it replaces; -dirty ignores the
+    results folder, so the kept rows' note says when that file differs from its commit."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        from docking import earlier_sb3_rows
+    finally:
+        sys.path.remove(str(BENCH))
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    rows = {"rows": [{"seed": 0, "docked": 0.5}, {"seed": None}], "pooled": [], "provenance": {"c": 1}}
+    report = tmp_path / "docking.json"
+    report.write_text(json.dumps(rows))
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one")
+    kept = earlier_sb3_rows(report)
+    assert kept["sb3"] == [{"seed": 0, "docked": 0.5}] and "uncommitted" not in kept["sb3_rows"]
+    rows["rows"][0]["docked"] = 0.9  # an edit by hand
+    report.write_text(json.dumps(rows))
+    kept = earlier_sb3_rows(report)
+    assert kept["sb3"] == [{"seed": 0, "docked": 0.9}]
+    assert kept["sb3_rows"].endswith("(read from docking.json with uncommitted changes)")
+
+
 def test_env_speed_keeps_each_repeats_ratio_and_their_quartiles():
     """Hand-worked: rates 10, 20, 30, 40 against 5, 5, 10, 8 give the ratios 2, 4, 3, 5 in
     the order measured, their median 3.5, and quartiles 2.75 and 4.25 (linear)."""
