@@ -280,8 +280,8 @@ def test_what_the_criterion_meant_in_the_lab_is_the_committed_study():
         chosen = study["by_action_set"][actions]["chosen_by_accuracy"]
         wrap, scales = selection.SINGLE_RUN_CONTROLLER[actions]
         assert (chosen["wrap"], tuple(chosen["scales"])) == (wrap, scales), actions
-    # the study predates the spin set; since it, every committed selection chose it: the
-    # shipped one (the same threshold and C as the study's, no wrap) and the runs-recorded ones
+    # every committed selection chose the spin set: the study's, the shipped one (the same
+    # threshold and C as the study's, no wrap) and the runs-recorded ones
     shipped = results["selected"]
     assert shipped["shipped_actions"] == selection.SINGLE_RUN["actions"] == "spin"
     assert (shipped["selection"]["best"]["threshold"], shipped["selection"]["best"]["C"]) == (120, 1e-7)
@@ -289,16 +289,13 @@ def test_what_the_criterion_meant_in_the_lab_is_the_committed_study():
     assert (spin["transition"]["wrap"], tuple(spin["scales"])) == selection.SINGLE_RUN_CONTROLLER["spin"]
     curve = json.loads((root / "benchmarks" / "results" / "runs_recorded.json").read_text())
     assert all(row["settings"].startswith("actions=spin,") for row in curve["rows"])
+    assert study["selection"]["actions"] == "spin"
     text = selection.explain_accuracy(0.549, "speed")
-    assert "settings scoring 0.5-0.7 followed a leader for a median of 53 steps" in text
-    assert text.endswith(
-        "the shipped speed choice scored 0.93 and followed 190 (the study predates the moving target)."
-    )
+    assert "settings scoring 0.5-0.7 followed a leader for a median of 82 steps" in text
+    assert text.endswith("the selection's speed choice scored 0.93 and followed 200.")
     spin = selection.explain_accuracy(0.943, "spin")
-    assert spin.endswith(
-        "the shipped speed choice scored 0.93 and followed 190 "
-        "(the study predates the moving target and the spin set)."
-    )
+    assert "settings scoring 0.85-1 followed a leader for a median of 118 steps" in spin
+    assert spin.endswith("the selection's spin choice scored 0.94 and followed 236.")
 
 
 # --------------------------------------------------------------------------------------------

@@ -452,8 +452,8 @@ class Settings:
 # takes the value the selection chooses most often (benchmarks/results/selection_study.json,
 # naive_protocols.json, docs/results/results.json: FAST threshold 120 and C = 1e-7 in every
 # shipped choice; no wrap for the speed set, wrap and the scale search for the paper's set,
-# as the study chose for each). The study predates the spin set; every selection since
-# chose it (docs/results/results.json, with no wrap, and all six of
+# as the study chose for each). Every selection of all three sets chose the spin set (the
+# study's, docs/results/results.json, with no wrap, and all six of
 # benchmarks/results/runs_recorded.json), so one run trains the spin set.
 SINGLE_RUN = {"actions": "spin", "threshold": 120, "C": 1e-7}
 SINGLE_RUN_CONTROLLER = {"speed": (False, (1.0,)), "spin": (False, (1.0,)), "paper": (True, SCALE_SEARCH)}
@@ -508,26 +508,23 @@ def keypointless_share(X) -> float:
 # candidate of the grid on 22 naive runs and ran it for 100 Braitenberg episodes (seeds
 # 10000..); tests/test_selection.py checks these figures against
 # benchmarks/results/selection_study.json and docs/results/results.json.
-ACCURACY_BANDS = ((0.0, 0.5, 34.0), (0.5, 0.7, 53.4), (0.7, 0.85, 94.1), (0.85, 1.0, 113.7))
+ACCURACY_BANDS = ((0.0, 0.5, 34.3), (0.5, 0.7, 82.4), (0.7, 0.85, 104.6), (0.85, 1.0, 117.6))
 LAB_GO_AHEAD_STEPS = 35.6  # driving straight ahead, on the same seeds
-LAB_CHOSEN = {"speed": (0.931, 190.2), "paper": (0.882, 121.9)}  # (accuracy, follow steps)
+LAB_CHOSEN = {"spin": (0.943, 235.5), "speed": (0.931, 199.9), "paper": (0.882, 121.9)}  # (accuracy, steps)
 
 
 def explain_accuracy(accuracy: float, actions: str) -> str:
     """What a held-out displacement accuracy meant in the simulated lab, in two lines."""
     bands = "; ".join(f"{lo:g}-{hi:g}: {steps:.0f}" for lo, hi, steps in ACCURACY_BANDS)
     band = next((b for b in ACCURACY_BANDS if b[0] <= accuracy < b[1]), ACCURACY_BANDS[-1])
-    studied = actions if actions in LAB_CHOSEN else "speed"  # the study predates the spin set
-    # ... and the moving target: its models followed with the static one
+    studied = actions if actions in LAB_CHOSEN else "spin"
     chosen_accuracy, chosen_steps = LAB_CHOSEN[studied]
     return (
         f"held-out displacement accuracy {accuracy:.3f}: the share of displaced start views (shifted, "
         "nearer, farther) that the controller undoes.\n"
         f"In the simulated lab, settings scoring {band[0]:g}-{band[1]:g} followed a leader for a median of "
         f"{band[2]:.0f} steps (by score, {bands}; driving straight ahead: {LAB_GO_AHEAD_STEPS:.0f}); the "
-        f"shipped {studied} choice scored {chosen_accuracy:.2f} and followed {chosen_steps:.0f} "
-        + "(the study predates the moving target"
-        + (")." if studied == actions else f" and the {actions} set).")
+        f"selection's {studied} choice scored {chosen_accuracy:.2f} and followed {chosen_steps:.0f}."
     )
 
 
