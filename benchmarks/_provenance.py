@@ -25,6 +25,20 @@ ROOT = Path(__file__).resolve().parents[1]
 NOT_CODE = ("benchmarks/results", "docs/_generated")
 
 
+def _changed(cwd: Path, *pathspec: str) -> bool:
+    """Whether tracked files under ``pathspec`` (git's, relative to ``cwd``) differ from the
+    commit; raises OSError or CalledProcessError outside git."""
+    return bool(
+        subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", *pathspec],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
+
+
 def commit(root: Path = ROOT) -> str:
     """The checkout's commit, with ``-dirty`` when tracked files other than :data:`NOT_CODE`
     differ from it; "unknown" outside git."""
@@ -32,13 +46,7 @@ def commit(root: Path = ROOT) -> str:
         head = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=True
         ).stdout.strip()
-        code = ["--", ".", *(f":!{path}" for path in NOT_CODE)]
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no", *code],
-            cwd=root,
-            capture_output=True,
-            text=True,
-        ).stdout.strip()
+        dirty = _changed(root, ".", *(f":!{path}" for path in NOT_CODE))
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("-dirty" if dirty else "")
@@ -50,16 +58,9 @@ def uncommitted(path: Path) -> bool:
     covered by :func:`commit`'s ``-dirty``, which ignores :data:`NOT_CODE`. False outside git."""
     path = Path(path).resolve()
     try:
-        changed = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no", "--", path.name],
-            cwd=path.parent,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
+        return _changed(path.parent, path.name)
     except (OSError, subprocess.CalledProcessError):
         return False
-    return bool(changed)
 
 
 def cpu_model() -> str:

@@ -851,8 +851,8 @@ BUGS = [
     (
         "provenance marks a run -dirty for another benchmark's report",
         "benchmarks/_provenance.py",
-        'code = ["--", ".", *(f":!{path}" for path in NOT_CODE)]',
-        'code = ["--", "."]',
+        'dirty = _changed(root, ".", *(f":!{path}" for path in NOT_CODE))',
+        'dirty = _changed(root, ".")',
         "tests/test_benchmarks.py -k provenance_marks",
     ),
     (
@@ -895,8 +895,8 @@ BUGS = [
     (
         "docking --no-sb3 keeps the rows of an edited report without a word",
         "benchmarks/_provenance.py",
-        "    return bool(changed)",
-        "    return False",
+        "        return _changed(path.parent, path.name)",
+        "        return False",
         "tests/test_benchmarks.py -k report_read",
     ),
 ]

@@ -601,6 +601,19 @@ def test_failure_modes_reads_the_distance_and_the_oracle_of_the_state_decided_on
     ]
 
 
+def _committed_repo(root) -> str:
+    """Make ``root`` a git repository with everything in it committed; its short commit."""
+    for args in (
+        ("init", "-q"),
+        ("add", "."),
+        ("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one"),
+    ):
+        subprocess.run(["git", *args], cwd=root, check=True, capture_output=True)
+    return subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
+    ).stdout.strip()
+
+
 def test_provenance_marks_code_changes_dirty_but_not_other_reports(tmp_path):
     """A run made while another benchmark's report awaits its commit ran the committed code:
     its commit is clean; a changed source file makes it ``-dirty``."""
@@ -610,20 +623,12 @@ def test_provenance_marks_code_changes_dirty_but_not_other_reports(tmp_path):
     finally:
         sys.path.remove(str(BENCH))
 
-    def git(*args):
-        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
-
     (tmp_path / "benchmarks" / "results").mkdir(parents=True)
     (tmp_path / "docs" / "_generated").mkdir(parents=True)
     (tmp_path / "code.py").write_text("x = 1\n")
     (tmp_path / "benchmarks" / "results" / "other.json").write_text("{}\n")
     (tmp_path / "docs" / "_generated" / "table.md").write_text("|a|\n")
-    git("init", "-q")
-    git("add", ".")
-    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one")
-    head = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], cwd=tmp_path, capture_output=True, text=True
-    ).stdout.strip()
+    head = _committed_repo(tmp_path)
     assert commit(tmp_path) == head
     (tmp_path / "benchmarks" / "results" / "other.json").write_text('{"new": 1}\n')
     (tmp_path / "docs" / "_generated" / "table.md").write_text("|b|\n")
@@ -641,15 +646,10 @@ def test_a_report_read_as_input_says_when_it_was_edited(tmp_path):
     finally:
         sys.path.remove(str(BENCH))
 
-    def git(*args):
-        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
-
     rows = {"rows": [{"seed": 0, "docked": 0.5}, {"seed": None}], "pooled": [], "provenance": {"c": 1}}
     report = tmp_path / "docking.json"
     report.write_text(json.dumps(rows))
-    git("init", "-q")
-    git("add", ".")
-    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one")
+    _committed_repo(tmp_path)
     kept = earlier_sb3_rows(report)
     assert kept["sb3"] == [{"seed": 0, "docked": 0.5}] and "uncommitted" not in kept["sb3_rows"]
     rows["rows"][0]["docked"] = 0.9  # an edit by hand
