@@ -899,6 +899,13 @@ BUGS = [
         "        return False",
         "tests/test_benchmarks.py -k report_read",
     ),
+    (
+        "a file named f%d.png is opened as the image sequence f0.png, f1.png, ... beside it",
+        "diva/sources/video.py",
+        "    if match:\n",
+        "    if False:\n",
+        "tests/test_sources.py tests/test_live.py -k image_sequence",
+    ),
 ]
 
 

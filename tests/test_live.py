@@ -213,3 +213,17 @@ def test_replay_marks_blind_frames_in_its_csv(model, camera_frames, tmp_path, ca
 
     rows = list(csv.DictReader((tmp_path / "r.csv").open()))
     assert [r["blind"] for r in rows] == ["0", "1", "0"]
+
+
+def test_a_video_file_named_as_an_image_sequence_is_refused_before_it_opens(
+    model, camera_frames, tmp_path, capsys
+):
+    for i in range(3):  # what OpenCV would read for "f%d.png" in place of the file
+        cv2.imwrite(str(tmp_path / f"f{i}.png"), camera_frames[i])
+    given = tmp_path / "f%d.png"
+    given.write_bytes((tmp_path / "f0.png").read_bytes())
+    assert main(["-q", "live", "--model", str(model), "--source", str(given)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""  # no decision was made on the other files
+    error = captured.err.strip().splitlines()
+    assert len(error) == 1 and f"{given}: OpenCV reads '%d' in a file name" in error[0]

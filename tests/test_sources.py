@@ -540,3 +540,22 @@ def test_frames_of_another_shape_are_cropped_or_padded_not_squashed(tmp_path):
     assert np.array_equal(
         narrow.frames[0], cv2.resize(tall[127:352], (320, 240), interpolation=cv2.INTER_AREA)
     )
+
+
+@pytest.mark.parametrize("name", ["f%d.png", "clip%03d.mp4"])
+def test_a_file_name_opencv_reads_as_an_image_sequence_is_refused_naming_it(tmp_path, capsys, name):
+    # OpenCV opens "f%d.png" as the sequence f0.png, f1.png, ...: these three frames would be
+    # trained on in place of the file given; the command must refuse it in one line, exit 2
+    for i in range(3):
+        cv2.imwrite(str(tmp_path / f"{name.split('%')[0]}{i:03d}.png"), np.full((240, 320), 60 * i, np.uint8))
+        cv2.imwrite(str(tmp_path / f"{name.split('%')[0]}{i}.png"), np.full((240, 320), 60 * i, np.uint8))
+    given = tmp_path / name
+    given.write_bytes((tmp_path / "f0.png").read_bytes() if name.endswith(".png") else b"not a video")
+    with pytest.raises(LogError, match="image-sequence pattern"):
+        read_trajectories([given])
+    other = tmp_path / "other"
+    record_logs(other, 2, 4, 0, protocol="go_ahead")
+    assert main(["-q", "train", str(other), str(given), "--out", str(tmp_path / "m.npz")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and f"{given}: OpenCV reads" in error[0] and "rename the file" in error[0]
+    assert not (tmp_path / "m.npz").exists()

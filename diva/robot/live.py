@@ -25,6 +25,7 @@ from arena.actions import Action
 from diva.method.controller import DivaController, is_blind
 from diva.sources.log_folder import TrajectoryWriter
 from diva.sources.trajectory import LogError, fit_frame
+from diva.sources.video import check_video_name
 
 
 class StreamError(RuntimeError):
@@ -67,6 +68,8 @@ def open_source(source: str, timeout: float = 10.0) -> tuple[Any, bool]:
     is_file = os.path.exists(source)
     if is_file and not os.path.isfile(source):
         raise LogError(f"{source}: not a regular file (a pipe, a socket, a device?)")
+    if is_file:
+        check_video_name(source)
     done: dict[str, Any] = {}
 
     def open_it() -> None:

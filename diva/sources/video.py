@@ -5,6 +5,7 @@ back to the same frames."""
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 import warnings
 from pathlib import Path
@@ -24,6 +25,20 @@ from diva.sources.trajectory import (
 )
 
 VIDEO_SUFFIXES = (".mkv", ".avi")  # containers of the lossless FFV1 codec
+_SEQUENCE_PATTERN = re.compile(r"%0?\d*d")  # what OpenCV and FFmpeg expand into f0, f1, ...
+
+
+def check_video_name(path: str | os.PathLike) -> None:
+    """Refuse a file name that OpenCV would open as an image sequence: given ``f%d.png``
+    (or ``f%03d.png``), ``cv2.VideoCapture`` reads the files f0.png, f1.png, ... beside it
+    instead of the file itself. A LogError names the file and says to rename it."""
+    name = Path(path).name
+    match = _SEQUENCE_PATTERN.search(name)
+    if match:
+        raise LogError(
+            f"{path}: OpenCV reads {match.group()!r} in a file name as an image-sequence pattern "
+            "(other files, not this one): rename the file"
+        )
 
 
 def quiet_video_logs() -> None:
@@ -43,6 +58,7 @@ def read_video(
     own timestamps (:func:`~diva.sources.trajectory.control_picks`). Two passes: the
     first reads the times, the second decodes only the frames kept."""
     rate = check_rate(rate)
+    check_video_name(path)
     stamps_ns, declared = _frame_times(path)
     if len(stamps_ns) == 0:
         raise LogError(
