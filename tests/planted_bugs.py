@@ -906,6 +906,27 @@ BUGS = [
         "    if False:\n",
         "tests/test_sources.py tests/test_live.py -k image_sequence",
     ),
+    (
+        "the training set stacks the runs' features in reverse order",
+        "diva/method/training_data.py",
+        "features.transform(traj.frames) for traj in trajectories]",
+        "features.transform(traj.frames) for traj in trajectories[::-1]]",
+        "tests/test_logs.py -k training_set",
+    ),
+    (
+        "the far views' keypoints are centred two pixels off",
+        "diva/method/features.py",
+        "offset = np.array([(width - size[0]) / 2, (height - size[1]) / 2])",
+        "offset = np.array([(width - size[0]) / 2 + 2, (height - size[1]) / 2])",
+        "tests/test_features.py -k farther",
+    ),
+    (
+        "the bootstrap interval takes the 5th and 95th percentiles for a 95 % level",
+        "diva/experiments/evaluation.py",
+        "np.quantile(stats, [(1 - level) / 2, 1 - (1 - level) / 2])",
+        "np.quantile(stats, [(1 - level), level])",
+        "tests/test_experiments.py -k bootstrap_and",
+    ),
 ]
 
 

@@ -44,7 +44,12 @@ def test_seeded_whatever_numpys_global_state():
 def test_one_task_per_run_is_accepted():
     per_seed_means = np.array([93.7, 28.2, 79.2])
     a = aggregate_runs({"x": per_seed_means}, reps=2000)
-    assert a["x"]["tasks"] == 1 and 28.2 <= a["x"]["low"] <= a["x"]["high"] <= 93.7
+    assert a["x"]["tasks"] == 1
+    # by hand: the IQM of three runs trims nothing, so it is their mean; a resample of three
+    # that is one run thrice has probability 1/27 = 3.7 %, over each 2.5 % tail: the interval
+    # is the range
+    assert a["x"]["point"] == pytest.approx(per_seed_means.mean())
+    assert (a["x"]["low"], a["x"]["high"]) == pytest.approx((28.2, 93.7))
 
 
 @pytest.mark.parametrize(

@@ -144,7 +144,10 @@ def test_policies_and_the_sb3_adapter():
 def test_bootstrap_and_summary():
     values = np.arange(100.0)
     lo, hi = bootstrap_ci(values)
-    assert lo < values.mean() < hi and hi - lo < 25
+    # the normal approximation by hand: 49.5 -/+ 1.96 x 28.866 / sqrt(100) = [43.84, 55.16]
+    half = 1.96 * values.std() / np.sqrt(len(values))
+    assert (lo, hi) == pytest.approx((49.5 - half, 49.5 + half), abs=0.3)
+    assert bootstrap_ci(values, seed=0) == (lo, hi)  # seeded: the same interval again
     assert bootstrap_ci(values, seed=1) != bootstrap_ci(values, seed=2)
     from diva.experiments.evaluation import EpisodeResult
 

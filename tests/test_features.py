@@ -159,6 +159,14 @@ def test_farther_detects_anew_on_the_downscaled_frame():
     # the blob's centre (200, 120) moves halfway to the frame's centre: column 180 px = block 45
     assert abs(np.average(cols, weights=half[rows, cols]) - 45) < 2
     assert 0 < half.sum() < same.sum()  # the small squares lose corners
+    # by hand: FAST on the frame resized to 160 x 120 (area interpolation), each keypoint
+    # moved by the (80, 60) px that centre the small image in the frame, counted per 4-px block
+    small = cv2.resize(frame, (160, 120), interpolation=cv2.INTER_AREA)
+    expected = np.zeros((60, 80))
+    for keypoint in cv2.FastFeatureDetector_create(features.threshold, True).detect(small):
+        x, y = keypoint.pt
+        expected[int((y + 60) // 4), int((x + 80) // 4)] += 1
+    np.testing.assert_array_equal(half, expected)
     with pytest.raises(ValueError, match="factor"):
         features.farther(frame, 1.5)
 

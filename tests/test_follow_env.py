@@ -71,6 +71,14 @@ def test_sb3_checker_passes_without_warnings():
     assert [str(w.message) for w in caught] == []
 
 
+_NO_DRIFT = {
+    "id": "DiVAFollow-v0",
+    "leader": "go_ahead",
+    "layout": "empty",
+    "drift": {"slip_std": 0.0, "calibration_std": 0.0},
+}
+
+
 def test_speed_action_set_adds_stop():
     env = gym.make("DiVAFollow-v0", actions="speed", leader="go_ahead", layout="empty")
     assert env.action_space == gym.spaces.Discrete(4)
@@ -79,6 +87,14 @@ def test_speed_action_set_adds_stop():
     for _ in range(6):
         _, _, _, _, info = env.step(Action.STOP)  # the go-ahead leader drives on: the gap grows
     assert info["leader_distance"] - start > 0.25  # 6 steps of 0.06 m, less the first substep
+    # without drift, by hand: the leader from rest covers 4/5 of 0.12 m/s x 0.5 s in the first
+    # step and 0.06 m in each of the 5 others, the follower none: 0.048 + 5 x 0.06 = 0.348 m
+    still = gym.make(**_NO_DRIFT, actions="speed")
+    _, info = still.reset(seed=2)
+    start = info["leader_distance"]
+    for _ in range(6):
+        _, _, _, _, info = still.step(Action.STOP)
+    assert info["leader_distance"] - start == pytest.approx(0.348, abs=1e-3)
     with pytest.raises(ValueError, match="STOP=3"):
         env.step(4)
     paper = gym.make("DiVAFollow-v0")
@@ -97,6 +113,17 @@ def test_spin_action_set_turns_in_place():
     for _ in range(2):
         _, _, _, _, info = env.step(Action.SPIN_LEFT)  # the camera turns left: the leader moves right
     assert info["leader_bearing"] < start - np.radians(15)  # about 13 deg a step, less the first substep
+    # without drift, by hand: from rest a spin turns 4/5 of the 13.0-deg turn step in the first
+    # step and all of it in the second, 1.8 x 13.0 = 23.4 deg, and the robot does not move
+    still = gym.make(**_NO_DRIFT, actions="spin").unwrapped
+    still.reset(seed=2)
+    before = still.arena.world.follower.pose.copy()
+    for _ in range(2):
+        still.step(Action.SPIN_LEFT)
+    after = still.arena.world.follower.pose
+    turn = np.degrees(np.arctan(64 / (160 / np.tan(np.radians(30)))))  # 13.0 deg
+    assert np.degrees(after[2] - before[2]) == pytest.approx(1.8 * turn, abs=0.02)
+    assert np.hypot(*(after[:2] - before[:2])) == pytest.approx(0.0, abs=1e-6)  # m: in place
     with pytest.raises(ValueError, match="SPIN_LEFT=5"):
         env.step(6)
     speed = gym.make("DiVAFollow-v0", actions="speed")
@@ -210,6 +237,14 @@ def test_vector_envs(mode):
         for _ in range(3):
             obs, rewards, term, trunc, info = envs.step(np.array([0, 1]))
         assert rewards.shape == (2,) and set(INFO_KEYS) <= set(info)
+        # each copy is the single env of its seed, stepped with its own action
+        for i, (seed, action) in enumerate(((1, 0), (2, 1))):
+            single = gym.make("DiVAFollow-v0")
+            single.reset(seed=seed)
+            for _ in range(3):
+                alone, reward, _, _, alone_info = single.step(action)
+            np.testing.assert_array_equal(obs[i], alone)
+            assert rewards[i] == reward and info["follow_steps"][i] == alone_info["follow_steps"]
         assert not np.array_equal(obs[0], obs[1])
     finally:
         envs.close()
@@ -358,5 +393,11 @@ def test_sb3_subproc_vec_env_with_the_module_qualified_id():
         obs, rewards, dones, infos = envs.step(np.array([0, 1]))
         assert rewards.shape == (2,) and set(INFO_KEYS) <= set(infos[0])
         assert not np.array_equal(obs[0], obs[1])  # seeds 3 and 4
+        for i, (seed, action) in enumerate(((3, 0), (4, 1))):  # each worker is its seed's env
+            single = gym.make("DiVAFollow-v0", layout="empty")
+            single.reset(seed=seed)
+            alone, reward, _, _, alone_info = single.step(action)
+            np.testing.assert_array_equal(obs[i], alone)
+            assert rewards[i] == reward and infos[i]["follow_steps"] == alone_info["follow_steps"]
     finally:
         envs.close()

@@ -155,9 +155,17 @@ def test_read_trajectories_expands_a_folder_of_logs(tmp_path):
 
 
 def test_training_set_and_single_state_trajectories():
-    trajs = [small_trajectory(4), small_trajectory(5)]
-    X, y, groups = training_set(trajs, KeypointGrid(block=16))
-    assert X.shape == (9, 300) and list(y[:4]) == [0, -1, -2, -3] and list(groups) == [0] * 4 + [1] * 5
+    # two runs of different frames (the second is not the first's prefix), so that a
+    # mix-up of run order or of frames shows
+    other = np.random.default_rng(1).integers(0, 256, (5, 240, 320)).astype(np.uint8)
+    trajs = [small_trajectory(4), Trajectory(other, np.zeros(5, dtype=int))]
+    features = KeypointGrid(block=16)
+    X, y, groups = training_set(trajs, features)
+    expected = np.stack([features(frame).ravel() for traj in trajs for frame in traj.frames])
+    np.testing.assert_array_equal(X, expected)  # each frame's own grid, in run and time order
+    assert expected.any(axis=1).all()  # every frame has keypoints: the check compares something
+    assert y.tolist() == [0, -1, -2, -3, 0, -1, -2, -3, -4]  # y = -t within each run
+    assert groups.tolist() == [0] * 4 + [1] * 5
     with pytest.raises(LogError, match="no pair"):
         training_set([small_trajectory(1)], KeypointGrid(block=16))
 

@@ -44,12 +44,18 @@ def test_save_load_round_trip(tmp_path, estimator):
     assert not list(tmp_path.glob(".*tmp"))  # no temporary file left behind
 
 
-def test_values_shape():
+@pytest.mark.parametrize("estimator", [RankSVM(), RegressionValue(alpha=10.0)], ids=["ranksvm", "regression"])
+def test_the_value_is_the_estimators_weights_dotted_with_the_grid_plus_its_intercept(estimator):
     features = KeypointGrid(block=16)
-    model = ValueModel(features, fitted(RankSVM(), features))
-    assert model.values(textured_blob(100)).shape == (1,)
-    grid = features(textured_blob(100))
-    assert model.value_of_grid(grid) == pytest.approx(model.values(textured_blob(100))[0])
+    model = ValueModel(features, fitted(estimator, features))
+    frame = textured_blob(100)
+    grid = features(frame)
+    assert grid.sum() > 0
+    # V = <w, phi(s)> + b, written out from the fitted estimator's own attributes
+    expected = float(estimator.coef_ @ grid.ravel()) + float(getattr(estimator, "intercept_", 0.0))
+    assert model.values(frame).shape == (1,)
+    assert model.values(frame)[0] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    assert model.value_of_grid(grid) == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 
 def test_refuses_other_feature_settings(tmp_path):

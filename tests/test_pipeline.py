@@ -127,7 +127,10 @@ def test_a_value_peaking_past_the_runs_start_warns_only_a_model_that_can_stop():
     warning = trained("speed", (3, 18, 0, 40, 27)).stops_short()
     assert warning.startswith("the value peaks at frame 18 of the logged runs (the median over 5)")
     assert "speed actions" in warning
-    assert trained("spin", (0, 9, 12)).stops_short() is not None
+    # by hand: 9 and 12 are past the 3 start frames (2 of 3, most), and sorted (0, 9, 12)'s middle is 9
+    warning = trained("spin", (12, 0, 9)).stops_short()
+    assert warning.startswith("the value peaks at frame 9 of the logged runs (the median over 3)")
+    assert "(spin actions)" in warning
     assert trained("paper", (3, 18, 0, 40, 27)).stops_short() is None  # it cannot stop
     assert trained("speed", (0, 1, 2, 30, 40)).stops_short() is None  # most runs peak at the start
     assert trained("speed", (0, 30, 3, 2)).stops_short() is None  # half is not most

@@ -144,7 +144,20 @@ def test_gridsearch_with_groupkfold_and_metadata_routing():
         search = GridSearchCV(est, {"C": [1e-3, 1e-1]}, cv=GroupKFold(n_splits=3), refit=False)
         search.fit(X, y, groups=groups)
     assert len(search.cv_results_["mean_test_score"]) == 2
-    assert all(0.5 < s <= 1 for s in search.cv_results_["mean_test_score"])
+    # each C's score recomputed by hand: the held-out folds' within-run pairwise accuracy
+    expected = [
+        np.mean(
+            [
+                pairwise_accuracy(
+                    RankSVM(C=C).fit(X[tr], y[tr], groups[tr]).decision_function(X[te]), y[te], groups[te]
+                )
+                for tr, te in GroupKFold(n_splits=3).split(X, y, groups)
+            ]
+        )
+        for C in (1e-3, 1e-1)
+    ]
+    np.testing.assert_allclose(search.cv_results_["mean_test_score"], expected)
+    assert min(expected) > 0.5  # better than chance: the comparison is with a real ranking
     fits = [g for kind, g in seen if kind == "fit"]
     scores = [g for kind, g in seen if kind == "score"]
     assert len(fits) == 6 and len(scores) >= 6
@@ -185,6 +198,14 @@ def test_select_regularization_prefers_the_better_value():
     assert sel.best == [1e-6, 1e-2, 1e2][int(np.argmax(expected.mean(axis=1)))]  # the best of the recomputed
     sel_r = select_regularization(RegressionValue(), X, y, groups, [0.1, 10.0])
     assert sel_r.param == "alpha"
+    expected_r = np.zeros((2, 5))  # the same held-out taus, for ridge's alpha
+    for i, alpha in enumerate((0.1, 10.0)):
+        for j, held in enumerate(np.unique(groups)):
+            train = groups != held
+            model = RegressionValue(alpha=alpha).fit(X[train], y[train], groups[train])
+            expected_r[i, j] = kendalltau(model.decision_function(X[~train]), y[~train]).statistic
+    np.testing.assert_allclose(sel_r.taus, expected_r)
+    assert sel_r.best == (0.1, 10.0)[int(np.argmax(expected_r.mean(axis=1)))]
 
 
 @pytest.mark.parametrize("Est", [RankSVM, RegressionValue])

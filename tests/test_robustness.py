@@ -165,7 +165,8 @@ def test_weights_that_overflow_the_value_are_refused(tmp_path, model):
 
 def test_live_on_a_file_that_decodes_nothing_is_an_error(tmp_path, capsys, model):
     (tmp_path / "frame.png").write_text("not an image")
-    one_line_error(capsys, "-q", "live", "--model", str(model), "--source", str(tmp_path / "frame.png"))
+    err = one_line_error(capsys, "-q", "live", "--model", str(model), "--source", str(tmp_path / "frame.png"))
+    assert f"{tmp_path / 'frame.png'}: the stream failed after 0 frame(s)" in err  # names the file
 
 
 def test_a_c_that_fits_no_value_is_refused(tmp_path, capsys, logs):

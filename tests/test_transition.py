@@ -236,6 +236,10 @@ def test_a_spin_shifts_as_its_arc_does_without_looming():
     np.testing.assert_array_equal(looming.predict(grid, R, 4), zoom(shift(grid, 16, wrap=False), 1.2))
     assert looming.scale_of(Action.SPIN_RIGHT) == looming.scale_of(S) == 1.0
     # after a spin the previous action's shift counts from the spin's, as from its arc's
-    assert looming.predict(grid, A, 4, previous=Action.SPIN_LEFT).sum() == pytest.approx(
-        zoom(shift(grid, 16, wrap=False), 1.2).sum()
+    # (by hand: l(SPIN_LEFT, AHEAD) = u(AHEAD) - u(SPIN_LEFT) = +1 step, 16 blocks, then the looming)
+    np.testing.assert_array_equal(
+        looming.predict(grid, A, 4, previous=Action.SPIN_LEFT), zoom(shift(grid, 16, wrap=False), 1.2)
+    )
+    np.testing.assert_array_equal(
+        looming.predict(grid, A, 4, previous=Action.SPIN_RIGHT), zoom(shift(grid, -16, wrap=False), 1.2)
     )
