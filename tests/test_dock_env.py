@@ -106,6 +106,19 @@ def test_episodes_start_with_the_dock_ahead_within_range():
         assert info["visible"] and not info["docked"]
         distances.append(info["dock_distance"])
         bearings.append(info["dock_bearing"])
+        # the geometry by hand from the two poses: the dock U(1, 2) m away centre to centre,
+        # the follower turned at most 20 deg off it; the info measured from the camera
+        (x, y, heading), (dx, dy, _) = (
+            env.unwrapped.arena.world.follower.pose,
+            env.unwrapped.arena.world.leader.pose,
+        )
+        assert 1.0 <= math.hypot(dx - x, dy - y) <= 2.0
+        off = (math.atan2(dy - y, dx - x) - heading + math.pi) % (2 * math.pi) - math.pi
+        assert abs(off) <= math.radians(20)
+        cx, cy = x + offset * math.cos(heading), y + offset * math.sin(heading)
+        assert info["dock_distance"] == pytest.approx(math.hypot(dx - cx, dy - cy), abs=1e-9)
+        bearing = (math.atan2(dy - cy, dx - cx) - heading + math.pi) % (2 * math.pi) - math.pi
+        assert info["dock_bearing"] == pytest.approx(bearing, abs=1e-9)
     assert 1.0 - offset - 0.01 <= min(distances) and max(distances) <= 2.0 + 0.01
     assert max(np.abs(bearings)) <= math.radians(20) + 0.1 and np.std(bearings) > 0.1
     assert np.std(distances) > 0.15  # drawn, not fixed
