@@ -1,0 +1,159 @@
+"""What the paper set loses at contact: the Oracle's decisions handed in below a distance.
+
+The paper set's model (the one the shipped pipeline selects for ``--actions paper`` on the
+default recording, every setting from the logs alone) follows the Braitenberg leader in the
+lab on the development seeds (10000 on, at most 300 steps). In each run of the same
+episodes, whenever the leader is in sight and closer than a **hand-over distance** (m,
+camera to the leader's centre), the paper Oracle decides in the model's place; elsewhere
+the model decides. A hand-over of 0 m is the model alone. How far the follow steps rise
+with the hand-over tells how much of the gap to the Oracle lies in the decisions at
+contact, where the paper's actions cannot wait and the follower presses on the leader.
+
+At every step where the Oracle decides (with the hand-over at :data:`NEAR_M`), the model's
+own decision on that frame is kept beside the Oracle's: the share that agree, per action
+of the Oracle, against the share that always going AHEAD would agree on (the Oracle's
+AHEAD share), and the leader's distances there. Ground truth serves this diagnosis only:
+nothing here changes a model.
+
+    python benchmarks/contact.py [--episodes 100]
+    python benchmarks/contact.py --quick    # a smoke run (CI)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _data import default_recording, share_of_oracle  # noqa: E402
+from _provenance import RESULTS, Provenance, write_report  # noqa: E402
+
+import diva_gym  # noqa: E402, F401  (registers DiVAFollow-v0)
+from arena.actions import Action  # noqa: E402
+from diva.experiments.policies import OraclePolicy  # noqa: E402
+from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED, FOLLOW_ENV  # noqa: E402
+from diva.method.controller import DivaController  # noqa: E402
+from diva.method.selection import SelectionGrid, select_pipeline  # noqa: E402
+
+HANDOVERS_M = (0.0, 0.2, 0.35, 0.45)  # m: the Oracle decides with the leader nearer than this
+NEAR_M = 0.35  # the hand-over whose near frames are compared decision by decision
+ORACLE_ALONE = float("inf")  # the Oracle decides wherever the leader is in sight
+
+
+def handed_over(model, handover_m: float, episodes: int, max_steps: int, seed: int = EVAL_SEED):
+    """The follow steps of each episode (seeds ``seed`` on) with the Oracle deciding where
+    the leader is in sight and nearer than ``handover_m`` metres, and at those steps (the
+    Oracle's action, the model's own decision on the frame, the leader's distance in m)."""
+    controller = DivaController(model)
+    oracle = OraclePolicy(controller.settings.actions)
+    env = gym.make(FOLLOW_ENV, actions=controller.settings.actions, max_episode_steps=max_steps)
+    follow, near = [], []
+    for episode in range(episodes):
+        obs, info = env.reset(seed=seed + episode)
+        controller.reset()
+        while True:
+            action = controller.act(obs[:, :, 0])
+            if info["visible"] and info["leader_distance"] < handover_m:
+                own, action = action, Action(int(oracle.act(obs, info)))
+                controller.previous_action = action  # the step the robot made
+                near.append((int(action), int(own), float(info["leader_distance"])))
+            obs, _, terminated, truncated, info = env.step(int(action))
+            if terminated or truncated:
+                break
+        follow.append(int(info["follow_steps"]))
+    env.close()
+    return follow, near
+
+
+def agreement(near: list[tuple[int, int, float]], actions: tuple[Action, ...]) -> dict:
+    """The model's decisions beside the Oracle's on the handed-over frames: the share that
+    agree, per Oracle action, the share always-AHEAD agrees on, and the distances (m)."""
+    oracle = np.array([n[0] for n in near], dtype=int)
+    model = np.array([n[1] for n in near], dtype=int)
+    distance = np.array([n[2] for n in near], dtype=np.float64)
+    if not len(oracle):
+        return {"frames": 0}
+    per_action = {
+        Action(a).name: float(np.mean(model[oracle == int(a)] == int(a)))
+        if (oracle == int(a)).any()
+        else None
+        for a in actions
+    }
+    return {
+        "frames": int(len(oracle)),
+        "agree": float(np.mean(model == oracle)),
+        "always_ahead_agrees": float(np.mean(oracle == int(Action.AHEAD))),
+        "agree_by_oracle_action": per_action,
+        "oracle_actions": {Action(a).name: int(np.sum(oracle == int(a))) for a in actions},
+        "distance_m": {
+            "median": float(np.median(distance)),
+            "quartiles": [float(q) for q in np.percentile(distance, [25, 75])],
+        },
+    }
+
+
+def measure(model, episodes: int, max_steps: int) -> dict:
+    """Every hand-over's follow steps beside the Oracle's alone, and the near frames' agreement."""
+    oracle, _ = handed_over(model, ORACLE_ALONE, episodes, max_steps)
+    rows, near_frames = [], []
+    for handover in HANDOVERS_M:
+        follow, near = handed_over(model, handover, episodes, max_steps)
+        if handover == NEAR_M:
+            near_frames = near
+        rows.append({"handover_m": handover, "follow_mean": float(np.mean(follow)), "follow_steps": follow})
+        rows[-1].update(share_of_oracle(follow, oracle))
+        print(
+            f"Oracle below {handover:.2f} m: {rows[-1]['follow_mean']:6.1f} follow steps, "
+            f"{100 * rows[-1]['share']:.0f} % of the Oracle's {np.mean(oracle):.1f}",
+            flush=True,
+        )
+    actions = DivaController(model).actions
+    return {
+        "oracle": {"follow_mean": float(np.mean(oracle)), "follow_steps": oracle},
+        "rows": rows,
+        "near": {"handover_m": NEAR_M, **agreement(near_frames, actions)},
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--quick", action="store_true", help="2 + 2 runs of 16 frames, 2 short episodes")
+    parser.add_argument("--out", type=Path, help="report (default: results/contact.json)")
+    args = parser.parse_args()
+    out = args.out or (Path("runs") / "contact_quick.json" if args.quick else RESULTS / "contact.json")
+    runs, frames = (2, 16) if args.quick else (11, 128)
+    episodes, max_steps = (2, 40) if args.quick else (args.episodes, EVAL_MAX_STEPS)
+    grid = SelectionGrid(thresholds=(120,), Cs=(1e-5,)) if args.quick else SelectionGrid()
+    with Provenance() as run:
+        with tempfile.TemporaryDirectory() as tmp:
+            selection = select_pipeline(default_recording(Path(tmp) / "logs", runs, frames), "paper", grid)
+        settings = _settings(selection)
+        print(f"paper set: {settings}")
+        report = measure(selection.model, episodes, max_steps)
+        near = report["near"]
+        if near["frames"]:
+            print(
+                f"below {NEAR_M} m the model agrees with the Oracle on {100 * near['agree']:.0f} % of "
+                f"{near['frames']} frames; always AHEAD would on {100 * near['always_ahead_agrees']:.0f} %; "
+                f"median distance {near['distance_m']['median']:.2f} m"
+            )
+    head = {"episodes": episodes, "seed": EVAL_SEED, "max_steps": max_steps, "settings": settings}
+    write_report(out, {**head, **report}, run)
+    print(f"wrote {out}")
+
+
+def _settings(selection) -> dict:
+    """The selected candidate's settings, as JSON values."""
+    best = selection.best
+    return {"threshold": best.threshold, "C": best.C, "wrap": best.wrap, "scales": list(best.scales)}
+
+
+if __name__ == "__main__":
+    main()
