@@ -675,3 +675,46 @@ def test_env_speed_keeps_each_repeats_ratio_and_their_quartiles():
     for row in rows:
         assert row["ratio"] == 3.5 and row["repeat_ratios"] == [2.0, 4.0, 3.0, 5.0]
         assert row["ratio_quartiles"] == pytest.approx([2.75, 4.25])
+
+
+def test_contact_agreement_by_hand():
+    sys.path.insert(0, str(BENCH))
+    from contact import agreement
+
+    from arena.actions import Action
+
+    A, R, L = int(Action.AHEAD), int(Action.RIGHT), int(Action.LEFT)
+    # (Oracle, model, distance m): the model agrees on 2 of the Oracle's 3 AHEADs, on its
+    # RIGHT, and on neither LEFT: 3 of 6; always AHEAD would agree on 3 of 6 too
+    near = [(A, A, 0.1), (A, R, 0.2), (A, A, 0.3), (R, R, 0.15), (L, A, 0.12), (L, R, 0.3)]
+    got = agreement(near, (Action.AHEAD, Action.RIGHT, Action.LEFT))
+    assert got["frames"] == 6 and got["agree"] == pytest.approx(0.5)
+    assert got["always_ahead_agrees"] == pytest.approx(0.5)
+    assert got["agree_by_oracle_action"] == pytest.approx({"AHEAD": 2 / 3, "RIGHT": 1.0, "LEFT": 0.0})
+    assert got["oracle_actions"] == {"AHEAD": 3, "RIGHT": 1, "LEFT": 2}
+    assert got["distance_m"]["median"] == pytest.approx(0.175)  # the middle two: 0.15 and 0.2
+    assert agreement([], (Action.AHEAD,)) == {"frames": 0}
+
+
+def test_contact_hand_over_at_0_m_is_the_model_and_everywhere_the_oracle(tmp_path):
+    # the two ends checked against the evaluation's own episode runner on the same seeds
+    sys.path.insert(0, str(BENCH))
+    from contact import ORACLE_ALONE, handed_over
+
+    from diva.experiments.evaluation import evaluate_policies
+    from diva.experiments.policies import PolicySpec
+    from diva.experiments.recording import record_logs
+    from diva.method.selection import SelectionGrid, select_pipeline
+    from diva.sources.read import read_trajectories
+
+    record_logs(tmp_path / "logs", 2, 16, 0, protocol="both")
+    grid = SelectionGrid(thresholds=(120,), Cs=(1e-5,))
+    model = select_pipeline(read_trajectories([tmp_path / "logs"]), "paper", grid).model
+    specs = [PolicySpec.from_model("DiVA", model), PolicySpec("Oracle", "oracle", actions="paper")]
+    expected = evaluate_policies(specs, 3, max_steps=120, workers=1)
+    alone, near = handed_over(model, 0.0, 3, 120)
+    assert alone == [r.follow_steps for r in expected["DiVA"]] and near == []
+    oracle, near = handed_over(model, ORACLE_ALONE, 3, 120)
+    assert oracle == [r.follow_steps for r in expected["Oracle"]]
+    assert len(near) >= sum(oracle)  # every step in sight was the Oracle's
+    assert len(set(alone) | set(oracle)) > 1  # the episodes differ: the comparison can fail
