@@ -12,7 +12,8 @@ contact, where the paper's actions cannot wait and the follower presses on the l
 At every step where the Oracle decides (with the hand-over at :data:`NEAR_M`), the model's
 own decision on that frame is kept beside the Oracle's: the share that agree, per action
 of the Oracle, against the share that always going AHEAD would agree on (the Oracle's
-AHEAD share), and the leader's distances there. Ground truth serves this diagnosis only:
+AHEAD share), and the leader's distances there. One more run puts AHEAD in the Oracle's
+place below that distance: what the turns at contact are worth. Ground truth serves this diagnosis only:
 nothing here changes a model.
 
     python benchmarks/contact.py [--episodes 100]
@@ -22,6 +23,7 @@ nothing here changes a model.
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import sys
 import tempfile
 from pathlib import Path
@@ -46,10 +48,13 @@ NEAR_M = 0.35  # the hand-over whose near frames are compared decision by decisi
 ORACLE_ALONE = float("inf")  # the Oracle decides wherever the leader is in sight
 
 
-def handed_over(model, handover_m: float, episodes: int, max_steps: int, seed: int = EVAL_SEED):
+def handed_over(
+    model, handover_m: float, episodes: int, max_steps: int, seed: int = EVAL_SEED, ahead: bool = False
+):
     """The follow steps of each episode (seeds ``seed`` on) with the Oracle deciding where
-    the leader is in sight and nearer than ``handover_m`` metres, and at those steps (the
-    Oracle's action, the model's own decision on the frame, the leader's distance in m)."""
+    the leader is in sight and nearer than ``handover_m`` metres (with ``ahead``, AHEAD in
+    its place), and at those steps (the Oracle's action, the model's own decision on the
+    frame, the leader's distance in m)."""
     controller = DivaController(model)
     oracle = OraclePolicy(controller.settings.actions)
     env = gym.make(FOLLOW_ENV, actions=controller.settings.actions, max_episode_steps=max_steps)
@@ -60,9 +65,10 @@ def handed_over(model, handover_m: float, episodes: int, max_steps: int, seed: i
         while True:
             action = controller.act(obs[:, :, 0])
             if info["visible"] and info["leader_distance"] < handover_m:
-                own, action = action, Action(int(oracle.act(obs, info)))
+                own, best = action, Action(int(oracle.act(obs, info)))
+                action = Action.AHEAD if ahead else best
                 controller.previous_action = action  # the step the robot made
-                near.append((int(action), int(own), float(info["leader_distance"])))
+                near.append((int(best), int(own), float(info["leader_distance"])))
             obs, _, terminated, truncated, info = env.step(int(action))
             if terminated or truncated:
                 break
@@ -98,18 +104,28 @@ def agreement(near: list[tuple[int, int, float]], actions: tuple[Action, ...]) -
     }
 
 
-def measure(model, episodes: int, max_steps: int) -> dict:
-    """Every hand-over's follow steps beside the Oracle's alone, and the near frames' agreement."""
-    oracle, _ = handed_over(model, ORACLE_ALONE, episodes, max_steps)
+def _run(task):
+    model, handover, ahead, episodes, max_steps = task
+    return handed_over(model, handover, episodes, max_steps, ahead=ahead)
+
+
+def measure(model, episodes: int, max_steps: int, workers: int = 2) -> dict:
+    """Every hand-over's follow steps beside the Oracle's alone, AHEAD in the Oracle's place
+    below :data:`NEAR_M`, and the near frames' agreement; the runs in ``workers`` processes."""
+    runs = [(ORACLE_ALONE, False), *((h, False) for h in HANDOVERS_M), (NEAR_M, True)]
+    tasks = [(model, handover, ahead, episodes, max_steps) for handover, ahead in runs]
+    with mp.get_context("fork").Pool(workers) as pool:
+        results = pool.map(_run, tasks)
+    oracle = results[0][0]
     rows, near_frames = [], []
-    for handover in HANDOVERS_M:
-        follow, near = handed_over(model, handover, episodes, max_steps)
-        if handover == NEAR_M:
+    for (handover, ahead), (follow, near) in zip(runs[1:], results[1:], strict=True):
+        if handover == NEAR_M and not ahead:
             near_frames = near
-        rows.append({"handover_m": handover, "follow_mean": float(np.mean(follow)), "follow_steps": follow})
-        rows[-1].update(share_of_oracle(follow, oracle))
+        decider = "AHEAD" if ahead else "Oracle"
+        rows.append({"handover_m": handover, "decider": decider, "follow_mean": float(np.mean(follow))})
+        rows[-1].update({**share_of_oracle(follow, oracle), "follow_steps": follow})
         print(
-            f"Oracle below {handover:.2f} m: {rows[-1]['follow_mean']:6.1f} follow steps, "
+            f"{decider} below {handover:.2f} m: {rows[-1]['follow_mean']:6.1f} follow steps, "
             f"{100 * rows[-1]['share']:.0f} % of the Oracle's {np.mean(oracle):.1f}",
             flush=True,
         )

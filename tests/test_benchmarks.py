@@ -718,3 +718,15 @@ def test_contact_hand_over_at_0_m_is_the_model_and_everywhere_the_oracle(tmp_pat
     assert oracle == [r.follow_steps for r in expected["Oracle"]]
     assert len(near) >= sum(oracle)  # every step in sight was the Oracle's
     assert len(set(alone) | set(oracle)) > 1  # the episodes differ: the comparison can fail
+
+
+def test_contact_quick(tmp_path):
+    stdout = quick_run("contact.py", tmp_path)
+    data = json.loads((tmp_path / "runs" / "contact_quick.json").read_text())
+    rows = [(r["decider"], r["handover_m"]) for r in data["rows"]]
+    assert rows == [("Oracle", 0.0), ("Oracle", 0.2), ("Oracle", 0.35), ("Oracle", 0.45), ("AHEAD", 0.35)]
+    oracle = np.mean(data["oracle"]["follow_steps"])
+    for row in data["rows"]:
+        assert len(row["follow_steps"]) == data["episodes"] == 2
+        assert row["share"] == pytest.approx(np.mean(row["follow_steps"]) / oracle)
+    assert "provenance" in data and "wrote runs/contact_quick.json" in stdout
