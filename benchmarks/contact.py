@@ -45,7 +45,7 @@ from diva.method.selection import SelectionGrid, select_pipeline  # noqa: E402
 
 HANDOVERS_M = (0.0, 0.2, 0.35, 0.45)  # m: the Oracle decides with the leader nearer than this
 NEAR_M = 0.35  # the hand-over whose near frames are compared decision by decision
-ORACLE_ALONE = float("inf")  # the Oracle decides wherever the leader is in sight
+ORACLE_ALONE = float("inf")  # the Oracle decides at every step, the leader in sight or not
 
 
 def handed_over(
@@ -53,8 +53,9 @@ def handed_over(
 ):
     """The follow steps of each episode (seeds ``seed`` on) with the Oracle deciding where
     the leader is in sight and nearer than ``handover_m`` metres (with ``ahead``, AHEAD in
-    its place), and at those steps (the Oracle's action, the model's own decision on the
-    frame, the leader's distance in m)."""
+    its place; at :data:`ORACLE_ALONE`, everywhere: the Oracle's own episodes), and at
+    those steps (the Oracle's action, the model's own decision on the frame, the leader's
+    distance in m)."""
     controller = DivaController(model)
     oracle = OraclePolicy(controller.settings.actions)
     env = gym.make(FOLLOW_ENV, actions=controller.settings.actions, max_episode_steps=max_steps)
@@ -64,7 +65,7 @@ def handed_over(
         controller.reset()
         while True:
             action = controller.act(obs[:, :, 0])
-            if info["visible"] and info["leader_distance"] < handover_m:
+            if handover_m == ORACLE_ALONE or (info["visible"] and info["leader_distance"] < handover_m):
                 own, best = action, Action(int(oracle.act(obs, info)))
                 action = Action.AHEAD if ahead else best
                 controller.previous_action = action  # the step the robot made

@@ -460,6 +460,33 @@ def failure_modes_table() -> str:
     return table(header, rows) + note + provenance(d)
 
 
+def contact_table() -> str:
+    """The paper set's follow steps with the Oracle (or AHEAD) deciding below each
+    hand-over distance, and the model's agreement with the Oracle there."""
+    if missing := _not_yet("contact"):
+        return missing
+    d = _load(BENCH / "contact.json")
+    rows = [
+        [f"{r['decider']} below {r['handover_m']:g} m" if r["handover_m"] else "the model alone",
+         f"{r['follow_mean']:.1f}", share_with_ci(r)]
+        for r in d["rows"]
+    ]  # fmt: skip
+    rows.append(["the Oracle alone", f"{d['oracle']['follow_mean']:.1f}", "100 %"])
+    n = d["near"]
+    per = ", ".join(f"{a} {100 * v:.0f} %" for a, v in n["agree_by_oracle_action"].items() if v is not None)
+    low, high = n["distance_m"]["quartiles"]
+    note = (
+        f"\nThe paper set's model ({d['settings']}); {d['episodes']} episodes, seeds {d['seed']} on. "
+        f"On the {n['frames']} frames the Oracle decided below {n['handover_m']:g} m, the model "
+        f"agrees with it on {100 * n['agree']:.0f} % ({per}), where always AHEAD would on "
+        f"{100 * n['always_ahead_agrees']:.0f} %; the leader is a median of "
+        f"{n['distance_m']['median']:.2f} m away there (quartiles {low:.2f}–{high:.2f} m, camera "
+        "to centre).\n\n"
+    )
+    header = ["who decides", "follow steps", "share of the Oracle (95 % CI)"]
+    return table(header, rows) + note + provenance(d)
+
+
 def speed_table(name: str) -> str:
     """A speed benchmark's figures: each beside its baseline of the same run, as ratios."""
     if missing := _not_yet(name):
@@ -491,6 +518,7 @@ GENERATED: dict[str, Callable[[], str]] = {
     "runs_recorded.md": runs_recorded_table,
     "lookahead.md": lookahead_table,
     "failure_modes.md": failure_modes_table,
+    "contact.md": contact_table,
 }
 
 

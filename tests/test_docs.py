@@ -278,3 +278,53 @@ def test_the_failure_modes_table_of_a_set_that_never_disagreed(tmp_path, monkeyp
         "| **paper** (shipped) | 300.0 | mid 100 % | none | - / 50 % | - / 0.0123 / - "
         "| 0: near 0, mid 0, far 0 |"
     )
+
+
+def test_the_contact_table_by_hand(tmp_path, monkeypatch):
+    sys.path.insert(0, str(ROOT / "docs"))
+    try:
+        import generate
+    finally:
+        sys.path.remove(str(ROOT / "docs"))
+    report = {
+        "episodes": 2,
+        "seed": 10000,
+        "settings": {"threshold": 120},
+        "oracle": {"follow_mean": 200.0},
+        "rows": [
+            {
+                "handover_m": 0.0,
+                "decider": "Oracle",
+                "follow_mean": 100.0,
+                "share": 0.5,
+                "share_ci": [0.4, 0.6],
+            },
+            {
+                "handover_m": 0.35,
+                "decider": "AHEAD",
+                "follow_mean": 90.0,
+                "share": 0.45,
+                "share_ci": [0.3, 0.5],
+            },
+        ],
+        "near": {
+            "handover_m": 0.35,
+            "frames": 4,
+            "agree": 0.25,
+            "always_ahead_agrees": 0.75,
+            "agree_by_oracle_action": {"AHEAD": 1 / 3, "RIGHT": None, "LEFT": 0.0},
+            "distance_m": {"median": 0.13, "quartiles": [0.12, 0.16]},
+        },
+    }
+    (tmp_path / "contact.json").write_text(json.dumps(report))
+    monkeypatch.setattr(generate, "BENCH", tmp_path)
+    lines = generate.contact_table().splitlines()
+    assert lines[2:5] == [
+        "| the model alone | 100.0 | 50 % (40–60) |",
+        "| AHEAD below 0.35 m | 90.0 | 45 % (30–50) |",
+        "| the Oracle alone | 200.0 | 100 % |",
+    ]
+    assert (
+        "the model agrees with it on 25 % (AHEAD 33 %, LEFT 0 %), where always AHEAD would on 75 %"
+        in lines[6]
+    )
