@@ -927,6 +927,13 @@ BUGS = [
         "np.quantile(stats, [(1 - level), level])",
         "tests/test_experiments.py -k bootstrap_and",
     ),
+    (
+        "contact.py's Oracle row lets the model decide while the leader is out of sight",
+        "benchmarks/contact.py",
+        'if handover_m == ORACLE_ALONE or (info["visible"] and info["leader_distance"] < handover_m):',
+        'if info["visible"] and info["leader_distance"] < handover_m:',
+        "tests/test_benchmarks.py -k hand_over",
+    ),
 ]
 
 

@@ -711,10 +711,12 @@ def test_contact_hand_over_at_0_m_is_the_model_and_everywhere_the_oracle(tmp_pat
     grid = SelectionGrid(thresholds=(120,), Cs=(1e-5,))
     model = select_pipeline(read_trajectories([tmp_path / "logs"]), "paper", grid).model
     specs = [PolicySpec.from_model("DiVA", model), PolicySpec("Oracle", "oracle", actions="paper")]
-    expected = evaluate_policies(specs, 3, max_steps=120, workers=1)
-    alone, near = handed_over(model, 0.0, 3, 120)
+    # five whole episodes: in the fifth (seed 10004) the Oracle loses sight of the leader
+    # for a while, where the Oracle's own episode has it decide all the same
+    expected = evaluate_policies(specs, 5, max_steps=300, workers=1)
+    alone, near = handed_over(model, 0.0, 5, 300)
     assert alone == [r.follow_steps for r in expected["DiVA"]] and near == []
-    oracle, near = handed_over(model, ORACLE_ALONE, 3, 120)
+    oracle, near = handed_over(model, ORACLE_ALONE, 5, 300)
     assert oracle == [r.follow_steps for r in expected["Oracle"]]
     assert len(near) >= sum(oracle)  # every step in sight was the Oracle's
     assert len(set(alone) | set(oracle)) > 1  # the episodes differ: the comparison can fail
