@@ -209,21 +209,23 @@ def test_markers_shrink_skip_and_say_what_they_miss(tmp_path):
         run_page(page, tmp_path)
 
 
-def test_the_readme_table_is_the_one_generated_from_the_results():
+def _generate_module():
+    """docs/generate.py, imported from its folder (which is not a package)."""
     sys.path.insert(0, str(ROOT / "docs"))
     try:
         import generate
     finally:
         sys.path.remove(str(ROOT / "docs"))
+    return generate
+
+
+def test_the_readme_table_is_the_one_generated_from_the_results():
+    generate = _generate_module()
     assert generate.follow_table() in (ROOT / "README.md").read_text()
 
 
 def test_the_train_speed_note_reads_both_formats_of_its_results_file():
-    sys.path.insert(0, str(ROOT / "docs"))
-    try:
-        import generate
-    finally:
-        sys.path.remove(str(ROOT / "docs"))
+    generate = _generate_module()
     assert generate._whole_command({"whole_command_1x_s": 20.56}) == "20.6 s wall"  # before 351d439
     runs = {"whole_command_1x": {"wall_s": 8.5, "wall_s_all": [9.2, 7.9, 8.5], "cpu_s": 10.04}}
     assert generate._whole_command(runs) == "8.5 s wall, the median of 3 runs (7.9 to 9.2 s), 10.0 s of CPU"
@@ -244,11 +246,7 @@ def test_the_readme_is_a_newcomers_page():
 
 def test_the_failure_modes_table_of_a_set_that_never_disagreed(tmp_path, monkeypatch):
     """No disagreement and no Oracle turn: the row says so instead of failing the build."""
-    sys.path.insert(0, str(ROOT / "docs"))
-    try:
-        import generate
-    finally:
-        sys.path.remove(str(ROOT / "docs"))
+    generate = _generate_module()
     quiet = {
         "follow_steps_mean": 300.0,
         "bands": {
@@ -281,11 +279,7 @@ def test_the_failure_modes_table_of_a_set_that_never_disagreed(tmp_path, monkeyp
 
 
 def test_the_contact_table_by_hand(tmp_path, monkeypatch):
-    sys.path.insert(0, str(ROOT / "docs"))
-    try:
-        import generate
-    finally:
-        sys.path.remove(str(ROOT / "docs"))
+    generate = _generate_module()
     report = {
         "episodes": 2,
         "seed": 10000,
