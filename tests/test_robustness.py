@@ -520,3 +520,18 @@ def test_workers_and_a_record_folder_that_exists_are_refused_plainly(tmp_path, c
     taken.mkdir()
     err = one_line_error(capsys, "-q", "live", "--model", str(model), "--source", "0", "--record", str(taken))
     assert f"--record {taken}: already exists (give a new log folder)" in err
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".json"])
+def test_train_never_replaces_a_file_that_is_not_a_model(tmp_path, capsys, logs, suffix):
+    given = [str(logs), "--actions", "paper", "--threshold", "20", "--C", "1", "--no-wrap"]
+    given.append("--no-scale-search")
+    notes = tmp_path / f"notes{suffix}"
+    notes.write_text("important\n")
+    err = one_line_error(capsys, "-q", "train", *given, "--out", str(tmp_path / "notes.npz"))
+    assert f"{notes} exists and is not a" in err and "give another --out" in err
+    assert notes.read_text() == "important\n"  # kept, byte for byte
+    assert sorted(p.name for p in tmp_path.iterdir()) == [notes.name]  # and nothing written beside it
+    # a model over a model is what --out is for
+    assert main(["-q", "train", *given, "--out", str(tmp_path / "m.npz")]) == 0
+    assert main(["-q", "train", *given, "--out", str(tmp_path / "m.npz")]) == 0

@@ -298,6 +298,16 @@ def check_model_output(out: str, inputs: tuple[str, ...]) -> None:
     npz = model_path(out)
     for file in (npz, npz.with_suffix(".json")):
         check_output(str(file), "--out", inputs)
+    if npz.exists():
+        from diva.method.model_file import ModelFileError, read_model_file
+
+        try:
+            read_model_file(npz)
+        except ModelFileError as exc:
+            raise CommandError(
+                f"--out {out}: {npz} exists and is not a readable model ({exc}), which the model "
+                "would replace: give another --out"
+            ) from None
     copy = npz.with_suffix(".json")
     if copy.exists():
         from diva.fileio import MAX_JSON_BYTES
