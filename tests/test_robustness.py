@@ -124,7 +124,14 @@ def test_rates_and_lesions_too_large_are_refused_before_any_allocation(tmp_path,
     bag = write_bag(tmp_path / "b.bag", {"/cam": (frames, stamps)})
     out = ["--out", str(tmp_path / "m.npz")]
     err = one_line_error(capsys, "-q", "train", str(bag), "--rate", "1e6", *out)
-    assert "--rate: must be at most 1000 Hz, got 1e6" in err
+    assert "--rate: must be in [0.001, 1000] Hz, got 1e6" in err
+    for tiny in ("1e-300", "1e-12"):  # a period too long for nanoseconds: an overflow before
+        err = one_line_error(
+            capsys, "-q", "replay", str(logs / "traj_000"), "--model", "m.npz", "--rate", tiny
+        )
+        assert f"--rate: must be in [0.001, 1000] Hz, got {tiny}" in err
+    with pytest.raises(ValueError, match=r"rate must be a number of Hz in \[0.001, 1000\], got 1e-12"):
+        read_bag(bag, rate=1e-12)
     with pytest.raises(LogError, match="2000.0 s at 1000 Hz would be 2,000,001 control steps"):
         read_bag(bag, rate=1000.0, gap=3000.0)  # a bound the library keeps too, before any array
     err = one_line_error(capsys, "-q", "train", str(logs), "--noisy", "20000", *out)

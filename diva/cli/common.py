@@ -126,10 +126,12 @@ def between(low: float, high: float):
 
 
 def rate(text: str) -> float:
-    """An argparse type: a control rate in Hz, in (0, 1000]."""
+    """An argparse type: a control rate in Hz, in [0.001, 1000] (the sources' bounds)."""
+    from diva.sources.trajectory import MAX_RATE_HZ, MIN_RATE_HZ
+
     value = positive(float)(text)
-    if value > 1000:
-        raise argparse.ArgumentTypeError(f"must be at most 1000 Hz, got {text}")
+    if not MIN_RATE_HZ <= value <= MAX_RATE_HZ:
+        raise argparse.ArgumentTypeError(f"must be in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}] Hz, got {text}")
     return value
 
 

@@ -69,6 +69,7 @@ class Trajectory:
 
 FITS = ("crop", "pad")  # how a frame of another aspect ratio becomes 4:3
 MAX_RATE_HZ = 1000.0  # a control rate above any camera's frame rate only repeats frames
+MIN_RATE_HZ = 0.001  # one control step in 1000 s; a longer period overflows nothing but means nothing
 MAX_CONTROL_STEPS = 100_000  # control steps of one trajectory: 7.7 GB of 320 x 240 frames at most
 MAX_SPAN_S = 1e8  # seconds a trajectory's frame times may span (three years)
 MAX_FRAME_PIXELS = 40_000_000  # a frame larger than this (about 7300 x 5500) is refused unread
@@ -190,9 +191,11 @@ def csv_number(text: str) -> float:
 
 
 def check_rate(rate: float, name: str = "rate") -> float:
-    """A control rate in Hz: a finite number in (0, MAX_RATE_HZ]."""
-    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):
-        raise ValueError(f"{name} must be a number of Hz in (0, {MAX_RATE_HZ:g}], got {rate!r}")
+    """A control rate in Hz: a finite number in [MIN_RATE_HZ, MAX_RATE_HZ]."""
+    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and MIN_RATE_HZ <= rate <= MAX_RATE_HZ):
+        raise ValueError(
+            f"{name} must be a number of Hz in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], got {rate!r}"
+        )
     return float(rate)
 
 
