@@ -559,3 +559,49 @@ def test_a_file_name_opencv_reads_as_an_image_sequence_is_refused_naming_it(tmp_
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and f"{given}: OpenCV reads" in error[0] and "rename the file" in error[0]
     assert not (tmp_path / "m.npz").exists()
+
+
+def test_a_bag_message_that_does_not_hold_its_type_is_refused_naming_it(tmp_path, capsys):
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from tests.bag_writer import image_message
+
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    msgtype = "sensor_msgs/msg/Image"
+    with Writer(tmp_path / "bag", version=9) as writer:
+        connection = writer.add_connection("/camera/image_raw", msgtype, typestore=typestore)
+        for i in range(6):
+            raw = typestore.serialize_cdr(
+                image_message(typestore, np.zeros((240, 320), np.uint8), i * 10**9, "mono8"), msgtype
+            )
+            writer.write(connection, i * 10**9 + 1, raw[:40] if i == 3 else raw)  # message 3 cut short
+    with pytest.raises(
+        LogError, match=r"topic /camera/image_raw message 3: not a readable sensor_msgs/msg/Image"
+    ):
+        ros_bags.read_bag(tmp_path / "bag")
+    assert main(["-q", "train", str(tmp_path / "bag"), "--out", str(tmp_path / "m.npz")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "message 3: not a readable sensor_msgs/msg/Image" in error[0]
+
+
+def test_a_damaged_ros1_bag_reads_or_is_refused_in_one_line_wherever_it_is_damaged(tmp_path):
+    frames = [np.full((240, 320), 10 * k, np.uint8) for k in range(6)]
+    bag = write_bag(tmp_path / "good.bag", {"/cam": (frames, [(k + 1) * 10**9 for k in range(6)])})
+    data = bag.read_bytes()
+    rng = np.random.default_rng(0)
+    refused = 0
+    # the records around the frames (the bag's header, its chunk, index and connection
+    # records at the end) and a few places inside the frames' data
+    head = rng.choice(4096, 20, replace=False)
+    tail = len(data) - 4 - rng.choice(4096, 30, replace=False)
+    middle = rng.choice(len(data) - 4, 5, replace=False)
+    for offset in sorted({*head, *tail, *middle}):
+        damaged = tmp_path / f"damaged_{offset}.bag"
+        damaged.write_bytes(data[:offset] + b"\xff\xff\xff\x7f" + data[offset + 4 :])
+        try:
+            ros_bags.read_bag(damaged)
+        except LogError as exc:  # any other exception fails the test: a traceback for the user
+            refused += 1
+            assert str(damaged) in str(exc) and "\n" not in str(exc)
+    assert refused > 0  # the damage was seen somewhere: the check compares something

@@ -82,7 +82,12 @@ def read_bag(
     with _open(path) as reader:
         connection = _image_connection(reader, path, topic)
         where = f"{path} topic {connection.topic}"
-        stamps = np.array([_stamp(reader, c, t, raw) for c, t, raw in reader.messages([connection])])
+        stamps = np.array(
+            [
+                _stamp(reader, c, t, raw, f"{where} message {i}")
+                for i, c, t, raw in _messages(reader, connection, where)
+            ]
+        )
         if len(stamps) == 0:
             raise LogError(f"{where}: holds no messages")
         order, restarts = _receive_pieces(stamps, round(gap * 1e9), where)
@@ -141,9 +146,33 @@ def _image_connection(reader: Any, path: Path, topic: str | None) -> Any:
     return images[topic]
 
 
-def _stamp(reader: Any, connection: Any, received_ns: int, raw: bytes) -> int:
+def _messages(reader: Any, connection: Any, where: str) -> Iterator[tuple[int, Any, int, bytes]]:
+    """The connection's messages in the bag's order, numbered: (index, connection, received
+    ns, raw bytes). A bag that cannot be read on (a damaged chunk or header) is a LogError
+    naming where it stopped, not the reader's own error."""
+    index = -1
+    try:
+        for index, (c, received_ns, raw) in enumerate(reader.messages([connection])):
+            yield index, c, received_ns, raw
+    except Exception as exc:  # rosbags' ReaderError, a bare AssertionError, struct errors
+        if isinstance(exc, LogError):
+            raise
+        raise LogError(
+            f"{where}: the bag cannot be read after message {index} ({type(exc).__name__}: {exc})"
+        ) from None
+
+
+def _deserialized(reader: Any, raw: bytes, msgtype: str, where: str) -> Any:
+    """One message, deserialized; a message that does not hold its type is a LogError."""
+    try:
+        return reader.deserialize(raw, msgtype)
+    except Exception as exc:  # rosbags' deserialisation errors, struct errors
+        raise LogError(f"{where}: not a readable {msgtype} ({type(exc).__name__}: {exc})") from None
+
+
+def _stamp(reader: Any, connection: Any, received_ns: int, raw: bytes, where: str) -> int:
     """The header stamp in ns, or the bag's receive time when the stamp is zero."""
-    stamp = reader.deserialize(raw, connection.msgtype).header.stamp
+    stamp = _deserialized(reader, raw, connection.msgtype, where).header.stamp
     ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
     return ns if ns > 0 else int(received_ns)
 
@@ -220,9 +249,10 @@ def _fps(stamps_ns: np.ndarray) -> float | None:
 def _decode(
     reader: Any, connection: Any, wanted: set[int], where: str, strict: bool, fit: str
 ) -> Iterator[tuple[int, tuple[np.ndarray, str | None]]]:
-    for i, (c, _, raw) in enumerate(reader.messages([connection])):
+    for i, c, _, raw in _messages(reader, connection, where):
         if i in wanted:
-            image = image_of_message(reader.deserialize(raw, c.msgtype), c.msgtype, f"{where} message {i}")
+            message = _deserialized(reader, raw, c.msgtype, f"{where} message {i}")
+            image = image_of_message(message, c.msgtype, f"{where} message {i}")
             yield i, fit_frame(image, f"{where} message {i}", strict, fit)
 
 

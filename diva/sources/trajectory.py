@@ -193,9 +193,7 @@ def csv_number(text: str) -> float:
 def check_rate(rate: float, name: str = "rate") -> float:
     """A control rate in Hz: a finite number in [MIN_RATE_HZ, MAX_RATE_HZ]."""
     if not (isinstance(rate, (int, float)) and math.isfinite(rate) and MIN_RATE_HZ <= rate <= MAX_RATE_HZ):
-        raise ValueError(
-            f"{name} must be a number of Hz in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], got {rate!r}"
-        )
+        raise ValueError(f"{name} must be a number of Hz in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], got {rate!r}")
     return float(rate)
 
 
