@@ -605,3 +605,21 @@ def test_a_damaged_ros1_bag_reads_or_is_refused_in_one_line_wherever_it_is_damag
             refused += 1
             assert str(damaged) in str(exc) and "\n" not in str(exc)
     assert refused > 0  # the damage was seen somewhere: the check compares something
+
+
+def test_an_image_folder_decodes_only_the_images_its_control_steps_take(tmp_path):
+    # 30 images a second for 2 s: at 2 Hz the control times 0, 0.5, 1.0, 1.5 s take images
+    # 0, 15, 30 and 45 (the latest at or before each); every other file is no image at all,
+    # so that decoding it would fail
+    taken = {0: 10, 15: 80, 30: 150, 45: 220}
+    for i in range(60):
+        path = tmp_path / f"frame_{i:03d}.png"
+        if i in taken:
+            cv2.imwrite(str(path), np.full((240, 320), taken[i], np.uint8))
+        else:
+            path.write_bytes(b"not an image")
+    (tmp_path / "steps.csv").write_text("time_s\n" + "".join(f"{i / 30}\n" for i in range(60)))
+    (trajectory,) = read_trajectories([tmp_path])
+    assert [int(f[0, 0]) for f in trajectory.frames] == [10, 80, 150, 220]
+    np.testing.assert_allclose(trajectory.times, [0.0, 0.5, 1.0, 1.5])
+    assert trajectory.meta["source_frames"] == 60 and trajectory.meta["source_fps"] == pytest.approx(30.0)

@@ -20,8 +20,11 @@ from diva.sources.trajectory import (
     MAX_FRAME_PIXELS,
     LogError,
     Trajectory,
+    check_rate,
+    control_times,
     csv_number,
     fit_frame,
+    source_rate,
     stack_frames,
 )
 
@@ -37,11 +40,13 @@ def read_image_folder(
     fps: float | None = None,
     rate: float = CONTROL_RATE_HZ,
 ) -> Trajectory:
-    """The images of ``path`` as one go-ahead trajectory, in :func:`natural_order`.
+    """The images of ``path`` as one go-ahead trajectory at ``rate`` Hz, in :func:`natural_order`.
 
     Their times come from a ``steps.csv`` beside them (a ``time_s`` column, seconds, one row
     an image in that order), else from ``fps``; with neither, each image is one control
-    step at ``rate`` Hz."""
+    step at ``rate`` Hz. Each control time gets the latest image at or before it
+    (:func:`~diva.sources.trajectory.control_picks`), and only those images are decoded: a
+    folder of many more images than control steps is never held whole."""
     images = natural_order([p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES], path)
     if not images:
         raise LogError(
@@ -54,9 +59,14 @@ def read_image_folder(
             stacklevel=3,
         )
     times = _image_times(path, len(images), fps if fps is not None else rate)
-    frames = stack_frames(read_images(images, strict, fit), path)
-    meta = {"source": "real", "origin": str(path)}
-    return Trajectory(frames, np.zeros(len(frames), dtype=int), times, meta=meta)
+    stamps, control, picks = control_times(times, check_rate(rate), str(path))
+    kept = sorted(set(picks.tolist()))
+    decoded = dict(zip(kept, read_images([images[i] for i in kept], strict, fit), strict=True))
+    frames = stack_frames([decoded[i] for i in picks.tolist()], path)
+    meta = {"source": "real", "origin": str(path), **source_rate(times), "rate_hz": float(rate)}
+    whole = len(picks) == len(images) and (control == stamps).all()  # kept as they are, times exact
+    at = times if whole else times[0] + control * 1e-9
+    return Trajectory(frames, np.zeros(len(frames), dtype=int), at, meta=meta)
 
 
 def _image_times(folder: Path, count: int, fps: float) -> np.ndarray:

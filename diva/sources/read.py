@@ -63,8 +63,7 @@ def read_trajectory(
         raise LogError(f"{path}: not a regular file nor a folder (a pipe, a socket, a device?)")
     if is_log_folder(path):
         return at_control_rate(read_log_folder(path, strict, options.fit), options.rate, str(path))
-    trajectory = read_image_folder(path, strict, options.fit, options.fps, options.rate)
-    return at_control_rate(trajectory, options.rate, str(path))
+    return read_image_folder(path, strict, options.fit, options.fps, options.rate)  # at the rate
 
 
 def read_trajectories(

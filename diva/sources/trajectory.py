@@ -222,12 +222,10 @@ def control_picks(stamps_ns: np.ndarray, period_ns: int, where: str) -> tuple[np
     return times, np.searchsorted(stamps_ns, times, side="right") - 1
 
 
-def at_control_rate(trajectory: Trajectory, rate: float, where: str) -> Trajectory:
-    """The trajectory resampled to ``rate`` Hz by its frame times (:func:`control_picks`):
-    its frames, actions and ground truth at each control time. ``meta`` records the
-    source's frames and median frame rate, and the rate."""
-    rate = check_rate(rate)
-    times = trajectory.times
+def control_times(times: np.ndarray, rate: float, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frame times (s, rising) as int64 ns from the first, and the control times (ns) at
+    ``rate`` Hz with the index of the frame each gets (:func:`control_picks`); times that
+    go back or span more than MAX_SPAN_S are a LogError naming ``where``."""
     span = float(times[-1] - times[0]) if np.isfinite(times).all() else float("nan")
     if not 0 <= span <= MAX_SPAN_S or (np.diff(times) < 0).any():
         raise LogError(
@@ -235,13 +233,24 @@ def at_control_rate(trajectory: Trajectory, rate: float, where: str) -> Trajecto
         )
     stamps = np.round((times - times[0]) * 1e9).astype(np.int64)
     control, picks = control_picks(stamps, round(1e9 / rate), where)
+    return stamps, control, picks
+
+
+def source_rate(times: np.ndarray) -> dict:
+    """What ``meta`` records of a source's frames: their count and median rate (Hz, None
+    for one frame or equal times)."""
     interval = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
-    meta = {
-        **trajectory.meta,
-        "source_frames": len(trajectory),
-        "source_fps": 1.0 / interval if interval > 0 else None,
-        "rate_hz": rate,
-    }
+    return {"source_frames": len(times), "source_fps": 1.0 / interval if interval > 0 else None}
+
+
+def at_control_rate(trajectory: Trajectory, rate: float, where: str) -> Trajectory:
+    """The trajectory resampled to ``rate`` Hz by its frame times (:func:`control_picks`):
+    its frames, actions and ground truth at each control time. ``meta`` records the
+    source's frames and median frame rate, and the rate."""
+    rate = check_rate(rate)
+    times = trajectory.times
+    stamps, control, picks = control_times(times, rate, where)
+    meta = {**trajectory.meta, **source_rate(times), "rate_hz": rate}
     if len(picks) == len(trajectory) and (control == stamps).all():  # kept whole, times exact
         return Trajectory(trajectory.frames, trajectory.actions, times, trajectory.truth, meta)
     truth = (
