@@ -85,6 +85,27 @@ def test_an_image_whose_header_claims_a_huge_size_is_refused_unread(tmp_path, ca
         assert f"1.png: the image's header gives {size[0]}x{size[1]} pixels" in err
 
 
+def _jpeg_after_a_64_kib_segment(width: int, height: int) -> bytes:
+    """A 16 x 16 JPEG whose frame header says ``width`` x ``height``, pushed past the first
+    64 KiB by an APP1 segment of 65,533 bytes."""
+    data = bytearray(cv2.imencode(".jpg", np.zeros((16, 16), np.uint8))[1].tobytes())
+    sof = data.find(b"\xff\xc0")
+    data[sof + 5 : sof + 9] = struct.pack(">HH", height, width)
+    return bytes(data[:2] + b"\xff\xe1\xff\xff" + bytes(65533) + data[2:])
+
+
+def test_a_jpeg_size_past_the_first_64_kib_is_found_and_bounded_before_decoding():
+    from diva.sources.images import decode_image
+
+    with pytest.raises(LogError, match="big.jpg: the image's header gives 20000x20000 pixels"):
+        decode_image(_jpeg_after_a_64_kib_segment(20_000, 20_000), "big.jpg")
+    assert decode_image(_jpeg_after_a_64_kib_segment(16, 16), "small.jpg").shape == (16, 16)
+    no_frame = cv2.imencode(".jpg", np.zeros((16, 16), np.uint8))[1].tobytes()
+    no_frame = no_frame.replace(b"\xff\xc0", b"\xff\xfe")  # the frame header made a comment
+    with pytest.raises(LogError, match="cut.jpg: a JPEG without a frame header"):
+        decode_image(no_frame, "cut.jpg")
+
+
 def test_a_compressed_image_with_no_data_or_a_huge_header_and_a_width_0_image_name_the_message():
     from diva.sources.ros_bags import image_of_message
 

@@ -135,7 +135,10 @@ def decode_image(data: bytes | np.ndarray, where: str) -> np.ndarray:
     data = np.frombuffer(data, dtype=np.uint8) if isinstance(data, (bytes, bytearray)) else np.asarray(data)
     if data.size == 0:
         raise LogError(f"{where}: an empty image (no bytes)")
-    size = header_size(data[:65536].tobytes())
+    jpeg = data[:2].tobytes() == b"\xff\xd8"  # its size may follow 64 KiB of other segments
+    size = _jpeg_size(data.tobytes()) if jpeg else header_size(data[:65536].tobytes())
+    if jpeg and size is None:
+        raise LogError(f"{where}: a JPEG without a frame header (no size before its data): corrupt")
     if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
         raise LogError(
             f"{where}: the image's header gives {size[0]}x{size[1]} pixels; "
