@@ -386,6 +386,44 @@ def test_foreign_minari_datasets_read_as_naive_runs_and_bad_ones_are_refused(min
     )
 
 
+def test_a_minari_dataset_declaring_huge_images_is_refused_before_they_are_read(minari_root, capsys):
+    import gymnasium as gym
+    import h5py
+    from minari.data_collector import EpisodeBuffer
+
+    episode = EpisodeBuffer(
+        id=0,
+        observations=np.zeros((5, 60, 80, 3), np.uint8),
+        actions=np.zeros(4, dtype=np.int64),
+        rewards=[0.0] * 4,
+        terminations=[False] * 4,
+        truncations=[False] * 3 + [True],
+        infos={},
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        minari.create_dataset_from_buffers(
+            "other/huge-v0",
+            [episode],
+            observation_space=gym.spaces.Box(0, 255, (60, 80, 3), np.uint8),
+            action_space=gym.spaces.Discrete(2),
+        )
+    with h5py.File(minari_root / "other" / "huge-v0" / "data" / "main_data.hdf5", "a") as file:
+        del file["episode_0"]["observations"]  # in its place 12 colour images of 8192 x 8192, never written:
+        file["episode_0"].create_dataset(  # a file of a few kB that would decode into 2.4 GB
+            "observations",
+            shape=(12, 8192, 8192, 3),
+            dtype=np.uint8,
+            chunks=(1, 1024, 1024, 3),
+            compression="gzip",
+        )
+    assert main(["-q", "train", "other/huge-v0", "--out", str(minari_root / "m.npz")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert (
+        len(error) == 1 and "other/huge-v0 episode_0: observations of shape (12, 8192, 8192, 3)" in error[0]
+    )
+
+
 def test_an_empty_minari_dataset_is_a_one_line_error(minari_root, capsys):
     import gymnasium as gym
 

@@ -40,6 +40,8 @@ import numpy as np
 from arena.actions import Action
 from diva.fileio import made_public
 from diva.sources.trajectory import (
+    MAX_CONTROL_STEPS,
+    MAX_FRAME_PIXELS,
     TRUTH_COLUMNS,
     LogError,
     Trajectory,
@@ -94,6 +96,7 @@ def read_dataset(path: str | os.PathLike, fit: str = "crop") -> list[Trajectory]
     data = folder if folder.name == "data" and not (folder / "data").is_dir() else folder / "data"
     minari = require_minari()
     check_dataset_size(data / "metadata.json", path)
+    check_observation_sizes(data / "main_data.hdf5", path)
     try:
         dataset = minari.MinariDataset(data)
         episodes = list(dataset.iterate_episodes())
@@ -127,6 +130,30 @@ def check_dataset_size(metadata: Path, where: Path) -> None:
             f"{where}: {metadata.name} field 'total_episodes' is {episodes!r}; "
             f"at most {MAX_EPISODES:,} episodes are read"
         )
+
+
+def check_observation_sizes(hdf5: Path, where: Path) -> None:
+    """Each episode's image observations bounded by the shape its HDF5 file declares,
+    before Minari reads them: at most MAX_CONTROL_STEPS + 1 frames of at most
+    MAX_FRAME_PIXELS pixels (a small file may declare a huge compressed array). Another
+    storage, or a file h5py cannot open, is Minari's to judge."""
+    try:
+        import h5py
+
+        file = h5py.File(hdf5, "r")
+    except (ImportError, OSError):
+        return
+    with file:
+        for name, group in file.items():
+            observations = group.get("observations") if isinstance(group, h5py.Group) else None
+            if not isinstance(observations, h5py.Dataset) or observations.ndim < 3:
+                continue  # a vector or a dict of observations: refused later, as not images
+            shape = observations.shape
+            if shape[0] > MAX_CONTROL_STEPS + 1 or shape[1] * shape[2] > MAX_FRAME_PIXELS:
+                raise LogError(
+                    f"{where} {name}: observations of shape {shape}; at most {MAX_CONTROL_STEPS + 1:,} "
+                    f"images of {MAX_FRAME_PIXELS:,} pixels are read"
+                )
 
 
 def _exported_metas(description: str, n: int) -> list[dict]:
