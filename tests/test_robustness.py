@@ -563,3 +563,17 @@ def test_train_never_replaces_a_file_that_is_not_a_model(tmp_path, capsys, logs,
     # a model over a model is what --out is for
     assert main(["-q", "train", *given, "--out", str(tmp_path / "m.npz")]) == 0
     assert main(["-q", "train", *given, "--out", str(tmp_path / "m.npz")]) == 0
+
+
+def test_a_video_of_huge_frames_is_refused_before_a_frame_is_decoded(tmp_path, capsys, model):
+    big = tmp_path / "big.mkv"  # two black 8192 x 8192 frames: a few kB that decode to 67 M pixels each
+    writer = cv2.VideoWriter(str(big), cv2.VideoWriter_fourcc(*"FFV1"), 2, (8192, 8192), isColor=False)
+    for _ in range(2):
+        writer.write(np.zeros((8192, 8192), np.uint8))
+    writer.release()
+    for command in (
+        ["replay", str(big), "--model", str(model)],
+        ["live", "--model", str(model), "--source", str(big)],
+    ):
+        err = one_line_error(capsys, "-q", *command)
+        assert f"{big}: the video's frames are 8192x8192 pixels; at most 40,000,000 are read" in err

@@ -25,7 +25,7 @@ from arena.actions import Action
 from diva.method.controller import DivaController, is_blind
 from diva.sources.log_folder import TrajectoryWriter
 from diva.sources.trajectory import LogError, fit_frame
-from diva.sources.video import check_video_name
+from diva.sources.video import check_video_name, check_video_size
 
 
 class StreamError(RuntimeError):
@@ -91,6 +91,11 @@ def open_source(source: str, timeout: float = 10.0) -> tuple[Any, bool]:
         if capture is None:  # still opening at the deadline
             raise LogError(f"{source}: the {what} did not open within {timeout:g} s (--timeout)")
         raise LogError(f"{source}: the {what} cannot be opened (not a video OpenCV can decode?)")
+    try:
+        check_video_size(capture, source)
+    except LogError:
+        capture.release()
+        raise
     return capture, is_file
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from diva.fileio import made_public
 from diva.sources.trajectory import (
     CONTROL_RATE_HZ,
+    MAX_FRAME_PIXELS,
     LogError,
     Trajectory,
     check_rate,
@@ -48,6 +49,17 @@ def quiet_video_logs() -> None:
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET, read as a capture opens
     if "OPENCV_LOG_LEVEL" not in os.environ:
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+
+
+def check_video_size(capture, where: str) -> None:
+    """Refuse an open capture whose frames are larger than MAX_FRAME_PIXELS, from the size
+    the container declares, before a frame is decoded (a small file of huge frames)."""
+    width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH) or 0)
+    height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT) or 0)
+    if width * height > MAX_FRAME_PIXELS:
+        raise LogError(
+            f"{where}: the video's frames are {width}x{height} pixels; at most {MAX_FRAME_PIXELS:,} are read"
+        )
 
 
 def read_video(
@@ -89,6 +101,7 @@ def _frame_times(path: Path) -> tuple[np.ndarray, int]:
     capture = cv2.VideoCapture(str(path))
     stamps = []
     try:
+        check_video_size(capture, str(path))  # before the first frame is decoded
         declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
         while capture.grab():
