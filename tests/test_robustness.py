@@ -577,3 +577,37 @@ def test_a_video_of_huge_frames_is_refused_before_a_frame_is_decoded(tmp_path, c
     ):
         err = one_line_error(capsys, "-q", *command)
         assert f"{big}: the video's frames are 8192x8192 pixels; at most 40,000,000 are read" in err
+
+
+def test_counts_that_would_be_planned_or_held_in_memory_are_bounded_first(tmp_path, capsys, model):
+    out = str(tmp_path / "out")
+    for command, message in (
+        (
+            ["record", "--out", out, "--trajectories", "100000000"],
+            "--trajectories: must be in [1, 10000]",
+        ),
+        (["evaluate", "--out", out, "--noisy", "5000"], "--noisy: must be in [0, 1000]"),
+        (
+            ["evaluate", "--out", out, "--held-out-episodes", "10000000"],
+            "--held-out-episodes: must be in",
+        ),
+        (
+            ["evaluate", "--out", out, "--iterate-runs", "10000000"],
+            "--iterate-runs: must be in [0, 10000]",
+        ),
+        (
+            ["evaluate", "--out", out, "--sweep-episodes", "10000000"],
+            "--sweep-episodes: must be in",
+        ),
+        (
+            ["run", "--controller", "go_ahead", "--max-steps", "10000000"],
+            "--max-steps: must be in [1, 100000]",
+        ),
+        (
+            ["run", "--controller", "go_ahead", "--max-steps", "20000", "--video", str(tmp_path / "v.mp4")],
+            "--max-steps 20000: at most 10,000 with --video",
+        ),
+    ):
+        err = one_line_error(capsys, "-q", *command)
+        assert message in err, err
+    assert not list(tmp_path.iterdir())  # nothing was recorded or written

@@ -15,6 +15,9 @@ from pathlib import Path
 MAX_EPISODES = 100_000  # per command: the seeded tasks are listed before the first one runs
 MAX_GAP_S = 86_400.0  # --gap: a day without a frame
 MAX_WORKERS = 256  # --workers: processes started at once
+MAX_TRAJECTORIES = 10_000  # runs of each protocol: each is recorded, trained on and kept in memory
+MAX_EPISODE_STEPS = 100_000  # --max-steps: an episode's time limit
+MAX_VIDEO_STEPS = 10_000  # --max-steps with --video: the episode's frames are held for the MP4
 
 LOGS_HELP = (
     "log folders, a folder of log folders, image folders, videos, ROS bags (.bag, ROS 2 bag folders) "

@@ -7,18 +7,17 @@ import time
 from pathlib import Path
 
 from diva.cli.common import (
+    MAX_EPISODE_STEPS,
     MAX_EPISODES,
+    MAX_TRAJECTORIES,
     MAX_WORKERS,
     CommandError,
     bounded,
     check_output,
-    non_negative,
     path,
-    positive,
 )
 
 DEMO_DIR = "diva-demo"
-MAX_TRAJECTORIES = 10_000  # runs of each protocol: each is recorded, trained on and kept in memory
 COMMANDS = (
     ("evaluate", "run the whole paper experiment: results.json and figures", "diva-results"),
     ("demo", "the main job with every default: record, train, evaluate, figures, summary", DEMO_DIR),
@@ -43,7 +42,7 @@ def _add_arguments(p, name: str, default_out: str) -> None:
     p.add_argument("--steps", type=bounded(2, MAX_STEPS), default=128, help="frames of each run")
     p.add_argument("--episodes", type=bounded(1, MAX_EPISODES), default=100, help="evaluation episodes")
     p.add_argument(
-        "--sweep-episodes", type=non_negative(int), default=50, help="episodes of each block size d"
+        "--sweep-episodes", type=bounded(0, MAX_EPISODES), default=50, help="episodes of each block size d"
     )
     if name == "demo":
         p.add_argument(
@@ -51,17 +50,22 @@ def _add_arguments(p, name: str, default_out: str) -> None:
             action="store_true",
             help="also the paper pipeline's margin and block-size sweeps (what diva evaluate runs)",
         )
-    p.add_argument("--max-steps", type=positive(int), default=EVAL_MAX_STEPS, help="time limit of an episode")
-    p.add_argument("--noisy", type=non_negative(int), default=10, help="irrelevant frames per trajectory")
+    p.add_argument(
+        "--max-steps",
+        type=bounded(1, MAX_EPISODE_STEPS),
+        default=EVAL_MAX_STEPS,
+        help="time limit of an episode",
+    )
+    p.add_argument("--noisy", type=bounded(0, 1000), default=10, help="irrelevant frames per trajectory")
     p.add_argument(
         "--held-out-episodes",
-        type=non_negative(int),
+        type=bounded(0, MAX_EPISODES),
         default=100,
         help="the headline controllers again on seeds 20000.. (0: skip)",
     )
     p.add_argument(
         "--iterate-runs",
-        type=non_negative(int),
+        type=bounded(0, MAX_TRAJECTORIES),
         default=11,
         help="closed-loop runs added for iterative DiVA (0: skip)",
     )

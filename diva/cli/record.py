@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from diva.cli.common import CommandError, add_layout, bounded, non_negative, path, positive
+from diva.cli.common import MAX_TRAJECTORIES, CommandError, add_layout, bounded, non_negative, path
 
 PROTOCOL_WORDS = {
     "both": "{n} go-ahead and {n} speed-mismatch",
@@ -33,7 +33,9 @@ def add_parser(sub) -> None:
         metavar="ID",
         help="also write the folder's runs as this Minari dataset (namespace/name-v0)",
     )
-    p.add_argument("--trajectories", type=positive(int), default=11, help="runs of each protocol")
+    p.add_argument(
+        "--trajectories", type=bounded(1, MAX_TRAJECTORIES), default=11, help="runs of each protocol"
+    )
     p.add_argument("--steps", type=bounded(2, MAX_STEPS), default=128, help="frames of each run")
     p.add_argument("--seed", type=non_negative(int), default=0, help="seed of the first run")
     add_layout(p)

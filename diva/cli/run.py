@@ -5,7 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from diva.cli.common import (
+    MAX_EPISODE_STEPS,
     MAX_EPISODES,
+    MAX_VIDEO_STEPS,
     MAX_WORKERS,
     CommandError,
     add_layout,
@@ -15,7 +17,6 @@ from diva.cli.common import (
     model_files,
     non_negative,
     path,
-    positive,
     write_mp4,
 )
 
@@ -52,7 +53,12 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--episodes", type=bounded(1, MAX_EPISODES), default=20, help="seeded episodes to run")
     p.add_argument("--seed", type=non_negative(int), default=EVAL_SEED, help="seed of the first episode")
-    p.add_argument("--max-steps", type=positive(int), default=EVAL_MAX_STEPS, help="time limit of an episode")
+    p.add_argument(
+        "--max-steps",
+        type=bounded(1, MAX_EPISODE_STEPS),
+        default=EVAL_MAX_STEPS,
+        help="time limit of an episode",
+    )
     p.add_argument(
         "--leader", choices=("braitenberg", "go_ahead"), default="braitenberg", help="the leader's policy"
     )
@@ -93,6 +99,11 @@ def run(args) -> int:
     models = model_files(args.model)
     check_output(args.json, "--json", models)
     check_mp4(args.video, "--video", models)
+    if args.video and args.max_steps > MAX_VIDEO_STEPS:
+        raise CommandError(
+            f"--max-steps {args.max_steps}: at most {MAX_VIDEO_STEPS:,} with --video (its frames are held "
+            "in memory for the MP4)"
+        )
     spec = policy_spec(args)
     if args.task == "dock":
         env_id, env_kwargs, max_steps = DOCK_ENV, {"layout": args.layout}, min(args.max_steps, DOCK_MAX_STEPS)
