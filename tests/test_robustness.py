@@ -328,7 +328,11 @@ def test_outputs_are_checked_before_any_work(tmp_path, capsys, model, monkeypatc
     monkeypatch.setattr(recording, "record_logs", never)
     for bad in ("../x-v0", "no version", "a/./b-v0"):
         err = one_line_error(capsys, "-q", "record", "--out", str(tmp_path / "logs"), "--minari", bad)
-        assert "namespace/name-v0" in err
+        assert "--minari: " in err and "namespace/name-v0" in err
+    for bad in ("x/follow-v0", "a.b/ok-v0"):  # ids of our pattern that Minari's own rules refuse
+        for command in (["record", "--out", str(tmp_path / "logs")], ["export", str(model.parent / "logs")]):
+            err = one_line_error(capsys, "-q", *command, "--minari", bad)
+            assert f"--minari: Minari dataset id {bad!r}: Minari refuses it (Malformed dataset ID" in err
     assert not (tmp_path / "minari").exists() and not (tmp_path / "logs").exists()
 
 

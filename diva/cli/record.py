@@ -67,9 +67,13 @@ def run(args) -> int:
             )
         args.protocol = "undock"
     if args.minari:  # the dataset's id and the extra, checked before anything is recorded
+        from diva.errors import LogError
         from diva.sources.minari_datasets import check_dataset_id, require_minari
 
-        check_dataset_id(args.minari)
+        try:
+            check_dataset_id(args.minari)
+        except LogError as error:
+            raise CommandError(f"--minari: {error}") from None
         require_minari()
     runs = args.trajectories * (2 if args.protocol == "both" else 1)
     with tqdm(total=runs, desc="recording", unit="traj", disable=args.quiet) as bar:

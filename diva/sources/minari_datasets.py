@@ -265,10 +265,27 @@ def check_dataset_id(dataset_id: str, overwrite: bool = False) -> Path:
     the check an export makes first, so that a recording can make it before its work."""
     if not DATASET_ID.match(dataset_id):
         raise LogError(f"Minari dataset id {dataset_id!r} must look like 'namespace/name-v0'")
+    _check_with_minari(dataset_id)
     target = datasets_root() / dataset_id
     if target.exists() and not overwrite:
         raise LogError(f"{target}: Minari dataset {dataset_id!r} exists (pass overwrite to replace it)")
     return target
+
+
+def _check_with_minari(dataset_id: str) -> None:
+    """Minari's own rules for an id (a namespace of two characters or more, no dots), where
+    :data:`DATASET_ID` is looser: refused before any work, not when the dataset is written."""
+    try:
+        from minari.dataset.minari_dataset import parse_dataset_id
+        from minari.namespace import validate_namespace
+    except ImportError:  # no Minari, or another layout of it: its writer judges
+        return
+    try:
+        namespace, _, version = parse_dataset_id(dataset_id)
+        if namespace is not None:
+            validate_namespace(namespace)
+    except (ValueError, TypeError) as exc:
+        raise LogError(f"Minari dataset id {dataset_id!r}: Minari refuses it ({exc})") from None
 
 
 def export_dataset(
