@@ -615,3 +615,14 @@ def test_counts_that_would_be_planned_or_held_in_memory_are_bounded_first(tmp_pa
         err = one_line_error(capsys, "-q", *command)
         assert message in err, err
     assert not list(tmp_path.iterdir())  # nothing was recorded or written
+
+
+def test_an_output_folder_that_refuses_files_is_found_before_the_work(tmp_path, capsys, logs):
+    # /sys refuses new files even to root, whose os.access says it may write there
+    if not (os.path.isdir("/sys") and os.access("/sys", os.W_OK)):
+        pytest.skip("needs /sys where os.access says yes (as root) and a real write fails")
+    given = ["--actions", "paper", "--threshold", "20", "--C", "1", "--no-wrap", "--no-scale-search"]
+    err = one_line_error(capsys, "-q", "train", str(logs), *given, "--out", "/sys/m.npz")
+    assert "--out /sys/m.npz: /sys is not a writable folder" in err
+    err = one_line_error(capsys, "-q", "run", "--controller", "go_ahead", "--json", "/sys/x.json")
+    assert "--json /sys/x.json: /sys is not a writable folder" in err

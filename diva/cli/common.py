@@ -277,8 +277,23 @@ def check_output(target_path: str | None, option: str, inputs: tuple[str, ...] =
     folder = target.resolve().parent
     while not folder.exists():
         folder = folder.parent
-    if not (folder.is_dir() and os.access(folder, os.W_OK)):
+    if not (folder.is_dir() and _can_create_in(folder)):
         raise CommandError(f"{option} {target_path}: {folder} is not a writable folder")
+
+
+def _can_create_in(folder: Path) -> bool:
+    """Whether a file can be made in ``folder``, by making (and removing) one: the write
+    permission bits (``os.access``) say yes to root on a read-only mount, a sysfs or a
+    root-squashed NFS share, where the write itself then fails after the work."""
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".diva-write-probe.", dir=folder)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(probe)
+    return True
 
 
 def _input_path(given: str) -> Path:
