@@ -270,7 +270,8 @@ def test_refuses_non_finite_weights(tmp_path, bad, field):
     value = arrays[field].astype(np.float64).copy()
     value.flat[0] = bad
     rewrite(path, **{field: value})
-    with pytest.raises(ModelFileError, match="NaN or infinite"):
+    expected = "field 'weights' holds NaN or infinite" if field == "weights" else "field 'intercept' is "
+    with pytest.raises(ModelFileError, match=expected):  # the field named is the one that is bad
         ValueModel.load(path)
 
 

@@ -626,3 +626,22 @@ def test_an_output_folder_that_refuses_files_is_found_before_the_work(tmp_path, 
     assert "--out /sys/m.npz: /sys is not a writable folder" in err
     err = one_line_error(capsys, "-q", "run", "--controller", "go_ahead", "--json", "/sys/x.json")
     assert "--json /sys/x.json: /sys is not a writable folder" in err
+
+
+def test_a_deleted_frame_and_an_infinite_intercept_are_named_for_what_they_are(tmp_path, capsys, logs, model):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(logs / "traj_000", run)
+    (run / "frames" / "000005.png").unlink()
+    err = one_line_error(capsys, "-q", "replay", str(run), "--model", str(model))
+    assert f"{run / 'frames' / '000005.png'}: missing, where frames up to 000011.png are" in err
+    arrays = dict(np.load(model))  # the model rewritten, signed anew, with an infinite intercept
+    arrays["intercept"] = np.array(np.inf)
+    from diva.method.model_file import write_model_file
+
+    meta = json.loads(str(arrays.pop("metadata")))
+    arrays.pop("sha256")
+    write_model_file(tmp_path / "inf.npz", arrays, meta)
+    with pytest.raises(ModelFileError, match=r"inf.npz: field 'intercept' is inf, not a finite number"):
+        ValueModel.load(tmp_path / "inf.npz")

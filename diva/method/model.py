@@ -219,8 +219,10 @@ def _weights_of(arrays: dict, features: KeypointGrid, meta: dict, npz: Path, sou
         raise ModelFileError(
             f"{source}: field 'n_weights' is {meta['n_weights']!r}, the file has {len(weights)}"
         )
-    if not np.isfinite(weights).all() or not np.isfinite(intercept):
+    if not np.isfinite(weights).all():
         raise ModelFileError(f"{npz}: field 'weights' holds NaN or infinite values")
+    if not np.isfinite(intercept):
+        raise ModelFileError(f"{npz}: field 'intercept' is {intercept!r}, not a finite number")
     # V sums weights times counts of at most block x block keypoints a cell: it must stay finite
     with np.errstate(over="ignore"):
         largest = float(np.abs(weights).sum()) * features.block**2 + abs(intercept)

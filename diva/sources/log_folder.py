@@ -232,6 +232,19 @@ def _parses(cast, text: str) -> bool:
     return True
 
 
+def _check_numbered(frames_dir: Path) -> None:
+    """Refuse a frames/ folder whose numbered frames (000000.png, 000001.png, ...) have a
+    gap, naming the first frame missing (a deleted frame shifts every later one's step)."""
+    if not frames_dir.is_dir():
+        return
+    numbers = sorted(int(p.stem) for p in frames_dir.glob("*.png") if re.fullmatch(r"[0-9]{6}", p.stem))
+    if numbers and numbers[-1] != len(numbers) - 1:
+        first = next(i for i, n in enumerate(numbers) if n != i)
+        raise LogError(
+            f"{frames_dir / f'{first:06d}.png'}: missing, where frames up to {numbers[-1]:06d}.png are"
+        )
+
+
 def read_log_folder(path: Path, strict: bool = False, fit: str = "crop") -> Trajectory:
     """Read a log folder; a file or a field out of its range raises a LogError naming it."""
     meta_path, steps_path = path / "meta.json", path / "steps.csv"
@@ -243,6 +256,7 @@ def read_log_folder(path: Path, strict: bool = False, fit: str = "crop") -> Traj
     held = len(list(frames_dir.glob("*.png"))) if frames_dir.is_dir() else 0
     if held > MAX_CONTROL_STEPS:  # bounded before any frame is read
         raise LogError(f"{frames_dir}: {held:,} frames; a trajectory holds at most {MAX_CONTROL_STEPS:,}")
+    _check_numbered(frames_dir)
     header, rows = read_steps(steps_path, max(held, 1))
     actions, times, truth = _columns(steps_path, header, rows)
     check_columns(steps_path, times, truth, actions)
