@@ -645,3 +645,29 @@ def test_a_deleted_frame_and_an_infinite_intercept_are_named_for_what_they_are(t
     write_model_file(tmp_path / "inf.npz", arrays, meta)
     with pytest.raises(ModelFileError, match=r"inf.npz: field 'intercept' is inf, not a finite number"):
         ValueModel.load(tmp_path / "inf.npz")
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("seed", 2**80, "field 'seed' must be a whole number in [0, 2**63), got 1208925819614629174706176"),
+        ("seed", -5, "field 'seed' must be a whole number in [0, 2**63), got -5"),
+        ("seed", "abc", "field 'seed' must be a whole number in [0, 2**63), got 'abc'"),
+        ("source", 5, "field 'source' must be text, got 5"),
+        ("protocol", [1, 2], "field 'protocol' must be text, got [1, 2]"),
+        ("camera", {"width": 320, "hfov": float("nan")}, "field 'camera.hfov' is nan, not a finite number"),
+    ],
+)
+def test_a_logs_meta_fields_of_the_wrong_type_are_refused_naming_them(
+    tmp_path, capsys, logs, field, value, message
+):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(logs / "traj_000", run)
+    meta = json.loads((run / "meta.json").read_text())
+    meta[field] = value
+    (run / "meta.json").write_text(json.dumps(meta))  # json writes NaN as NaN, which it reads back
+    err = one_line_error(capsys, "-q", "export", str(run), "--video", str(tmp_path / "v.mkv"))
+    assert f"{run / 'meta.json'}: {message}" in err
+    assert not (tmp_path / "v.mkv").exists()

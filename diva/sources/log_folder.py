@@ -232,6 +232,30 @@ def _parses(cast, text: str) -> bool:
     return True
 
 
+TEXT_FIELDS = ("source", "protocol", "task", "leader_policy", "follower_policy", "layout", "notes")
+
+
+def check_meta(meta_path: Path, meta: dict) -> None:
+    """The fields of a log's meta.json that the readers and writers use, of their types:
+    ``seed`` a whole number in [0, 2**63) (a dataset stores it as int64), the text fields
+    text (or null), and no number anywhere NaN or infinite; other fields are the user's."""
+    seed = meta.get("seed")
+    if seed is not None and not (type(seed) is int and 0 <= seed < 2**63):
+        raise LogError(f"{meta_path}: field 'seed' must be a whole number in [0, 2**63), got {seed!r}")
+    for name in TEXT_FIELDS:
+        if meta.get(name) is not None and not isinstance(meta[name], str):
+            raise LogError(f"{meta_path}: field {name!r} must be text, got {meta[name]!r}")
+    stack = [(k, v) for k, v in meta.items()]
+    while stack:
+        name, value = stack.pop()
+        if isinstance(value, float) and not np.isfinite(value):
+            raise LogError(f"{meta_path}: field {name!r} is {value!r}, not a finite number")
+        if isinstance(value, dict):
+            stack.extend((f"{name}.{k}", v) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((f"{name}[{i}]", v) for i, v in enumerate(value))
+
+
 def _check_numbered(frames_dir: Path) -> None:
     """Refuse a frames/ folder whose numbered frames (000000.png, 000001.png, ...) have a
     gap, naming the first frame missing (a deleted frame shifts every later one's step)."""
@@ -252,6 +276,7 @@ def read_log_folder(path: Path, strict: bool = False, fit: str = "crop") -> Traj
         if not p.is_file():
             raise LogError(f"{p}: missing from the log folder (or not a regular file)")
     meta = read_format_json(meta_path, FORMAT, VERSION, LogError)
+    check_meta(meta_path, meta)
     frames_dir = path / "frames"
     held = len(list(frames_dir.glob("*.png"))) if frames_dir.is_dir() else 0
     if held > MAX_CONTROL_STEPS:  # bounded before any frame is read
