@@ -965,7 +965,7 @@ BUGS = [
     (
         "a JPEG's size is looked for in its first 64 KiB only",
         "diva/sources/images.py",
-        "size = _jpeg_size(data.tobytes()) if jpeg else",
+        "size = _jpeg_size(memoryview(np.ascontiguousarray(data))) if jpeg else",
         "size = _jpeg_size(data[:65536].tobytes()) if jpeg else",
         "tests/test_robustness.py -k jpeg_size",
     ),
@@ -1000,7 +1000,7 @@ BUGS = [
     (
         "a deleted frame is blamed on steps.csv's row count",
         "diva/sources/log_folder.py",
-        "    _check_numbered(frames_dir)\n",
+        "    _check_numbered(frames_dir, pngs)\n",
         "",
         "tests/test_robustness.py -k named_for_what",
     ),

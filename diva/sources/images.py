@@ -59,13 +59,11 @@ def read_image_folder(
             stacklevel=3,
         )
     times = _image_times(path, len(images), fps if fps is not None else rate)
-    stamps, control, picks = control_times(times, check_rate(rate), str(path))
+    picks, at, _ = control_times(times, check_rate(rate), str(path))
     kept = sorted(set(picks.tolist()))
     decoded = dict(zip(kept, read_images([images[i] for i in kept], strict, fit), strict=True))
     frames = stack_frames([decoded[i] for i in picks.tolist()], path)
     meta = {"source": "real", "origin": str(path), **source_rate(times), "rate_hz": float(rate)}
-    whole = len(picks) == len(images) and (control == stamps).all()  # kept as they are, times exact
-    at = times if whole else times[0] + control * 1e-9
     return Trajectory(frames, np.zeros(len(frames), dtype=int), at, meta=meta)
 
 
@@ -136,7 +134,7 @@ def decode_image(data: bytes | np.ndarray, where: str) -> np.ndarray:
     if data.size == 0:
         raise LogError(f"{where}: an empty image (no bytes)")
     jpeg = data[:2].tobytes() == b"\xff\xd8"  # its size may follow 64 KiB of other segments
-    size = _jpeg_size(data.tobytes()) if jpeg else header_size(data[:65536].tobytes())
+    size = _jpeg_size(memoryview(np.ascontiguousarray(data))) if jpeg else header_size(data[:65536].tobytes())
     if jpeg and size is None:
         raise LogError(f"{where}: a JPEG without a frame header (no size before its data): corrupt")
     if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
@@ -177,7 +175,7 @@ def header_size(head: bytes) -> tuple[int, int] | None:
     return None
 
 
-def _jpeg_size(head: bytes) -> tuple[int, int] | None:
+def _jpeg_size(head: bytes | memoryview) -> tuple[int, int] | None:
     """The size in a JPEG's start-of-frame marker, walking the markers before it."""
     i = 2
     while i + 9 <= len(head):

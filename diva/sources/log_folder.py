@@ -245,7 +245,7 @@ def check_meta(meta_path: Path, meta: dict) -> None:
     for name in TEXT_FIELDS:
         if meta.get(name) is not None and not isinstance(meta[name], str):
             raise LogError(f"{meta_path}: field {name!r} must be text, got {meta[name]!r}")
-    stack = [(k, v) for k, v in meta.items()]
+    stack = list(meta.items())
     while stack:
         name, value = stack.pop()
         if isinstance(value, float) and not np.isfinite(value):
@@ -256,12 +256,11 @@ def check_meta(meta_path: Path, meta: dict) -> None:
             stack.extend((f"{name}[{i}]", v) for i, v in enumerate(value))
 
 
-def _check_numbered(frames_dir: Path) -> None:
-    """Refuse a frames/ folder whose numbered frames (000000.png, 000001.png, ...) have a
-    gap, naming the first frame missing (a deleted frame shifts every later one's step)."""
-    if not frames_dir.is_dir():
-        return
-    numbers = sorted(int(p.stem) for p in frames_dir.glob("*.png") if re.fullmatch(r"[0-9]{6}", p.stem))
+def _check_numbered(frames_dir: Path, pngs: list[Path]) -> None:
+    """Refuse the PNGs of a frames/ folder whose numbered frames (000000.png, 000001.png,
+    ...) have a gap, naming the first frame missing (a deleted frame shifts every later
+    one's step)."""
+    numbers = sorted(int(p.stem) for p in pngs if re.fullmatch(r"[0-9]{6}", p.stem))
     if numbers and numbers[-1] != len(numbers) - 1:
         first = next(i for i, n in enumerate(numbers) if n != i)
         raise LogError(
@@ -278,10 +277,11 @@ def read_log_folder(path: Path, strict: bool = False, fit: str = "crop") -> Traj
     meta = read_format_json(meta_path, FORMAT, VERSION, LogError)
     check_meta(meta_path, meta)
     frames_dir = path / "frames"
-    held = len(list(frames_dir.glob("*.png"))) if frames_dir.is_dir() else 0
+    pngs = list(frames_dir.glob("*.png")) if frames_dir.is_dir() else []
+    held = len(pngs)
     if held > MAX_CONTROL_STEPS:  # bounded before any frame is read
         raise LogError(f"{frames_dir}: {held:,} frames; a trajectory holds at most {MAX_CONTROL_STEPS:,}")
-    _check_numbered(frames_dir)
+    _check_numbered(frames_dir, pngs)
     header, rows = read_steps(steps_path, max(held, 1))
     actions, times, truth = _columns(steps_path, header, rows)
     check_columns(steps_path, times, truth, actions)

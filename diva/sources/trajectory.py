@@ -222,10 +222,11 @@ def control_picks(stamps_ns: np.ndarray, period_ns: int, where: str) -> tuple[np
     return times, np.searchsorted(stamps_ns, times, side="right") - 1
 
 
-def control_times(times: np.ndarray, rate: float, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Frame times (s, rising) as int64 ns from the first, and the control times (ns) at
-    ``rate`` Hz with the index of the frame each gets (:func:`control_picks`); times that
-    go back or span more than MAX_SPAN_S are a LogError naming ``where``."""
+def control_times(times: np.ndarray, rate: float, where: str) -> tuple[np.ndarray, np.ndarray, bool]:
+    """For frame times (s, rising): the index of the frame each control time at ``rate`` Hz
+    gets (:func:`control_picks`), the control times (s), and whether every frame is kept at
+    its own time (the times are then ``times`` exactly). Times that go back or span more
+    than MAX_SPAN_S are a LogError naming ``where``."""
     span = float(times[-1] - times[0]) if np.isfinite(times).all() else float("nan")
     if not 0 <= span <= MAX_SPAN_S or (np.diff(times) < 0).any():
         raise LogError(
@@ -233,7 +234,8 @@ def control_times(times: np.ndarray, rate: float, where: str) -> tuple[np.ndarra
         )
     stamps = np.round((times - times[0]) * 1e9).astype(np.int64)
     control, picks = control_picks(stamps, round(1e9 / rate), where)
-    return stamps, control, picks
+    whole = len(picks) == len(times) and bool((control == stamps).all())
+    return picks, times if whole else times[0] + control * 1e-9, whole
 
 
 def source_rate(times: np.ndarray) -> dict:
@@ -249,16 +251,14 @@ def at_control_rate(trajectory: Trajectory, rate: float, where: str) -> Trajecto
     source's frames and median frame rate, and the rate."""
     rate = check_rate(rate)
     times = trajectory.times
-    stamps, control, picks = control_times(times, rate, where)
+    picks, at, whole = control_times(times, rate, where)
     meta = {**trajectory.meta, **source_rate(times), "rate_hz": rate}
-    if len(picks) == len(trajectory) and (control == stamps).all():  # kept whole, times exact
-        return Trajectory(trajectory.frames, trajectory.actions, times, trajectory.truth, meta)
+    if whole:
+        return Trajectory(trajectory.frames, trajectory.actions, at, trajectory.truth, meta)
     truth = (
         None if trajectory.truth is None else {k: np.asarray(v)[picks] for k, v in trajectory.truth.items()}
     )
-    return Trajectory(
-        trajectory.frames[picks], trajectory.actions[picks], times[0] + control * 1e-9, truth, meta
-    )
+    return Trajectory(trajectory.frames[picks], trajectory.actions[picks], at, truth, meta)
 
 
 def json_default(value: Any) -> Any:
