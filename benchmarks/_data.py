@@ -95,6 +95,42 @@ def evaluation_plan(doc: str, name: str, quick_help: str) -> EvaluationPlan:
     return EvaluationPlan(Path(args.out or default), request, episodes, args.workers, args.quick)
 
 
+@dataclass(frozen=True)
+class DiagnosisPlan:
+    """What a diagnosis of the selected models was asked for: the report's path, the
+    recording (runs of each protocol, frames of each), episodes and their time limit, the
+    selection grid (a quick run fixes the threshold and C), and whether quick."""
+
+    out: Path
+    runs: int
+    frames: int
+    episodes: int
+    max_steps: int
+    grid: object
+    quick: bool
+
+
+def diagnosis_plan(doc: str, name: str) -> DiagnosisPlan:
+    """The command line of a diagnosis of the selected models: --episodes, --quick (2 + 2
+    runs of 16 frames, 2 episodes of 40 steps), --out (default results/NAME.json; quick:
+    runs/NAME_quick.json)."""
+    from _provenance import RESULTS
+
+    from diva.experiments.protocol import EVAL_MAX_STEPS
+    from diva.method.selection import SelectionGrid
+
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--quick", action="store_true", help="2 + 2 runs of 16 frames, 2 short episodes")
+    parser.add_argument("--out", type=Path, help=f"report (default: results/{name}.json)")
+    args = parser.parse_args()
+    if args.quick:
+        out = args.out or Path("runs") / f"{name}_quick.json"
+        return DiagnosisPlan(out, 2, 16, 2, 40, SelectionGrid(thresholds=(120,), Cs=(1e-5,)), True)
+    out = args.out or RESULTS / f"{name}.json"
+    return DiagnosisPlan(out, 11, 128, args.episodes, EVAL_MAX_STEPS, SelectionGrid(), False)
+
+
 def shipped_model(plan: EvaluationPlan):
     """The shipped pipeline trained on the default recording (quick: 2 + 2 runs of 16 frames),
     as :func:`diva.method.pipeline.train_pipeline` returns it."""

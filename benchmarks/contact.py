@@ -22,7 +22,6 @@ nothing here changes a model.
 
 from __future__ import annotations
 
-import argparse
 import multiprocessing as mp
 import sys
 import tempfile
@@ -33,15 +32,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _data import default_recording, share_of_oracle  # noqa: E402
-from _provenance import RESULTS, Provenance, write_report  # noqa: E402
+from _data import default_recording, diagnosis_plan, share_of_oracle  # noqa: E402
+from _provenance import Provenance, write_report  # noqa: E402
 
 import diva_gym  # noqa: E402, F401  (registers DiVAFollow-v0)
 from arena.actions import Action  # noqa: E402
 from diva.experiments.policies import OraclePolicy  # noqa: E402
-from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED, FOLLOW_ENV  # noqa: E402
+from diva.experiments.protocol import EVAL_SEED, FOLLOW_ENV  # noqa: E402
 from diva.method.controller import DivaController  # noqa: E402
-from diva.method.selection import SelectionGrid, select_pipeline  # noqa: E402
+from diva.method.selection import select_pipeline  # noqa: E402
 
 HANDOVERS_M = (0.0, 0.2, 0.35, 0.45)  # m: the Oracle decides with the leader nearer than this
 NEAR_M = 0.35  # the hand-over whose near frames are compared decision by decision
@@ -139,21 +138,14 @@ def measure(model, episodes: int, max_steps: int, workers: int = 2) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--quick", action="store_true", help="2 + 2 runs of 16 frames, 2 short episodes")
-    parser.add_argument("--out", type=Path, help="report (default: results/contact.json)")
-    args = parser.parse_args()
-    out = args.out or (Path("runs") / "contact_quick.json" if args.quick else RESULTS / "contact.json")
-    runs, frames = (2, 16) if args.quick else (11, 128)
-    episodes, max_steps = (2, 40) if args.quick else (args.episodes, EVAL_MAX_STEPS)
-    grid = SelectionGrid(thresholds=(120,), Cs=(1e-5,)) if args.quick else SelectionGrid()
+    plan = diagnosis_plan(__doc__, "contact")
     with Provenance() as run:
         with tempfile.TemporaryDirectory() as tmp:
-            selection = select_pipeline(default_recording(Path(tmp) / "logs", runs, frames), "paper", grid)
+            logs = default_recording(Path(tmp) / "logs", plan.runs, plan.frames)
+            selection = select_pipeline(logs, "paper", plan.grid)
         settings = _settings(selection)
         print(f"paper set: {settings}")
-        report = measure(selection.model, episodes, max_steps)
+        report = measure(selection.model, plan.episodes, plan.max_steps)
         near = report["near"]
         if near["frames"]:
             print(
@@ -161,9 +153,9 @@ def main() -> None:
                 f"{near['frames']} frames; always AHEAD would on {100 * near['always_ahead_agrees']:.0f} %; "
                 f"median distance {near['distance_m']['median']:.2f} m"
             )
-    head = {"episodes": episodes, "seed": EVAL_SEED, "max_steps": max_steps, "settings": settings}
-    write_report(out, {**head, **report}, run)
-    print(f"wrote {out}")
+    head = {"episodes": plan.episodes, "seed": EVAL_SEED, "max_steps": plan.max_steps, "settings": settings}
+    write_report(plan.out, {**head, **report}, run)
+    print(f"wrote {plan.out}")
 
 
 def _settings(selection) -> dict:

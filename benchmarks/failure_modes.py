@@ -30,7 +30,6 @@ that agree with the Oracle.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import tempfile
@@ -41,18 +40,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _data import default_recording  # noqa: E402
-from _provenance import RESULTS, Provenance, write_report  # noqa: E402
+from _data import default_recording, diagnosis_plan  # noqa: E402
+from _provenance import Provenance, write_report  # noqa: E402
 
 import diva_gym  # noqa: E402, F401  (registers DiVAFollow-v0)
 from arena.actions import Action  # noqa: E402
 from arena.sim import Arena  # noqa: E402
 from diva.experiments.figures import save  # noqa: E402
 from diva.experiments.policies import ORACLE_STOP_DISTANCE, OraclePolicy  # noqa: E402
-from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED, FOLLOW_ENV  # noqa: E402
+from diva.experiments.protocol import EVAL_SEED, FOLLOW_ENV  # noqa: E402
 from diva.experiments.shipped import select_models  # noqa: E402
 from diva.method.controller import DivaController  # noqa: E402
-from diva.method.selection import SelectionGrid  # noqa: E402
 
 FAR_M = 1.0  # metres: the leader seen this far or farther is "far"
 BANDS = ("near", "mid", "far")
@@ -294,21 +292,13 @@ def print_map(name: str, rows: list) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--quick", action="store_true", help="2 + 2 runs of 16 frames, 2 short episodes")
-    parser.add_argument("--out", type=Path, help="report (default: results/failure_modes.json)")
-    args = parser.parse_args()
-    quick_out = Path("runs") / "failure_modes_quick.json"
-    out = args.out or (quick_out if args.quick else RESULTS / "failure_modes.json")
-    runs, frames = (2, 16) if args.quick else (11, 128)
-    episodes, max_steps = (2, 40) if args.quick else (args.episodes, EVAL_MAX_STEPS)
-    grid = SelectionGrid(thresholds=(120,), Cs=(1e-5,)) if args.quick else SelectionGrid()
+    plan = diagnosis_plan(__doc__, "failure_modes")
+    out, episodes, max_steps = plan.out, plan.episodes, plan.max_steps
     with Provenance() as run:
         with tempfile.TemporaryDirectory() as tmp:
-            shipped = select_models(default_recording(Path(tmp) / "logs", runs, frames), grid)
+            shipped = select_models(default_recording(Path(tmp) / "logs", plan.runs, plan.frames), plan.grid)
         sets = {}
-        maps = decision_map(shipped.models, 2 if args.quick else MAP_POSES)
+        maps = decision_map(shipped.models, 2 if plan.quick else MAP_POSES)
         for name, model in shipped.models.items():
             seen, ends, distances = episode_steps(model, episodes, max_steps)
             action_values = [int(a) for a in DivaController(model).actions]
@@ -330,7 +320,7 @@ def main() -> None:
         "decision_map": {
             "distances_m": list(MAP_DISTANCES_M),
             "offsets_rad": list(MAP_OFFSETS_RAD),
-            "poses": 2 if args.quick else MAP_POSES,
+            "poses": 2 if plan.quick else MAP_POSES,
         },
         "bands_m": {
             "near": [0.0, ORACLE_STOP_DISTANCE],
