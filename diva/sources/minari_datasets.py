@@ -281,7 +281,7 @@ def _check_with_minari(dataset_id: str) -> None:
     except ImportError:  # no Minari, or another layout of it: its writer judges
         return
     try:
-        namespace, _, version = parse_dataset_id(dataset_id)
+        namespace, _, _ = parse_dataset_id(dataset_id)
         if namespace is not None:
             validate_namespace(namespace)
     except (ValueError, TypeError) as exc:

@@ -154,9 +154,9 @@ def _messages(reader: Any, connection: Any, where: str) -> Iterator[tuple[int, A
     try:
         for index, (c, received_ns, raw) in enumerate(reader.messages([connection])):
             yield index, c, received_ns, raw
+    except LogError:
+        raise
     except Exception as exc:  # rosbags' ReaderError, a bare AssertionError, struct errors
-        if isinstance(exc, LogError):
-            raise
         raise LogError(
             f"{where}: the bag cannot be read after message {index} ({type(exc).__name__}: {exc})"
         ) from None
