@@ -24,18 +24,32 @@ def made_public(path: Path | str, folder: bool = False) -> Path:
 def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
     """Call ``write`` on a temporary file beside ``path``, then rename it onto ``path``.
 
-    An interrupted write leaves ``path`` as it was and no temporary file behind.
+    An interrupted write leaves ``path`` as it was and no temporary file behind. An
+    OSError (a full disk, a folder that refuses files) is raised again naming ``path``,
+    not the temporary file the user never asked for.
     """
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise _naming(exc, path) from None
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
         made_public(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise _naming(exc, path) from None
         raise
+
+
+def _naming(exc: OSError, path: Path) -> OSError:
+    """The same OSError (kind, errno and reason) with ``path`` as its file name."""
+    if exc.errno is None:
+        return OSError(f"{path}: could not be written ({exc})")
+    return OSError(exc.errno, exc.strerror, str(path))
 
 
 def replace_folder(new: Path, folder: Path) -> None:

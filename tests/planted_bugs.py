@@ -1004,6 +1004,20 @@ BUGS = [
         "",
         "tests/test_robustness.py -k named_for_what",
     ),
+    (
+        "a failed close of steps.csv in abort() hides the error that brought it there",
+        "diva/sources/log_folder.py",
+        "        with contextlib.suppress(OSError):\n            self._steps.close()\n",
+        "        self._steps.close()\n",
+        "tests/test_logs.py -k full_disk",
+    ),
+    (
+        "a failed atomic write names its temporary file",
+        "diva/fileio.py",
+        "    return OSError(exc.errno, exc.strerror, str(path))",
+        "    return exc",
+        "tests/test_logs.py -k atomic_write_names",
+    ),
 ]
 
 

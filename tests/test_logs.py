@@ -55,15 +55,15 @@ def test_round_trip(tmp_path):
 def test_write_is_atomic(tmp_path, monkeypatch):
     traj = small_trajectory()
     calls = {"n": 0}
-    real = cv2.imwrite
+    real = cv2.imencode
 
-    def failing(name, img):
+    def failing(ext, img):
         calls["n"] += 1
         if calls["n"] == 3:
             raise KeyboardInterrupt  # an interrupted recording
-        return real(name, img)
+        return real(ext, img)
 
-    monkeypatch.setattr(cv2, "imwrite", failing)
+    monkeypatch.setattr(cv2, "imencode", failing)
     with pytest.raises(KeyboardInterrupt):
         write_trajectory(traj, tmp_path / "run0")
     assert list(tmp_path.iterdir()) == []  # neither a half trajectory nor a temporary folder
@@ -302,6 +302,66 @@ def test_the_writer_leaves_nothing_when_its_block_fails(tmp_path):
         with pytest.raises(LogError, match="no steps"):
             writer.close({})
     assert list(tmp_path.iterdir()) == []
+
+
+def _full_disk_for(monkeypatch, names: tuple[str, ...]) -> None:
+    """The log writer's files whose name ends with one of ``names`` are opened on /dev/full,
+    where the kernel refuses every write with ENOSPC, as on a full disk."""
+    import builtins
+    import os
+
+    import diva.sources.log_folder as log_folder
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this system")
+
+    def opened(path, mode="r", *args, **kwargs):
+        full = str(path).endswith(names)
+        return builtins.open("/dev/full" if full else path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(log_folder, "open", opened, raising=False)
+
+
+@pytest.mark.parametrize("names", [("000002.png",), ("steps.csv",), ("000002.png", "steps.csv")])
+def test_a_full_disk_is_named_by_the_log_and_leaves_nothing(tmp_path, monkeypatch, names):
+    # the last: a frame fails while steps.csv holds rows it cannot write either, as on a
+    # disk that is full; closing steps.csv then must not hide the frame's error
+    _full_disk_for(monkeypatch, names)
+    with pytest.raises(LogError) as caught:
+        write_trajectory(small_trajectory(), tmp_path / "run0")
+    # one line naming the log the user asked for (not its temporary folder) and why
+    message = str(caught.value)
+    assert message.startswith(f"{tmp_path / 'run0'}: ") and "partial" not in message
+    assert "No space left on device" in message and "\n" not in message
+    if names == ("steps.csv",):  # found only when close() flushes the rows
+        assert "steps.csv and meta.json could not be written" in message
+    else:
+        assert "frame 2 could not be written" in message
+    assert list(tmp_path.iterdir()) == []  # no half log, no temporary folder
+
+
+def test_atomic_write_names_its_target_not_the_temporary_file(tmp_path):
+    import errno
+    import os
+
+    from diva.fileio import atomic_write
+
+    target = tmp_path / "model.json"
+    target.write_text("old")
+
+    def disk_full(f):
+        f.write(b"new, in part")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))  # as f.write raises it
+
+    with pytest.raises(OSError) as caught:
+        atomic_write(target, disk_full)
+    assert caught.value.errno == errno.ENOSPC and caught.value.filename == str(target)
+    assert str(caught.value) == f"[Errno 28] No space left on device: '{target}'"
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["model.json"]
+    # a folder that is not there: refused by mkstemp, and named as the target
+    with pytest.raises(FileNotFoundError) as caught:
+        atomic_write(tmp_path / "gone" / "model.json", lambda f: f.write(b"x"))
+    assert caught.value.filename == str(tmp_path / "gone" / "model.json")
 
 
 @pytest.mark.parametrize("suffix", [".mpeg", ".mpg", ".m4v", ".ts", ".bin"])

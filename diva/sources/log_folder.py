@@ -12,6 +12,7 @@ interrupted recording never leaves a half trajectory that looks whole.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -99,9 +100,15 @@ class TrajectoryWriter:
             raise LogError(f"frames must be uint8 of shape (240, 320), got {frame.dtype} {frame.shape}")
         if int(action) not in [a.value for a in Action]:
             raise LogError(f"actions must be among {[a.value for a in Action]}, got {action!r}")
-        name = self.tmp / "frames" / f"{self.count:06d}.png"
-        if not cv2.imwrite(str(name), frame):
-            raise LogError(f"{name}: could not be written")
+        ok, png = cv2.imencode(".png", frame)
+        if not ok:
+            raise LogError(f"{self.path}: frame {self.count} could not be encoded as PNG")
+        try:
+            with open(self.tmp / "frames" / f"{self.count:06d}.png", "wb") as f:
+                f.write(png.data)
+        except OSError as exc:  # a full disk, a quota: named by the log's own path, not the temporary one
+            reason = exc.strerror or exc
+            raise LogError(f"{self.path}: frame {self.count} could not be written ({reason})") from None
         row = [self.count, int(action), f"{float(time_s):.17g}"]  # exact: real clocks are epoch times
         for c in self.columns[3:]:
             v = (truth or {})[c]
@@ -113,7 +120,6 @@ class TrajectoryWriter:
         """Write meta.json and rename the complete folder into place; returns its path."""
         if self.count == 0:
             raise LogError(f"{self.path}: no steps were written (an empty trajectory)")
-        self._steps.close()
         full = {
             "format": FORMAT,
             "version": VERSION,
@@ -121,7 +127,12 @@ class TrajectoryWriter:
             "camera": {"width": FRAME_SHAPE[1], "height": FRAME_SHAPE[0]},
             **meta,
         }
-        (self.tmp / "meta.json").write_text(json.dumps(full, indent=2, default=json_default))
+        try:
+            self._steps.close()  # its buffered rows are written now: a full disk shows here
+            (self.tmp / "meta.json").write_text(json.dumps(full, indent=2, default=json_default))
+        except OSError as exc:
+            reason = exc.strerror or exc
+            raise LogError(f"{self.path}: steps.csv and meta.json could not be written ({reason})") from None
         if self.path.exists() and not self.overwrite:
             self.abort()
             raise LogError(f"{self.path}: appeared while it was written (pass overwrite=True to replace it)")
@@ -129,7 +140,11 @@ class TrajectoryWriter:
         return self.path
 
     def abort(self) -> None:
-        self._steps.close()
+        """Delete the temporary folder. Its steps.csv is closed first, and what it still
+        buffered is dropped: on a full disk that close fails, and the error that brought
+        us here is the one to report."""
+        with contextlib.suppress(OSError):
+            self._steps.close()
         shutil.rmtree(self.tmp, ignore_errors=True)
 
 
