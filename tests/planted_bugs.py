@@ -1018,6 +1018,20 @@ BUGS = [
         "    return exc",
         "tests/test_logs.py -k atomic_write_names",
     ),
+    (
+        "an image cut short is left to its decoder",
+        "diva/sources/images.py",
+        "    _check_complete(data, jpeg, where)\n",
+        "",
+        "tests/test_robustness.py -k cut_short",
+    ),
+    (
+        "a JPEG a camera padded with zeros is taken as cut short",
+        "diva/sources/images.py",
+        '.tobytes().rstrip(b"\\x00")[-1024:]',
+        ".tobytes()[-1024:]",
+        "tests/test_robustness.py -k cut_short",
+    ),
 ]
 
 

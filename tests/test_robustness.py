@@ -106,6 +106,29 @@ def test_a_jpeg_size_past_the_first_64_kib_is_found_and_bounded_before_decoding(
         decode_image(no_frame, "cut.jpg")
 
 
+@pytest.mark.parametrize("ext", [".png", ".jpg"])
+def test_an_image_cut_short_is_named_as_such_without_the_decoders_own_lines(tmp_path, capfd, model, ext):
+    rng = np.random.default_rng(7)
+    frame = cv2.GaussianBlur(rng.integers(0, 256, (240, 320)).astype(np.uint8), (9, 9), 3)
+    whole = cv2.imencode(ext, frame)[1].tobytes()
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    (folder / f"0{ext}").write_bytes(whole)
+    (folder / f"1{ext}").write_bytes(whole[: len(whole) - 20])  # a copy that did not finish
+    capfd.readouterr()
+    status = main(["-q", "replay", str(folder), "--model", str(model), "--out", str(tmp_path / "r.csv")])
+    kind = {".png": "a PNG cut short (no IEND chunk", ".jpg": "a JPEG cut short (no end-of-image marker"}[ext]
+    err = capfd.readouterr().err
+    assert status == 2 and err == f"diva replay: error: {folder / f'1{ext}'}: {kind} at its end)\n"
+    # whole files decode as they are, a JPEG with a camera's zero padding after its end too
+    from diva.sources.images import decode_image
+
+    expected = cv2.imdecode(np.frombuffer(whole, np.uint8), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(decode_image(whole, "whole"), expected)
+    if ext == ".jpg":
+        np.testing.assert_array_equal(decode_image(whole + bytes(5000), "padded"), expected)
+
+
 def test_a_compressed_image_with_no_data_or_a_huge_header_and_a_width_0_image_name_the_message():
     from diva.sources.ros_bags import image_of_message
 

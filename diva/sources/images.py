@@ -137,6 +137,7 @@ def decode_image(data: bytes | np.ndarray, where: str) -> np.ndarray:
     size = _jpeg_size(memoryview(np.ascontiguousarray(data))) if jpeg else header_size(data[:65536].tobytes())
     if jpeg and size is None:
         raise LogError(f"{where}: a JPEG without a frame header (no size before its data): corrupt")
+    _check_complete(data, jpeg, where)
     if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
         raise LogError(
             f"{where}: the image's header gives {size[0]}x{size[1]} pixels; "
@@ -155,6 +156,18 @@ def decode_image(data: bytes | np.ndarray, where: str) -> np.ndarray:
     if frame.ndim == 3 and frame.shape[2] not in (1, 3):
         raise LogError(f"{where}: an image of {frame.shape[2]} channels (grey or colour only)")
     return frame[:, :, 0] if frame.ndim == 3 and frame.shape[2] == 1 else frame
+
+
+def _check_complete(data: np.ndarray, jpeg: bool, where: str) -> None:
+    """Refuse a JPEG or PNG that was cut short (a write interrupted, a copy not finished):
+    one without its end marker near its end (JPEG's EOI, PNG's IEND chunk). Their decoders
+    would refuse it too, but with a line of their own on standard error first, or, for a
+    JPEG, half a frame of grey."""
+    tail = data[-65536:].tobytes().rstrip(b"\x00")[-1024:]  # some cameras pad their JPEGs with zeros
+    if jpeg and b"\xff\xd9" not in tail:  # in the coded data a 0xFF byte is never followed by D9
+        raise LogError(f"{where}: a JPEG cut short (no end-of-image marker at its end)")
+    if data[:8].tobytes() == b"\x89PNG\r\n\x1a\n" and b"IEND" not in tail[-64:]:
+        raise LogError(f"{where}: a PNG cut short (no IEND chunk at its end)")
 
 
 def header_size(head: bytes) -> tuple[int, int] | None:
