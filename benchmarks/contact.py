@@ -13,8 +13,11 @@ At every step where the Oracle decides (with the hand-over at :data:`NEAR_M`), t
 own decision on that frame is kept beside the Oracle's: the share that agree, per action
 of the Oracle, against the share that always going AHEAD would agree on (the Oracle's
 AHEAD share), and the leader's distances there. One more run puts AHEAD in the Oracle's
-place below that distance: what the turns at contact are worth. Ground truth serves this diagnosis only:
-nothing here changes a model.
+place below that distance: what the turns at contact are worth. In that hand-over's run,
+the value of every frame with the leader in sight is set beside the leader's bearing:
+Kendall's tau of V against -|bearing| nearer than :data:`NEAR_M` and beyond it, i.e. how
+well the value ranks the views by how centred the leader is, at contact and before it.
+Ground truth serves this diagnosis only: nothing here changes a model.
 
     python benchmarks/contact.py [--episodes 100]
     python benchmarks/contact.py --quick    # a smoke run (CI)
@@ -54,16 +57,19 @@ def handed_over(
     the leader is in sight and nearer than ``handover_m`` metres (with ``ahead``, AHEAD in
     its place; at :data:`ORACLE_ALONE`, everywhere: the Oracle's own episodes), and at
     those steps (the Oracle's action, the model's own decision on the frame, the leader's
-    distance in m)."""
+    distance in m), and at every step with the leader in sight (its distance m, the frame's
+    value V, |bearing| rad)."""
     controller = DivaController(model)
     oracle = OraclePolicy(controller.settings.actions)
     env = gym.make(FOLLOW_ENV, actions=controller.settings.actions, max_episode_steps=max_steps)
-    follow, near = [], []
+    follow, near, seen = [], [], []
     for episode in range(episodes):
         obs, info = env.reset(seed=seed + episode)
         controller.reset()
         while True:
-            action = controller.act(obs[:, :, 0])
+            action, value = _act(controller, obs[:, :, 0])
+            if info["visible"]:
+                seen.append((float(info["leader_distance"]), value, abs(float(info["leader_bearing"]))))
             if handover_m == ORACLE_ALONE or (info["visible"] and info["leader_distance"] < handover_m):
                 own, best = action, Action(int(oracle.act(obs, info)))
                 action = Action.AHEAD if ahead else best
@@ -74,7 +80,31 @@ def handed_over(
                 break
         follow.append(int(info["follow_steps"]))
     env.close()
-    return follow, near
+    return follow, near, seen
+
+
+def _act(controller: DivaController, frame) -> tuple[Action, float]:
+    """``controller.act(frame)``, step for step, and the value V of the frame itself."""
+    grid = controller.model.features(frame)
+    controller.last_values = controller.values_of(grid)
+    action = controller.decide(controller.last_values)
+    controller.previous_action = action
+    return action, controller.model.value_of_grid(grid)
+
+
+def value_against_bearing(seen: list[tuple[float, float, float]], near_m: float = NEAR_M) -> dict:
+    """Kendall's tau of V against -|bearing| over the frames ``seen`` (distance m, V,
+    |bearing| rad) nearer than ``near_m`` and at or beyond it, with their counts (tau None
+    for fewer than 2 frames): 1 when V ranks the views exactly by how centred the leader is."""
+    from scipy.stats import kendalltau
+
+    rows = np.array(seen, dtype=np.float64).reshape(-1, 3)
+    out = {}
+    for name, part in (("near", rows[:, 0] < near_m), ("far", rows[:, 0] >= near_m)):
+        value, bearing = rows[part, 1], rows[part, 2]
+        tau = float(kendalltau(value, -bearing)[0]) if len(value) >= 2 else None
+        out[name] = {"frames": int(part.sum()), "tau": tau}
+    return out
 
 
 def agreement(near: list[tuple[int, int, float]], actions: tuple[Action, ...]) -> dict:
@@ -106,7 +136,8 @@ def agreement(near: list[tuple[int, int, float]], actions: tuple[Action, ...]) -
 
 def _run(task):
     model, handover, ahead, episodes, max_steps = task
-    return handed_over(model, handover, episodes, max_steps, ahead=ahead)
+    follow, near, seen = handed_over(model, handover, episodes, max_steps, ahead=ahead)
+    return follow, near, seen if handover == NEAR_M and not ahead else []
 
 
 def measure(model, episodes: int, max_steps: int, workers: int = 2) -> dict:
@@ -117,10 +148,10 @@ def measure(model, episodes: int, max_steps: int, workers: int = 2) -> dict:
     with mp.get_context("fork").Pool(workers) as pool:
         results = pool.map(_run, tasks)
     oracle = results[0][0]
-    rows, near_frames = [], []
-    for (handover, ahead), (follow, near) in zip(runs[1:], results[1:], strict=True):
+    rows, near_frames, seen_frames = [], [], []
+    for (handover, ahead), (follow, near, seen) in zip(runs[1:], results[1:], strict=True):
         if handover == NEAR_M and not ahead:
-            near_frames = near
+            near_frames, seen_frames = near, seen
         decider = "AHEAD" if ahead else "Oracle"
         rows.append({"handover_m": handover, "decider": decider, "follow_mean": float(np.mean(follow))})
         rows[-1].update({**share_of_oracle(follow, oracle), "follow_steps": follow})
@@ -134,6 +165,7 @@ def measure(model, episodes: int, max_steps: int, workers: int = 2) -> dict:
         "oracle": {"follow_mean": float(np.mean(oracle)), "follow_steps": oracle},
         "rows": rows,
         "near": {"handover_m": NEAR_M, **agreement(near_frames, actions)},
+        "value_vs_bearing": {"handover_m": NEAR_M, **value_against_bearing(seen_frames)},
     }
 
 
@@ -153,9 +185,18 @@ def main() -> None:
                 f"{near['frames']} frames; always AHEAD would on {100 * near['always_ahead_agrees']:.0f} %; "
                 f"median distance {near['distance_m']['median']:.2f} m"
             )
+        tau = report["value_vs_bearing"]
+        print(
+            "Kendall tau of V against -|bearing|, the leader in sight: "
+            + ", ".join(f"{k} {_tau(tau[k]['tau'])} ({tau[k]['frames']} frames)" for k in ("near", "far"))
+        )
     head = {"episodes": plan.episodes, "seed": EVAL_SEED, "max_steps": plan.max_steps, "settings": settings}
     write_report(plan.out, {**head, **report}, run)
     print(f"wrote {plan.out}")
+
+
+def _tau(tau: float | None) -> str:
+    return "n/a" if tau is None else f"{tau:.3f}"
 
 
 def _settings(selection) -> dict:

@@ -481,8 +481,18 @@ def contact_table() -> str:
         f"agrees with it on {100 * n['agree']:.0f} % ({per}), where always AHEAD would on "
         f"{100 * n['always_ahead_agrees']:.0f} %; the leader is a median of "
         f"{n['distance_m']['median']:.2f} m away there (quartiles {low:.2f}–{high:.2f} m, camera "
-        "to centre).\n\n"
+        "to centre)."
     )
+    if tau := d.get("value_vs_bearing"):  # reports from 39b17b4 on have none
+        near, far = tau["near"], tau["far"]
+        near["tau"], far["tau"] = (("n/a" if t["tau"] is None else f"{t['tau']:.2f}") for t in (near, far))
+        note += (
+            f" How well the model's value ranks the views by how centred the leader is (Kendall's "
+            f"tau of V against -|bearing|, the frames in sight in that run): {near['tau']} on the "
+            f"{near['frames']} frames nearer than {tau['handover_m']:g} m, {far['tau']} on the "
+            f"{far['frames']} beyond."
+        )
+    note += "\n\n"
     header = ["who decides", "follow steps", "share of the Oracle (95 % CI)"]
     return table(header, rows) + note + provenance(d)
 

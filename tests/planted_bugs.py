@@ -1032,6 +1032,13 @@ BUGS = [
         ".tobytes()[-1024:]",
         "tests/test_robustness.py -k cut_short",
     ),
+    (
+        "contact.py's tau ranks V against |bearing|, not -|bearing|",
+        "benchmarks/contact.py",
+        "float(kendalltau(value, -bearing)[0])",
+        "float(kendalltau(value, bearing)[0])",
+        "tests/test_benchmarks.py -k contact_value",
+    ),
 ]
 
 

@@ -696,13 +696,35 @@ def test_contact_agreement_by_hand():
     assert agreement([], (Action.AHEAD,)) == {"frames": 0}
 
 
+def test_contact_value_against_bearing_by_hand():
+    sys.path.insert(0, str(BENCH))
+    from contact import value_against_bearing
+
+    # (distance m, V, |bearing| rad). Nearer than 0.35 m, V falls as |bearing| grows: every
+    # pair concordant, tau 1. At or beyond it (0.35 is "far"), every pair is discordant:
+    # (1.0, 0.1) -> (2.0, 0.3) V up, |bearing| up; (1.0, 0.1) -> (0.5, 0.05) and
+    # (2.0, 0.3) -> (0.5, 0.05) V down, |bearing| down: tau -1
+    seen = [(0.1, 3.0, 0.1), (0.2, 2.0, 0.2), (0.3, 1.0, 0.3)]
+    seen += [(0.5, 1.0, 0.1), (0.6, 2.0, 0.3), (0.35, 0.5, 0.05)]
+    got = value_against_bearing(seen, near_m=0.35)
+    assert got["near"] == {"frames": 3, "tau": pytest.approx(1.0)}
+    assert got["far"] == {"frames": 3, "tau": pytest.approx(-1.0)}
+    assert value_against_bearing([(0.1, 1.0, 0.2)]) == {
+        "near": {"frames": 1, "tau": None},
+        "far": {"frames": 0, "tau": None},
+    }
+
+
 def test_contact_hand_over_at_0_m_is_the_model_and_everywhere_the_oracle(tmp_path):
     # the two ends checked against the evaluation's own episode runner on the same seeds
     sys.path.insert(0, str(BENCH))
+    import gymnasium as gym
     from contact import ORACLE_ALONE, handed_over
 
+    import diva_gym  # noqa: F401  (registers DiVAFollow-v0)
     from diva.experiments.evaluation import evaluate_policies
     from diva.experiments.policies import PolicySpec
+    from diva.experiments.protocol import FOLLOW_ENV
     from diva.experiments.recording import record_logs
     from diva.method.selection import SelectionGrid, select_pipeline
     from diva.sources.read import read_trajectories
@@ -714,9 +736,13 @@ def test_contact_hand_over_at_0_m_is_the_model_and_everywhere_the_oracle(tmp_pat
     # five whole episodes: in the fifth (seed 10004) the Oracle loses sight of the leader
     # for a while, where the Oracle's own episode has it decide all the same
     expected = evaluate_policies(specs, 5, max_steps=300, workers=1)
-    alone, near = handed_over(model, 0.0, 5, 300)
+    alone, near, seen = handed_over(model, 0.0, 5, 300)
     assert alone == [r.follow_steps for r in expected["DiVA"]] and near == []
-    oracle, near = handed_over(model, ORACLE_ALONE, 5, 300)
+    # V of each frame in sight: the model's own value of it
+    obs, info = gym.make(FOLLOW_ENV, actions="paper").reset(seed=10000)
+    assert info["visible"] and seen[0][1] == pytest.approx(float(model.values(obs[None, :, :, 0])[0]))
+    assert seen[0][2] == pytest.approx(abs(info["leader_bearing"]))
+    oracle, near, _ = handed_over(model, ORACLE_ALONE, 5, 300)
     assert oracle == [r.follow_steps for r in expected["Oracle"]]
     assert len(near) >= sum(oracle)  # every step in sight was the Oracle's
     assert len(set(alone) | set(oracle)) > 1  # the episodes differ: the comparison can fail
@@ -731,4 +757,7 @@ def test_contact_quick(tmp_path):
     for row in data["rows"]:
         assert len(row["follow_steps"]) == data["episodes"] == 2
         assert row["share"] == pytest.approx(np.mean(row["follow_steps"]) / oracle)
+    tau = data["value_vs_bearing"]
+    assert tau["handover_m"] == 0.35 and tau["near"]["frames"] + tau["far"]["frames"] > 0
+    assert "Kendall tau of V against -|bearing|" in stdout
     assert "provenance" in data and "wrote runs/contact_quick.json" in stdout
