@@ -1039,6 +1039,59 @@ BUGS = [
         "float(kendalltau(value, bearing)[0])",
         "tests/test_benchmarks.py -k contact_value",
     ),
+    (
+        "diva ros dies on SIGHUP (a dropped ssh session) without a zero Twist",
+        "diva/robot/ros_node.py",
+        "STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)",
+        "STOP_SIGNALS = (signal.SIGTERM,)",
+        "tests/test_ros.py -k killed",
+    ),
+    (
+        "after rosnode kill the loop runs on, its commands after the hook's zeros",
+        "diva/robot/ros_node.py",
+        "loop = DriveLoop(settings, inbox, send, on_stall, rospy.core.is_shutdown_requested)",
+        "loop = DriveLoop(settings, inbox, send, on_stall, rospy.is_shutdown)",
+        "tests/test_ros.py -k killed",
+        (
+            "            if not halted.is_set():\n                _publish(",
+            "            if True:\n                _publish(",
+        ),
+    ),
+    (
+        "the watchdog acts only once a period, however short the timeout",
+        "diva/robot/ros_node.py",
+        "                if self.last != (0.0, 0.0):\n                    self._send(0.0, 0.0)\n",
+        "                pass\n",
+        "tests/test_ros_loop.py",
+    ),
+    (
+        "a frame older than the timeout is decided on, if it is new",
+        "diva/robot/ros_node.py",
+        "            if self._too_old():  # no frame, or none new enough",
+        "            if count == seen and self._too_old():  # no frame, or none new enough",
+        "tests/test_ros_loop.py",
+    ),
+    (
+        "before the first frame the watchdog sends nothing",
+        "diva/robot/ros_node.py",
+        "        if age <= self.settings.timeout:\n",
+        "        if age <= self.settings.timeout or not count:\n",
+        "tests/test_ros_loop.py",
+    ),
+    (
+        "a topic name rospy cannot register is taken",
+        "diva/robot/ros_node.py",
+        "            _check_topic(name, getattr(self, name))\n",
+        "            pass\n",
+        "tests/test_ros.py -k legal",
+    ),
+    (
+        "roslaunch's __name:= and remapping arguments reach argparse",
+        "diva/cli/__init__.py",
+        "    if command is None or argv[command] not in ROS_COMMANDS:",
+        "    if True:",
+        "tests/test_ros.py -k killed",
+    ),
 ]
 
 

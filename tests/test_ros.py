@@ -135,23 +135,70 @@ def test_episodes_over_ros_equal_diva_run_episode_for_episode(ros, models, capsy
     assert len(decisions) == sum(r["steps"] for r in _lines(sim_out) if "steps" in r)
 
 
-@pytest.mark.parametrize("kill", [signal.SIGTERM, signal.SIGKILL])
+@pytest.mark.parametrize(
+    "kill",
+    [signal.SIGTERM, signal.SIGHUP, "rosnode kill", signal.SIGKILL],
+    ids=["TERM", "HUP", "rosnode", "KILL"],
+)
 def test_a_killed_node_leaves_the_robot_stopped(ros, models, kill):
     sim = _diva(ros, "sim-ros", "--episodes", "1", "--actions", "paper", "--cmd-timeout", "2")
-    node = _diva(ros, "ros", "--model", str(models["paper"]), "--rate", "20", "--timeout", "3")
+    # the arguments roslaunch appends: ROS's own, not the command's
+    name = f"diva_test_follower_{os.getpid()}"
+    node = _diva(
+        ros, "ros", "--model", str(models["paper"]), "--rate", "20", "--timeout", "3", f"__name:={name}",
+        "__log:=/dev/null",
+    )  # fmt: skip
     for _ in range(5):  # five decisions made: the robot is driving
         assert node.stdout.readline().startswith("{"), node.stderr.read()
-    node.send_signal(kill)
-    node.communicate(timeout=30)
+    if kill == "rosnode kill":  # rospy shuts down inside the node: its publishers go quiet
+        subprocess.run(["rosnode", "kill", f"/{name}"], env=ros, check=True, capture_output=True, timeout=30)
+    else:
+        node.send_signal(kill)
+    _, node_err = node.communicate(timeout=30)
     sim_out, sim_err = sim.communicate(timeout=60)
     records = _lines(sim_out)
     end = records[-1]
     assert end["event"] == "end" and sim.returncode == 2, sim_err
-    if kill == signal.SIGTERM:  # the node's own last word: a zero Twist, so the robot halts
-        assert end["last_received"] == {"linear": 0.0, "angular": 0.0}
+    if kill != signal.SIGKILL:  # the node's own last word: a zero Twist, so the robot halts
+        assert end["last_received"] == {"linear": 0.0, "angular": 0.0}, node_err
         assert any(r.get("event") == "halt" for r in records)
+        said = "ROS shut the node down" if kill == "rosnode kill" else f"stopped by {kill.name}"
+        assert node.returncode == 0 and f"diva ros: {said}" in node_err, node_err
     else:  # nothing from a killed node: the sim's command timeout stops the robot
         assert "no command for 2 s: the sim stopped the robot" == end["reason"]
+
+
+def test_a_camera_that_never_publishes_is_named_and_the_robot_held_at_zero(ros, models):
+    robot = _robot(ros)  # a robot, but no camera on the node's image topic
+    node = _diva(
+        ros, "ros", "--model", str(models["spin"]), "--image", "/camera/image_rect", "--timeout", "0.5"
+    )
+    time.sleep(4)
+    node.send_signal(signal.SIGTERM)
+    _, err = node.communicate(timeout=30)
+    heard = _heard(robot)
+    assert "no frame on /camera/image_rect after" in err and "is the camera publishing there?" in err, err
+    assert err.count("no frame on") == 1  # said once, not once a period
+    # zeros every period from the timeout on (the robot may have connected after the start's)
+    assert len(heard) >= 4 and all(h == {"linear": 0.0, "angular": 0.0} for h in heard)
+
+
+@pytest.mark.parametrize(
+    "option, value, message",
+    [
+        ("--image", "camera image", "--image 'camera image' is not a legal ROS topic name"),
+        ("--cmd", "cmd vel", "--cmd 'cmd vel' is not a legal ROS topic name"),
+        ("--cmd", "/a//b", "--cmd '/a//b' is not a legal ROS topic name"),
+        ("--timeout", "inf", "--timeout must be a number of seconds in (0, 60], got inf"),
+        ("--timeout", "1e300", "--timeout must be a number of seconds in (0, 60], got 1e+300"),
+    ],
+)
+def test_topic_names_rospy_cannot_register_and_a_timeout_that_never_fires_are_refused(
+    ros, models, option, value, message
+):
+    node = _diva(ros, "ros", "--model", str(models["spin"]), option, value)
+    _, err = node.communicate(timeout=60)
+    assert node.returncode == 2 and err == f"diva ros: error: {message}\n", err
 
 
 def _robot(env, *args) -> subprocess.Popen:
@@ -177,7 +224,8 @@ def test_an_image_of_another_encoding_is_an_error_and_a_zero_twist(ros, models):
     _, err = node.communicate(timeout=60)
     time.sleep(0.5)
     heard = _heard(robot)
-    assert node.returncode == 2 and err.count("\n") == 1 and "image encoding '16UC1' is not 8-bit" in err, err
+    assert node.returncode == 2 and err.count("\n") == 1, err
+    assert "image encoding '16UC1' is not read (8-bit grey or colour:" in err, err
     assert heard and heard[-1] == {"linear": 0.0, "angular": 0.0}
 
 

@@ -53,6 +53,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+ROS_COMMANDS = ("ros", "sim-ros")
+
+
+def without_ros_arguments(argv: list[str]) -> list[str]:
+    """``argv`` without ROS's own arguments (``__name:=follower``, ``image:=/cam/image``) after
+    a ROS subcommand: roslaunch appends them, and rospy reads them from ``sys.argv`` itself
+    (rospy.myargv's rule: any argument holding ``:=``)."""
+    command = next((i for i, a in enumerate(argv) if not a.startswith("-")), None)
+    if command is None or argv[command] not in ROS_COMMANDS:
+        return argv
+    return argv[: command + 1] + [a for a in argv[command + 1 :] if ":=" not in a]
+
+
 def one_line(message: str) -> str:
     """An error message on one line: a library's multi-line text (a YAML parser's, say)
     joined with "; "."""
@@ -66,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         if hasattr(stream, "reconfigure"):
             stream.reconfigure(errors="backslashreplace")
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(without_ros_arguments(sys.argv[1:] if argv is None else list(argv)))
     prefix = f"diva {args.command}"  # the prefix argparse gives the subcommand's usage errors
     warnings.formatwarning = lambda message, *args, **kwargs: f"{prefix}: warning: {message}\n"
     from diva.errors import LogError

@@ -41,7 +41,7 @@ def add_parsers(sub) -> None:
         "--timeout",
         type=positive(float),
         default=1.0,
-        help="seconds without a frame after which it stops the robot",
+        help="the oldest frame (s, at most 60) it acts on: past it, or with no frame yet, it stops the robot",
     )
     p.add_argument(
         "--fit", choices=("crop", "pad"), default="crop", help="frames not 4:3 are cropped or padded"
@@ -126,8 +126,13 @@ def run_node(args) -> int:
         blind.append(decision.blind)
         print(json.dumps(decision.as_json()), flush=True)
 
-    def on_stall(seconds: float) -> None:
-        print(f"diva ros: no frame for {seconds:.1f} s: the robot is stopped", file=sys.stderr, flush=True)
+    def on_stall(seconds: float, frames: int) -> None:
+        if frames:
+            say = f"no new frame on {args.image} for {seconds:.1f} s: the robot is stopped"
+        else:  # a wrong topic, or a camera that is not up: said once, not left to silence
+            say = f"no frame on {args.image} after {seconds:.1f} s (is the camera publishing there?)"
+            say += ": the robot is stopped"
+        print(f"diva ros: {say}", file=sys.stderr, flush=True)
 
     try:
         n = drive(
@@ -136,8 +141,8 @@ def run_node(args) -> int:
     except KeyboardInterrupt:
         print("diva ros: stopped by Ctrl-C; the last command was zero", file=sys.stderr)
         return 0
-    except Stopped:
-        print("diva ros: stopped by SIGTERM; the last command was zero", file=sys.stderr)
+    except Stopped as stop:
+        print(f"diva ros: {stop}; the last command was zero", file=sys.stderr)
         return 0
     finally:
         warn_blind(sum(blind), len(blind))

@@ -30,6 +30,7 @@ import numpy as np
 from arena.actions import VELOCITY_UNITS, Action
 from diva.errors import LogError
 from diva.method.controller import DivaController
+from diva.method.validation import finite_number
 from diva.robot.live import Decision
 from diva.sources.log_folder import TrajectoryWriter
 from diva.sources.ros_bags import image_of_message
@@ -43,8 +44,15 @@ ROS_INSTALL = (
 IMAGE_TYPES = ("sensor_msgs/Image", "sensor_msgs/CompressedImage")
 
 
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)  # kill, and a terminal or ssh session that hangs up
+POLL_S = 0.05  # s: the longest sleep between checks of ROS's shutdown and the watchdog
+MIN_SLEEP_S = 0.001  # s: the shortest (a frame exactly as old as the timeout is still good)
+MAX_TIMEOUT_S = 60.0  # s: the longest --timeout (an infinite one would switch the watchdog off)
+
+
 class Stopped(Exception):
-    """SIGTERM asked the node to stop."""
+    """A signal (SIGTERM, SIGHUP) or ROS itself (``rosnode kill``) asked the node to stop;
+    the message says which."""
 
 
 @dataclass(frozen=True)
@@ -142,9 +150,10 @@ class FrameInbox:
 
 @dataclass(frozen=True)
 class NodeSettings:
-    """image, cmd: the topics; rate: decisions per second (Hz); timeout: seconds without a
-    frame after which the robot is stopped; fit: how frames of another shape become 4:3;
-    max_steps: stop after this many decisions (None: until stopped)."""
+    """image, cmd: the topics; rate: decisions per second (Hz); timeout: the oldest frame
+    (s since it came) the robot acts on: past it, and before the first frame, the robot is
+    stopped, within ``timeout`` whatever the rate; fit: how frames of another shape become
+    4:3; max_steps: stop after this many decisions (None: until stopped)."""
 
     image: str = "/camera/image_raw"
     cmd: str = "/cmd_vel"
@@ -153,6 +162,25 @@ class NodeSettings:
     fit: str = "crop"
     max_steps: int | None = None
 
+    def __post_init__(self) -> None:
+        if not (finite_number(self.timeout) and 0 < self.timeout <= MAX_TIMEOUT_S):
+            raise ValueError(
+                f"--timeout must be a number of seconds in (0, {MAX_TIMEOUT_S:g}], got {self.timeout!r}"
+            )
+        if not (finite_number(self.rate) and self.rate > 0):
+            raise ValueError(f"--rate must be a positive number of Hz, got {self.rate!r}")
+        for name in ("image", "cmd"):
+            _check_topic(name, getattr(self, name))
+
+
+def _check_topic(option: str, name: str) -> None:
+    """A ROS graph resource name (``/camera/image_raw``, ``cmd_vel``, ``~image``), or a
+    ValueError naming the option: rospy would only log that it cannot register it."""
+    from rosgraph.names import is_legal_name
+
+    if not (isinstance(name, str) and name and is_legal_name(name)):
+        raise ValueError(f"--{option} {name!r} is not a legal ROS topic name")
+
 
 def run_node(
     load: Callable[[], DivaController],
@@ -160,30 +188,49 @@ def run_node(
     settings: NodeSettings,
     emit: Callable[[Decision], None],
     record: str | os.PathLike | None = None,
-    on_stall: Callable[[float], None] | None = None,
+    on_stall: Callable[[float, int], None] | None = None,
 ) -> int:
     """Connect, command zero, build the controller (``load()``), then drive until stopped;
-    returns the number of decisions. Whatever ends it (Ctrl-C, SIGTERM as :class:`Stopped`,
-    a model that cannot be loaded, a bad message, max_steps), the last command is zero."""
+    returns the number of decisions. Whatever ends it (Ctrl-C, SIGTERM or SIGHUP as
+    :class:`Stopped`, ``rosnode kill``, a model that cannot be loaded, a bad message,
+    max_steps), the last command is zero. ``on_stall(seconds, frames)`` is called once each
+    time the watchdog stops the robot: the age of the latest frame (or the time since the
+    start) and the number of frames come so far."""
     rospy = import_ros()
     from geometry_msgs.msg import Twist
 
     check_master()
     rospy.init_node("diva_follower", anonymous=True, disable_signals=True)
     publisher = rospy.Publisher(settings.cmd, Twist, queue_size=10)
+    # rosnode kill: rospy runs its client shutdown hooks while publishing still works (the
+    # loop's commands after them are dropped without a word); from then on the loop sends
+    # nothing, so the zeros are the last word
+    halted = threading.Event()
+
+    def halt() -> None:
+        halted.set()
+        _zero_burst(publisher, Twist)
+
+    rospy.on_shutdown(halt)
     inbox = FrameInbox(settings.fit)
     rospy.Subscriber(settings.image, rospy.AnyMsg, inbox.callback, queue_size=1, buff_size=2**24)
     writer = None
-    previous = signal.signal(signal.SIGTERM, _raise_stopped)
+    previous = {number: signal.signal(number, _raise_stopped) for number in STOP_SIGNALS}
     try:
         _publish(publisher, Twist, 0.0, 0.0)
         controller = load()
         writer = TrajectoryWriter(record) if record is not None else None
-        send = lambda linear, angular: _publish(publisher, Twist, linear, angular)  # noqa: E731
-        return _drive(controller, speeds, settings, inbox, send, emit, writer, on_stall)
+
+        def send(linear: float, angular: float) -> None:
+            if not halted.is_set():
+                _publish(publisher, Twist, linear, angular)
+
+        loop = DriveLoop(settings, inbox, send, on_stall, rospy.core.is_shutdown_requested)
+        return loop.run(controller, speeds, emit, writer)
     finally:
         _stop(publisher, Twist)
-        signal.signal(signal.SIGTERM, previous)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
         if writer is not None and writer.count:
             writer.close({"source": "real", "recorded_by": "diva ros", "rate_hz": settings.rate})
         elif writer is not None:
@@ -191,32 +238,90 @@ def run_node(
         rospy.signal_shutdown("diva ros stopped")
 
 
-def _drive(controller, speeds, settings, inbox, command, emit, writer, on_stall) -> int:
-    period = 1.0 / settings.rate
-    decided, seen, stalled = 0, 0, False
-    start = next_tick = time.monotonic()
-    while settings.max_steps is None or decided < settings.max_steps:
-        next_tick += period
-        time.sleep(max(0.0, next_tick - time.monotonic()))
-        if inbox.error is not None:
-            raise inbox.error
-        frame, count, received = inbox.latest()
-        if count == seen:  # no new frame this period
-            if count and time.monotonic() - received > settings.timeout:
-                command(0.0, 0.0)
-                if not stalled and on_stall is not None:
-                    on_stall(time.monotonic() - received)
-                stalled = True
-            continue
-        seen, stalled = count, False
-        action = controller.act(frame)
-        command(*speeds.of(action))
-        values = {a.name: float(v) for a, v in zip(controller.actions, controller.last_values, strict=True)}
-        emit(Decision(decided, time.monotonic() - start, action, values))
-        if writer is not None:
-            writer.append(frame, int(action), time.monotonic() - start)
-        decided += 1
-    return decided
+class DriveLoop:
+    """The node's control loop, apart from ROS: at each period (1 / ``settings.rate`` s) it
+    decides on the latest frame if a new one has come and sends its command, and sends zero
+    while the latest frame is older than ``settings.timeout`` or none has come. Between
+    periods it wakes when the latest frame grows too old, so the robot is stopped within the
+    timeout however slow the rate. One command per frame decided, never one repeated: the
+    simulated robot of ``diva sim-ros`` takes the first command after each frame as that
+    frame's.
+
+    inbox: ``latest() -> (frame, count, received)`` and ``error`` (a :class:`FrameInbox`);
+    command(linear m/s, angular rad/s); on_stall(seconds, frames): called once per stall;
+    shut_down() -> bool: ROS is shutting down (the loop raises :class:`Stopped`); clock and
+    sleep: ``time.monotonic`` and ``time.sleep`` (a test gives its own).
+    """
+
+    def __init__(self, settings, inbox, command, on_stall=None, shut_down=lambda: False,
+                 clock=time.monotonic, sleep=time.sleep) -> None:  # fmt: skip
+        self.settings, self.inbox, self.command = settings, inbox, command
+        self.on_stall, self.shut_down, self.clock, self.sleep = on_stall, shut_down, clock, sleep
+        self.stalled = False
+        self.last = (0.0, 0.0)  # the last command sent
+
+    def run(self, controller, speeds: Speeds, emit, writer=None) -> int:
+        """Drive until max_steps decisions (forever without); returns the decisions made."""
+        period = 1.0 / self.settings.rate
+        decided, seen = 0, 0
+        start = next_tick = self.clock()
+        while self.settings.max_steps is None or decided < self.settings.max_steps:
+            next_tick += period
+            self._wait_until(next_tick)
+            frame, count, _ = self.inbox.latest()
+            if self._too_old():  # no frame, or none new enough: stopped (again, every period)
+                self._send(0.0, 0.0)
+                continue
+            if count == seen:  # no new frame this period: the robot goes on with the last command
+                continue
+            seen = count
+            action = controller.act(frame)
+            self._send(*speeds.of(action))
+            values = {
+                a.name: float(v) for a, v in zip(controller.actions, controller.last_values, strict=True)
+            }
+            emit(Decision(decided, self.clock() - start, action, values))
+            if writer is not None:
+                writer.append(frame, int(action), self.clock() - start)
+            decided += 1
+        return decided
+
+    def _wait_until(self, tick: float) -> None:
+        """Sleep until ``tick``, in steps of at most POLL_S, stopping the robot the moment the
+        latest frame grows older than the timeout; raise a bad message's error, and
+        :class:`Stopped` when ROS shuts down."""
+        while True:
+            if self.inbox.error is not None:
+                raise self.inbox.error
+            if self.shut_down():
+                raise Stopped("ROS shut the node down (rosnode kill?)")
+            now = self.clock()
+            if now >= tick:
+                return
+            if self._too_old():
+                if self.last != (0.0, 0.0):
+                    self._send(0.0, 0.0)
+                wake = tick
+            else:
+                wake = min(tick, self.inbox.latest()[2] + self.settings.timeout)
+            self.sleep(min(max(wake - now, MIN_SLEEP_S), POLL_S, tick - now))
+
+    def _too_old(self) -> bool:
+        """Whether the latest frame (or the start, before the first) is older than the
+        timeout; the first time after a fresh frame, the stall is reported."""
+        _, count, received = self.inbox.latest()
+        age = self.clock() - received
+        if age <= self.settings.timeout:
+            self.stalled = False
+            return False
+        if not self.stalled and self.on_stall is not None:
+            self.on_stall(age, count)
+        self.stalled = True
+        return True
+
+    def _send(self, linear: float, angular: float) -> None:
+        self.command(linear, angular)
+        self.last = (linear, angular)
 
 
 def _stop(publisher: Any, twist_type: Any) -> None:
@@ -225,6 +330,11 @@ def _stop(publisher: Any, twist_type: Any) -> None:
     deadline = time.monotonic() + 1.0
     while publisher.get_num_connections() == 0 and time.monotonic() < deadline:
         time.sleep(0.02)
+    _zero_burst(publisher, twist_type)
+
+
+def _zero_burst(publisher: Any, twist_type: Any) -> None:
+    """Three zero commands 50 ms apart, time for rospy's queue to write each."""
     for _ in range(3):
         _publish(publisher, twist_type, 0.0, 0.0)
         time.sleep(0.05)
@@ -237,4 +347,4 @@ def _publish(publisher: Any, twist_type: Any, linear: float, angular: float) -> 
 
 
 def _raise_stopped(signum, frame) -> None:
-    raise Stopped()
+    raise Stopped(f"stopped by {signal.Signals(signum).name}")

@@ -270,7 +270,8 @@ def image_of_message(message: Any, msgtype: str, where: str) -> np.ndarray:
         return decode_image(data, f"{where} (a {message.format!r} CompressedImage)")
     if message.encoding not in _ENCODINGS:
         known = ", ".join(_ENCODINGS)
-        raise LogError(f"{where}: image encoding {message.encoding!r} is not 8-bit (known: {known})")
+        encoding = message.encoding
+        raise LogError(f"{where}: image encoding {encoding!r} is not read (8-bit grey or colour: {known})")
     channels, conversion = _ENCODINGS[message.encoding]
     height, width, step = int(message.height), int(message.width), int(message.step)
     if min(height, width) <= 0 or height * width > MAX_FRAME_PIXELS:
