@@ -1092,6 +1092,20 @@ BUGS = [
         "    if True:",
         "tests/test_ros.py -k killed",
     ),
+    (
+        "diva live warns of a fitted camera frame on every frame",
+        "diva/robot/live.py",
+        "            if note and not fitted:",
+        "            if note:",
+        "tests/test_live.py -k another_size",
+    ),
+    (
+        "diva ros fits a camera of another size without a word",
+        "diva/robot/ros_node.py",
+        "            if note and not self.fitted:",
+        "            if False:",
+        "tests/test_ros.py -k inbox",
+    ),
 ]
 
 

@@ -87,6 +87,30 @@ def test_a_30_second_video_gives_one_decision_per_half_second(model, camera_fram
     assert "end of stream after 60 decisions" in captured.err
 
 
+def test_a_camera_of_another_size_is_said_once_and_fitted_on_every_frame(
+    model, camera_frames, tmp_path, capsys
+):
+    # 16:9 frames, 640 x 360: the 4:3 lab view scaled to 480 x 360 between two grey bands
+    wide = np.full((40, 360, 640), 128, np.uint8)
+    wide[:, :, 80:560] = [
+        cv2.resize(f, (480, 360), interpolation=cv2.INTER_LINEAR) for f in camera_frames[:40]
+    ]
+    path = tmp_path / "wide.mkv"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 10.0, (640, 360), isColor=False)
+    for frame in wide:
+        writer.write(frame)
+    writer.release()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["-q", "live", "--model", str(model), "--source", str(path)]) == 0
+    said = [str(w.message) for w in caught if "fitted alike" in str(w.message)]
+    assert len(said) == 1 and said[0].startswith("frame 0: 640x360 ") and "resized to 320x240" in said[0], (
+        said
+    )
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(lines) == 8  # 4 s at 2 Hz: every frame decided on, fitted, and one warning
+
+
 def test_record_writes_what_it_saw_as_a_log(model, camera_frames, tmp_path, capsys):
     video = write_video(tmp_path / "run.mkv", camera_frames[:40], 10.0)
     record = tmp_path / "seen"

@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -239,6 +240,37 @@ def test_a_model_of_the_wrong_kind_is_an_error_and_a_zero_twist(ros, tmp_path):
     heard = _heard(robot)
     assert node.returncode == 2 and err.count("\n") == 1 and "weights.npz" in err, err
     assert heard and heard[-1] == {"linear": 0.0, "angular": 0.0}
+
+
+def test_the_inbox_fits_a_camera_of_another_size_and_says_so_once():
+    import io
+    import warnings
+    from types import SimpleNamespace
+
+    from sensor_msgs.msg import Image
+
+    from diva.robot.ros_node import FrameInbox
+
+    inbox = FrameInbox("crop")
+    rng = np.random.default_rng(3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(3):  # 640 x 480 grey frames: 4:3, twice the size
+            pixels = rng.integers(0, 256, (480, 640), dtype=np.uint8)
+            image = Image(height=480, width=640, encoding="mono8", is_bigendian=0, step=640)
+            image.data = pixels.tobytes()
+            buffer = io.BytesIO()
+            image.serialize(buffer)
+            inbox.callback(
+                SimpleNamespace(_connection_header={"type": "sensor_msgs/Image"}, _buff=buffer.getvalue())
+            )
+    frame, count, _ = inbox.latest()
+    assert inbox.error is None and count == 3
+    np.testing.assert_array_equal(frame, cv2.resize(pixels, (320, 240), interpolation=cv2.INTER_AREA))
+    said = [str(w.message) for w in caught]
+    assert len(said) == 1 and said[0].startswith("the image topic's message 0: 640x480 resized to 320x240"), (
+        said
+    )
 
 
 def test_an_unreachable_master_is_a_one_line_error_within_10_s(models):

@@ -24,7 +24,7 @@ import numpy as np
 from arena.actions import Action
 from diva.method.controller import DivaController, is_blind
 from diva.sources.log_folder import TrajectoryWriter
-from diva.sources.trajectory import LogError, fit_frame
+from diva.sources.trajectory import LogError, fit_frame, warn_fitted
 from diva.sources.video import check_video_name, check_video_size
 
 
@@ -141,6 +141,7 @@ def run_live(
     declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0) if is_file else 0
     controller.reset()
     frames_read = decided = 0
+    fitted = False
     try:
         while max_steps is None or decided < max_steps:
             ok, frame = capture.read()
@@ -150,7 +151,10 @@ def run_live(
             frames_read += 1
             if now + 1e-9 < decided / rate:  # not yet the next control time
                 continue
-            grey, _ = fit_frame(frame, f"frame {frames_read - 1}", strict=False, fit=fit)
+            grey, note = fit_frame(frame, f"frame {frames_read - 1}", strict=False, fit=fit)
+            if note and not fitted:  # a camera's size does not change: said once
+                fitted = True
+                warn_fitted(f"frame {frames_read - 1}", note)
             action = controller.act(grey)
             values = {
                 a.name: float(v) for a, v in zip(controller.actions, controller.last_values, strict=True)

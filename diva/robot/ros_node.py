@@ -34,7 +34,7 @@ from diva.method.validation import finite_number
 from diva.robot.live import Decision
 from diva.sources.log_folder import TrajectoryWriter
 from diva.sources.ros_bags import image_of_message
-from diva.sources.trajectory import fit_frame
+from diva.sources.trajectory import fit_frame, warn_fitted
 
 ROS_INSTALL = (
     "apt-get install ros-core python3-rospy python3-sensor-msgs python3-geometry-msgs, then make "
@@ -124,6 +124,7 @@ class FrameInbox:
         self.fit, self.lock = fit, threading.Lock()
         self.frame: np.ndarray | None = None
         self.count, self.received, self.error = 0, time.monotonic(), None
+        self.fitted = False  # whether a frame had to be fitted (said once)
 
     def callback(self, message: Any) -> None:
         try:
@@ -134,7 +135,10 @@ class FrameInbox:
 
             decoded = getattr(sensor_msgs.msg, kind.split("/")[1])().deserialize(message._buff)
             where = f"the image topic's message {self.count}"
-            frame, _ = fit_frame(image_of_message(decoded, kind, where), where, strict=False, fit=self.fit)
+            frame, note = fit_frame(image_of_message(decoded, kind, where), where, strict=False, fit=self.fit)
+            if note and not self.fitted:
+                self.fitted = True
+                warn_fitted(where, note)
         except Exception as exc:  # any bad message stops the node, as one line
             self.error = (
                 exc if isinstance(exc, (LogError, ValueError)) else LogError(f"{type(exc).__name__}: {exc}")

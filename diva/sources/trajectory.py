@@ -138,6 +138,12 @@ def warn_resized(where: Path | str, resized: list[str], stacklevel: int = 4) -> 
         warnings.warn(f"{where}: {len(resized)} frame(s): {done}", stacklevel=stacklevel)
 
 
+def warn_fitted(where: str, done: str) -> None:
+    """One warning for a live stream whose frames are not 320 x 240: what was done to the
+    first (``done``, from :func:`fit_frame`); the later ones are fitted alike, unsaid."""
+    warnings.warn(f"{where}: {done}; the frames that follow are fitted alike", stacklevel=3)
+
+
 def stack_frames(read: list[tuple[np.ndarray, str | None]], where: Path) -> np.ndarray:
     """The frames of :func:`fit_frame`'s results as one (T, 240, 320) stack, with one
     warning for those that were fitted."""
