@@ -12,19 +12,22 @@ MAX_SPEED = 0.5  # m/s: the fastest wheel speed the physics substeps hold (tests
 MIN_START_DISTANCE = 0.3  # m: the nearest start a reset places (the bodies must not overlap)
 
 
+def real_number(value: object) -> bool:
+    """A finite real number: an int or float (NumPy's too), not a bool, not a string."""
+    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, (bool, np.bool_)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int too large for a float
+        return False
+
+
 def _check_range(obj: object, name: str, low: float, high: float, low_open: bool = False) -> None:
     """``obj.name`` must be a real number (not a bool) in [low, high] ((low, high] if
     ``low_open``); every physical field has such a documented range, so that no value the
     solver or the memory cannot hold is accepted."""
     value = getattr(obj, name)
-    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, (bool, np.bool_)
-    )
-    try:
-        number = number and math.isfinite(value)
-    except OverflowError:  # an int too large for a float
-        number = False
-    if not (number and (value > low if low_open else value >= low) and value <= high):
+    if not (real_number(value) and (value > low if low_open else value >= low) and value <= high):
         bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]"
         raise ValueError(f"{type(obj).__name__}.{name} must be a number in {bounds}, got {value!r}")
 

@@ -7,8 +7,8 @@ bearing and distance from the camera), so the cameras, the drift and the logs ar
 same; this module adds what differs:
 
 * :class:`Parked`, the dock's controller (both wheels at zero);
-* where an episode starts (:func:`place_for_docking`: the dock ahead, 1 to 2 m away, up
-  to 20 degrees off the camera axis);
+* where an episode starts (:func:`place_for_docking`: the dock ahead, 1 to 2 m away, the
+  robot turned up to 20 degrees off it about its centre);
 * when the follower is docked (:func:`is_docked`);
 * the naive runs of §5 (:func:`undock_arena`, :class:`Undocking`): both robots start
   docked, the dock undocks, driving away along an arc (drawn per run) with drift, while
@@ -60,8 +60,9 @@ def place_for_docking(
     max_bearing: float = START_BEARING,
 ) -> tuple[np.ndarray, GroundTruth]:
     """Reset ``arena`` for a docking episode: the dock ``U(distances)`` metres ahead (centre
-    to centre) at a free spot, then the follower turned in place so that the dock's bearing
-    is ``U(-max_bearing, max_bearing)``. Returns the first frame and ground truth."""
+    to centre) at a free spot, then the follower turned in place about its centre by
+    ``U(-max_bearing, max_bearing)`` rad (the camera, ahead of that centre, then sees the
+    dock a little further off its axis). Returns the first frame and ground truth."""
     distance = float(rng.uniform(*distances))
     arena.reset(start_distance=distance, rng=rng)
     follower = arena.world.follower.pose.copy()

@@ -10,7 +10,7 @@ import numpy as np
 
 from arena.actions import VELOCITY_UNITS, Action
 from arena.camera import Camera
-from arena.config import MIN_START_DISTANCE, ArenaConfig, CameraConfig, RobotConfig
+from arena.config import MIN_START_DISTANCE, ArenaConfig, CameraConfig, RobotConfig, real_number
 from arena.ground_truth import GroundTruth, ground_truth_action, relative_bearing_distance
 from arena.layout import Layout, make_layout
 from arena.leader import Braitenberg, GoAhead, make_leader
@@ -87,12 +87,13 @@ class Arena:
             self.rng = rng
         elif seed is not None:
             self.rng = np.random.default_rng(seed)
-        distance = self.config.start_distance if start_distance is None else float(start_distance)
-        if not (math.isfinite(distance) and MIN_START_DISTANCE <= distance <= self.config.camera.max_range):
+        distance = self.config.start_distance if start_distance is None else start_distance
+        if not (real_number(distance) and MIN_START_DISTANCE <= distance <= self.config.camera.max_range):
             raise ValueError(
                 f"start_distance must be within [{MIN_START_DISTANCE}, {self.config.camera.max_range}] m, "
                 f"got {start_distance!r}"
             )
+        distance = float(distance)
         if self.config.layout is None:
             layout = make_layout(None, self.rng)
             camera = Camera(

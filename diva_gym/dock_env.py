@@ -64,9 +64,11 @@ class DiVADockEnv(ArenaEnv):
     ## Starting State
 
     The dock is parked at a free spot of the layout, 1 to 2 m ahead of the robot
-    (centre to centre, uniform), facing away from it; the robot is then turned in place
-    so that the dock's bearing is uniform in [-20, 20] degrees. Both at rest. Poses and
-    drift are drawn from the env's `np_random`.
+    (centre to centre, uniform), facing away from it; the robot is then turned in place,
+    about its centre, by an angle uniform in [-20, 20] degrees. The camera sits ahead of
+    that centre, so the bearing it measures (`info["leader_bearing"]`) reaches a little
+    more: up to about 22 degrees at 1 m. Both at rest. Poses and drift are drawn from the
+    env's `np_random`.
 
     ## Episode End
 
@@ -98,7 +100,8 @@ class DiVADockEnv(ArenaEnv):
       fields or a config instance.
     * `delta_px`: the turn size (px at the image centre).
     * `start_distances`: (low, high) metres, centre to centre, within [0.5, 3].
-    * `start_bearing`: the largest starting bearing of the dock (rad), within [0, 0.5].
+    * `start_bearing`: the largest turn of the robot off the dock's direction at the start
+      (rad, about the robot's centre), within [0, 0.5].
 
     Unknown arguments or options, and invalid values, raise a `ValueError` that names
     them. The task lives in `arena.docking`.

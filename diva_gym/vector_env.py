@@ -162,6 +162,7 @@ class ArenaVectorEnv(VectorEnv):
         if self.resize is not None:
             self.single_observation_space = Box(0, 255, (*self.resize, 1), np.uint8)
         self.single_action_space = first.action_space
+        self._action_names = ", ".join(f"{a.name}={a.value}" for a in first.actions)  # for errors
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._observations = np.zeros(self.observation_space.shape, dtype=np.uint8)
@@ -253,6 +254,7 @@ class ArenaVectorEnv(VectorEnv):
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,):
             raise ValueError(f"actions must have shape ({self.num_envs},), got {actions.shape}")
+        self._check_actions(actions)
         if self._shards is None:
             entries = self._step_entries(actions)
         else:
@@ -263,6 +265,18 @@ class ArenaVectorEnv(VectorEnv):
             self._terminations.copy(),
             self._truncations.copy(),
             self._batched(entries),
+        )
+
+    def _check_actions(self, actions: np.ndarray) -> None:
+        """Every arena's action, checked before any arena steps: a bad one leaves them all
+        as they were (and one for an arena about to be reset is refused too)."""
+        space = self.single_action_space
+        inside = actions.dtype.kind in "iu" and (0 <= actions).all() and (actions < space.n).all()
+        if inside:
+            return
+        i = next(k for k, a in enumerate(actions.tolist()) if not (type(a) is int and 0 <= a < space.n))
+        raise ValueError(
+            f"arena {i}: action {actions.tolist()[i]!r} is not in {space} ({self._action_names})"
         )
 
     def _step_entries(self, actions: np.ndarray) -> list[tuple[int, dict]]:

@@ -1106,6 +1106,20 @@ BUGS = [
         "            if False:",
         "tests/test_ros.py -k inbox",
     ),
+    (
+        "the vector env checks each arena's action only as that arena steps",
+        "diva_gym/vector_env.py",
+        "        self._check_actions(actions)\n",
+        "",
+        "tests/test_vector_env.py -k bad_action",
+    ),
+    (
+        "the start_distance reset option is read with float()",
+        "arena/sim.py",
+        "if start_distance is None else start_distance\n",
+        "if start_distance is None else float(start_distance)\n",
+        "tests/test_follow_env.py -k bad_reset_options",
+    ),
 ]
 
 

@@ -333,6 +333,13 @@ def test_bad_reset_options():
         env.reset(seed=0, options={"start_distance": -1.0})
     with pytest.raises(ValueError, match="options must be a dict"):
         env.reset(seed=0, options=[1, 2])
+    # what the constructor's start_distance refuses, the option refuses too, naming itself
+    # (float() had taken True as 1 m and "1.2" as 1.2 m, and raised TypeError for [1.0])
+    for value in ("x", "1.2", True, [1.0], 1 + 0j, float("nan")):
+        with pytest.raises(ValueError, match=r"start_distance must be within \[0\.3, 3\.0\] m, got"):
+            env.reset(seed=0, options={"start_distance": value})
+        with pytest.raises(ValueError, match="start_distance"):
+            DiVAFollowEnv(start_distance=value)
 
 
 def test_overrides_reach_the_arena():

@@ -167,9 +167,34 @@ def test_wrong_actions_and_seeds_are_named():
     venv.reset(seed=0)
     with pytest.raises(ValueError, match=r"actions must have shape \(2,\), got \(3,\)"):
         venv.step(np.array([0, 0, 0]))
-    with pytest.raises(ValueError, match="action 7 is not in Discrete"):
+    with pytest.raises(ValueError, match="arena 1: action 7 is not in Discrete"):
         venv.step(np.array([0, 7]))
+    with pytest.raises(ValueError, match=r"arena 0: action 1\.0 is not in Discrete"):
+        venv.step(np.array([1.0, 0.0]))
     venv.close()
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_a_bad_action_leaves_every_arena_as_it_was(workers):
+    # arena 0's action is good, arena 1's is not: neither arena steps, so the next good step
+    # gives what a fresh vector env gives for its first step (no arena stepped twice)
+    venv = DiVAFollowVectorEnv(2, workers=workers)
+    fresh = DiVAFollowVectorEnv(2)
+    venv.reset(seed=5)
+    fresh.reset(seed=5)
+    with pytest.raises(ValueError, match="arena 1: action 7"):
+        venv.step(np.array([1, 7]))
+    got, expected = venv.step(np.array([1, 1])), fresh.step(np.array([1, 1]))
+    np.testing.assert_array_equal(got[0], expected[0])
+    np.testing.assert_array_equal(got[4]["follow_steps"], expected[4]["follow_steps"])
+    # an arena about to be reset (NextStep) ignores its action, but a bad one is still refused
+    ended = DiVAFollowVectorEnv(2, max_episode_steps=1)
+    ended.reset(seed=0)
+    ended.step(np.array([0, 0]))  # both episodes end here
+    with pytest.raises(ValueError, match="arena 1: action 99"):
+        ended.step(np.array([0, 99]))
+    for env in (venv, fresh, ended):
+        env.close()
 
 
 @pytest.mark.parametrize("workers", [0, 2])
