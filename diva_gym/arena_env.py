@@ -42,18 +42,20 @@ class ArenaEnv(gym.Env):
         self.actions = action_set(actions)
         self.action_set_name = actions
         self.render_mode = render_mode
+        changes: dict[str, Any] = {}
         for name, value in overrides.items():
-            if value is None:
-                continue
-            if isinstance(value, dict):
-                config = config.with_overrides({name: value})
+            if value is None or name not in _OVERRIDES:  # a plain field (start_distance) as given
+                if value is not None:
+                    changes[name] = value
+            elif isinstance(value, dict):
+                changes[name] = value
             elif isinstance(value, _OVERRIDES[name]):
-                config = config.with_overrides(
-                    {name: {f.name: getattr(value, f.name) for f in fields(value)}}
-                )
+                changes[name] = {f.name: getattr(value, f.name) for f in fields(value)}
             else:
                 raise ValueError(f"{name} must be a dict or a {_OVERRIDES[name].__name__}, got {value!r}")
-        self.config = config
+        # all at once: a field is checked against the others' new values (start_distance
+        # against the camera's new max_range), not against their defaults
+        self.config = config = config.with_overrides(changes)
         cam = config.camera
         self.observation_space = spaces.Box(0, 255, (cam.height, cam.width, 1), dtype=np.uint8)
         self.action_space = spaces.Discrete(len(self.actions))

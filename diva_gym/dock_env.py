@@ -127,6 +127,11 @@ class DiVADockEnv(ArenaEnv):
         overrides = {"camera": camera, "robot": robot, "drift": drift}
         self._setup(render_mode, actions, unknown, config, overrides)
         low, high = _distances(start_distances)
+        if high > self.config.camera.max_range:  # a reset would place the dock out of range
+            raise ValueError(
+                f"start_distances {start_distances!r}: {high:g} m is beyond the camera's max_range "
+                f"({self.config.camera.max_range:g} m)"
+            )
         self.start_distances = (low, high)
         if not (isinstance(start_bearing, (int, float)) and 0.0 <= start_bearing <= 0.5):
             raise ValueError(f"start_bearing must be a number in [0, 0.5] rad, got {start_bearing!r}")

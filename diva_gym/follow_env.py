@@ -122,8 +122,8 @@ class DiVAFollowEnv(ArenaEnv):
         start_distance: float = 0.8,
         **unknown: Any,
     ) -> None:
-        config = ArenaConfig(layout=layout, delta_px=delta_px, start_distance=start_distance)
-        overrides = {"camera": camera, "robot": robot, "drift": drift}
+        config = ArenaConfig(layout=layout, delta_px=delta_px)
+        overrides = {"camera": camera, "robot": robot, "drift": drift, "start_distance": start_distance}
         self._setup(render_mode, actions, unknown, config, overrides)
         if leader not in LEADERS:
             raise ValueError(f"leader must be one of {sorted(LEADERS)}, got {leader!r}")

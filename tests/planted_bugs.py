@@ -1120,6 +1120,20 @@ BUGS = [
         "if start_distance is None else float(start_distance)\n",
         "tests/test_follow_env.py -k bad_reset_options",
     ),
+    (
+        "start_distance is checked against the default camera, before the camera given",
+        "diva_gym/follow_env.py",
+        "        config = ArenaConfig(layout=layout, delta_px=delta_px)\n",
+        "        config = ArenaConfig(layout=layout, delta_px=delta_px, start_distance=start_distance)\n",
+        "tests/test_follow_env.py -k checked_against_the_camera",
+    ),
+    (
+        "the dock's start_distances are not checked against the camera's range when it is made",
+        "diva_gym/dock_env.py",
+        "        if high > self.config.camera.max_range:",
+        "        if False:",
+        "tests/test_dock_env.py -k bad_arguments",
+    ),
 ]
 
 

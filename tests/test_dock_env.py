@@ -167,6 +167,11 @@ def test_docked_needs_close_centred_and_visible():
         ({"start_distances": (2.0, 1.0)}, "start_distances"),
         ({"start_distances": (0.1, 1.0)}, "start_distances"),
         ({"start_distances": "far"}, "start_distances"),
+        # beyond a camera that sees 2 m: refused when made, not at the first reset
+        (
+            {"start_distances": (2.8, 3.0), "camera": {"max_range": 2.0}},
+            r"start_distances \(2\.8, 3\.0\): 3 m",
+        ),
         ({"start_bearing": 0.9}, "start_bearing"),
         ({"leader": "go_ahead"}, "unknown argument"),
         ({"actions": "fast"}, "actions"),

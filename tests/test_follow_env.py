@@ -342,6 +342,16 @@ def test_bad_reset_options():
             DiVAFollowEnv(start_distance=value)
 
 
+def test_start_distance_is_checked_against_the_camera_it_is_given_with():
+    # a camera that sees 5 m takes a start 4 m away (centre to centre): the leader is then
+    # 3.9 m from the camera, which sits at the follower's front edge, 0.1 m ahead of its centre
+    env = gym.make("DiVAFollow-v0", camera={"max_range": 5.0}, start_distance=4.0)
+    _, info = env.reset(seed=0)
+    assert info["leader_distance"] == pytest.approx(3.9, abs=1e-6)
+    with pytest.raises(ValueError, match=r"start_distance must be a number in \[0\.3, 2\], got 2\.5"):
+        gym.make("DiVAFollow-v0", camera={"max_range": 2.0}, start_distance=2.5)
+
+
 def test_overrides_reach_the_arena():
     def ahead_metres(**overrides) -> float:
         env = DiVAFollowEnv(layout="empty", **overrides)
