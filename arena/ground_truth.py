@@ -52,7 +52,8 @@ class FollowTracker:
     """
 
     def __init__(self, lost_after: int) -> None:
-        if not (isinstance(lost_after, (int, np.integer)) and lost_after >= 1):
+        integer = isinstance(lost_after, (int, np.integer)) and not isinstance(lost_after, (bool, np.bool_))
+        if not (integer and lost_after >= 1):
             raise ValueError(f"lost_after must be an integer >= 1, got {lost_after!r}")
         self.lost_after = int(lost_after)
         self.reset()

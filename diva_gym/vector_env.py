@@ -118,6 +118,8 @@ class ArenaVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.workers = min(_count("workers", workers, 1024, 0), self.num_envs - 1)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        if not isinstance(copy, (bool, np.bool_)):
+            raise ValueError(f"copy must be True or False, got {copy!r}")
         self.copy = bool(copy)
         self.resize = _shape("resize", resize)
         count = 1 if self.workers else self.num_envs  # with workers, one env here shows the spaces
@@ -168,6 +170,12 @@ class ArenaVectorEnv(VectorEnv):
         self._observations = np.zeros(self.observation_space.shape, dtype=np.uint8)
 
     # -- stepping ------------------------------------------------------------------------------
+    def _note_arena(self, exc: Exception, i: int) -> None:
+        """Give an error in arena i's work the arena's number in the whole vector env, as a
+        note (Python 3.11 on), here and from a worker alike."""
+        if hasattr(exc, "add_note"):
+            exc.add_note(f"in arena {self._first_arena + i} of {type(self).__name__}")
+
     def _reset_one(self, i: int, seed: int | None, options: dict | None):
         frame, info = self.envs[i].reset(seed=seed, options=options)
         self._observations[i] = self._view(frame[:, :, 0])
@@ -239,11 +247,14 @@ class ArenaVectorEnv(VectorEnv):
 
     def _reset_entries(self, seeds: list, mask: np.ndarray, options: dict | None) -> list[tuple[int, dict]]:
         """Reset the arenas of ``mask``; their infos as (arena, info) pairs, in arena order."""
-        entries = [
-            (i, self._reset_one(i, seed, options))
-            for i, (seed, wanted) in enumerate(zip(seeds, mask.tolist(), strict=True))
-            if wanted
-        ]
+        entries, i = [], 0
+        try:
+            for i, (seed, wanted) in enumerate(zip(seeds, mask.tolist(), strict=True)):
+                if wanted:
+                    entries.append((i, self._reset_one(i, seed, options)))
+        except Exception as exc:
+            self._note_arena(exc, i)
+            raise
         self._autoreset[mask] = False
         self._rewards[mask], self._terminations[mask], self._truncations[mask] = 0.0, False, False
         return entries
@@ -283,23 +294,28 @@ class ArenaVectorEnv(VectorEnv):
         """Step every arena of this process; the infos to batch as (arena, info) pairs, in
         arena order (with ``SameStep``, an ended arena's final step comes before its reset)."""
         entries: list[tuple[int, dict]] = []
-        for i, action in enumerate(actions.tolist()):
-            info = self._advance(i, action)
-            if info is None:  # a NEXT_STEP autoreset: the action is unused
-                info = self._reset_one(i, None, None)
-            else:
-                frame = self._render(i)
-                self.envs[i]._frame = frame  # what the single env keeps for render()
-                if self.autoreset_mode == AutoresetMode.SAME_STEP and (
-                    self._terminations[i] or self._truncations[i]
-                ):
-                    entries.append((i, {"final_obs": self._view(frame), "final_info": info}))
-                    info = self._reset_one(i, None, None)
-                else:
-                    self._observations[i] = self._view(frame)
-            entries.append((i, info))
+        i = 0
+        try:  # free when nothing is raised: this is the hot loop
+            for i, action in enumerate(actions.tolist()):
+                entries.extend(self._step_one(i, action))
+        except Exception as exc:
+            self._note_arena(exc, i)
+            raise
         self._autoreset = self._terminations | self._truncations
         return entries
+
+    def _step_one(self, i: int, action) -> list[tuple[int, dict]]:
+        """Arena i's step: its info (after its final one, with ``SameStep``, if it ended)."""
+        info = self._advance(i, action)
+        if info is None:  # a NEXT_STEP autoreset: the action is unused
+            return [(i, self._reset_one(i, None, None))]
+        frame = self._render(i)
+        self.envs[i]._frame = frame  # what the single env keeps for render()
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and (self._terminations[i] or self._truncations[i]):
+            final = (i, {"final_obs": self._view(frame), "final_info": info})
+            return [final, (i, self._reset_one(i, None, None))]
+        self._observations[i] = self._view(frame)
+        return [(i, info)]
 
     def _batched(self, entries: list[tuple[int, dict]]) -> dict[str, Any]:
         """The vector info, batched as ``SyncVectorEnv`` batches it."""
@@ -342,8 +358,12 @@ class ArenaVectorEnv(VectorEnv):
             return self._shards.call(arenas, name, args, kwargs)
         results = []
         for i in arenas:
-            value = getattr(self.envs[i], name)
-            results.append(value(*args, **kwargs) if callable(value) else value)
+            try:
+                value = getattr(self.envs[i], name)
+                results.append(value(*args, **kwargs) if callable(value) else value)
+            except Exception as exc:
+                self._note_arena(exc, i)
+                raise
             if name == "reset":  # as in SyncVectorEnv, whose TimeLimit wrapper restarts its count
                 self._elapsed[i] = 0
         return tuple(results)
@@ -440,6 +460,9 @@ def _seeds(seed: int | list[int | None] | None, n: int) -> list[int | None]:
         return [None] * n
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
         return [int(seed) + i for i in range(n)]
+    one = lambda s: s is None or (isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_)))  # noqa: E731
+    if isinstance(seed, (str, bytes)) or not hasattr(seed, "__iter__") or not all(one(s) for s in seed):
+        raise ValueError(f"seed must be an int, a list of ints (or None) one per env, or None; got {seed!r}")
     seeds = list(seed)
     if len(seeds) != n:
         raise ValueError(f"reset got {len(seeds)} seeds for {n} envs")

@@ -1134,6 +1134,20 @@ BUGS = [
         "        if False:",
         "tests/test_dock_env.py -k bad_arguments",
     ),
+    (
+        "an error in a vector env's arena is not numbered",
+        "diva_gym/vector_env.py",
+        '            exc.add_note(f"in arena {self._first_arena + i} of {type(self).__name__}")',
+        '            exc.add_note(f"in arena {i} of {type(self).__name__}")',
+        "tests/test_vector_env.py -k numbered_as_the_vector_env",
+    ),
+    (
+        "a vector env's seed of the wrong kind is taken as a list of seeds",
+        "diva_gym/vector_env.py",
+        'not hasattr(seed, "__iter__") or not all(one(s) for s in seed)',
+        'not hasattr(seed, "__iter__")',
+        "tests/test_vector_env.py -k wrong_kind",
+    ),
 ]
 
 

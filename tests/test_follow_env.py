@@ -307,6 +307,7 @@ def test_bad_actions_are_refused_not_clipped():
         ({"leader": "teleport"}, "leader"),
         ({"layout": "moon"}, "layout"),
         ({"lost_after": 0}, "lost_after"),
+        ({"lost_after": True}, "lost_after"),  # not 1 step
         ({"camera": {"fov": 1.0}}, "fov"),
         ({"drift": {"slip_std": -1.0}}, "slip_std"),
         ({"render_mode": "ascii"}, "render_mode"),

@@ -174,6 +174,32 @@ def test_wrong_actions_and_seeds_are_named():
     venv.close()
 
 
+@pytest.mark.skipif(sys.version_info < (3, 11), reason="exception notes are Python 3.11's")
+@pytest.mark.parametrize("workers", [0, 1])
+def test_an_error_in_an_arena_is_numbered_as_the_vector_env_numbers_it(workers):
+    # with workers=1, arenas 2 and 3 are the worker's (its own arenas 0 and 1)
+    venv = DiVAFollowVectorEnv(4, workers=workers)
+    venv.reset(seed=0)
+    with pytest.raises(AttributeError) as caught:
+        venv.call_at([3], "no_such_attr")
+    assert "in arena 3 of DiVAFollowVectorEnv" in caught.value.__notes__
+    only_3 = np.array([False, False, False, True])
+    with pytest.raises(ValueError, match="start_distance") as caught:
+        venv.reset(options={"reset_mask": only_3, "start_distance": 99.0})
+    assert "in arena 3 of DiVAFollowVectorEnv" in caught.value.__notes__
+    venv.close()
+
+
+def test_a_seed_of_the_wrong_kind_and_copy_not_a_bool_are_named():
+    venv = DiVAFollowVectorEnv(2)
+    for seed in ("a", [0, "b"], 1.5, [True, 0]):
+        with pytest.raises(ValueError, match="seed must be an int, a list of ints"):
+            venv.reset(seed=seed)
+    venv.close()
+    with pytest.raises(ValueError, match="copy must be True or False, got 'no'"):
+        DiVAFollowVectorEnv(2, copy="no")
+
+
 @pytest.mark.parametrize("workers", [0, 1])
 def test_a_bad_action_leaves_every_arena_as_it_was(workers):
     # arena 0's action is good, arena 1's is not: neither arena steps, so the next good step
@@ -387,13 +413,15 @@ def test_an_error_in_one_worker_leaves_the_channels_in_step():
     venv.reset(seed=0)
     with pytest.raises(AttributeError, match="no_such_method") as raised:
         venv.call_at([2], "no_such_method")  # arena 2 is the second worker's
-    if sys.version_info >= (3, 11):  # where in the worker: its own frames, in a note
-        (note,) = raised.value.__notes__
+    if sys.version_info >= (3, 11):  # which arena, then where in the worker: its own frames
+        arena, note = raised.value.__notes__
+        assert arena == "in arena 2 of DiVAFollowVectorEnv"
         assert note.startswith("raised in ") and "-worker-2:" in note.splitlines()[0]
         assert "_answer_requests" in note and "call_at" in note
     with pytest.raises(AttributeError, match="no_such_method") as raised:
         venv.call_at([0], "no_such_method")  # the vector env's own share: its traceback is real
-    assert not getattr(raised.value, "__notes__", None)
+    if sys.version_info >= (3, 11):  # so its only note is the arena's
+        assert raised.value.__notes__ == ["in arena 0 of DiVAFollowVectorEnv"]
     obs, *_ = venv.step(np.zeros(3, dtype=int))
     reference = DiVAFollowVectorEnv(3)
     reference.reset(seed=0)
