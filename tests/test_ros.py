@@ -198,7 +198,10 @@ def test_topic_names_rospy_cannot_register_and_a_timeout_that_never_fires_are_re
     ros, models, option, value, message
 ):
     node = _diva(ros, "ros", "--model", str(models["spin"]), option, value)
-    _, err = node.communicate(timeout=60)
+    try:
+        _, err = node.communicate(timeout=60)
+    finally:  # a node that took the name would run on: stopped, not left behind
+        node.kill()
     assert node.returncode == 2 and err == f"diva ros: error: {message}\n", err
 
 
