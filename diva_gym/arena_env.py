@@ -44,10 +44,9 @@ class ArenaEnv(gym.Env):
         self.render_mode = render_mode
         changes: dict[str, Any] = {}
         for name, value in overrides.items():
-            if value is None or name not in _OVERRIDES:  # a plain field (start_distance) as given
-                if value is not None:
-                    changes[name] = value
-            elif isinstance(value, dict):
+            if value is None:
+                continue
+            if name not in _OVERRIDES or isinstance(value, dict):  # a plain field (start_distance) or a dict
                 changes[name] = value
             elif isinstance(value, _OVERRIDES[name]):
                 changes[name] = {f.name: getattr(value, f.name) for f in fields(value)}
@@ -89,13 +88,16 @@ class ArenaEnv(gym.Env):
             raise ValueError(f"unknown reset option(s): {', '.join(unknown)}; known: {known}")
         return options
 
+    def action_names(self) -> str:
+        """The action set as errors name it: "AHEAD=0, RIGHT=1, LEFT=2"."""
+        return ", ".join(f"{a.name}={a.value}" for a in self.actions)
+
     def _check_action(self, action) -> int:
         if self._frame is None:
             raise RuntimeError("call reset() before step()")
         plain = type(action) in (int, np.int64)  # the common case, checked without the space's overhead
         if not (0 <= action < self.action_space.n if plain else self.action_space.contains(action)):
-            names = ", ".join(f"{a.name}={a.value}" for a in self.actions)
-            raise ValueError(f"action {action!r} is not in {self.action_space} ({names})")
+            raise ValueError(f"action {action!r} is not in {self.action_space} ({self.action_names()})")
         return int(action)
 
     def render(self):

@@ -164,7 +164,7 @@ class ArenaVectorEnv(VectorEnv):
         if self.resize is not None:
             self.single_observation_space = Box(0, 255, (*self.resize, 1), np.uint8)
         self.single_action_space = first.action_space
-        self._action_names = ", ".join(f"{a.name}={a.value}" for a in first.actions)  # for errors
+        self._action_names = first.action_names()  # for errors, also when the arenas are the workers'
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._observations = np.zeros(self.observation_space.shape, dtype=np.uint8)

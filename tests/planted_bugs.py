@@ -1067,8 +1067,8 @@ BUGS = [
     (
         "a frame older than the timeout is decided on, if it is new",
         "diva/robot/ros_node.py",
-        "            if self._too_old():  # no frame, or none new enough",
-        "            if count == seen and self._too_old():  # no frame, or none new enough",
+        "            if self._too_old(count, received):  # no frame, or none new enough",
+        "            if count == seen and self._too_old(count, received):  # no frame, or none new enough",
         "tests/test_ros_loop.py",
     ),
     (

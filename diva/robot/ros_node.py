@@ -272,8 +272,8 @@ class DriveLoop:
         while self.settings.max_steps is None or decided < self.settings.max_steps:
             next_tick += period
             self._wait_until(next_tick)
-            frame, count, _ = self.inbox.latest()
-            if self._too_old():  # no frame, or none new enough: stopped (again, every period)
+            frame, count, received = self.inbox.latest()
+            if self._too_old(count, received):  # no frame, or none new enough: stopped (again, every period)
                 self._send(0.0, 0.0)
                 continue
             if count == seen:  # no new frame this period: the robot goes on with the last command
@@ -302,18 +302,19 @@ class DriveLoop:
             now = self.clock()
             if now >= tick:
                 return
-            if self._too_old():
+            _, count, received = self.inbox.latest()
+            if self._too_old(count, received):
                 if self.last != (0.0, 0.0):
                     self._send(0.0, 0.0)
                 wake = tick
             else:
-                wake = min(tick, self.inbox.latest()[2] + self.settings.timeout)
+                wake = min(tick, received + self.settings.timeout)
             self.sleep(min(max(wake - now, MIN_SLEEP_S), POLL_S, tick - now))
 
-    def _too_old(self) -> bool:
-        """Whether the latest frame (or the start, before the first) is older than the
-        timeout; the first time after a fresh frame, the stall is reported."""
-        _, count, received = self.inbox.latest()
+    def _too_old(self, count: int, received: float) -> bool:
+        """Whether the latest frame (``count`` come so far, the latest at ``received``; the
+        start before the first) is older than the timeout; the first time after a fresh
+        frame, the stall is reported."""
         age = self.clock() - received
         if age <= self.settings.timeout:
             self.stalled = False
