@@ -850,7 +850,7 @@ BUGS = [
     ),
     (
         "provenance marks a run -dirty for another benchmark's report",
-        "benchmarks/_provenance.py",
+        "diva/experiments/provenance.py",
         'dirty = _changed(root, ".", *(f":!{path}" for path in NOT_CODE))',
         'dirty = _changed(root, ".")',
         "tests/test_benchmarks.py -k provenance_marks",
@@ -894,7 +894,7 @@ BUGS = [
     ),
     (
         "docking --no-sb3 keeps the rows of an edited report without a word",
-        "benchmarks/_provenance.py",
+        "diva/experiments/provenance.py",
         "        return _changed(path.parent, path.name)",
         "        return False",
         "tests/test_benchmarks.py -k report_read",
@@ -1147,6 +1147,20 @@ BUGS = [
         'not hasattr(seed, "__iter__") or not all(one(s) for s in seed)',
         'not hasattr(seed, "__iter__")',
         "tests/test_vector_env.py -k wrong_kind",
+    ),
+    (
+        "diva evaluate's results.json records no commit",
+        "diva/experiments/paper.py",
+        '        "provenance": run.record(),\n',
+        "",
+        "tests/test_cli.py -k evaluate_writes",
+    ),
+    (
+        "a package installed inside somebody's repository records that repository's commit",
+        "diva/experiments/provenance.py",
+        'if Path(_git(root, "rev-parse", "--show-toplevel")).resolve() != root:',
+        "if False:",
+        "tests/test_benchmarks.py -k inside_another",
     ),
 ]
 

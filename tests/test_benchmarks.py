@@ -637,6 +637,19 @@ def test_provenance_marks_code_changes_dirty_but_not_other_reports(tmp_path):
     assert commit(tmp_path) == head + "-dirty"
 
 
+def test_provenance_names_no_commit_for_code_inside_another_repository(tmp_path):
+    """A package installed into a venv that lies in somebody's repository is not that
+    repository's code: its commit is "unknown", the checkout's own top level gets its own."""
+    from diva.experiments.provenance import commit
+
+    (tmp_path / "venv" / "lib").mkdir(parents=True)
+    (tmp_path / "code.py").write_text("x = 1\n")
+    head = _committed_repo(tmp_path)
+    assert commit(tmp_path / "venv" / "lib") == "unknown"
+    assert commit(tmp_path) == head
+    assert commit(tmp_path / "missing") == "unknown"
+
+
 def test_a_report_read_as_input_says_when_it_was_edited(tmp_path):
     """docking.py --no-sb3 keeps the SB3 rows of the file it replaces; -dirty ignores the
     results folder, so the kept rows' note says when that file differs from its commit."""

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -359,6 +362,16 @@ def test_evaluate_writes_results_and_figures(logs, tmp_path, capsys):
         assert (out / fig).stat().st_size > 5000
     table = capsys.readouterr().out
     assert "Oracle" in table and "Kendall tau" in table
+    # where it was measured: this checkout's commit (as git names it), the machine and the run
+    root = Path(__file__).resolve().parents[1]
+    head = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
+    ).stdout.strip()
+    made = results["provenance"]
+    if head:  # a checkout (CI's clean clone is one); a copy without git records "unknown"
+        assert made["commit"].removesuffix("-dirty") == head
+    assert made["cores"] == os.cpu_count() and made["cpu"] and made["cpu_s"] > 0
+    assert made["wall_s"] >= results["timings_s"]["total"] - 1
 
 
 def test_demo_runs_everything_into_its_folder(tmp_path, capsys, monkeypatch):

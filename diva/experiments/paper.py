@@ -26,6 +26,7 @@ from diva.experiments import figures
 from diva.experiments.evaluation import EpisodeRunner, bootstrap_ci, summarise
 from diva.experiments.policies import PolicySpec
 from diva.experiments.protocol import EVAL_MAX_STEPS, EVAL_SEED, HELD_OUT_SEED
+from diva.experiments.provenance import Provenance
 from diva.experiments.recording import irrelevant_views, protocol_of, record_logs
 from diva.experiments.shipped import ShippedModels, iterate, select_models
 from diva.experiments.training import add_noise, leave_one_out, train, weight_regions
@@ -137,6 +138,7 @@ def run_experiment(
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "models").mkdir(parents=True, exist_ok=True)
     timer = _Timer()
+    run = Provenance.start()
     with EpisodeRunner(config.workers) as runner:
         # the baselines need no training: they run in the pool while this process trains
         baselines = _submit(runner, config, _baseline_specs())
@@ -166,6 +168,7 @@ def run_experiment(
         "held_out": {"seed": config.held_out_seed, "evaluation": held_out},
         "figures": {k: str(v.relative_to(out)) for k, v in fig_paths.items()},
         "timings_s": {**timer.seconds, "total": time.perf_counter() - timer.started},
+        "provenance": run.record(),
     }
     write_json(out / "results.json", results)
     return results
