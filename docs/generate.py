@@ -95,7 +95,7 @@ def follow_table() -> str:
         )
     header = ["controller", "actions", "mean (95 % CI), seeds 10000..", "of its Oracle", "> 60 steps"]
     header += ["held-out seeds 20000..", "of its Oracle"]
-    return table(header, rows)
+    return table(header, rows) + "\n" + provenance(r)
 
 
 def paper_table() -> str:
