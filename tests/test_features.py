@@ -238,3 +238,44 @@ def test_the_keypoint_table_gives_every_thresholds_counts_from_one_detection():
     assert table.counts(20).nnz > table.counts(120).nnz > 0  # the thresholds differ here
     with pytest.raises(ValueError, match="19"):
         table.counts(19)  # below the base: keypoints were never looked for there
+
+
+def test_the_settings_are_read_only_so_the_grid_cannot_disagree_with_them():
+    grid = KeypointGrid("fast", 4, 20)
+    for name, value in (("threshold", 120), ("block", 16), ("detector", "orb"), ("grid_shape", (15, 20))):
+        with pytest.raises(AttributeError):
+            setattr(grid, name, value)
+    assert (grid.detector, grid.block, grid.threshold, grid.grid_shape) == ("fast", 4, 20, (60, 80))
+
+
+def test_transform_takes_one_frame_with_its_channel_axis_as_a_stack_of_one():
+    frame = textured_blob(160)
+    grid = KeypointGrid()
+    expected = grid(frame).ravel()[None]
+    np.testing.assert_array_equal(grid.transform(frame[:, :, None]), expected)
+    np.testing.assert_array_equal(grid.transform(frame[None, :, :, None]), expected)
+    wrong = r"frames must be a stack \(N, 240, 320\).*got shape \(2, 320, 240\)"
+    with pytest.raises(ValueError, match=wrong):
+        grid.transform(np.zeros((2, 320, 240), np.uint8))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"detector": "fast", "threshold": 256}, r"fast threshold must be an integer in \[1, 255\], got 256"),
+        ({"detector": "hessian", "threshold": 100_001}, r"hessian threshold .* \[1, 100000\], got 100001"),
+        ({"detector": "sift", "threshold": 200}, "sift takes no threshold"),
+        ({"detector": "fast", "threshold": True}, "got True"),
+    ],
+)
+def test_each_detector_takes_the_thresholds_it_has(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        KeypointGrid(**kwargs)
+
+
+@needs_skimage
+def test_a_hessian_threshold_above_255_is_opencvs_usual_range_and_prunes():
+    frame = textured_blob(160)
+    low, high = KeypointGrid("hessian", 4, 100), KeypointGrid("hessian", 4, 400)
+    assert high.threshold == 400
+    assert 0 < high(frame).sum() < low(frame).sum()

@@ -117,7 +117,8 @@ def test_sklearn_conventions():
     copy = clone(est)
     assert copy.get_params() == est.get_params() and not hasattr(copy, "coef_")
     X, y, groups = drifting_data()
-    assert est.fit(X, y, groups) is est
+    with pytest.warns(ConvergenceWarning, match="max_iter=7"):  # 7 cuts do not close the gap here
+        assert est.fit(X, y, groups) is est
     assert est.coef_.shape == (X.shape[1],) and est.n_features_in_ == X.shape[1]
     reg = RegressionValue(alpha=2.0)
     assert reg.fit(X, y, groups) is reg and reg.get_params() == {"alpha": 2.0}
@@ -338,3 +339,58 @@ def test_kendall_tau_of_long_runs_is_scipys_and_non_finite_input_is_refused():
         assert kendall_tau(x[:n], y[:n]) == kendalltau(x[:n], y[:n]).statistic
     with pytest.raises(ValueError, match="finite"):
         kendall_tau(np.array([1.0, np.nan, 2.0]), np.arange(3.0))
+
+
+@pytest.mark.parametrize("loss", ["squared_hinge", "hinge"])
+def test_a_fit_cut_short_by_max_iter_warns_and_a_converged_one_does_not(loss):
+    """scikit-learn's solvers warn when max_iter ends them early: the objective is then
+    measurably above the converged one (computed by a fit with a large budget)."""
+    X, y, groups = drifting_data(groups=4, steps=30, features=40, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        done = RankSVM(C=0.1, loss=loss, max_iter=2000).fit(X, y, groups)
+    with pytest.warns(ConvergenceWarning, match=f"{loss}, C=0.1\\) stopped at max_iter=1"):
+        short = RankSVM(C=0.1, loss=loss, max_iter=1).fit(X, y, groups)
+    assert short.objective_ > done.objective_ * (1 + 1e-6)
+    assert short.n_iter_ == 1 and done.n_iter_ < 2000
+
+
+@pytest.mark.parametrize(
+    ("groups", "message"),
+    [
+        (np.array([0.0] * 15 + [np.nan] * 45), "groups must be finite trajectory ids, got nan"),
+        (
+            np.array([0] * 30 + ["a"] * 30, dtype=object),
+            "groups must be ids of one kind that sort, got int, str",
+        ),
+    ],
+)
+def test_groups_that_would_merge_or_not_sort_are_refused_by_name(groups, message):
+    X, y, _ = drifting_data()
+    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+        RankSVM().fit(X, y, groups)
+
+
+def test_a_label_of_a_single_state_group_is_printed_as_python_prints_it():
+    X, y, groups = drifting_data()
+    groups = groups.copy()
+    groups[0] = 99
+    with pytest.raises(ValueError, match="^group 99 has a single state"):
+        RankSVM().fit(X, y, groups)
+
+
+def test_y_that_is_not_numbers_is_refused_naming_y():
+    X, y, groups = drifting_data()
+    with pytest.raises(ValueError, match="^y must hold numbers"):
+        RankSVM().fit(X, np.array(["a"] * len(y)), groups)
+
+
+def test_regression_value_scores_without_groups_as_one_trajectory():
+    X, y, groups = drifting_data()
+    reg = RegressionValue().fit(X, y)
+    values = reg.decision_function(X)
+    # by hand: every pair of rows with y_i > y_j, across trajectories, ranked V_i > V_j
+    i, j = np.nonzero(y[:, None] > y[None, :])
+    expected = np.mean((values[i] > values[j]) + 0.5 * (values[i] == values[j]))
+    assert reg.score(X, y) == pytest.approx(expected, rel=1e-12)
+    assert reg.score(X, y) != pytest.approx(reg.score(X, y, groups))  # groups still count when given

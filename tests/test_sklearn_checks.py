@@ -1,6 +1,7 @@
 """scikit-learn's own estimator checks, run against RankSVM and RegressionValue.
 
-The checks call ``fit(X, y)`` and ``score(X, y)`` without ``groups``. RankSVM refuses that
+The checks call ``fit(X, y)`` and ``score(X, y)`` without ``groups``. RegressionValue reads
+that as one trajectory (ridge compares across trajectories anyway). RankSVM refuses it
 by design: its pairs must never cross trajectories, and ``groups`` says which rows are one
 trajectory (the paper's Eq. 2). So the checks run twice: on the estimators as shipped, where
 the failures that come only from the missing ``groups`` are declared below (strict: a
@@ -46,9 +47,6 @@ RANKSVM_FITS = (
     "check_n_features_in",
     "check_fit2d_predict1d",
 )
-# RegressionValue fits without groups (ridge compares across trajectories); its score,
-# the within-group pairwise accuracy, needs them
-REGRESSION_SCORES = ("check_fit_score_takes_y", "check_pipeline_consistency")
 
 
 class OneTrajectoryRankSVM(RankSVM):
@@ -61,13 +59,6 @@ class OneTrajectoryRankSVM(RankSVM):
         return super().score(X, y, _one_group(y) if groups is None else groups)
 
 
-class OneTrajectoryRegression(RegressionValue):
-    """RegressionValue whose ``score`` reads ``groups=None`` as one trajectory."""
-
-    def score(self, X, y, groups=None):
-        return super().score(X, y, _one_group(y) if groups is None else groups)
-
-
 def _one_group(y):
     return None if y is None else np.zeros(np.shape(y)[:1])
 
@@ -75,13 +66,11 @@ def _one_group(y):
 def expected_failures(estimator) -> dict[str, str]:
     if type(estimator) is RankSVM:
         return dict.fromkeys(RANKSVM_FITS, NEEDS_GROUPS)
-    if type(estimator) is RegressionValue:
-        return dict.fromkeys(REGRESSION_SCORES, NEEDS_GROUPS)
     return {}
 
 
 @parametrize_with_checks(
-    [RankSVM(), RegressionValue(), OneTrajectoryRankSVM(), OneTrajectoryRegression()],
+    [RankSVM(), RegressionValue(), OneTrajectoryRankSVM()],
     expected_failed_checks=expected_failures,
     xfail_strict=True,
 )

@@ -59,8 +59,9 @@ def _add_setting_options(p) -> None:
     )
     group.add_argument(
         "--threshold",
-        type=bounded(1, 255),
-        help="detector threshold (default: selected; with --paper 20, or 100 for hessian)",
+        type=bounded(1, 100_000),
+        help="detector threshold: FAST's and ORB's in [1, 255], hessian's in [1, 100000], sift takes "
+        "none (default: selected; with --paper 20, or 100 for hessian)",
     )
     group.add_argument("--C", type=between(1e-12, 1e12), help="RankSVM C (default: selected)")
     group.add_argument(
@@ -111,6 +112,7 @@ def _add_paper_options(p) -> None:
 
 def run(args) -> int:
     check_model_output(args.out, tuple(args.logs))
+    _check_threshold(args.detector, args.threshold)
     paper = args.paper or args.method == "reg" or args.noisy or args.noisy_frames
     importing = threading.Thread(target=_import_the_method, daemon=True)
     importing.start()  # the method's imports (scikit-learn, SciPy) overlap the logs' decoding
@@ -121,6 +123,21 @@ def run(args) -> int:
     if args.detector != "fast":
         raise CommandError("the selection tunes FAST thresholds: pass --paper to train with another detector")
     return train_selected(args, trajs)
+
+
+def _check_threshold(detector: str, threshold: int | None) -> None:
+    """Refuse a ``--threshold`` the detector does not take, before any log is read."""
+    from diva.method.features import MAX_THRESHOLDS
+
+    if threshold is None:
+        return
+    if detector == "sift":
+        raise CommandError(f"--threshold: the sift detector takes none, got {threshold}")
+    if threshold > MAX_THRESHOLDS[detector]:
+        raise CommandError(
+            f"--threshold: must be in [1, {MAX_THRESHOLDS[detector]}], got {threshold} "
+            f"({detector}'s thresholds)"
+        )
 
 
 def _import_the_method() -> None:

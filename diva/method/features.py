@@ -29,6 +29,10 @@ import numpy as np
 DETECTORS = ("fast", "orb", "sift", "hessian")
 # a detector's threshold when none is given: FAST's and ORB's 20, SURF's hessianThreshold 100
 DEFAULT_THRESHOLDS = {"fast": 20, "orb": 20, "sift": 20, "hessian": 100}
+# FAST's and ORB's thresholds are differences of 8-bit intensities; SURF's hessianThreshold
+# a determinant of filter responses (OpenCV's examples use 300 to 500); SIFT has none (its
+# default is recorded so that saved models keep their format)
+MAX_THRESHOLDS = {"fast": 255, "orb": 255, "sift": 255, "hessian": 100_000}
 BLOCKS = (1, 2, 4, 16)
 FRAME_SHAPE = (240, 320)
 # KeypointGrid.transform: detector threads (at most the cores), each given 16 frames or more
@@ -49,13 +53,36 @@ class KeypointGrid:
         if block not in BLOCKS:
             raise ValueError(f"block must be one of {BLOCKS}, got {block!r}")
         threshold = DEFAULT_THRESHOLDS[detector] if threshold is None else threshold
-        if not (isinstance(threshold, (int, np.integer)) and 1 <= threshold <= 255):
-            raise ValueError(f"threshold must be an integer in [1, 255], got {threshold!r}")
-        self.detector = detector
-        self.block = int(block)
-        self.threshold = int(threshold)
-        self.grid_shape = (FRAME_SHAPE[0] // self.block, FRAME_SHAPE[1] // self.block)
+        most = MAX_THRESHOLDS[detector]
+        whole = isinstance(threshold, (int, np.integer)) and not isinstance(threshold, bool)
+        if not (whole and 1 <= threshold <= most):
+            raise ValueError(f"{detector} threshold must be an integer in [1, {most}], got {threshold!r}")
+        if detector == "sift" and threshold != DEFAULT_THRESHOLDS["sift"]:
+            raise ValueError(f"sift takes no threshold (it finds keypoints over scales), got {threshold!r}")
+        self._detector = detector
+        self._block = int(block)
+        self._threshold = int(threshold)
         self._impl = self._make_detector()
+
+    # read-only: the detector object and the grid are made from them once, and a saved
+    # model records them (``params``), so a changed setting would describe other features
+    @property
+    def detector(self) -> str:
+        return self._detector
+
+    @property
+    def block(self) -> int:
+        """The side of a grid cell (px)."""
+        return self._block
+
+    @property
+    def threshold(self) -> int:
+        return self._threshold
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        """(rows, columns) of the grid: (240 / block, 320 / block)."""
+        return (FRAME_SHAPE[0] // self._block, FRAME_SHAPE[1] // self._block)
 
     def __getstate__(self) -> dict[str, Any]:
         # an OpenCV detector cannot be pickled or copied: it is rebuilt from the settings
@@ -117,15 +144,21 @@ class KeypointGrid:
         return self.grid_of(pts + offset)
 
     def transform(self, frames: np.ndarray) -> np.ndarray:
-        """Flat features of a stack of frames: (N, 240, 320) uint8 -> float32 (N, n_features).
+        """Flat features of a stack of frames: (N, 240, 320) or (N, 240, 320, 1) uint8 ->
+        float32 (N, n_features); one frame, (240, 320) or (240, 320, 1), is a stack of one.
 
         The same counts as ``self(frame).ravel()`` frame by frame (tested); the detector runs
         in threads over blocks of frames (OpenCV's detectors release Python's lock), each
         thread with a detector of its own, and the counts of all frames are made at once.
         """
         frames = np.asarray(frames)
-        if frames.ndim == 2:
-            frames = frames[None]
+        if frames.ndim == 2 or (frames.ndim == 3 and frames.shape[:2] == FRAME_SHAPE):
+            frames = frames[None]  # one frame, with or without its channel axis
+        if frames.ndim not in (3, 4) or frames.shape[1:3] != FRAME_SHAPE:
+            raise ValueError(
+                f"frames must be a stack (N, {FRAME_SHAPE[0]}, {FRAME_SHAPE[1]}) of camera frames, "
+                f"got shape {frames.shape}"
+            )
         points = self._detect_all(frames)
         n_cells = self.n_features
         flat = [self._cells(p) + i * n_cells for i, p in enumerate(points)]

@@ -23,12 +23,14 @@ Solvers (no pair is ever materialised; groups of equal length are batched):
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import minimize
 from sklearn.base import BaseEstimator
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
 from diva.method.pair_sums import kendall_tau, laplacian_plan, planned_laplacian, squared_hinge_sums
@@ -54,17 +56,34 @@ def _check_Xyg(estimator, X, y, groups, reset: bool):
         name = "this function" if estimator is None else type(estimator).__name__
         raise ValueError(f"{name} requires y to be passed, but the target y is None")
     X = _check_X(estimator, X, reset)
-    y = check_array(y, ensure_2d=False, dtype=np.float64, input_name="y")
+    try:
+        y = check_array(y, ensure_2d=False, dtype=np.float64, input_name="y")
+    except ValueError as exc:  # "could not convert string to float" does not name y
+        if "could not convert" not in str(exc):
+            raise
+        raise ValueError(f"y must hold numbers (higher is better): {exc}") from None
     if y.ndim != 1 or len(y) != X.shape[0]:
         raise ValueError(f"y must be 1-D with one value per row of X ({X.shape[0]}), got shape {y.shape}")
     if groups is None:
         raise ValueError("groups is required: one trajectory id per row of X (pairs never cross groups)")
+    return X, y, _check_groups(groups, X.shape[0])
+
+
+def _check_groups(groups, n_rows: int) -> np.ndarray:
+    """groups as a 1-D array of ``n_rows`` ids that sort: no NaN (NaN ids would merge into one
+    group) and not a mix of kinds (numbers with strings)."""
     groups = np.asarray(groups)
-    if groups.ndim != 1 or len(groups) != X.shape[0]:
-        raise ValueError(
-            f"groups must be 1-D with one id per row of X ({X.shape[0]}), got shape {groups.shape}"
-        )
-    return X, y, groups
+    if groups.ndim != 1 or len(groups) != n_rows:
+        raise ValueError(f"groups must be 1-D with one id per row of X ({n_rows}), got shape {groups.shape}")
+    if groups.dtype.kind == "f" and not np.isfinite(groups).all():
+        bad = groups[~np.isfinite(groups)][0].item()
+        raise ValueError(f"groups must be finite trajectory ids, got {bad!r}")
+    try:
+        np.unique(groups)
+    except TypeError:
+        kinds = sorted({type(g).__name__ for g in groups.tolist()})
+        raise ValueError(f"groups must be ids of one kind that sort, got {', '.join(kinds)}") from None
+    return groups
 
 
 @dataclass
@@ -88,7 +107,7 @@ class PairStructure:
         labels, inverse = np.unique(groups, return_inverse=True)
         sizes = np.bincount(inverse, minlength=len(labels))
         if require_pairs and (sizes < 2).any():
-            label = labels[int(np.argmax(sizes < 2))]
+            label = labels[int(np.argmax(sizes < 2))].item()
             raise ValueError(f"group {label!r} has a single state (1 sample): it gives no pair to rank")
         self.y = np.asarray(y, dtype=np.float64)
         self.order = np.lexsort((self.y, inverse)).astype(np.int64)
@@ -175,10 +194,14 @@ class RankSVM(_ValueEstimator):
         Weight of the pair losses against ``1/2 |w|^2``.
     loss : {"squared_hinge", "hinge"}, default "squared_hinge"
     tol : float, default 1e-6
-        Squared hinge: gradient-norm tolerance, relative to the first gradient.
-        Hinge: duality-gap tolerance, relative to the objective.
+        Squared hinge: gradient-norm tolerance, relative to the first gradient; the fit
+        also goes on until the objective is within ``OBJECTIVE_GAP`` (1e-10, relative) of
+        its minimum, so a ``tol`` looser than that rule changes nothing, a tighter one
+        goes further. Hinge: duality-gap tolerance, relative to the objective.
     max_iter : int, default 200
-        Newton iterations, or cutting planes.
+        Newton iterations, or cutting planes. A fit that uses them all before its
+        stopping rule holds warns (``sklearn.exceptions.ConvergenceWarning``), as
+        scikit-learn's solvers do.
     warm_start : bool, default False
         Squared hinge: start Newton from the previous ``coef_`` (when it has the right
         length) instead of zero, as scikit-learn's ``warm_start``; the stopping rule stays
@@ -225,7 +248,12 @@ class RankSVM(_ValueEstimator):
             raise ValueError(f"warm_start must be a bool, got {self.warm_start!r}")
 
     def fit(self, X, y, groups=None) -> RankSVM:
-        """Learn w from the within-group order of y. Returns self."""
+        """Learn w from the within-group order of y. Returns self.
+
+        X: (n_samples, n_features), dense or CSR; y: (n_samples,), higher is better
+        (DiVA: y = -t); groups: (n_samples,), one trajectory id per row: pairs are
+        only made inside a group.
+        """
         self._validate_params()
         X, y, groups = _check_Xyg(self, X, y, groups, reset=True)
         pairs = PairStructure(y, groups)
@@ -233,12 +261,20 @@ class RankSVM(_ValueEstimator):
         if self.loss == "squared_hinge":
             previous = getattr(self, "coef_", None) if self.warm_start else None
             w0 = previous if previous is not None and previous.shape == (X.shape[1],) else None
-            w, obj, n_iter = _fit_squared_hinge(X, pairs, float(self.C), self.tol, self.max_iter, w0)
+            fit = _fit_squared_hinge(X, pairs, float(self.C), self.tol, self.max_iter, w0)
+            w, obj, n_iter, converged = fit
         else:
-            w, obj, n_iter = _fit_hinge(X, pairs, float(self.C), self.tol, self.max_iter)
+            w, obj, n_iter, converged = _fit_hinge(X, pairs, float(self.C), self.tol, self.max_iter)
         self.coef_ = w
         self.objective_ = obj
         self.n_iter_ = n_iter
+        if not converged:
+            warnings.warn(
+                f"RankSVM ({self.loss}, C={self.C}) stopped at max_iter={self.max_iter} before its "
+                "stopping rule held; increase max_iter",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
         return self
 
     def objective(self, X, y, groups) -> float:
@@ -252,7 +288,8 @@ class RegressionValue(_ValueEstimator):
     """REG-DiVA (§4.4): ridge regression of V on y (DiVA passes y = -t).
 
     ``groups`` is accepted for a uniform API and ignored by ``fit``: regression
-    compares values across trajectories, which is exactly its weakness.
+    compares values across trajectories, which is exactly its weakness. Without
+    ``groups``, ``score`` takes all rows as one trajectory.
 
     Attributes: ``coef_`` (n_features,), ``intercept_``, ``n_features_in_``.
     """
@@ -265,6 +302,9 @@ class RegressionValue(_ValueEstimator):
             raise ValueError(f"alpha must be a positive finite number, got {self.alpha!r}")
 
     def fit(self, X, y, groups=None) -> RegressionValue:
+        """Ridge regression of y on X. Returns self. X: (n_samples, n_features), dense or
+        CSR; y: (n_samples,); groups: (n_samples,) or None, checked as RankSVM checks them,
+        then ignored."""
         self._validate_params()
         groups = np.zeros(np.shape(y)[:1]) if groups is None else groups
         X, y, groups = _check_Xyg(self, X, y, groups, reset=True)
@@ -275,6 +315,10 @@ class RegressionValue(_ValueEstimator):
         self.coef_ = np.asarray(ridge.coef_, dtype=np.float64).ravel()
         self.intercept_ = float(ridge.intercept_)
         return self
+
+    def score(self, X, y, groups=None) -> float:
+        """As :meth:`RankSVM.score`; without ``groups``, all rows are one trajectory."""
+        return super().score(X, y, np.zeros(np.shape(y)[:1]) if groups is None else groups)
 
 
 # --------------------------------------------------------------------------------------------
@@ -328,7 +372,9 @@ def _fit_squared_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: 
         options = {"gtol": gap_gtol, "maxiter": max_iter - iterations}
         result = minimize(fun_grad, result.x, jac=True, hessp=hessp, method="trust-ncg", options=options)
         iterations += int(result.nit)
-    return result.x, float(result.fun), iterations
+    target = min(tol * g0, math.sqrt(2.0 * OBJECTIVE_GAP * max(float(result.fun), 1e-300)))
+    converged = iterations < max_iter or np.linalg.norm(result.jac) <= target
+    return result.x, float(result.fun), iterations, bool(converged)
 
 
 def _fit_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int):
@@ -341,6 +387,7 @@ def _fit_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int):
     w = np.zeros(dim)
     best = (np.inf, w)
     n_cuts = 0
+    converged = False
     for n_cuts in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
         scores = np.asarray(X @ w).ravel()
         coeff = np.zeros(n)
@@ -361,13 +408,14 @@ def _fit_hinge(X, pairs: PairStructure, C: float, tol: float, max_iter: int):
         w = np.sum(alpha[:, None] * np.array(cuts_g), axis=0)
         dual = float(alpha @ b - 0.5 * alpha @ G @ alpha)
         if best[0] - dual <= tol * max(abs(best[0]), 1e-12):
+            converged = True
             break
     # the last QP solution is usually the best primal point; re-check it
     scores = np.asarray(X @ w).ravel()
     final = 0.5 * float(w @ w) + C * sum(float((a * d).sum()) for _b, a, d in pairs.margins(scores))
     if final < best[0]:
         best = (final, w)
-    return best[1], float(best[0]), n_cuts
+    return best[1], float(best[0]), n_cuts, converged
 
 
 def _simplex_qp(G: np.ndarray, b: np.ndarray, alpha: np.ndarray, C: float, max_iter: int = 200_000):
