@@ -1162,6 +1162,42 @@ BUGS = [
         "if False:",
         "tests/test_benchmarks.py -k inside_another",
     ),
+    (
+        "an output replaces a file of another kind (a user's footage or notes)",
+        "diva/cli/common.py",
+        "if replaces is not None and target.is_file() and not _is_one(target, replaces[1]):",
+        "if False:",
+        "tests/test_robustness.py -k another_kind",
+    ),
+    (
+        "an output is renamed over a device or a pipe",
+        "diva/cli/common.py",
+        "    if target.exists() and not target.is_file():\n",
+        "    if False:\n",
+        "tests/test_robustness.py -k device_or_a_pipe",
+    ),
+    (
+        "diva run's own MP4 (read back as FMP4) is not recognised, so a rerun is refused",
+        "diva/cli/common.py",
+        'video_coded_as("mp4v", "FMP4")',
+        'video_coded_as("mp4v")',
+        "tests/test_robustness.py -k its_own_kind",
+    ),
+    (
+        "KeypointGrid's threshold can be changed after its detector was made",
+        "diva/method/features.py",
+        "    @property\n    def threshold(self) -> int:\n        return self._threshold\n",
+        "    @property\n    def threshold(self) -> int:\n        return self._threshold\n\n"
+        "    @threshold.setter\n    def threshold(self, value) -> None:\n        self._threshold = value\n",
+        "tests/test_features.py -k read_only",
+    ),
+    (
+        "a RankSVM fit cut short by max_iter is silent",
+        "diva/method/ranking.py",
+        "    converged = iterations < max_iter or np.linalg.norm(result.jac) <= target\n",
+        "    converged = True\n",
+        "tests/test_ranking.py -k cut_short",
+    ),
 ]
 
 

@@ -520,7 +520,8 @@ def test_a_replay_that_fails_midway_leaves_the_old_csv(logs, model, tmp_path, mo
     import diva.experiments.training as training
 
     out = tmp_path / "replay.csv"
-    out.write_text("the complete replay of yesterday\n")
+    yesterday = "trajectory,t,action,AHEAD,RIGHT,LEFT,blind,gt_action,visible\n0,0,0,1,0,0,0,,\n"
+    out.write_text(yesterday)
     calls = []
     real = training.replay
 
@@ -532,7 +533,7 @@ def test_a_replay_that_fails_midway_leaves_the_old_csv(logs, model, tmp_path, mo
 
     monkeypatch.setattr(training, "replay", failing)
     assert main(["-q", "replay", str(logs), "--model", str(model), "--out", str(out)]) == 130
-    assert out.read_text() == "the complete replay of yesterday\n"
+    assert out.read_text() == yesterday
 
 
 def test_an_output_on_the_model_named_without_its_suffix_is_refused(model, capsys):

@@ -7,6 +7,7 @@ import json
 import os
 import signal
 import socket
+import stat
 import struct
 import subprocess
 import sys
@@ -694,3 +695,60 @@ def test_a_logs_meta_fields_of_the_wrong_type_are_refused_naming_them(
     err = one_line_error(capsys, "-q", "export", str(run), "--video", str(tmp_path / "v.mkv"))
     assert f"{run / 'meta.json'}: {message}" in err
     assert not (tmp_path / "v.mkv").exists()
+
+
+def _mjpg_video(path, frames: int = 3) -> bytes:
+    """A short MJPG video (a camera's kind of file, not what diva writes); its bytes."""
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 5.0, (320, 240), isColor=False)
+    for i in range(frames):
+        writer.write(np.full((240, 320), 40 * i, np.uint8))
+    writer.release()
+    return path.read_bytes()
+
+
+def test_an_output_never_replaces_a_file_of_another_kind(tmp_path, capsys, logs, model):
+    """A mistyped output path must not cost a user their footage, notes or model: each
+    output replaces only a file of its own kind, and nothing is written."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("field notes\n")
+    footage = tmp_path / "footage.avi"
+    footage_bytes = _mjpg_video(footage)
+    phone = tmp_path / "phone.mp4"
+    phone.write_bytes(footage_bytes)  # an MP4 path whose video diva did not write
+    run = ["run", "--model", str(model), "--episodes", "1", "--max-steps", "3"]
+    cases = [
+        (["replay", str(logs), "--model", str(model), "--out", str(notes)], "a replay's CSV"),
+        ([*run, "--json", str(notes)], "a run's JSON"),
+        ([*run, "--video", str(phone)], "mp4v"),
+        (["export", str(logs / "traj_000"), "--video", str(footage)], "FFV1"),
+    ]
+    for args, kind in cases:
+        err = one_line_error(capsys, "-q", *args)
+        assert "exists and is not" in err and kind in err, err
+    assert notes.read_text() == "field notes\n"
+    assert footage.read_bytes() == phone.read_bytes() == footage_bytes
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["footage.avi", "notes.txt", "phone.mp4"]
+
+
+def test_an_output_replaces_its_own_kind(tmp_path, logs, model):
+    """A rerun replaces what the command wrote before: a replay's CSV, a run's JSON, its MP4,
+    an export's FFV1 video."""
+    csv_out, json_out, mp4, mkv = (tmp_path / n for n in ("r.csv", "r.json", "r.mp4", "r.mkv"))
+    run = ["-q", "run", "--model", str(model), "--episodes", "1", "--max-steps", "3"]
+    for _ in range(2):
+        replay = ["-q", "replay", str(logs / "traj_000"), "--model", str(model)]
+        assert main([*replay, "--out", str(csv_out)]) == 0
+        assert main([*run, "--json", str(json_out), "--video", str(mp4)]) == 0
+        assert main(["-q", "export", str(logs / "traj_000"), "--video", str(mkv)]) == 0
+    assert csv_out.read_text().startswith("trajectory,t,action,")
+    assert json.loads(json_out.read_text())["episodes"] == 1
+
+
+def test_an_output_on_a_device_or_a_pipe_is_refused_and_left_as_it_is(tmp_path, capsys, logs, model):
+    """The output is renamed over its path: on a FIFO (or /dev/null, as root) that would put a
+    regular file where the device was."""
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    err = one_line_error(capsys, "-q", "replay", str(logs), "--model", str(model), "--out", str(fifo))
+    assert "is not a regular file" in err and str(fifo) in err
+    assert stat.S_ISFIFO(fifo.stat().st_mode)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 MAX_EPISODES = 100_000  # per command: the seeded tasks are listed before the first one runs
@@ -262,23 +263,91 @@ def describe_source(path: str, trajs: list, rate: float) -> str:
     return f"{path}: {runs}, {frames} frames {fps} -> {kept} steps at {rate:g} Hz"
 
 
-def check_output(target_path: str | None, option: str, inputs: tuple[str, ...] = ()) -> None:
-    """Refuse, before any work, an output that cannot be written or that would land on or
-    inside one of the inputs."""
+def check_output(
+    target_path: str | None,
+    option: str,
+    inputs: tuple[str, ...] = (),
+    replaces: tuple[str, Callable[[Path], bool]] | None = None,
+) -> None:
+    """Refuse, before any work, an output that cannot be written, that would land on or
+    inside one of the inputs, or that would replace what is not a regular file (a device
+    such as /dev/null, a pipe: the output is renamed over its path). ``replaces``: (what
+    the output is, whether an existing file is one): an existing file that is not one is
+    refused too, so that no footage, model or notes are lost to a mistyped path."""
     if target_path is None:
         return
     target = Path(target_path)
     if target.is_dir() or str(target_path).endswith(("/", os.sep)):
         raise CommandError(f"{option} {target_path}: is a folder, not a file")
+    if target.exists() and not target.is_file():
+        raise CommandError(
+            f"{option} {target_path}: is not a regular file (a device or a pipe), which the output "
+            "would replace: give a file's path"
+        )
     for given in inputs:
         source = _input_path(given).resolve()
         if target.resolve() == source or source in target.resolve().parents:
             raise CommandError(f"{option} {target_path}: would write over the input {given}")
+    if replaces is not None and target.is_file() and not _is_one(target, replaces[1]):
+        raise CommandError(
+            f"{option} {target_path}: exists and is not {replaces[0]}, which the output would "
+            f"replace: give another {option} or remove the file"
+        )
     folder = target.resolve().parent
     while not folder.exists():
         folder = folder.parent
     if not (folder.is_dir() and _can_create_in(folder)):
         raise CommandError(f"{option} {target_path}: {folder} is not a writable folder")
+
+
+def _is_one(path: Path, recognise: Callable[[Path], bool]) -> bool:
+    """``recognise(path)``, False where the file cannot be read."""
+    try:
+        return bool(recognise(path))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+
+
+def first_line_starts(prefix: str) -> Callable[[Path], bool]:
+    """Whether a file's first line starts with ``prefix`` (read at most 4 KiB)."""
+
+    def recognise(path: Path) -> bool:
+        with open(path, "rb") as f:
+            return f.read(4096).split(b"\n", 1)[0].decode().startswith(prefix)
+
+    return recognise
+
+
+def json_object_with(*keys: str) -> Callable[[Path], bool]:
+    """Whether a file is a JSON object (at most 1 MiB) that has all of ``keys``."""
+
+    def recognise(path: Path) -> bool:
+        import json
+
+        if path.stat().st_size > 1 << 20:
+            return False
+        data = json.loads(path.read_bytes())
+        return isinstance(data, dict) and all(k in data for k in keys)
+
+    return recognise
+
+
+def video_coded_as(*fourccs: str) -> Callable[[Path], bool]:
+    """Whether a file is a video that OpenCV reads as coded with one of ``fourccs`` (what diva
+    writes: FFV1 for ``diva export``, mp4v, read back as FMP4, for ``diva run``; a camera's
+    footage is H.264 or H.265)."""
+
+    def recognise(path: Path) -> bool:
+        import cv2
+
+        capture = cv2.VideoCapture(str(path))
+        try:
+            code = int(capture.get(cv2.CAP_PROP_FOURCC)) if capture.isOpened() else 0
+        finally:
+            capture.release()
+        return code.to_bytes(4, "little").decode("latin-1").lower() in {f.lower() for f in fourccs}
+
+    return recognise
 
 
 def _can_create_in(folder: Path) -> bool:
@@ -372,8 +441,10 @@ def write_mp4(path: Path, frames: list, fps: float | None = None) -> None:
 
 
 def check_mp4(target_path: str | None, option: str, inputs: tuple[str, ...] = ()) -> None:
-    """``check_output`` for an MP4, which must end in .mp4."""
-    check_output(target_path, option, inputs)
+    """``check_output`` for an MP4, which must end in .mp4 and replaces only an MP4 that diva
+    wrote (mp4v), never a camera's footage."""
+    ours = ("an MP4 that diva wrote (mp4v)", video_coded_as("mp4v", "FMP4"))
+    check_output(target_path, option, inputs, ours)
     if target_path is not None and Path(target_path).suffix.lower() != MP4:
         raise CommandError(f"{option} {target_path}: an MP4 video ends in .mp4")
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from diva.cli.common import LOGS_HELP, CommandError, check_output, load_logs, path
+from diva.cli.common import LOGS_HELP, CommandError, check_output, load_logs, path, video_coded_as
 
 
 def add_parser(sub, sources) -> None:
@@ -30,7 +30,8 @@ def run(args) -> int:
 
     if not (args.minari or args.video):
         raise CommandError("give --minari ID, --video FILE or both")
-    check_output(args.video, "--video", tuple(args.logs))
+    lossless = ("a lossless video that diva wrote (FFV1)", video_coded_as("FFV1"))
+    check_output(args.video, "--video", tuple(args.logs), lossless)
     suffix = Path(args.video).suffix.lower() if args.video else None
     if args.video and suffix not in VIDEO_SUFFIXES:
         raise CommandError(

@@ -6,7 +6,16 @@ import csv
 import sys
 from pathlib import Path
 
-from diva.cli.common import LOGS_HELP, check_output, load_logs, model_files, non_negative, path, warn_blind
+from diva.cli.common import (
+    LOGS_HELP,
+    check_output,
+    first_line_starts,
+    load_logs,
+    model_files,
+    non_negative,
+    path,
+    warn_blind,
+)
 
 
 def add_parser(sub, sources) -> None:
@@ -29,7 +38,8 @@ def run(args) -> int:
     from diva.fileio import atomic_write
     from diva.method.model import ValueModel
 
-    check_output(args.out, "--out", (*args.logs, *model_files(args.model)))
+    replay_csv = ("a replay's CSV", first_line_starts("trajectory,t,action,"))
+    check_output(args.out, "--out", (*args.logs, *model_files(args.model)), replay_csv)
     model = ValueModel.load(args.model)
     trajs = load_logs(args, args.logs)
     out = io.StringIO() if args.out else sys.stdout  # written whole, atomically, at the end

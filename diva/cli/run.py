@@ -14,6 +14,7 @@ from diva.cli.common import (
     bounded,
     check_mp4,
     check_output,
+    json_object_with,
     model_files,
     non_negative,
     path,
@@ -97,7 +98,7 @@ def run(args) -> int:
     from diva.experiments.protocol import DOCK_ENV, FOLLOW_ENV
 
     models = model_files(args.model)
-    check_output(args.json, "--json", models)
+    check_output(args.json, "--json", models, ("a run's JSON", json_object_with("controller", "actions")))
     check_mp4(args.video, "--video", models)
     if args.video and args.max_steps > MAX_VIDEO_STEPS:
         raise CommandError(
