@@ -28,21 +28,36 @@ def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
     OSError (a full disk, a folder that refuses files) is raised again naming ``path``,
     not the temporary file the user never asked for.
     """
+    atomic_write_all([(path, write)])
+
+
+def atomic_write_all(files: list[tuple[Path, Callable[[IO[bytes]], Any]]]) -> None:
+    """:func:`atomic_write` for files that belong together (a model's ``.npz`` and its
+    ``.json`` copy): every one is written to its temporary file before any is renamed, so
+    a write that fails (a full disk) leaves all of them as they were."""
+    written: list[tuple[str, Path]] = []
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise _naming(exc, path) from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        made_public(tmp)
-        os.replace(tmp, path)
-    except BaseException as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise _naming(exc, path) from None
-        raise
+        for path, write in files:
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            except OSError as exc:
+                raise _naming(exc, path) from None
+            written.append((tmp, path))
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    write(f)
+            except OSError as exc:
+                raise _naming(exc, path) from None
+            made_public(tmp)
+        for tmp, path in written:
+            try:
+                os.replace(tmp, path)
+            except OSError as exc:
+                raise _naming(exc, path) from None
+    finally:
+        for tmp, _path in written:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
 
 
 def _naming(exc: OSError, path: Path) -> OSError:

@@ -1198,6 +1198,14 @@ BUGS = [
         "    converged = True\n",
         "tests/test_ranking.py -k cut_short",
     ),
+    (
+        "a model's .npz is renamed into place before its .json copy is written",
+        "diva/method/model_file.py",
+        "    atomic_write_all([(path, lambda f: np.savez(f, **members)), (copy, lambda f: f.write(text.encode()))])\n",
+        "    atomic_write_all([(path, lambda f: np.savez(f, **members))])\n"
+        "    atomic_write_all([(copy, lambda f: f.write(text.encode()))])\n",
+        "tests/test_logs.py -k old_pair_whole",
+    ),
 ]
 
 

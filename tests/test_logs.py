@@ -439,3 +439,51 @@ def test_a_huge_meta_json_is_refused_unread(tmp_path, monkeypatch):
         LogError, match=rf"meta.json: {size:,} bytes; a diva-trajectory file of at most {size - 1:,}"
     ):
         read_trajectory(path)
+
+
+def test_a_model_saved_onto_a_full_disk_leaves_the_old_pair_whole(tmp_path, monkeypatch):
+    """The .npz and its .json copy are both written before either is renamed: a disk that
+    fills on the .json (an audit's 44 KB tmpfs) must not leave a new .npz beside the old .json."""
+    import errno
+    import os
+
+    import diva.fileio as fileio
+    from diva.method.features import KeypointGrid
+    from diva.method.model import ValueModel
+    from diva.method.ranking import RankSVM
+
+    features = KeypointGrid()
+
+    def model(weight: float) -> ValueModel:
+        estimator = RankSVM()
+        estimator.coef_ = np.full(features.n_features, weight)  # as a fit leaves it
+        return ValueModel(features, estimator)
+
+    old = model(0.5)
+    path = old.save(tmp_path / "m.npz")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    real_fdopen = os.fdopen
+
+    def fdopen(fd, mode):
+        f = real_fdopen(fd, mode)
+        if f.name != fd or ".m.json." not in os.readlink(f"/proc/self/fd/{fd}"):
+            return f
+
+        class Full:  # the .json's temporary file: the disk fills as it is written
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                f.close()
+
+            def write(self, data):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+        return Full()
+
+    monkeypatch.setattr(fileio.os, "fdopen", fdopen)
+    new = model(-1.0)
+    with pytest.raises(OSError, match="No space left on device: '.*m.json'"):
+        new.save(path)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # no temporary file either
+    np.testing.assert_array_equal(ValueModel.load(path).weights, old.weights)

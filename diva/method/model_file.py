@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from diva.fileio import atomic_write
+from diva.fileio import atomic_write_all
 
 FORMAT = "diva-value-model"
 VERSION = 3
@@ -65,11 +65,13 @@ def checksum(arrays: dict[str, np.ndarray], metadata_text: str) -> str:
 
 
 def write_model_file(path: Path, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
-    """Write the version-3 file atomically, then the readable ``.json`` copy beside it."""
+    """Write the version-3 file and the readable ``.json`` copy beside it, both to temporary
+    files before either replaces its path: a failed write (a full disk) leaves the old
+    pair, never a new ``.npz`` beside an old ``.json``."""
     text = json.dumps(metadata, indent=2)
     members = {**arrays, "metadata": np.array(text), "sha256": np.array(checksum(arrays, text))}
-    atomic_write(path, lambda f: np.savez(f, **members))
-    atomic_write(path.with_suffix(".json"), lambda f: f.write(text.encode()))
+    copy = path.with_suffix(".json")
+    atomic_write_all([(path, lambda f: np.savez(f, **members)), (copy, lambda f: f.write(text.encode()))])
 
 
 def read_model_file(npz: Path, data: bytes | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
