@@ -1201,10 +1201,25 @@ BUGS = [
     (
         "a model's .npz is renamed into place before its .json copy is written",
         "diva/method/model_file.py",
-        "    atomic_write_all([(path, lambda f: np.savez(f, **members)), (copy, lambda f: f.write(text.encode()))])\n",
+        "    atomic_write_all([(path, lambda f: np.savez(f, **members)), "
+        "(copy, lambda f: f.write(text.encode()))])\n",
         "    atomic_write_all([(path, lambda f: np.savez(f, **members))])\n"
         "    atomic_write_all([(copy, lambda f: f.write(text.encode()))])\n",
         "tests/test_logs.py -k old_pair_whole",
+    ),
+    (
+        "diva live and diva ros decide at 2 Hz whatever rate the model was trained at",
+        "diva/cli/common.py",
+        "        return float(trained) if trained is not None else CONTROL_RATE_HZ\n",
+        "        return CONTROL_RATE_HZ\n",
+        "tests/test_live.py -k training_rate",
+    ),
+    (
+        "an error line quotes a value of megabytes whole",
+        "diva/cli/__init__.py",
+        "    if len(line) <= MAX_MESSAGE_CHARS:\n",
+        "    if True:\n",
+        "tests/test_robustness.py -k megabytes",
     ),
 ]
 

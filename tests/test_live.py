@@ -251,3 +251,39 @@ def test_a_video_file_named_as_an_image_sequence_is_refused_before_it_opens(
     assert captured.out == ""  # no decision was made on the other files
     error = captured.err.strip().splitlines()
     assert len(error) == 1 and f"{given}: OpenCV reads '%d' in a file name" in error[0]
+
+
+def test_the_model_keeps_its_training_rate_and_live_decides_at_it(model, camera_frames, tmp_path, capsys):
+    """A model trained at 5 Hz decides at 5 Hz unless told otherwise: 30 s of video give 150
+    decisions, not the default 2 Hz's 60; a --rate other than the model's is warned of."""
+    logs = model.parent / "logs"
+    fast = tmp_path / "fast.npz"
+    assert main(["-q", "train", str(logs), "--rate", "5", "--out", str(fast)]) == 0
+    assert json.loads(fast.with_suffix(".json").read_text())["notes"]["control_rate_hz"] == 5.0
+    video = write_video(tmp_path / "run.mkv", camera_frames, 10.0)  # 30 s
+    capsys.readouterr()
+    assert main(["-q", "live", "--model", str(fast), "--source", str(video)]) == 0
+    captured = capsys.readouterr()
+    assert len(captured.out.splitlines()) == 150
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["-q", "live", "--model", str(fast), "--source", str(video), "--rate", "5"]) == 0
+        assert caught == []
+        assert main(["-q", "live", "--model", str(fast), "--source", str(video), "--rate", "2"]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 150 + 60
+    (said,) = [str(w.message) for w in caught]
+    assert said.startswith("--rate 2 Hz: the model was trained on steps at 5 Hz")
+    # the module's model was trained at the default 2 Hz: no warning at 2 Hz
+    assert json.loads(model.with_suffix(".json").read_text())["notes"]["control_rate_hz"] == 2.0
+
+
+def test_a_model_that_records_no_rate_decides_at_two_hertz(model, camera_frames, tmp_path, capsys):
+    """Models written before their notes kept the rate (or notes edited by hand) keep the
+    default 2 Hz."""
+    old = ValueModel.load(model)
+    path = old.save(tmp_path / "old.npz", notes={"method": "diva"})
+    video = write_video(tmp_path / "run.mkv", camera_frames, 10.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["-q", "live", "--model", str(path), "--source", str(video)]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 60 and caught == []

@@ -752,3 +752,21 @@ def test_an_output_on_a_device_or_a_pipe_is_refused_and_left_as_it_is(tmp_path, 
     err = one_line_error(capsys, "-q", "replay", str(logs), "--model", str(model), "--out", str(fifo))
     assert "is not a regular file" in err and str(fifo) in err
     assert stat.S_ISFIFO(fifo.stat().st_mode)
+
+
+def test_an_error_line_that_quotes_megabytes_is_cut_in_its_middle(tmp_path, capsys, model):
+    """A model whose controller lists 10^6 scales (an audit's) made a 5 MB error line:
+    the line keeps its start, which names the file and the field, and its end."""
+    meta = json.loads(model.with_suffix(".json").read_text())
+    meta["controller"]["scales"] = [0.5] * 200_000  # 1 MB of metadata, within the reader's bound
+    bad = ValueModel.load(model)
+    from diva.method.model_file import write_model_file
+
+    arrays = {
+        "weights": bad.weights,
+        "intercept": np.array(bad.intercept, dtype=np.float64),
+        "grid_shape": np.array(bad.features.grid_shape, dtype=np.int64),
+    }
+    write_model_file(tmp_path / "big.npz", arrays, meta)
+    err = one_line_error(capsys, "-q", "replay", str(tmp_path), "--model", str(tmp_path / "big.npz"))
+    assert len(err) < 1100 and "big.npz" in err and "characters cut" in err, err[:300]

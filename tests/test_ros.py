@@ -224,7 +224,7 @@ def _heard(robot) -> list[dict]:
 
 def test_an_image_of_another_encoding_is_an_error_and_a_zero_twist(ros, models):
     robot = _robot(ros, "--encoding", "16UC1")
-    node = _diva(ros, "ros", "--model", str(models["spin"]), "--rate", "20")
+    node = _diva(ros, "ros", "--model", str(models["spin"]))  # at the model's rate: no warning
     _, err = node.communicate(timeout=60)
     time.sleep(0.5)
     heard = _heard(robot)

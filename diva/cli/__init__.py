@@ -66,10 +66,18 @@ def without_ros_arguments(argv: list[str]) -> list[str]:
     return argv[: command + 1] + [a for a in argv[command + 1 :] if ":=" not in a]
 
 
+MAX_MESSAGE_CHARS = 1000  # an error line's length: a value it quotes is cut in its middle
+
+
 def one_line(message: str) -> str:
     """An error message on one line: a library's multi-line text (a YAML parser's, say)
-    joined with "; "."""
-    return "; ".join(line.strip() for line in message.splitlines() if line.strip())
+    joined with "; ", and at most ``MAX_MESSAGE_CHARS`` long (a model's list of a million
+    scales once made a 5 MB line): its start and its end are kept."""
+    line = "; ".join(part.strip() for part in message.splitlines() if part.strip())
+    if len(line) <= MAX_MESSAGE_CHARS:
+        return line
+    cut = len(line) - (MAX_MESSAGE_CHARS - 200)
+    return f"{line[: MAX_MESSAGE_CHARS - 400]} ... ({cut:,} characters cut) ... {line[-200:]}"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -449,6 +449,34 @@ def check_mp4(target_path: str | None, option: str, inputs: tuple[str, ...] = ()
         raise CommandError(f"{option} {target_path}: an MP4 video ends in .mp4")
 
 
+def decision_rate(given: float | None, model: str) -> float:
+    """The control rate (Hz) a robot loop decides at: ``--rate`` when given, else the rate
+    the model was trained at (``diva train --rate``, kept in its notes), else the default
+    2 Hz. A given rate other than the model's gets a warning: each action then moves the
+    robot by another amount than the steps the value was learned from. A model that cannot
+    be read is left for the loop to refuse."""
+    import warnings
+
+    from diva.method.model_file import ModelFileError, model_path, read_model_file
+    from diva.sources.trajectory import CONTROL_RATE_HZ
+
+    try:
+        trained = read_model_file(model_path(model))[0].get("notes", {}).get("control_rate_hz")
+    except ModelFileError:  # the loop's own load says so (diva ros: with a zero Twist sent first)
+        trained = None
+    if not (isinstance(trained, (int, float)) and not isinstance(trained, bool) and 1e-3 <= trained <= 1e3):
+        trained = None  # a model from before the notes kept it, or notes edited by hand
+    if given is None:
+        return float(trained) if trained is not None else CONTROL_RATE_HZ
+    if trained is not None and abs(given - trained) > 1e-9 * trained:
+        warnings.warn(
+            f"--rate {given:g} Hz: the model was trained on steps at {trained:g} Hz, so each action "
+            "moves the robot by another amount than the steps its value was learned from",
+            stacklevel=2,
+        )
+    return given
+
+
 def warn_blind(blind: int, decisions: int) -> None:
     """One warning when some decisions were blind (every candidate valued the same)."""
     import warnings

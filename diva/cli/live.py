@@ -5,7 +5,16 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from diva.cli.common import CommandError, check_output, model_files, path, positive, rate, warn_blind
+from diva.cli.common import (
+    CommandError,
+    check_output,
+    decision_rate,
+    model_files,
+    path,
+    positive,
+    rate,
+    warn_blind,
+)
 
 
 def add_parser(sub) -> None:
@@ -16,7 +25,12 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--model", required=True, help="a model from 'diva train'")
     p.add_argument("--source", required=True, help="camera index (0), video file or stream URL")
-    p.add_argument("--rate", type=rate, default=CONTROL_RATE_HZ, help="decisions per second (Hz)")
+    p.add_argument(
+        "--rate",
+        type=rate,
+        help="decisions per second (Hz; default: the rate the model was trained at, "
+        f"else {CONTROL_RATE_HZ:g})",
+    )
     p.add_argument("--record", type=path, help="write the decided frames and actions as a log folder")
     p.add_argument("--max-steps", type=positive(int), help="stop after this many decisions")
     p.add_argument("--realtime", action="store_true", help="read a video file at its own speed, as a camera")
@@ -46,6 +60,7 @@ def run(args) -> int:
         raise CommandError(f"--record {args.record}: already exists (give a new log folder)")
     check_output(args.record, "--record", (args.source, *model_files(args.model)))
     controller = DivaController(ValueModel.load(args.model))
+    control_rate = decision_rate(args.rate, args.model)
     capture, is_file = open_source(args.source, args.timeout)
 
     blind = []
@@ -61,7 +76,7 @@ def run(args) -> int:
             capture,
             is_file,
             emit,
-            args.rate,
+            control_rate,
             args.record,
             args.max_steps,
             args.realtime,

@@ -12,6 +12,7 @@ from diva.cli.common import (
     add_layout,
     bounded,
     check_output,
+    decision_rate,
     model_files,
     non_negative,
     path,
@@ -36,7 +37,11 @@ def add_parsers(sub) -> None:
         "--image", default="/camera/image_raw", help="the sensor_msgs/Image or CompressedImage topic"
     )
     p.add_argument("--cmd", default="/cmd_vel", help="the geometry_msgs/Twist topic")
-    p.add_argument("--rate", type=rate, default=2.0, help="decisions per second (Hz)")
+    p.add_argument(
+        "--rate",
+        type=rate,
+        help="decisions per second (Hz; default: the rate the model was trained at, else 2)",
+    )
     p.add_argument(
         "--timeout",
         type=positive(float),
@@ -119,7 +124,8 @@ def run_node(args) -> int:
         raise CommandError(f"--record {args.record}: already exists (give a new log folder)")
     check_output(args.record, "--record", model_files(args.model))
     speeds = Speeds(args.linear, args.angular)
-    settings = NodeSettings(args.image, args.cmd, args.rate, args.timeout, args.fit, args.max_steps)
+    control_rate = decision_rate(args.rate, args.model)
+    settings = NodeSettings(args.image, args.cmd, control_rate, args.timeout, args.fit, args.max_steps)
     blind = []
 
     def emit(decision) -> None:

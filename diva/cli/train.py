@@ -159,7 +159,7 @@ def train_selected(args, trajs) -> int:
     tqdm.monitor_interval = 0  # no monitor thread: the selection forks its workers
 
     request = _request(args)
-    notes = {"logs": [str(p) for p in args.logs]}
+    notes = {"logs": [str(p) for p in args.logs], "control_rate_hz": args.rate}
     out, quiet = args.out, args.quiet
     steps = request.steps(len(trajs))  # no bar when nothing is selected
     with tqdm(total=steps, desc="selection", unit="threshold", disable=quiet or not steps) as bar:
@@ -255,6 +255,7 @@ def train_paper(args, trajs) -> int:
         "pipeline": "paper",
         "logs": [str(p) for p in args.logs],
         "trajectories": len(trajs),
+        "control_rate_hz": args.rate,
     }
     if trained.selection is not None:
         notes["selection"] = {"values": trained.selection.values, "mean_tau": trained.selection.mean_tau}
