@@ -1221,6 +1221,13 @@ BUGS = [
         "    if True:\n",
         "tests/test_robustness.py -k megabytes",
     ),
+    (
+        "a long video is refused by its frames, not its control steps",
+        "diva/sources/trajectory.py",
+        "    if len(stamps_ns) > MAX_SOURCE_FRAMES:\n",
+        "    if len(stamps_ns) > MAX_CONTROL_STEPS:\n",
+        "tests/test_sources.py -k long_video",
+    ),
 ]
 
 

@@ -661,3 +661,23 @@ def test_an_image_folder_decodes_only_the_images_its_control_steps_take(tmp_path
     assert [int(f[0, 0]) for f in trajectory.frames] == [10, 80, 150, 220]
     np.testing.assert_allclose(trajectory.times, [0.0, 0.5, 1.0, 1.5])
     assert trajectory.meta["source_frames"] == 60 and trajectory.meta["source_fps"] == pytest.approx(30.0)
+
+
+def test_a_long_video_is_bounded_by_its_control_steps_not_its_frames():
+    """An audit's 56-minute video at 30 fps (100,500 frames) was refused although at 2 Hz
+    it is 6,700 steps: the bound on a trajectory is its control steps; frames read only
+    for their times have a bound of their own."""
+    from diva.sources.trajectory import MAX_CONTROL_STEPS, MAX_SOURCE_FRAMES, LogError, control_picks
+
+    period = 500_000_000  # 2 Hz
+    stamps = np.arange(150_000, dtype=np.int64) * 33_333_333  # 30 fps, 83 minutes
+    times, picks = control_picks(stamps, period, "long.mp4")
+    steps = int(stamps[-1]) // period + 1  # by hand: every 0.5 s from the first frame to the last
+    assert len(times) == len(picks) == steps == 10_000
+    k = 1234  # the latest frame at or before 617 s: frame floor(617 / (1/30 s)) = 18510
+    assert times[k] == k * period and picks[k] == int(k * period // 33_333_333)
+    slow = np.arange(MAX_CONTROL_STEPS + 1, dtype=np.int64) * 1_000_000_000  # 1 Hz: each frame a step
+    with pytest.raises(LogError, match="100,001 frames, each a control step .*at most 100,000"):
+        control_picks(slow, period, "slow.mp4")
+    with pytest.raises(LogError, match="a source holds at most 10,000,000"):
+        control_picks(np.arange(MAX_SOURCE_FRAMES + 1, dtype=np.int64), period, "huge.mp4")

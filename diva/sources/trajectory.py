@@ -71,6 +71,9 @@ FITS = ("crop", "pad")  # how a frame of another aspect ratio becomes 4:3
 MAX_RATE_HZ = 1000.0  # a control rate above any camera's frame rate only repeats frames
 MIN_RATE_HZ = 0.001  # one control step in 1000 s; a longer period overflows nothing but means nothing
 MAX_CONTROL_STEPS = 100_000  # control steps of one trajectory: 7.7 GB of 320 x 240 frames at most
+# frames of one source read for their times only (a video, a bag's segment, an image folder's
+# steps.csv): 80 MB of int64 stamps, 93 hours at 30 fps; only the frames kept are decoded
+MAX_SOURCE_FRAMES = 100 * MAX_CONTROL_STEPS
 MAX_SPAN_S = 1e8  # seconds a trajectory's frame times may span (three years)
 MAX_FRAME_PIXELS = 40_000_000  # a frame larger than this (about 7300 x 5500) is refused unread
 
@@ -211,11 +214,14 @@ def control_picks(stamps_ns: np.ndarray, period_ns: int, where: str) -> tuple[np
     least 0.9 periods) keeps every frame at its own stamp instead: a log already at the
     control rate, with a clock's jitter, is not thinned or padded by the rule."""
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
-    if len(stamps_ns) > MAX_CONTROL_STEPS:
-        raise LogError(
-            f"{where}: {len(stamps_ns):,} frames; a trajectory holds at most {MAX_CONTROL_STEPS:,}"
-        )
+    if len(stamps_ns) > MAX_SOURCE_FRAMES:
+        raise LogError(f"{where}: {len(stamps_ns):,} frames; a source holds at most {MAX_SOURCE_FRAMES:,}")
     if len(stamps_ns) < 2 or np.median(np.diff(stamps_ns)) >= 0.9 * period_ns:
+        if len(stamps_ns) > MAX_CONTROL_STEPS:  # every frame is a control step of its own
+            raise LogError(
+                f"{where}: {len(stamps_ns):,} frames, each a control step (they come no faster than "
+                f"{1e9 / period_ns:g} Hz); a trajectory holds at most {MAX_CONTROL_STEPS:,}"
+            )
         return stamps_ns.copy(), np.arange(len(stamps_ns))
     span = int(stamps_ns[-1] - stamps_ns[0])
     steps = span // period_ns + 1

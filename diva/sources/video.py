@@ -17,6 +17,7 @@ from diva.fileio import made_public
 from diva.sources.trajectory import (
     CONTROL_RATE_HZ,
     MAX_FRAME_PIXELS,
+    MAX_SOURCE_FRAMES,
     LogError,
     Trajectory,
     check_rate,
@@ -72,6 +73,8 @@ def read_video(
     rate = check_rate(rate)
     check_video_name(path)
     stamps_ns, declared = _frame_times(path)
+    if len(stamps_ns) > MAX_SOURCE_FRAMES:
+        raise LogError(f"{path}: more than {MAX_SOURCE_FRAMES:,} frames; a source holds at most that")
     if len(stamps_ns) == 0:
         raise LogError(
             f"{path}: not a log folder nor a video OpenCV can decode (an unreadable, empty or unknown file)"
@@ -106,6 +109,8 @@ def _frame_times(path: Path) -> tuple[np.ndarray, int]:
         fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
         while capture.grab():
             stamps.append(capture.get(cv2.CAP_PROP_POS_MSEC))
+            if len(stamps) > MAX_SOURCE_FRAMES:  # control_picks refuses it; stop reading here
+                break
     finally:
         capture.release()
     ms = np.asarray(stamps, dtype=np.float64)
