@@ -90,6 +90,24 @@ def write_json(path: Path, data: Any) -> None:
 MAX_JSON_BYTES = 64 * 2**20  # a format-checked JSON file larger than this is refused unread
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object's members, refusing a key given twice (``json`` keeps the last)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            shown = key if len(key) <= 60 else key[:60] + "..."
+            raise ValueError(f"the key {shown!r} is given twice in one object")
+        out[key] = value
+    return out
+
+
+def loads_strict(text: str | bytes) -> Any:
+    """``json.loads`` that refuses an object naming a key twice (a ``ValueError``): of two
+    ``"features"``, Python's json keeps the last without a word, and a model or a log
+    would then be read as something other than what its first reader sees."""
+    return json.loads(text, object_pairs_hook=_unique_keys)
+
+
 def read_format_json(path: Path, fmt: str, version: int | tuple[int, ...], error: type[Exception]) -> dict:
     """Read a JSON object whose 'format' field must match and whose 'version' must be
     ``version`` (or one of them); else ``error`` with a message naming the file and the field.
@@ -99,7 +117,7 @@ def read_format_json(path: Path, fmt: str, version: int | tuple[int, ...], error
     if size > MAX_JSON_BYTES:
         raise error(f"{path}: {size:,} bytes; a {fmt} file of at most {MAX_JSON_BYTES:,} is read")
     try:
-        meta = json.loads(path.read_text())
+        meta = loads_strict(path.read_text())
     except (ValueError, RecursionError) as exc:  # bad JSON or UTF-8, huge integers, nesting
         raise error(f"{path}: not valid JSON ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != fmt:

@@ -1228,6 +1228,20 @@ BUGS = [
         "    if len(stamps_ns) > MAX_CONTROL_STEPS:\n",
         "tests/test_sources.py -k long_video",
     ),
+    (
+        "a JSON key given twice is read as its last",
+        "diva/fileio.py",
+        "        if key in out:\n",
+        "        if False:\n",
+        "tests/test_logs.py -k given_twice",
+    ),
+    (
+        "an image folder's steps.csv naming time_s twice is read by its last column",
+        "diva/sources/images.py",
+        "            if twice:  # DictReader keeps the last of two columns of one name\n",
+        "            if False:\n",
+        "tests/test_logs.py -k given_twice",
+    ),
 ]
 
 

@@ -487,3 +487,25 @@ def test_a_model_saved_onto_a_full_disk_leaves_the_old_pair_whole(tmp_path, monk
         new.save(path)
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # no temporary file either
     np.testing.assert_array_equal(ValueModel.load(path).weights, old.weights)
+
+
+def test_a_key_or_a_column_given_twice_is_refused_not_read_as_its_last(tmp_path, capsys):
+    """Python's json and csv keep the last of two members of one name without a word: a
+    model's second "features", a log's second "source", an image folder's second time_s."""
+    from diva.fileio import loads_strict
+    from diva.method.model_file import ModelFileError, _parse_metadata
+    from diva.sources.images import read_image_folder
+
+    assert loads_strict('{"a": 1, "b": {"a": 2}}') == {"a": 1, "b": {"a": 2}}  # one per object
+    with pytest.raises(ValueError, match="the key 'a' is given twice in one object"):
+        loads_strict('{"b": [{"a": 1, "a": 2}]}')
+    text = '{"format": "diva-value-model", "version": 2, "features": {"threshold": 20}, "features": {}}'
+    with pytest.raises(ModelFileError, match="m.json: not valid JSON .*'features' is given twice"):
+        _parse_metadata(text, tmp_path / "m.json")
+    folder = tmp_path / "images"
+    folder.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(folder / f"{i:03d}.png"), np.full((240, 320), 60 * i, np.uint8))
+    (folder / "steps.csv").write_text("time_s,time_s\n0,0\n0.5,9\n1.0,10\n")
+    with pytest.raises(LogError, match="steps.csv: the header names 'time_s' twice"):
+        read_image_folder(folder)

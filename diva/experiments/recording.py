@@ -20,7 +20,6 @@ And one for the docking task (§5, ``arena.docking``):
 
 from __future__ import annotations
 
-import json
 import math
 import shutil
 import warnings
@@ -34,6 +33,7 @@ from arena.docking import UNDOCK_SPEED_FACTOR, undock_arena, undock_curvature
 from arena.leader import GoAhead
 from arena.sim import Arena
 from diva.experiments.protocol import FOLLOW_PROTOCOLS, MAX_STEPS, RECORD_PROTOCOLS
+from diva.fileio import loads_strict
 from diva.sources.log_folder import TrajectoryWriter
 from diva.sources.runs_folder import debris, folder_lock, is_empty, next_index, replace_folder, staging_folder
 from diva.sources.trajectory import STEP_SECONDS, TRUTH_COLUMNS, LogError, Trajectory
@@ -260,7 +260,7 @@ def _recorded_seeds(folder: Path) -> set[tuple[str, int]]:
     held = set()
     for meta_path in folder.glob("*/meta.json") if folder.exists() else []:
         try:
-            meta = json.loads(meta_path.read_text())
+            meta = loads_strict(meta_path.read_text())
         except (OSError, ValueError, RecursionError) as exc:
             raise LogError(f"{meta_path}: unreadable ({type(exc).__name__}: {exc})") from None
         seed = meta.get("seed") if isinstance(meta, dict) else None

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from diva.fileio import atomic_write_all
+from diva.fileio import atomic_write_all, loads_strict
 
 FORMAT = "diva-value-model"
 VERSION = 3
@@ -147,7 +147,7 @@ def _read_metadata_beside(npz: Path) -> dict[str, Any]:
 
 def _parse_metadata(text: str, source: Path) -> dict[str, Any]:
     try:
-        meta = json.loads(text)
+        meta = loads_strict(text)
     except (ValueError, RecursionError) as exc:  # bad JSON, a 5,000-digit integer, nested too deep
         raise ModelFileError(f"{source}: not valid JSON ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:

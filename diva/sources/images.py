@@ -74,8 +74,12 @@ def _image_times(folder: Path, count: int, fps: float) -> np.ndarray:
     try:
         with open(table, newline="", encoding="utf-8-sig") as f:
             reader = csv.DictReader(f)
-            if "time_s" not in (reader.fieldnames or []):
+            header = reader.fieldnames or []
+            if "time_s" not in header:
                 raise LogError(f"{table}: no column 'time_s' (the images' times in seconds)")
+            twice = sorted({c for c in header if header.count(c) > 1})
+            if twice:  # DictReader keeps the last of two columns of one name
+                raise LogError(f"{table}: the header names {twice[0]!r} twice")
             rows = [
                 row["time_s"] for _, row in zip(range(count + 1), reader, strict=False)
             ]  # count + 1 at most
