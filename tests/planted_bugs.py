@@ -1242,6 +1242,13 @@ BUGS = [
         "            if False:\n",
         "tests/test_logs.py -k given_twice",
     ),
+    (
+        "an image whose size is not in a header it reads is decoded anyway",
+        "diva/sources/images.py",
+        "    if size is None:  # a TIFF, a WebP, ...: OpenCV's own bound is a billion pixels\n",
+        "    if False:\n",
+        "tests/test_robustness.py -k size_is_not_read",
+    ),
 ]
 
 

@@ -770,3 +770,18 @@ def test_an_error_line_that_quotes_megabytes_is_cut_in_its_middle(tmp_path, caps
     write_model_file(tmp_path / "big.npz", arrays, meta)
     err = one_line_error(capsys, "-q", "replay", str(tmp_path), "--model", str(tmp_path / "big.npz"))
     assert len(err) < 1100 and "big.npz" in err and "characters cut" in err, err[:300]
+
+
+def test_an_image_whose_size_is_not_read_before_decoding_is_refused(tmp_path, capsys):
+    """An audit's 279 KB TIFF named f9.png declared 16000 x 12000 pixels (600 MB decoded, and
+    eight decoded at once): only the formats whose header gives the size are decoded."""
+    folder = tmp_path / "images"
+    folder.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(folder / f"f{i}.png"), np.full((240, 320), 50 * i, np.uint8))
+    ok, tiff = cv2.imencode(".tiff", np.zeros((480, 640), np.uint8))
+    assert ok
+    (folder / "f3.png").write_bytes(tiff.tobytes())
+    err = one_line_error(capsys, "-q", "train", str(folder), "--out", str(tmp_path / "m.npz"))
+    assert "f3.png: not a PNG, JPEG, PGM/PPM or BMP image" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["images"]

@@ -132,8 +132,9 @@ def read_image(path: Path, strict: bool, fit: str = "crop") -> tuple[np.ndarray,
 
 
 def decode_image(data: bytes | np.ndarray, where: str) -> np.ndarray:
-    """An encoded image (PNG, JPEG, PGM/PPM, BMP, ...) decoded as it is stored (grey or BGR,
-    8-bit), its width and height read from the header and bounded first."""
+    """An encoded image (PNG, JPEG, PGM/PPM or BMP) decoded as it is stored (grey or BGR,
+    8-bit), its width and height read from the header and bounded first; another format is
+    refused, since its size could only be known by decoding it."""
     data = np.frombuffer(data, dtype=np.uint8) if isinstance(data, (bytes, bytearray)) else np.asarray(data)
     if data.size == 0:
         raise LogError(f"{where}: an empty image (no bytes)")
@@ -141,6 +142,11 @@ def decode_image(data: bytes | np.ndarray, where: str) -> np.ndarray:
     size = _jpeg_size(memoryview(np.ascontiguousarray(data))) if jpeg else header_size(data[:65536].tobytes())
     if jpeg and size is None:
         raise LogError(f"{where}: a JPEG without a frame header (no size before its data): corrupt")
+    if size is None:  # a TIFF, a WebP, ...: OpenCV's own bound is a billion pixels
+        raise LogError(
+            f"{where}: not a PNG, JPEG, PGM/PPM or BMP image (the formats whose size is read, and "
+            "bounded, before they are decoded)"
+        )
     _check_complete(data, jpeg, where)
     if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
         raise LogError(
@@ -176,7 +182,7 @@ def _check_complete(data: np.ndarray, jpeg: bool, where: str) -> None:
 
 def header_size(head: bytes) -> tuple[int, int] | None:
     """(width, height) from the first bytes of a PNG, JPEG, PGM/PPM or BMP file; None for
-    another format (OpenCV's own limit then applies)."""
+    another format or a header cut short."""
     if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) >= 24:
         return struct.unpack(">II", head[16:24])
     if head[:2] == b"BM" and len(head) >= 26:
