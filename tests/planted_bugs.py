@@ -1249,6 +1249,13 @@ BUGS = [
         "    if False:\n",
         "tests/test_robustness.py -k size_is_not_read",
     ),
+    (
+        "an infinite --margin, speed or time passes the parser",
+        "diva/cli/common.py",
+        '        if value != value or value in (float("inf"), float("-inf")):  # a speed, a margin, a time\n',
+        "        if False:\n",
+        "tests/test_robustness.py -k not_finite",
+    ),
 ]
 
 

@@ -785,3 +785,28 @@ def test_an_image_whose_size_is_not_read_before_decoding_is_refused(tmp_path, ca
     err = one_line_error(capsys, "-q", "train", str(folder), "--out", str(tmp_path / "m.npz"))
     assert "f3.png: not a PNG, JPEG, PGM/PPM or BMP image" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["images"]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["replay", "LOGS", "--model", "MODEL", "--margin", "inf"],
+        ["run", "--model", "MODEL", "--margin", "nan"],
+        ["ros", "--model", "MODEL", "--linear", "inf"],
+        ["live", "--model", "MODEL", "--source", "0", "--timeout", "inf"],
+        ["train", "LOGS", "--out", "OUT", "--fps", "inf"],
+    ],
+)
+def test_a_number_that_is_not_finite_is_refused_by_the_parser_before_any_log_is_read(
+    tmp_path, capsys, logs, model, args
+):
+    """An audit's --margin inf was refused only after every log was read, in words that named
+    no option; an infinite speed would have been sent to a robot."""
+    given = [
+        str(logs) if a == "LOGS" else str(model) if a == "MODEL" else str(tmp_path / "o") if a == "OUT" else a
+        for a in args
+    ]
+    err = one_line_error(capsys, "-q", *given)
+    option = args[-2]
+    assert f"argument {option}: must be a finite number, got {args[-1]}" in err
+    assert list(tmp_path.iterdir()) == []

@@ -190,7 +190,7 @@ def test_a_camera_that_never_publishes_is_named_and_the_robot_held_at_zero(ros, 
         ("--image", "camera image", "--image 'camera image' is not a legal ROS topic name"),
         ("--cmd", "cmd vel", "--cmd 'cmd vel' is not a legal ROS topic name"),
         ("--cmd", "/a//b", "--cmd '/a//b' is not a legal ROS topic name"),
-        ("--timeout", "inf", "--timeout must be a number of seconds in (0, 60], got inf"),
+        ("--timeout", "inf", "argument --timeout: must be a finite number, got inf (see 'diva ros --help')"),
         ("--timeout", "1e300", "--timeout must be a number of seconds in (0, 60], got 1e+300"),
     ],
 )

@@ -82,13 +82,15 @@ class SubcommandAdder:
 # argument types
 # --------------------------------------------------------------------------------------------
 def number(kind, positive: bool):
-    """An argparse type: a number of ``kind`` that is positive, or else non-negative."""
+    """An argparse type: a finite number of ``kind`` that is positive, or else non-negative."""
 
     def parse(text: str):
         try:
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if value != value or value in (float("inf"), float("-inf")):  # a speed, a margin, a time
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
         if not (value > 0 if positive else value >= 0):
             raise argparse.ArgumentTypeError(f"must be {'positive' if positive else '>= 0'}, got {text}")
         return value
