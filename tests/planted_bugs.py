@@ -1256,6 +1256,27 @@ BUGS = [
         "        if False:\n",
         "tests/test_robustness.py -k not_finite",
     ),
+    (
+        "diva live reads a typo in a file name as a stream that cannot be opened",
+        "diva/robot/live.py",
+        '    if not (is_file or device or source.isdigit() or "://" in source):\n',
+        "    if False:\n",
+        "tests/test_live.py -k unreadable",
+    ),
+    (
+        "an action column's bad value is not given the action codes",
+        "diva/sources/log_folder.py",
+        '            codes = f" (actions are {listed})" if "action" in name else ""\n',
+        '            codes = ""\n',
+        "tests/test_logs.py -k not_a_code",
+    ),
+    (
+        "a source whose frames are each a step is said to be read at the control rate",
+        "diva/cli/common.py",
+        "    slower = rates and kept == frames and rates[len(rates) // 2] < 0.9 * rate\n",
+        "    slower = False\n",
+        "tests/test_sources.py -k english",
+    ),
 ]
 
 

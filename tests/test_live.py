@@ -180,6 +180,14 @@ def test_unreadable_sources_are_one_line_errors(model, tmp_path, capsys):
             err
             == f"diva live: error: {source}: the {what} cannot be opened (not a video OpenCV can decode?)\n"
         )
+    missing = tmp_path / "nonexist.mp4"  # a typo: said at once, not "cannot be opened"
+    assert main(["-q", "live", "--model", str(model), "--source", str(missing)]) == 2
+    assert capsys.readouterr().err == (
+        f"diva live: error: {missing}: no such file (nor a camera index such as 0, nor a URL)\n"
+    )
+    if os.path.exists("/dev/null"):  # a character device is a camera's kind of path (/dev/video0)
+        assert main(["-q", "live", "--model", str(model), "--source", "/dev/null"]) == 2
+        assert "/dev/null: the camera cannot be opened" in capsys.readouterr().err
 
 
 def test_ctrl_c_stops_cleanly_and_keeps_the_record(model, camera_frames, tmp_path):

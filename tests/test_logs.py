@@ -509,3 +509,15 @@ def test_a_key_or_a_column_given_twice_is_refused_not_read_as_its_last(tmp_path,
     (folder / "steps.csv").write_text("time_s,time_s\n0,0\n0.5,9\n1.0,10\n")
     with pytest.raises(LogError, match="steps.csv: the header names 'time_s' twice"):
         read_image_folder(folder)
+
+
+def test_an_action_that_is_not_a_code_is_named_with_the_codes(tmp_path):
+    """An audit's action column of JUMP said only "'JUMP' is not an integer"."""
+    from diva.sources.log_folder import _columns, read_steps
+
+    path = tmp_path / "steps.csv"
+    path.write_text("t,action,time_s\n0,0,0.0\n1,JUMP,0.5\n")
+    with pytest.raises(LogError) as caught:
+        _columns(path, *read_steps(path, 10))
+    said = str(caught.value)
+    assert "column 'action' at row 1: 'JUMP' is not an integer (actions are 0 AHEAD, 1 RIGHT, 2 LEFT" in said

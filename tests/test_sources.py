@@ -681,3 +681,26 @@ def test_a_long_video_is_bounded_by_its_control_steps_not_its_frames():
         control_picks(slow, period, "slow.mp4")
     with pytest.raises(LogError, match="a source holds at most 10,000,000"):
         control_picks(np.arange(MAX_SOURCE_FRAMES + 1, dtype=np.int64), period, "huge.mp4")
+
+
+def test_the_source_line_says_when_every_frame_is_a_step_and_counts_in_english():
+    """An audit's 30 fps video at --rate 1000 was "240 steps at 1000 Hz": its frames come
+    slower, so each is a step; and one run of one frame is not "1 runs, 1 frames"."""
+    from diva.cli.common import describe_source
+    from diva.sources.trajectory import Trajectory
+
+    def run(steps: int, meta: dict) -> Trajectory:
+        return Trajectory(np.zeros((steps, 240, 320), np.uint8), np.zeros(steps, int), meta=meta)
+
+    video = {"source_frames": 240, "source_fps": 30.0}
+    every = describe_source("v.mp4", [run(240, video)], 1000.0)
+    assert (
+        every
+        == "v.mp4: 1 run, 240 frames at 30 fps -> 240 steps, one a frame (they come slower than 1000 Hz)"
+    )
+    assert (
+        describe_source("v.mp4", [run(16, video)], 2.0)
+        == "v.mp4: 1 run, 240 frames at 30 fps -> 16 steps at 2 Hz"
+    )
+    one = describe_source("f", [run(1, {})], 2.0)
+    assert one == "f: 1 run, 1 frame with no times (one a control step) -> 1 step at 2 Hz"

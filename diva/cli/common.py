@@ -255,14 +255,22 @@ def check_distinct_sources(paths: list[str]) -> None:
         seen.append((where, given))
 
 
+def counted(n: int, word: str) -> str:
+    """``1 run``, ``2 runs``."""
+    return f"{n:,} {word}{'' if n == 1 else 's'}"
+
+
 def describe_source(path: str, trajs: list, rate: float) -> str:
-    """``PATH: N runs, F frames at X fps -> S steps at R Hz``."""
+    """``PATH: N runs, F frames at X fps -> S steps at R Hz``; frames that come no faster
+    than the rate are each a step of their own, and it says so."""
     frames = sum(t.meta.get("source_frames", len(t)) for t in trajs)
     rates = sorted(t.meta["source_fps"] for t in trajs if t.meta.get("source_fps"))
     fps = f"at {rates[len(rates) // 2]:.3g} fps" if rates else "with no times (one a control step)"
     kept = sum(len(t) for t in trajs)
-    runs = f"{len(trajs)} run{'s' if len(trajs) != 1 else ''}"
-    return f"{path}: {runs}, {frames} frames {fps} -> {kept} steps at {rate:g} Hz"
+    slower = rates and kept == frames and rates[len(rates) // 2] < 0.9 * rate
+    at = f", one a frame (they come slower than {rate:g} Hz)" if slower else f" at {rate:g} Hz"
+    runs, seen = counted(len(trajs), "run"), counted(frames, "frame")
+    return f"{path}: {runs}, {seen} {fps} -> {counted(kept, 'step')}{at}"
 
 
 def check_output(

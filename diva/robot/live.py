@@ -12,6 +12,7 @@ folder, so live runs become training data.
 from __future__ import annotations
 
 import os
+import stat
 import threading
 import time
 from collections.abc import Callable
@@ -60,20 +61,24 @@ class Decision:
 
 
 def open_source(source: str, timeout: float = 10.0) -> tuple[Any, bool]:
-    """A ``cv2.VideoCapture`` for a camera index ("0"), a video file or a URL, and whether
-    it is a file (whose frames carry their own time). A LogError names what cannot open,
+    """A ``cv2.VideoCapture`` for a camera index ("0") or device ("/dev/video0"), a video
+    file or a URL, and whether it is a file (whose frames carry their own time). A path that
+    does not exist is refused at once; a LogError names what cannot open,
     within ``timeout`` seconds for a stream (FFmpeg's open and read timeouts). The open
     runs in a thread of its own and this one waits in short steps, so that Ctrl-C stops
     the wait at once (OpenCV holds the thread that opens a silent stream)."""
-    is_file = os.path.exists(source)
+    device = os.path.exists(source) and stat.S_ISCHR(os.stat(source).st_mode)  # /dev/video0
+    is_file = os.path.exists(source) and not device
     if is_file and not os.path.isfile(source):
-        raise LogError(f"{source}: not a regular file (a pipe, a socket, a device?)")
+        raise LogError(f"{source}: not a regular file nor a camera device (a pipe, a socket?)")
+    if not (is_file or device or source.isdigit() or "://" in source):
+        raise LogError(f"{source}: no such file (nor a camera index such as 0, nor a URL)")
     if is_file:
         check_video_name(source)
     done: dict[str, Any] = {}
 
     def open_it() -> None:
-        if not is_file and source.isdigit():
+        if source.isdigit():
             done["capture"] = cv2.VideoCapture(int(source))
             return
         ms = int(timeout * 1000)
@@ -87,7 +92,7 @@ def open_source(source: str, timeout: float = 10.0) -> tuple[Any, bool]:
         opener.join(0.1)  # KeyboardInterrupt is raised here, between the short waits
     capture = done.get("capture")
     if capture is None or not capture.isOpened():
-        what = "video file" if is_file else "camera" if source.isdigit() else "stream"
+        what = "video file" if is_file else "camera" if source.isdigit() or device else "stream"
         if capture is None:  # still opening at the deadline
             raise LogError(f"{source}: the {what} did not open within {timeout:g} s (--timeout)")
         raise LogError(f"{source}: the {what} cannot be opened (not a video OpenCV can decode?)")
