@@ -810,3 +810,20 @@ def test_a_number_that_is_not_finite_is_refused_by_the_parser_before_any_log_is_
     option = args[-2]
     assert f"argument {option}: must be a finite number, got {args[-1]}" in err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["train", "LOGS", "--out", "OUT", "--noisy-frames", ""],
+        ["replay", "LOGS", "--model", ""],
+        ["run", "--model", "", "--episodes", "1"],
+        ["live", "--model", "MODEL", "--source", ""],
+    ],
+)
+def test_an_empty_path_is_refused_not_taken_as_none_given(tmp_path, capsys, logs, model, args):
+    """An audit's --noisy-frames "" trained the shipped pipeline instead of the lesion, rc 0."""
+    names = {"LOGS": str(logs), "MODEL": str(model), "OUT": str(tmp_path / "m.npz")}
+    err = one_line_error(capsys, "-q", *[names.get(a, a) for a in args])
+    assert f"argument {args[args.index('') - 1]}: an empty path" in err
+    assert list(tmp_path.iterdir()) == []

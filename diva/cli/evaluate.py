@@ -35,7 +35,7 @@ def _add_arguments(p, name: str, default_out: str) -> None:
     from diva.experiments.protocol import EVAL_MAX_STEPS, MAX_STEPS
 
     p.add_argument("--out", type=path, default=default_out, help=f"output folder (default: {default_out})")
-    p.add_argument("--logs", help="reuse go-ahead logs instead of recording them")
+    p.add_argument("--logs", type=path, help="reuse go-ahead logs instead of recording them")
     p.add_argument(
         "--trajectories", type=bounded(2, MAX_TRAJECTORIES), default=11, help="runs of each protocol"
     )

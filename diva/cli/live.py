@@ -23,8 +23,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "live", help="drive from a camera, video or stream: one JSON decision per line on stdout"
     )
-    p.add_argument("--model", required=True, help="a model from 'diva train'")
-    p.add_argument("--source", required=True, help="camera index (0), video file or stream URL")
+    p.add_argument("--model", required=True, type=path, help="a model from 'diva train'")
+    p.add_argument("--source", required=True, type=path, help="camera index (0), video file or stream URL")
     p.add_argument(
         "--rate",
         type=rate,

@@ -32,7 +32,7 @@ def add_parsers(sub) -> None:
         help="a ROS 1 node: camera frames in, geometry_msgs/Twist out, at the control rate",
         parents=[speeds],
     )
-    p.add_argument("--model", required=True, help="a model from 'diva train'")
+    p.add_argument("--model", required=True, type=path, help="a model from 'diva train'")
     p.add_argument(
         "--image", default="/camera/image_raw", help="the sensor_msgs/Image or CompressedImage topic"
     )

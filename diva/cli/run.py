@@ -39,7 +39,7 @@ def add_parser(sub) -> None:
         default="diva",
         help="DiVA (a --model), the naive GoAhead, random actions, or the Oracle (reads the ground truth)",
     )
-    p.add_argument("--model", help="a model from 'diva train' (for --controller diva)")
+    p.add_argument("--model", type=path, help="a model from 'diva train' (for --controller diva)")
     p.add_argument(
         "--actions",
         choices=tuple(ACTION_SETS),

@@ -105,6 +105,7 @@ def _add_paper_options(p) -> None:
     )
     group.add_argument(
         "--noisy-frames",
+        type=path,
         help="NOISY lesion with your own irrelevant frames (an image folder; implies --paper)",
     )
     group.add_argument("--seed", type=non_negative(int), default=0, help="seed of the NOISY lesion's views")
