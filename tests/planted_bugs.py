@@ -1277,6 +1277,13 @@ BUGS = [
         "    slower = False\n",
         "tests/test_sources.py -k english",
     ),
+    (
+        "an empty --noisy-frames is taken as none given",
+        "diva/cli/train.py",
+        '        "--noisy-frames",\n        type=path,\n',
+        '        "--noisy-frames",\n',
+        "tests/test_robustness.py -k empty_path",
+    ),
 ]
 
 
