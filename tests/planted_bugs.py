@@ -1284,6 +1284,13 @@ BUGS = [
         '        "--noisy-frames",\n',
         "tests/test_robustness.py -k empty_path",
     ),
+    (
+        "runs shorter than any measured train without a word",
+        "diva/method/pipeline.py",
+        "        if median >= SHORT_RUN_STEPS:\n",
+        "        if True:\n",
+        "tests/test_pipeline.py -k shorter_than",
+    ),
 ]
 
 

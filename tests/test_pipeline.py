@@ -134,3 +134,24 @@ def test_a_value_peaking_past_the_runs_start_warns_only_a_model_that_can_stop():
     assert trained("paper", (3, 18, 0, 40, 27)).stops_short() is None  # it cannot stop
     assert trained("speed", (0, 1, 2, 30, 40)).stops_short() is None  # most runs peak at the start
     assert trained("speed", (0, 30, 3, 2)).stops_short() is None  # half is not most
+
+
+def test_runs_shorter_than_any_measured_are_said_to_be(logs):
+    """An audit's four clips of 2 steps each trained without a word: the lab measured runs
+    of 128 steps only; the advice names the median length and the measured one."""
+    import json
+    from pathlib import Path
+
+    from diva.method.pipeline import MEASURED_RUN_STEPS, SHORT_RUN_STEPS
+    from diva.sources.read import read_trajectories
+
+    curve = json.loads((Path(__file__).parents[1] / "benchmarks/results/runs_recorded.json").read_text())
+    assert curve["frames_per_run"] == MEASURED_RUN_STEPS == 4 * SHORT_RUN_STEPS  # what the lab measured
+    long_enough = TrainedPipeline(None, None, None, ALL_GIVEN, 4, 0.0, (), (200, 31, 40, 33))
+    assert long_enough.short_runs() is None  # median 36.5 steps
+    short = TrainedPipeline(None, None, None, ALL_GIVEN, 4, 0.0, (), (2, 2, 3, 40))
+    assert short.short_runs().startswith("the runs are 2 control steps long (the median)")
+    assert f"runs of {MEASURED_RUN_STEPS} steps" in short.short_runs()
+    runs = read_trajectories([logs])[:2]  # 12 steps each
+    trained = train_pipeline(runs, TrainingRequest("speed", 120, 1e-6, False))
+    assert trained.run_steps == (12, 12) and "the runs are 12 control steps long" in trained.short_runs()

@@ -175,8 +175,9 @@ def train_selected(args, trajs) -> int:
     print(f"{trained.summary()}; saved {saved} and {saved.with_suffix('.json')}")
     if trained.selection is not None and not quiet:
         _explain(trained.selection.best.accuracy, trained.selection.actions)
-    if trained.more_runs() is not None and not quiet:
-        print(trained.more_runs(), file=sys.stderr)
+    for advice in (trained.more_runs(), trained.short_runs()):
+        if advice is not None and not quiet:
+            print(advice, file=sys.stderr)
     _warn_if_blind(trained.model, trained.blind_share)
     _warn_if_it_stops_short(trained.stops_short())
     return 0

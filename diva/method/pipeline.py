@@ -20,6 +20,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from arena.actions import ACTION_SETS
 from diva.method.features import BLOCKS
 from diva.method.model import ValueModel
@@ -43,6 +45,10 @@ from diva.method.training_data import Run
 # 81-88 %; 4 is the smallest measured, so fewer are untested (tests/test_pipeline.py checks
 # it against benchmarks/results/runs_recorded.json).
 KNEE_RUNS = 4
+# The runs of every measurement in the simulated lab were 128 control steps long; runs
+# under a quarter of that (16 s at 2 Hz) were never measured, and diva train says so.
+MEASURED_RUN_STEPS = 128
+SHORT_RUN_STEPS = MEASURED_RUN_STEPS // 4
 ALL_GIVEN = "every setting was given"
 ONE_RUN = "one run: nothing could be held out"
 
@@ -114,7 +120,8 @@ class TrainedPipeline:
     model: the fitted model; settings: its settings; selection: the selection that chose
     them (None when none ran); not_selected: why none ran (None when one did); runs: the
     number of runs fitted on; blind_share: the share of their frames without a keypoint;
-    peak_frames: the frame at which the value peaks in each run (0 = its first).
+    peak_frames: the frame at which the value peaks in each run (0 = its first);
+    run_steps: each run's control steps.
     """
 
     model: ValueModel
@@ -124,6 +131,7 @@ class TrainedPipeline:
     runs: int
     blind_share: float
     peak_frames: tuple[int, ...] = ()
+    run_steps: tuple[int, ...] = ()
 
     def notes(self) -> dict:
         """The model file's notes on how it was trained (without the logs' names)."""
@@ -147,6 +155,21 @@ class TrainedPipeline:
             f"followed the leader nearly as long as on the most runs measured, and fewer were not "
             f"measured (benchmarks/results/runs_recorded.json); recording {KNEE_RUNS - self.runs} "
             f"more may help"
+        )
+
+    def short_runs(self) -> str | None:
+        """Advice when the runs are shorter than any measured (median under
+        ``SHORT_RUN_STEPS`` control steps), else None."""
+        if not self.run_steps:
+            return None
+        median = int(np.median(self.run_steps))
+        if median >= SHORT_RUN_STEPS:
+            return None
+        return (
+            f"the runs are {median} control step{'s' if median != 1 else ''} long (the median); in the "
+            f"simulated lab every model was measured on runs of {MEASURED_RUN_STEPS} steps, and runs "
+            f"under {SHORT_RUN_STEPS} were not measured: record longer runs (each as the robot drifts "
+            "away from the leader) if the model follows poorly"
         )
 
     def stops_short(self, start_frames: int = SelectionGrid.start_frames) -> str | None:
@@ -200,12 +223,13 @@ def train_pipeline(
     selection = select_pipeline(runs, request.actions, request.grid(), progress, workers)
     best = selection.best
     chosen = Settings(selection.actions, best.threshold, best.C, best.wrap, best.scales)
-    return TrainedPipeline(
-        selection.model, chosen, selection, None, len(runs), selection.blind_share, selection.peak_frames
-    )
+    lengths = tuple(len(run) for run in runs)
+    blind, peaks = selection.blind_share, selection.peak_frames
+    return TrainedPipeline(selection.model, chosen, selection, None, len(runs), blind, peaks, lengths)
 
 
 def _fitted(runs: list[Run], settings: Settings, grid: SelectionGrid, why: str) -> TrainedPipeline:
     model, X = fit_settings(runs, settings, grid)
     peaks = value_peaks(model, X, [len(run) for run in runs])
-    return TrainedPipeline(model, settings, None, why, len(runs), keypointless_share(X), peaks)
+    lengths = tuple(len(run) for run in runs)
+    return TrainedPipeline(model, settings, None, why, len(runs), keypointless_share(X), peaks, lengths)
