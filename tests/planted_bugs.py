@@ -1291,6 +1291,14 @@ BUGS = [
         "        if True:\n",
         "tests/test_pipeline.py -k shorter_than",
     ),
+    (
+        "a bag's lone control steps are warned of one line each",
+        "diva/sources/ros_bags.py",
+        "            lone.append(k)\n            continue\n",
+        '            warnings.warn(f"{where}: segment {k} spans one control step; skipped", stacklevel=2)\n'
+        "            continue\n",
+        "tests/test_sources.py -k lone_steps",
+    ),
 ]
 
 

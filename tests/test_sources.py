@@ -120,6 +120,16 @@ def test_gaps_in_the_stamps_split_trajectories_and_lone_steps_are_skipped(tmp_pa
     assert [[int(f[0, 0]) for f in t.frames] for t in trajs] == [[0, 1, 2, 3], [4, 5, 6]]
     assert [t.meta["segment"] for t in trajs] == [0, 1]
     assert len(ros_bags.read_bag(bag, gap=20.0)) == 1  # a longer gap joins them
+    # seven lone frames, 10 s apart after the runs: one warning naming five and the count
+    lone = [30.0 + 10 * k for k in range(7)]
+    more = [np.full((240, 320), 9 + k, dtype=np.uint8) for k in range(7)]
+    stamped = [BASE_NS + int(s * 1e9) for s in seconds + lone]
+    bag = write_bag(tmp_path / "lone.bag", {"/cam": (frames + more, stamped)})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ros_bags.read_bag(bag)
+    said = [str(w.message) for w in caught if "control step" in str(w.message)]
+    assert said == [f"{bag} topic /cam: segments 2, 3, 4, 5, 6 and 3 more span one control step; skipped"]
 
 
 def test_a_clock_that_starts_again_starts_a_new_run(tmp_path):

@@ -95,15 +95,19 @@ def read_bag(
         wanted = {int(order[i]) for _, picks, _ in segments for i in picks}
         frames = dict(_decode(reader, connection, wanted, where, strict, fit))
     warn_resized(where, [size for _, size in frames.values() if size], stacklevel=2)
-    trajectories = []
+    trajectories, lone = [], []
     for k, (times_ns, picks, n_frames) in enumerate(segments):
         if len(picks) < 2:
-            warnings.warn(f"{where}: segment {k} spans one control step; skipped", stacklevel=2)
+            lone.append(k)
             continue
         stack = np.stack([frames[int(order[i])][0] for i in picks])
         meta = {"source": "real", "origin": str(path), "topic": connection.topic, "rate_hz": rate}
         meta.update(segment=k, source_frames=n_frames, source_fps=_fps(stamps[order]))
         trajectories.append(Trajectory(stack, np.zeros(len(stack), dtype=int), times_ns * 1e-9, meta=meta))
+    if lone:  # one warning, however many (an audit's bag with 38 restarts gave 38 lines)
+        named = ", ".join(str(k) for k in lone[:5]) + (f" and {len(lone) - 5} more" if len(lone) > 5 else "")
+        which = f"segment {named} spans" if len(lone) == 1 else f"segments {named} span"
+        warnings.warn(f"{where}: {which} one control step; skipped", stacklevel=2)
     if not trajectories:
         raise LogError(f"{where}: no segment spans two control steps at {rate:g} Hz")
     return trajectories
