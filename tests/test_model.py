@@ -461,3 +461,20 @@ def test_a_model_written_before_the_rooms_loads_and_decides_as_it_did():
     np.testing.assert_allclose(
         controller.last_values, [0.01793210194236727, 0.13289383948643796, -0.004722957674511789], rtol=1e-12
     )
+
+
+def test_weights_of_the_wrong_length_and_a_wrong_grid_are_named_apart(tmp_path):
+    """An audit's model cut to 100 weights said "(100,) for grid (60, 80), but the feature
+    settings give (60, 80)": the count a grid needs is what the message must give."""
+    path = saved(tmp_path, block=16)  # a 15 x 20 grid: 300 weights
+    rewrite(path, weights=np.zeros(100))
+    with pytest.raises(
+        ModelFileError, match=r"field 'weights' has shape \(100,\); a grid of 15 x 20 needs \(300,\)"
+    ):
+        ValueModel.load(path)
+    path = saved(tmp_path / "g", block=16)
+    rewrite(path, grid_shape=np.array([60, 80]))
+    with pytest.raises(
+        ModelFileError, match=r"field 'grid_shape' is \(60, 80\), but the feature settings give \(15, 20\)"
+    ):
+        ValueModel.load(path)

@@ -210,10 +210,15 @@ def _weights_of(arrays: dict, features: KeypointGrid, meta: dict, npz: Path, sou
     weights = np.asarray(arrays["weights"], dtype=np.float64)
     intercept = float(arrays["intercept"])
     grid_shape = tuple(int(v) for v in arrays["grid_shape"])
-    if grid_shape != features.grid_shape or weights.shape != (features.n_features,):
+    if grid_shape != features.grid_shape:
         raise ModelFileError(
-            f"{npz}: field 'weights' has shape {weights.shape} for grid {grid_shape}, but the "
-            f"feature settings give {features.grid_shape}"
+            f"{npz}: field 'grid_shape' is {grid_shape}, but the feature settings give {features.grid_shape}"
+        )
+    if weights.shape != (features.n_features,):
+        rows, columns = features.grid_shape
+        raise ModelFileError(
+            f"{npz}: field 'weights' has shape {weights.shape}; a grid of {rows} x {columns} needs "
+            f"({features.n_features},) (a file cut short or edited?)"
         )
     if "n_weights" in meta and (type(meta["n_weights"]) is not int or meta["n_weights"] != len(weights)):
         raise ModelFileError(
