@@ -34,7 +34,9 @@ def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
 def atomic_write_all(files: list[tuple[Path, Callable[[IO[bytes]], Any]]]) -> None:
     """:func:`atomic_write` for files that belong together (a model's ``.npz`` and its
     ``.json`` copy): every one is written to its temporary file before any is renamed, so
-    a write that fails (a full disk) leaves all of them as they were."""
+    a write that fails (a full disk, a folder that refuses files) leaves all of them as they
+    were. The renames then follow one another: only a rename that fails, or an interrupt
+    between two, can leave the first file new and the next one old."""
     written: list[tuple[str, Path]] = []
     try:
         for path, write in files:
@@ -46,9 +48,9 @@ def atomic_write_all(files: list[tuple[Path, Callable[[IO[bytes]], Any]]]) -> No
             try:
                 with os.fdopen(fd, "wb") as f:
                     write(f)
+                made_public(tmp)
             except OSError as exc:
                 raise _naming(exc, path) from None
-            made_public(tmp)
         for tmp, path in written:
             try:
                 os.replace(tmp, path)

@@ -1021,7 +1021,7 @@ BUGS = [
     (
         "an image cut short is left to its decoder",
         "diva/sources/images.py",
-        "    _check_complete(data, jpeg, where)\n",
+        "    _check_complete(data, jpeg, where)  # a PNG cut before its size is said to be cut short\n",
         "",
         "tests/test_robustness.py -k cut_short",
     ),
@@ -1298,6 +1298,41 @@ BUGS = [
         '            warnings.warn(f"{where}: segment {k} spans one control step; skipped", stacklevel=2)\n'
         "            continue\n",
         "tests/test_sources.py -k lone_steps",
+    ),
+    (
+        "a grid pickled before its settings were read-only loads without them",
+        "diva/method/features.py",
+        '                state[f"_{name}"] = state.pop(name)\n',
+        "                pass\n",
+        "tests/test_features.py -k pickled_before",
+    ),
+    (
+        "the rate's reader takes a model's notes to be an object",
+        "diva/cli/common.py",
+        '    trained = notes.get("control_rate_hz") if isinstance(notes, dict) else None\n',
+        '    trained = (notes or {}).get("control_rate_hz")\n',
+        "tests/test_robustness.py -k notes_are_not",
+    ),
+    (
+        "an empty positional log path is read as this folder",
+        "diva/cli/replay.py",
+        '    p.add_argument("logs", nargs="+", type=path, help=LOGS_HELP)\n',
+        '    p.add_argument("logs", nargs="+", help=LOGS_HELP)\n',
+        "tests/test_robustness.py -k empty_positional",
+    ),
+    (
+        "a model trained on frames slower than --rate records --rate",
+        "diva/cli/train.py",
+        "    if len(gaps) == 0 or 1.0 / float(np.median(gaps)) >= 0.9 * rate:\n",
+        "    if True:\n",
+        "tests/test_live.py -k slower_than_the_rate",
+    ),
+    (
+        "a video file named with digits is opened as a camera",
+        "diva/robot/live.py",
+        "        if source.isdigit() and not is_file:  # a file named 0 is a file\n",
+        "        if source.isdigit():\n",
+        "tests/test_live.py -k digits",
     ),
 ]
 

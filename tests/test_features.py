@@ -264,7 +264,6 @@ def test_transform_takes_one_frame_with_its_channel_axis_as_a_stack_of_one():
     [
         ({"detector": "fast", "threshold": 256}, r"fast threshold must be an integer in \[1, 255\], got 256"),
         ({"detector": "hessian", "threshold": 100_001}, r"hessian threshold .* \[1, 100000\], got 100001"),
-        ({"detector": "sift", "threshold": 200}, "sift takes no threshold"),
         ({"detector": "fast", "threshold": True}, "got True"),
     ],
 )
@@ -279,3 +278,26 @@ def test_a_hessian_threshold_above_255_is_opencvs_usual_range_and_prunes():
     low, high = KeypointGrid("hessian", 4, 100), KeypointGrid("hessian", 4, 400)
     assert high.threshold == 400
     assert 0 < high(frame).sum() < low(frame).sum()
+
+
+def test_a_grid_pickled_before_its_settings_were_read_only_still_loads():
+    """An object pickled before (its settings in detector, block, threshold and grid_shape)
+    by multiprocessing or a cache: the same grid, the same counts."""
+    import copy
+    import pickle
+
+    grid = KeypointGrid("fast", 16, 60)
+    old = object.__new__(KeypointGrid)
+    old.__dict__.update({"detector": "fast", "block": 16, "threshold": 60, "grid_shape": (15, 20)})
+    again = pickle.loads(pickle.dumps(old))  # __getstate__ of the old dict, __setstate__ of today's
+    assert again == grid and again.grid_shape == (15, 20)
+    frame = textured_blob(160)
+    np.testing.assert_array_equal(again(frame), grid(frame))
+    np.testing.assert_array_equal(copy.deepcopy(grid)(frame), grid(frame))
+
+
+def test_a_sift_grid_keeps_the_threshold_a_saved_model_records():
+    """sift ignores its threshold; a model saved with one (diva train once took --threshold 40
+    with --detector sift) must still load; diva train refuses one now."""
+    frame = textured_blob(160)
+    np.testing.assert_array_equal(KeypointGrid("sift", 4, 40)(frame), KeypointGrid("sift", 4, 20)(frame))

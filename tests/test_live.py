@@ -262,27 +262,28 @@ def test_a_video_file_named_as_an_image_sequence_is_refused_before_it_opens(
 
 
 def test_the_model_keeps_its_training_rate_and_live_decides_at_it(model, camera_frames, tmp_path, capsys):
-    """A model trained at 5 Hz decides at 5 Hz unless told otherwise: 30 s of video give 150
-    decisions, not the default 2 Hz's 60; a --rate other than the model's is warned of."""
-    logs = model.parent / "logs"
-    fast = tmp_path / "fast.npz"
-    assert main(["-q", "train", str(logs), "--rate", "5", "--out", str(fast)]) == 0
-    assert json.loads(fast.with_suffix(".json").read_text())["notes"]["control_rate_hz"] == 5.0
+    """A model trained at 5 Hz (on 10 fps video) decides at 5 Hz unless told otherwise: 30 s
+    of video give 150 decisions, not the default 2 Hz's 60; another --rate is warned of."""
     video = write_video(tmp_path / "run.mkv", camera_frames, 10.0)  # 30 s
+    fast = tmp_path / "fast.npz"
+    assert main(["-q", "train", str(video), "--rate", "5", "--out", str(fast)]) == 0
+    assert json.loads(fast.with_suffix(".json").read_text())["notes"]["control_rate_hz"] == 5.0
     capsys.readouterr()
-    assert main(["-q", "live", "--model", str(fast), "--source", str(video)]) == 0
-    captured = capsys.readouterr()
-    assert len(captured.out.splitlines()) == 150
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        assert main(["-q", "live", "--model", str(fast), "--source", str(video)]) == 0
         assert main(["-q", "live", "--model", str(fast), "--source", str(video), "--rate", "5"]) == 0
-        assert caught == []
+        assert [str(w.message) for w in caught if "--rate" in str(w.message)] == []
         assert main(["-q", "live", "--model", str(fast), "--source", str(video), "--rate", "2"]) == 0
-    assert len(capsys.readouterr().out.splitlines()) == 150 + 60
-    (said,) = [str(w.message) for w in caught]
+    assert len(capsys.readouterr().out.splitlines()) == 150 + 150 + 60
+    (said,) = [str(w.message) for w in caught if "--rate" in str(w.message)]
     assert said.startswith("--rate 2 Hz: the model was trained on steps at 5 Hz")
-    # the module's model was trained at the default 2 Hz: no warning at 2 Hz
+    # the module's model was trained on 2 Hz log folders at the default rate
     assert json.loads(model.with_suffix(".json").read_text())["notes"]["control_rate_hz"] == 2.0
+    # log folders at 2 Hz read at --rate 5 keep their frames, one a step: 2 Hz steps
+    slow = tmp_path / "slow.npz"
+    assert main(["-q", "train", str(model.parent / "logs"), "--rate", "5", "--out", str(slow)]) == 0
+    assert json.loads(slow.with_suffix(".json").read_text())["notes"]["control_rate_hz"] == 2.0
 
 
 def test_a_model_that_records_no_rate_decides_at_two_hertz(model, camera_frames, tmp_path, capsys):
@@ -295,3 +296,28 @@ def test_a_model_that_records_no_rate_decides_at_two_hertz(model, camera_frames,
         warnings.simplefilter("always")
         assert main(["-q", "live", "--model", str(path), "--source", str(video)]) == 0
     assert len(capsys.readouterr().out.splitlines()) == 60 and caught == []
+
+
+def test_a_model_trained_on_frames_slower_than_the_rate_keeps_their_rate():
+    """A 1 fps video at --rate 2 is one frame a step, 1 s apart: the model's rate is 1 Hz."""
+    from diva.cli.train import step_rate
+    from diva.sources.trajectory import Trajectory
+
+    def run(times):
+        return Trajectory(
+            np.zeros((len(times), 240, 320), np.uint8), np.zeros(len(times), int), np.array(times)
+        )
+
+    assert step_rate([run([0.0, 1.0, 2.0, 3.0]), run([0.0, 1.0])], 2.0) == 1.0
+    assert step_rate([run([0.0, 0.5, 1.0])], 2.0) == 2.0  # at the rate: the rate as given
+    assert step_rate([run([0.0, 0.52, 1.04])], 2.0) == 2.0  # a clock's jitter is not another rate
+    assert step_rate([run([0.0])], 5.0) == 5.0  # no interval to measure
+
+
+def test_a_video_named_with_digits_is_a_file_not_a_camera(
+    model, camera_frames, tmp_path, capsys, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    write_video(tmp_path / "0.mkv", camera_frames[:40], 10.0).rename(tmp_path / "0")  # 4 s
+    assert main(["-q", "live", "--model", str(model), "--source", "0"]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 8

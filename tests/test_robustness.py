@@ -827,3 +827,51 @@ def test_an_empty_path_is_refused_not_taken_as_none_given(tmp_path, capsys, logs
     err = one_line_error(capsys, "-q", *[names.get(a, a) for a in args])
     assert f"argument {args[args.index('') - 1]}: an empty path" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_model_whose_notes_are_not_an_object_runs_at_the_default_rate(tmp_path, capsys, model):
+    """ValueModel.load takes any notes; the rate's reader must too (a traceback in diva ros
+    would come before its zero Twist)."""
+    from diva.cli.common import decision_rate
+    from diva.method.model_file import write_model_file
+
+    loaded = ValueModel.load(model)
+    meta = json.loads(model.with_suffix(".json").read_text())
+    arrays = {
+        "weights": loaded.weights,
+        "intercept": np.array(loaded.intercept, dtype=np.float64),
+        "grid_shape": np.array(loaded.features.grid_shape, dtype=np.int64),
+    }
+    for notes in (None, "x", [1], {"control_rate_hz": "5"}, {"control_rate_hz": 1e9}):
+        path = tmp_path / "m.npz"
+        write_model_file(path, arrays, {**meta, "notes": notes})
+        ValueModel.load(path)  # the loader takes it
+        assert decision_rate(None, str(path)) == 2.0
+    assert decision_rate(None, str(tmp_path / "missing.npz")) == 2.0  # the loop's load says why
+
+
+def test_an_empty_positional_log_path_is_refused_not_read_as_this_folder(
+    tmp_path, capsys, logs, model, monkeypatch
+):
+    monkeypatch.chdir(logs / "traj_000")  # "" is "." to pathlib: this run
+    for args in (
+        ["train", "", "--out", str(tmp_path / "m.npz")],
+        ["replay", "", "--model", str(model)],
+        ["export", "", "--video", str(tmp_path / "v.mkv")],
+    ):
+        assert "an empty path" in one_line_error(capsys, "-q", *args)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_rerun_replaces_a_large_run_json_and_an_empty_file(tmp_path):
+    """A run of 100,000 episodes writes more than 1 MiB of JSON: still a run's JSON to its
+    rerun; an empty file (a failed "> out.csv") holds nothing to lose."""
+    from diva.cli.common import check_output, first_line_starts, json_object_with
+
+    big = tmp_path / "run.json"
+    big.write_text(json.dumps({"controller": "DiVA", "actions": "speed", "steps": [123.456789] * 100_000}))
+    assert big.stat().st_size > 1 << 20
+    check_output(str(big), "--json", (), ("a run's JSON", json_object_with("controller", "actions")))
+    empty = tmp_path / "out.csv"
+    empty.write_bytes(b"")
+    check_output(str(empty), "--out", (), ("a replay's CSV", first_line_starts("trajectory,t,action,")))

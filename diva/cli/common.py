@@ -311,9 +311,10 @@ def check_output(
 
 
 def _is_one(path: Path, recognise: Callable[[Path], bool]) -> bool:
-    """``recognise(path)``, False where the file cannot be read."""
+    """``recognise(path)``, False where the file cannot be read; an empty file (what a failed
+    ``> out.csv`` leaves) holds nothing to lose."""
     try:
-        return bool(recognise(path))
+        return path.stat().st_size == 0 or bool(recognise(path))
     except (OSError, ValueError, UnicodeDecodeError):
         return False
 
@@ -329,12 +330,14 @@ def first_line_starts(prefix: str) -> Callable[[Path], bool]:
 
 
 def json_object_with(*keys: str) -> Callable[[Path], bool]:
-    """Whether a file is a JSON object (at most 1 MiB) that has all of ``keys``."""
+    """Whether a file is a JSON object (at most ``MAX_JSON_BYTES``) that has all of ``keys``."""
 
     def recognise(path: Path) -> bool:
         import json
 
-        if path.stat().st_size > 1 << 20:
+        from diva.fileio import MAX_JSON_BYTES
+
+        if path.stat().st_size > MAX_JSON_BYTES:
             return False
         data = json.loads(path.read_bytes())
         return isinstance(data, dict) and all(k in data for k in keys)
@@ -452,7 +455,7 @@ def write_mp4(path: Path, frames: list, fps: float | None = None) -> None:
 
 def check_mp4(target_path: str | None, option: str, inputs: tuple[str, ...] = ()) -> None:
     """``check_output`` for an MP4, which must end in .mp4 and replaces only an MP4 that diva
-    wrote (mp4v), never a camera's footage."""
+    wrote (mp4v; FFmpeg's mpeg4 writers code them alike), never a camera's H.264 or H.265."""
     ours = ("an MP4 that diva wrote (mp4v)", video_coded_as("mp4v", "FMP4"))
     check_output(target_path, option, inputs, ours)
     if target_path is not None and Path(target_path).suffix.lower() != MP4:
@@ -468,13 +471,18 @@ def decision_rate(given: float | None, model: str) -> float:
     import warnings
 
     from diva.method.model_file import ModelFileError, model_path, read_model_file
-    from diva.sources.trajectory import CONTROL_RATE_HZ
+    from diva.sources.trajectory import CONTROL_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
 
     try:
-        trained = read_model_file(model_path(model))[0].get("notes", {}).get("control_rate_hz")
+        notes = read_model_file(model_path(model))[0].get("notes")
     except ModelFileError:  # the loop's own load says so (diva ros: with a zero Twist sent first)
-        trained = None
-    if not (isinstance(trained, (int, float)) and not isinstance(trained, bool) and 1e-3 <= trained <= 1e3):
+        notes = None
+    trained = notes.get("control_rate_hz") if isinstance(notes, dict) else None
+    if not (
+        isinstance(trained, (int, float))
+        and not isinstance(trained, bool)
+        and MIN_RATE_HZ <= trained <= MAX_RATE_HZ
+    ):
         trained = None  # a model from before the notes kept it, or notes edited by hand
     if given is None:
         return float(trained) if trained is not None else CONTROL_RATE_HZ

@@ -9,7 +9,7 @@ def add_parser(sub, sources) -> None:
     p = sub.add_parser(
         "export", help="write logs as a Minari dataset (offline RL) or a lossless video", parents=[sources]
     )
-    p.add_argument("logs", nargs="+", help=LOGS_HELP)
+    p.add_argument("logs", nargs="+", type=path, help=LOGS_HELP)
     p.add_argument("--video", type=path, help="write one run's frames as a lossless video (.mkv, .avi)")
     p.add_argument(
         "--minari",

@@ -24,7 +24,7 @@ def add_parser(sub, sources) -> None:
     p = sub.add_parser(
         "replay", help="run a controller offline over logs, frame by frame (CSV)", parents=[sources]
     )
-    p.add_argument("logs", nargs="+", help=LOGS_HELP)
+    p.add_argument("logs", nargs="+", type=path, help=LOGS_HELP)
     p.add_argument("--model", required=True, type=path, help="a model from 'diva train'")
     p.add_argument("--mode", choices=MODES, help="override the model's controller mode")
     p.add_argument("--margin", type=non_negative(float), help="override the model's margin")

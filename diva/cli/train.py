@@ -26,7 +26,7 @@ def add_parser(sub, sources) -> None:
         help="learn a value model from logs (sim or real); every setting chosen from the logs alone",
         parents=[sources],
     )
-    p.add_argument("logs", nargs="+", help=LOGS_HELP)
+    p.add_argument("logs", nargs="+", type=path, help=LOGS_HELP)
     p.add_argument(
         "--out",
         required=True,
@@ -126,6 +126,19 @@ def run(args) -> int:
     return train_selected(args, trajs)
 
 
+def step_rate(trajs: list, rate: float) -> float:
+    """The rate (Hz) of the control steps trained on: ``rate``, unless the frames came slower
+    than it, each then a step of its own (a 1 fps video at --rate 2 is 1 s a step): the
+    median of the steps' intervals then says it."""
+    import numpy as np
+
+    gaps = np.concatenate([np.diff(t.times) for t in trajs if len(t) > 1] or [np.zeros(0)])
+    gaps = gaps[gaps > 0]
+    if len(gaps) == 0 or 1.0 / float(np.median(gaps)) >= 0.9 * rate:
+        return float(rate)
+    return float(f"{1.0 / float(np.median(gaps)):.6g}")
+
+
 def _check_threshold(detector: str, threshold: int | None) -> None:
     """Refuse a ``--threshold`` the detector does not take, before any log is read."""
     from diva.method.features import MAX_THRESHOLDS
@@ -160,7 +173,7 @@ def train_selected(args, trajs) -> int:
     tqdm.monitor_interval = 0  # no monitor thread: the selection forks its workers
 
     request = _request(args)
-    notes = {"logs": [str(p) for p in args.logs], "control_rate_hz": args.rate}
+    notes = {"logs": [str(p) for p in args.logs], "control_rate_hz": step_rate(trajs, args.rate)}
     out, quiet = args.out, args.quiet
     steps = request.steps(len(trajs))  # no bar when nothing is selected
     with tqdm(total=steps, desc="selection", unit="threshold", disable=quiet or not steps) as bar:
@@ -257,7 +270,7 @@ def train_paper(args, trajs) -> int:
         "pipeline": "paper",
         "logs": [str(p) for p in args.logs],
         "trajectories": len(trajs),
-        "control_rate_hz": args.rate,
+        "control_rate_hz": step_rate(trajs, args.rate),
     }
     if trained.selection is not None:
         notes["selection"] = {"values": trained.selection.values, "mean_tau": trained.selection.mean_tau}

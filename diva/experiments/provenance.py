@@ -120,7 +120,9 @@ class Provenance:
         self.end_wall, self.end_cpu, self.end_steal = time.perf_counter(), cpu_seconds(), steal_seconds()
 
     def record(self) -> dict:
-        """commit, diva's version, cores, cpu, wall_s, cpu_s, steal_s (None where unknown)."""
+        """commit, diva's version, cores (the machine's) and usable_cores (this process's
+        affinity: a container's cpuset may allow fewer), cpu, wall_s, cpu_s, steal_s (None
+        where unknown)."""
         if not hasattr(self, "end_wall"):
             self.__exit__()
         steal = None
@@ -130,6 +132,7 @@ class Provenance:
             "commit": self.commit,
             "version": __version__,
             "cores": os.cpu_count(),
+            "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
             "cpu": cpu_model(),
             "wall_s": round(self.end_wall - self.start_wall, 1),
             "cpu_s": round(self.end_cpu - self.start_cpu, 1),

@@ -30,8 +30,8 @@ DETECTORS = ("fast", "orb", "sift", "hessian")
 # a detector's threshold when none is given: FAST's and ORB's 20, SURF's hessianThreshold 100
 DEFAULT_THRESHOLDS = {"fast": 20, "orb": 20, "sift": 20, "hessian": 100}
 # FAST's and ORB's thresholds are differences of 8-bit intensities; SURF's hessianThreshold
-# a determinant of filter responses (OpenCV's examples use 300 to 500); SIFT has none (its
-# default is recorded so that saved models keep their format)
+# a determinant of filter responses (OpenCV's examples use 300 to 500); SIFT ignores it (a
+# saved model records the one it was given; diva train refuses one for sift)
 MAX_THRESHOLDS = {"fast": 255, "orb": 255, "sift": 255, "hessian": 100_000}
 BLOCKS = (1, 2, 4, 16)
 FRAME_SHAPE = (240, 320)
@@ -57,8 +57,6 @@ class KeypointGrid:
         whole = isinstance(threshold, (int, np.integer)) and not isinstance(threshold, bool)
         if not (whole and 1 <= threshold <= most):
             raise ValueError(f"{detector} threshold must be an integer in [1, {most}], got {threshold!r}")
-        if detector == "sift" and threshold != DEFAULT_THRESHOLDS["sift"]:
-            raise ValueError(f"sift takes no threshold (it finds keypoints over scales), got {threshold!r}")
         self._detector = detector
         self._block = int(block)
         self._threshold = int(threshold)
@@ -89,6 +87,11 @@ class KeypointGrid:
         return {k: v for k, v in self.__dict__.items() if k != "_impl"}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        state.pop("grid_shape", None)  # a property now; objects pickled before kept it
+        for name in ("detector", "block", "threshold"):  # their fields before they were read-only
+            if name in state:
+                state[f"_{name}"] = state.pop(name)
         self.__dict__.update(state)
         self._impl = self._make_detector()
 

@@ -142,12 +142,12 @@ def decode_image(data: bytes | np.ndarray, where: str) -> np.ndarray:
     size = _jpeg_size(memoryview(np.ascontiguousarray(data))) if jpeg else header_size(data[:65536].tobytes())
     if jpeg and size is None:
         raise LogError(f"{where}: a JPEG without a frame header (no size before its data): corrupt")
+    _check_complete(data, jpeg, where)  # a PNG cut before its size is said to be cut short
     if size is None:  # a TIFF, a WebP, ...: OpenCV's own bound is a billion pixels
         raise LogError(
             f"{where}: not a PNG, JPEG, PGM/PPM or BMP image (the formats whose size is read, and "
             "bounded, before they are decoded)"
         )
-    _check_complete(data, jpeg, where)
     if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
         raise LogError(
             f"{where}: the image's header gives {size[0]}x{size[1]} pixels; "
