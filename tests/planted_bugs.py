@@ -1266,14 +1266,14 @@ BUGS = [
     (
         "an action column's bad value is not given the action codes",
         "diva/sources/log_folder.py",
-        '            codes = f" (actions are {listed})" if "action" in name else ""\n',
+        '            codes = f" (actions are {action_codes()})" if "action" in name else ""\n',
         '            codes = ""\n',
         "tests/test_logs.py -k not_a_code",
     ),
     (
         "a source whose frames are each a step is said to be read at the control rate",
         "diva/cli/common.py",
-        "    slower = rates and kept == frames and rates[len(rates) // 2] < 0.9 * rate\n",
+        "    slower = rates and kept == frames and rates[len(rates) // 2] < EVERY_FRAME_SHARE * rate\n",
         "    slower = False\n",
         "tests/test_sources.py -k english",
     ),
@@ -1323,7 +1323,7 @@ BUGS = [
     (
         "a model trained on frames slower than --rate records --rate",
         "diva/cli/train.py",
-        "    if len(gaps) == 0 or 1.0 / float(np.median(gaps)) >= 0.9 * rate:\n",
+        "    if len(gaps) == 0 or 1.0 / float(np.median(gaps)) >= EVERY_FRAME_SHARE * rate:\n",
         "    if True:\n",
         "tests/test_live.py -k slower_than_the_rate",
     ),

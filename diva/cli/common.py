@@ -263,11 +263,13 @@ def counted(n: int, word: str) -> str:
 def describe_source(path: str, trajs: list, rate: float) -> str:
     """``PATH: N runs, F frames at X fps -> S steps at R Hz``; frames that come no faster
     than the rate are each a step of their own, and it says so."""
+    from diva.sources.trajectory import EVERY_FRAME_SHARE
+
     frames = sum(t.meta.get("source_frames", len(t)) for t in trajs)
     rates = sorted(t.meta["source_fps"] for t in trajs if t.meta.get("source_fps"))
     fps = f"at {rates[len(rates) // 2]:.3g} fps" if rates else "with no times (one a control step)"
     kept = sum(len(t) for t in trajs)
-    slower = rates and kept == frames and rates[len(rates) // 2] < 0.9 * rate
+    slower = rates and kept == frames and rates[len(rates) // 2] < EVERY_FRAME_SHARE * rate
     at = f", one a frame (they come slower than {rate:g} Hz)" if slower else f" at {rate:g} Hz"
     runs, seen = counted(len(trajs), "run"), counted(frames, "frame")
     return f"{path}: {runs}, {seen} {fps} -> {counted(kept, 'step')}{at}"
@@ -471,19 +473,17 @@ def decision_rate(given: float | None, model: str) -> float:
     import warnings
 
     from diva.method.model_file import ModelFileError, model_path, read_model_file
-    from diva.sources.trajectory import CONTROL_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
+    from diva.sources.trajectory import CONTROL_RATE_HZ, check_rate
 
     try:
         notes = read_model_file(model_path(model))[0].get("notes")
     except ModelFileError:  # the loop's own load says so (diva ros: with a zero Twist sent first)
         notes = None
     trained = notes.get("control_rate_hz") if isinstance(notes, dict) else None
-    if not (
-        isinstance(trained, (int, float))
-        and not isinstance(trained, bool)
-        and MIN_RATE_HZ <= trained <= MAX_RATE_HZ
-    ):
-        trained = None  # a model from before the notes kept it, or notes edited by hand
+    try:  # None: a model from before the notes kept it, or notes edited by hand
+        trained = None if isinstance(trained, bool) else check_rate(trained)
+    except ValueError:
+        trained = None
     if given is None:
         return float(trained) if trained is not None else CONTROL_RATE_HZ
     if trained is not None and abs(given - trained) > 1e-9 * trained:

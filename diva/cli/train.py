@@ -132,9 +132,11 @@ def step_rate(trajs: list, rate: float) -> float:
     median of the steps' intervals then says it."""
     import numpy as np
 
+    from diva.sources.trajectory import EVERY_FRAME_SHARE
+
     gaps = np.concatenate([np.diff(t.times) for t in trajs if len(t) > 1] or [np.zeros(0)])
     gaps = gaps[gaps > 0]
-    if len(gaps) == 0 or 1.0 / float(np.median(gaps)) >= 0.9 * rate:
+    if len(gaps) == 0 or 1.0 / float(np.median(gaps)) >= EVERY_FRAME_SHARE * rate:
         return float(rate)
     return float(f"{1.0 / float(np.median(gaps)):.6g}")
 

@@ -83,10 +83,7 @@ def open_source(source: str, timeout: float = 10.0) -> tuple[Any, bool]:
             return
         ms = int(timeout * 1000)
         params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms]
-        # a file by its absolute path: OpenCV reads a name of digits ("0") as a camera
-        done["capture"] = cv2.VideoCapture(
-            os.path.abspath(source) if is_file else source, cv2.CAP_ANY, params
-        )
+        done["capture"] = cv2.VideoCapture(source, cv2.CAP_ANY, params)
 
     opener = threading.Thread(target=open_it, daemon=True)
     opener.start()

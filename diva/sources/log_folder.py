@@ -35,6 +35,7 @@ from diva.sources.trajectory import (
     TRUTH_COLUMNS,
     LogError,
     Trajectory,
+    action_codes,
     check_columns,
     csv_number,
     json_default,
@@ -232,8 +233,7 @@ def _columns(steps_path: Path, header: list[str], rows: list[list[str]]):
             out[name] = np.array([cast(r[k]) for r in rows])
         except (TypeError, ValueError, OverflowError) as exc:
             row = next(i for i, r in enumerate(rows) if not _parses(cast, r[k]))
-            listed = ", ".join(f"{a.value} {a.name}" for a in Action)
-            codes = f" (actions are {listed})" if "action" in name else ""
+            codes = f" (actions are {action_codes()})" if "action" in name else ""
             raise LogError(f"{steps_path}: column {name!r} at row {row}: {exc}{codes}") from None
     if not np.array_equal(out["t"], np.arange(len(rows))):
         raise LogError(f"{steps_path}: column 't' must count 0, 1, 2, ...")

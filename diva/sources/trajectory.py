@@ -70,6 +70,9 @@ class Trajectory:
 FITS = ("crop", "pad")  # how a frame of another aspect ratio becomes 4:3
 MAX_RATE_HZ = 1000.0  # a control rate above any camera's frame rate only repeats frames
 MIN_RATE_HZ = 0.001  # one control step in 1000 s; a longer period overflows nothing but means nothing
+# frames whose median interval is at least this share of a control period are each a step
+# of their own, at their own stamps (control_picks); describe_source and diva train read it
+EVERY_FRAME_SHARE = 0.9
 MAX_CONTROL_STEPS = 100_000  # control steps of one trajectory: 7.7 GB of 320 x 240 frames at most
 # frames of one source read for their times only (a video, a bag's segment, an image folder's
 # steps.csv): 80 MB of int64 stamps, 93 hours at 30 fps; only the frames kept are decoded
@@ -180,15 +183,16 @@ def check_columns(
         if not ok.all():
             row = int(np.flatnonzero(~ok)[0])
             value = values[row].item()
-            allowed = (
-                f" (actions are {', '.join(f'{a.value} {a.name}' for a in Action)})"
-                if "action" in column
-                else ""
-            )
+            allowed = f" (actions are {action_codes()})" if "action" in column else ""
             raise LogError(f"{where}: column {column!r} out of range at row {row}: {value!r}{allowed}")
     if (np.diff(times) < 0).any():
         row = int(np.flatnonzero(np.diff(times) < 0)[0]) + 1
         raise LogError(f"{where}: column 'time_s' goes back in time at row {row}")
+
+
+def action_codes() -> str:
+    """Every action's code and name, as errors list them: "0 AHEAD, 1 RIGHT, ..."."""
+    return ", ".join(f"{a.value} {a.name}" for a in Action)
 
 
 def csv_number(text: str) -> float:
@@ -216,7 +220,7 @@ def control_picks(stamps_ns: np.ndarray, period_ns: int, where: str) -> tuple[np
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
     if len(stamps_ns) > MAX_SOURCE_FRAMES:
         raise LogError(f"{where}: {len(stamps_ns):,} frames; a source holds at most {MAX_SOURCE_FRAMES:,}")
-    if len(stamps_ns) < 2 or np.median(np.diff(stamps_ns)) >= 0.9 * period_ns:
+    if len(stamps_ns) < 2 or np.median(np.diff(stamps_ns)) >= EVERY_FRAME_SHARE * period_ns:
         if len(stamps_ns) > MAX_CONTROL_STEPS:  # every frame is a control step of its own
             raise LogError(
                 f"{where}: {len(stamps_ns):,} frames, each a control step (they come no faster than "
