@@ -50,6 +50,13 @@ class Decision:
     def blind(self) -> bool:
         return is_blind(list(self.values.values()))
 
+    @classmethod
+    def of(cls, controller: DivaController, t: int, time_s: float, action: Action) -> Decision:
+        """Decision ``t`` at ``time_s`` (s): ``action``, which ``controller`` has just
+        chosen, with the values it gave each of its actions."""
+        values = {a.name: float(v) for a, v in zip(controller.actions, controller.last_values, strict=True)}
+        return cls(t, time_s, action, values)
+
     def as_json(self) -> dict[str, Any]:
         return {
             "t": self.t,
@@ -161,10 +168,7 @@ def run_live(
                 fitted = True
                 warn_fitted(f"frame {frames_read - 1}", note)
             action = controller.act(grey)
-            values = {
-                a.name: float(v) for a, v in zip(controller.actions, controller.last_values, strict=True)
-            }
-            emit(Decision(decided, now, action, values))
+            emit(Decision.of(controller, decided, now, action))
             if writer is not None:
                 writer.append(grey, int(action), now)
             decided += 1

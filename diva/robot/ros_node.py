@@ -281,10 +281,7 @@ class DriveLoop:
             seen = count
             action = controller.act(frame)
             self._send(*speeds.of(action))
-            values = {
-                a.name: float(v) for a, v in zip(controller.actions, controller.last_values, strict=True)
-            }
-            emit(Decision(decided, self.clock() - start, action, values))
+            emit(Decision.of(controller, decided, self.clock() - start, action))
             if writer is not None:
                 writer.append(frame, int(action), self.clock() - start)
             decided += 1
