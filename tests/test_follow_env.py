@@ -419,3 +419,21 @@ def test_sb3_subproc_vec_env_with_the_module_qualified_id():
             assert rewards[i] == reward and infos[i]["follow_steps"] == alone_info["follow_steps"]
     finally:
         envs.close()
+
+
+def test_closing_one_human_env_leaves_another_drawing(monkeypatch):
+    """pygame has one display per process, and a closed env quits it: another env in human
+    mode (Gymnasium's check_env makes and closes one beside the env it checks) opens it again
+    on its next draw instead of failing on a dead surface."""
+    pygame = pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
+    kept, closed = (gym.make("DiVAFollow-v0", render_mode="human") for _ in range(2))
+    for env in (kept, closed):
+        env.unwrapped.metadata = {**env.unwrapped.metadata, "render_fps": 1000}  # do not sleep in tests
+        env.reset(seed=0)
+    closed.close()
+    assert pygame.display.get_surface() is None
+    kept.step(Action.AHEAD)  # was: pygame.error: display Surface quit
+    assert pygame.display.get_surface() is not None
+    kept.close()
