@@ -42,6 +42,7 @@ class SB3VecEnv(VecEnv):
         self.venv = venv
         self.render_mode = venv.render_mode
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        self.metadata = {**self.metadata, "render_fps": venv.metadata["render_fps"]}  # as DummyVecEnv's
         self._actions: np.ndarray | None = None
 
     def reset(self) -> np.ndarray:
@@ -110,7 +111,14 @@ class SB3VecEnv(VecEnv):
         return [self.venv.call_at([i], method_name, *method_args, **method_kwargs)[0] for i in chosen]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]  # the arenas are bare envs
+        """The arenas are bare envs, but the vector env keeps their time limit: for
+        ``TimeLimit`` (or a class it derives from) the answer is whether there is one, as
+        ``DummyVecEnv`` answers for ``gymnasium.make``'s envs; for any other wrapper
+        (``Monitor``: use ``VecMonitor``), False."""
+        limited = self.venv.max_episode_steps is not None and issubclass(
+            gym.wrappers.TimeLimit, wrapper_class
+        )
+        return [limited for _ in self._get_indices(indices)]
 
 
 def make_sb3_vec_env(env_id: str, n_envs: int = 1, seed: int | None = None, **kwargs: Any) -> SB3VecEnv:

@@ -117,7 +117,9 @@ class ArenaVectorEnv(VectorEnv):
             )
         self.render_mode = render_mode
         self.workers = min(_count("workers", workers, 1024, 0), self.num_envs - 1)
-        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        # the single env's frame rate, as SyncVectorEnv copies it (videos and HumanRendering read it)
+        fps = self.env_class.metadata["render_fps"]
+        self.metadata = {**self.metadata, "render_fps": fps, "autoreset_mode": self.autoreset_mode}
         if not isinstance(copy, (bool, np.bool_)):
             raise ValueError(f"copy must be True or False, got {copy!r}")
         self.copy = bool(copy)
@@ -265,7 +267,7 @@ class ArenaVectorEnv(VectorEnv):
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,):
             raise ValueError(f"actions must have shape ({self.num_envs},), got {actions.shape}")
-        self._check_actions(actions)
+        actions = self._check_actions(actions)
         if self._shards is None:
             entries = self._step_entries(actions)
         else:
@@ -278,17 +280,18 @@ class ArenaVectorEnv(VectorEnv):
             self._batched(entries),
         )
 
-    def _check_actions(self, actions: np.ndarray) -> None:
+    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
         """Every arena's action, checked before any arena steps: a bad one leaves them all
-        as they were (and one for an arena about to be reset is refused too)."""
+        as they were (and one for an arena about to be reset is refused too). Returns them
+        as int64; any array the single env's ``Discrete`` space contains element by element
+        is taken (an object array of ints, as ``SyncVectorEnv`` takes it)."""
         space = self.single_action_space
-        inside = actions.dtype.kind in "iu" and (0 <= actions).all() and (actions < space.n).all()
-        if inside:
-            return
-        i = next(k for k, a in enumerate(actions.tolist()) if not (type(a) is int and 0 <= a < space.n))
-        raise ValueError(
-            f"arena {i}: action {actions.tolist()[i]!r} is not in {space} ({self._action_names})"
-        )
+        if actions.dtype.kind in "iu" and (0 <= actions).all() and (actions < space.n).all():
+            return actions.astype(np.int64, copy=False)
+        for i, action in enumerate(actions.tolist()):
+            if isinstance(action, (bool, np.bool_)) or not space.contains(action):
+                raise ValueError(f"arena {i}: action {action!r} is not in {space} ({self._action_names})")
+        return np.array([int(a) for a in actions.tolist()], dtype=np.int64)
 
     def _step_entries(self, actions: np.ndarray) -> list[tuple[int, dict]]:
         """Step every arena of this process; the infos to batch as (arena, info) pairs, in
@@ -367,6 +370,18 @@ class ArenaVectorEnv(VectorEnv):
             if name == "reset":  # as in SyncVectorEnv, whose TimeLimit wrapper restarts its count
                 self._elapsed[i] = 0
         return tuple(results)
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:
+        """Each arena env's ``np_random_seed`` (the seed of its last seeded reset; -1 before
+        any), as ``SyncVectorEnv`` gives them."""
+        return self.get_attr("np_random_seed")
+
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """Each arena env's ``np_random``, the Generator its episodes draw from (a copy, from a
+        worker process), as ``SyncVectorEnv`` gives them."""
+        return self.get_attr("np_random")
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
         """Each arena env's attribute ``name``, in arena order; a method is called, as

@@ -276,6 +276,54 @@ def test_the_sb3_adapter_gives_what_dummy_vec_env_gives(workers):
     theirs.close()
 
 
+@pytest.mark.parametrize(("env_id", "workers"), [(diva_gym.ENV_ID, 0), (diva_gym.DOCK_ENV_ID, 1)])
+def test_metadata_and_seeds_are_what_sync_vector_env_and_dummy_vec_env_give(env_id, workers):
+    """The frame rate (videos, HumanRendering) and the arenas' seeds, as Gymnasium's and SB3's
+    own vector envs give them for the same single envs."""
+    pytest.importorskip("stable_baselines3")
+    from gymnasium.wrappers import TimeLimit
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecVideoRecorder
+
+    from diva_gym.sb3 import make_sb3_vec_env
+
+    ours = gym.make_vec(env_id, num_envs=2, render_mode="rgb_array", workers=workers)
+    sync = gym.make_vec(env_id, num_envs=2, vectorization_mode="sync", render_mode="rgb_array")
+    assert ours.metadata["render_fps"] == sync.metadata["render_fps"] == 2
+    shown = gym.make_vec(env_id, num_envs=1, render_mode="rgb_array")
+    gym.wrappers.vector.HumanRendering(shown).close()  # refused without a render_fps
+    ours.reset(seed=40)
+    sync.reset(seed=40)
+    assert ours.np_random_seed == sync.np_random_seed == (40, 41)
+    assert [g.bit_generator.state for g in ours.np_random] == [g.bit_generator.state for g in sync.np_random]
+    sync.close()
+    adapter = make_sb3_vec_env(env_id, n_envs=2, render_mode="rgb_array", workers=workers)
+    dummy = DummyVecEnv([lambda: gym.make(env_id, render_mode="rgb_array") for _ in range(2)])
+    for wrapper in (TimeLimit, gym.Wrapper, Monitor):
+        assert adapter.env_is_wrapped(wrapper) == dummy.env_is_wrapped(wrapper), wrapper
+    recorders = [VecVideoRecorder(env, "/nonexistent", lambda step: False) for env in (adapter, dummy)]
+    assert recorders[0].frames_per_sec == recorders[1].frames_per_sec == 2
+    for env in (ours, adapter, dummy):
+        env.close()
+
+
+def test_object_arrays_of_actions_step_as_in_sync_vector_env():
+    """An object array of ints (Python's or NumPy's) is a valid batch of actions, as
+    SyncVectorEnv takes it; a bool or a number out of the space is still refused by name."""
+    ours = gym.make_vec(diva_gym.ENV_ID, num_envs=2, max_episode_steps=LIMIT)
+    sync = gym.make_vec(diva_gym.ENV_ID, num_envs=2, vectorization_mode="sync", max_episode_steps=LIMIT)
+    ours.reset(seed=3)
+    sync.reset(seed=3)
+    for actions in (np.array([0, 1], dtype=object), np.array([np.int64(2), np.int64(0)], dtype=object)):
+        got, expected = ours.step(actions), sync.step(actions)
+        assert np.array_equal(got[0], expected[0]) and np.array_equal(got[1], expected[1])
+    for bad, named in ((np.array([0, True], dtype=object), "True"), (np.array([0, 3], dtype=object), "3")):
+        with pytest.raises(ValueError, match=rf"arena 1: action {named} is not in Discrete\(3\)"):
+            ours.step(bad)
+    ours.close()
+    sync.close()
+
+
 def test_ppo_trains_on_the_vector_env_through_the_adapter():
     pytest.importorskip("torch")
     from stable_baselines3 import PPO
