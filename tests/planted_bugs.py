@@ -1042,15 +1042,15 @@ BUGS = [
     (
         "diva ros dies on SIGHUP (a dropped ssh session) without a zero Twist",
         "diva/robot/ros_node.py",
-        "STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)",
-        "STOP_SIGNALS = (signal.SIGTERM,)",
+        "STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)",
+        "STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)",
         "tests/test_ros.py -k killed",
     ),
     (
         "after rosnode kill the loop runs on, its commands after the hook's zeros",
         "diva/robot/ros_node.py",
-        "loop = DriveLoop(settings, inbox, send, on_stall, rospy.core.is_shutdown_requested)",
-        "loop = DriveLoop(settings, inbox, send, on_stall, rospy.is_shutdown)",
+        "loop = DriveLoop(settings, inbox, send, stalled, rospy.core.is_shutdown_requested)",
+        "loop = DriveLoop(settings, inbox, send, stalled, rospy.is_shutdown)",
         "tests/test_ros.py -k killed",
         (
             "            if not halted.is_set():\n                _publish(",
@@ -1382,6 +1382,105 @@ BUGS = [
         " or pygame.display.get_surface() is None:",
         ":",
         "tests/test_follow_env.py -k leaves_another",
+    ),
+    (
+        "diva ros judges a frame's age by its arrival only, never by its header stamp",
+        "diva/robot/ros_node.py",
+        "            age = self._age_on_arrival(decoded.header.stamp.to_sec())\n",
+        "            age = 0.0\n",
+        "tests/test_ros.py -k header_stamp",
+    ),
+    (
+        "diva ros takes stamps on another clock (a simulation's) as ages",
+        "diva/robot/ros_node.py",
+        "        if abs(age) > OTHER_CLOCK_S:",
+        "        if False:",
+        "tests/test_ros.py -k header_stamp",
+    ),
+    (
+        "diva ros takes a frame stamped ahead of the clock as taken after it came",
+        "diva/robot/ros_node.py",
+        "        return max(age, 0.0)",
+        "        return age",
+        "tests/test_ros.py -k header_stamp",
+    ),
+    (
+        "a frame stale by its stamp is said to be a camera gone quiet",
+        "diva/cli/ros.py",
+        "        if stall.frames and stall.age_on_arrival > args.timeout:",
+        "        if False:",
+        "tests/test_ros.py -k older_by",
+    ),
+    (
+        "diva ros starts as an anonymous node, so two can drive one robot",
+        "diva/robot/ros_node.py",
+        "    rospy.init_node(NODE_NAME, disable_signals=True)",
+        "    rospy.init_node(NODE_NAME, anonymous=True, disable_signals=True)",
+        "tests/test_ros.py -k second_node",
+    ),
+    (
+        "diva ros's default image topic is absolute, outside the node's namespace",
+        "diva/cli/ros.py",
+        '        default="camera/image_raw",\n',
+        '        default="/camera/image_raw",\n',
+        "tests/test_ros.py -k namespace",
+    ),
+    (
+        "the stall line names the topic as given, not as remapped",
+        "diva/robot/ros_node.py",
+        "on_stall(Stall(seconds, frames, camera.resolved_name, inbox.age_on_arrival))",
+        "on_stall(Stall(seconds, frames, settings.image, inbox.age_on_arrival))",
+        "tests/test_ros.py -k namespace",
+    ),
+    (
+        "the node's private ROS parameters are ignored without a word",
+        "diva/robot/ros_node.py",
+        "    if mine:\n",
+        "    if False:\n",
+        "tests/test_ros.py -k namespace",
+    ),
+    (
+        "__master:= is ignored: only ROS_MASTER_URI is asked",
+        "diva/robot/ros_node.py",
+        "        uri = rosgraph.get_master_uri()\n",
+        '        uri = os.environ.get("ROS_MASTER_URI", "http://localhost:11311")\n',
+        "tests/test_ros.py -k namespace",
+    ),
+    (
+        "diva ros leaves SIGINT to Python, which ignores it in a node started with &",
+        "diva/robot/ros_node.py",
+        "STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)",
+        "STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)",
+        "tests/test_ros.py -k sigint",
+    ),
+    (
+        "the start's zero is sent before the robot connects, and lost",
+        "diva/robot/ros_node.py",
+        "        _wait_for_robot(publisher)  # a zero sent before the robot connects is lost\n",
+        "",
+        "tests/test_ros.py -k zero_reaches",
+    ),
+    (
+        "a second signal while diva ros stops loses its record",
+        "diva/robot/ros_node.py",
+        "            signal.signal(number, signal.SIG_IGN)\n",
+        "            pass\n",
+        "tests/test_ros.py -k second_signal",
+    ),
+    (
+        "diva ros says a decision before it records it",
+        "diva/robot/ros_node.py",
+        (
+            "            if writer is not None:  # recorded before it is said: a decision said is one kept\n"
+            "                writer.append(frame, int(action), now)\n"
+            "            emit(Decision.of(controller, decided, now, action))\n"
+        ),
+        (
+            "            emit(Decision.of(controller, decided, now, action))\n"
+            "            if writer is not None:\n"
+            "                writer.append(frame, int(action), now)\n"
+        ),
+        "tests/test_ros.py -k second_signal",
     ),
 ]
 

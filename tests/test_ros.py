@@ -283,3 +283,169 @@ def test_an_unreachable_master_is_a_one_line_error_within_10_s(models):
     _, err = node.communicate(timeout=60)
     assert time.monotonic() - start < 15  # 10 s of waiting, and the start of a Python process
     assert node.returncode == 2 and err.count("\n") == 1 and "does not answer" in err, err
+
+
+def _message(image, kind: str = "sensor_msgs/Image"):
+    """A serialized message as rospy's AnyMsg hands it to the inbox's callback."""
+    import io
+    from types import SimpleNamespace
+
+    buffer = io.BytesIO()
+    image.serialize(buffer)
+    return SimpleNamespace(_connection_header={"type": kind}, _buff=buffer.getvalue())
+
+
+def test_a_frame_is_as_old_as_its_header_stamp_says_unless_it_has_none_or_another_clock():
+    """A frame stamped 7 s before ROS's clock arrived 7 s old; one unstamped, stamped ahead
+    of the clock, or stamped on another clock (a simulation's 5 s) is as old as its arrival,
+    and the other clock is said once; with stamps="arrival" every frame is."""
+    import warnings
+
+    import rospy
+    from sensor_msgs.msg import Image
+
+    from diva.robot.ros_node import FrameInbox
+
+    now = 1_800_000_000.0  # s: ROS's clock, as the wall clock gives it
+    cases = [(now - 7.0, 7.0), (0.0, 0.0), (now + 0.4, 0.0), (5.0, 0.0), (4.5, 0.0), (now - 0.25, 0.25)]
+    inbox = FrameInbox("crop", "header", ros_time=lambda: now)
+    by_arrival = FrameInbox("crop", "arrival", ros_time=lambda: now)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for stamp, age in cases:
+            image = Image(height=240, width=320, encoding="mono8", is_bigendian=0, step=320)
+            image.data = bytes(240 * 320)
+            image.header.stamp = rospy.Time.from_sec(stamp)
+            for box, expected in ((inbox, age), (by_arrival, 0.0)):
+                before = time.monotonic()
+                box.callback(_message(image))
+                _, _, taken = box.latest()
+                assert box.error is None
+                assert before - expected - 0.05 <= taken <= time.monotonic() - expected, (stamp, expected)
+                assert box.age_on_arrival == pytest.approx(expected, abs=1e-3)
+    said = [str(w.message) for w in caught]
+    assert said == [
+        "the image topic's header stamps are 1799999995 s behind ROS's clock, so on another clock: "
+        "each frame's age is taken from its arrival"
+    ]
+
+
+def _read_lines(stream, seconds: float) -> list[str]:
+    """The lines a process writes to ``stream`` within ``seconds``."""
+    import selectors
+
+    lines, selector = [], selectors.DefaultSelector()
+    selector.register(stream, selectors.EVENT_READ)
+    end = time.monotonic() + seconds
+    while (left := end - time.monotonic()) > 0 and selector.select(left):
+        line = stream.readline()
+        if not line:
+            break
+        lines.append(line)
+    return lines
+
+
+@pytest.mark.parametrize("stamps", ["header", "arrival"])
+def test_frames_older_by_their_stamps_than_the_timeout_are_never_decided_on(ros, models, stamps):
+    """A camera whose frames come 5 s after their stamps (a slow link, a latched topic): by
+    their header stamps no frame is new enough, so the robot is held at zero and the node
+    says why; judged by arrival (--stamps arrival), it drives on them."""
+    robot = _robot(ros, "--encoding", "mono8", "--stamp-age", "5", "--seconds", "8")
+    node = _diva(ros, "ros", "--model", str(models["spin"]), "--rate", "5", "--stamps", stamps)
+    decisions = [line for line in _read_lines(node.stdout, 4.0) if line.startswith("{")]
+    node.send_signal(signal.SIGTERM)
+    _, err = node.communicate(timeout=30)
+    heard = _heard(robot)
+    if stamps == "header":
+        assert decisions == [] and all(h == {"linear": 0.0, "angular": 0.0} for h in heard), err
+        assert (
+            "the latest frame on /camera/image_raw is 5." in err and "by its header.stamp (it came 5." in err
+        )
+        assert err.count("the latest frame on") == 1, err  # once, not every period
+    else:
+        assert len(decisions) >= 5 and any(h != {"linear": 0.0, "angular": 0.0} for h in heard), err
+    assert node.returncode == 0 and heard[-1] == {"linear": 0.0, "angular": 0.0}
+
+
+def test_a_zero_reaches_a_robot_subscribed_before_the_node_starts(ros, models):
+    """The start's zero waits for the robot to connect (rospy drops what is published
+    before): heard at once, not only when a long --timeout has passed."""
+    robot = _robot(ros)  # subscribed to the command topic; no camera
+    node = _diva(ros, "ros", "--model", str(models["spin"]), "--timeout", "60")
+    heard = [json.loads(line) for line in _read_lines(robot.stdout, 6.0) if line.startswith("{")]
+    node.send_signal(signal.SIGTERM)
+    node.communicate(timeout=30)
+    _heard(robot)
+    assert heard and heard[0] == {"linear": 0.0, "angular": 0.0}
+
+
+def test_a_second_node_of_the_name_stops_the_first_with_a_zero(ros, models):
+    """Two followers must not drive one robot: the node's name is not anonymous, so ROS
+    shuts the first down when a second one starts, and the first's last command is zero."""
+    robot = _robot(ros, "--encoding", "mono8", "--seconds", "30")
+    first = _diva(ros, "ros", "--model", str(models["spin"]), "--rate", "5")
+    assert first.stdout.readline().startswith("{"), first.stderr.read()  # driving
+    second = _diva(ros, "ros", "--model", str(models["spin"]), "--rate", "5")
+    try:
+        _, first_err = first.communicate(timeout=30)
+    finally:
+        second.send_signal(signal.SIGTERM)
+        second.communicate(timeout=30)
+    heard = _heard(robot)
+    assert first.returncode == 0 and "ROS shut the node down" in first_err, first_err
+    assert heard[-1] == {"linear": 0.0, "angular": 0.0}
+
+
+def test_topics_are_in_the_node_namespace_and_named_as_remapped(ros, models):
+    """Relative default topics, as ROS drivers name theirs: __ns:= moves them, a remap
+    renames the camera, and the stall line names the topic subscribed, not the default;
+    private parameters (_rate:=10) are said to be unread; __master:= is the master used."""
+    elsewhere = {**ros, "ROS_MASTER_URI": f"http://127.0.0.1:{_free_port()}"}
+    node = _diva(
+        elsewhere, "ros", "--model", str(models["spin"]), "--timeout", "0.5", "__ns:=robot1",
+        "camera/image_raw:=front/image", "_rate:=10", f"__master:={ros['ROS_MASTER_URI']}",
+    )  # fmt: skip
+    time.sleep(4)
+    topics = subprocess.run(
+        ["rostopic", "list"], env=ros, capture_output=True, text=True, timeout=30, check=True
+    ).stdout.split()
+    node.send_signal(signal.SIGTERM)
+    _, err = node.communicate(timeout=30)
+    assert node.returncode == 0, err
+    assert "/robot1/front/image" in topics and "/robot1/cmd_vel" in topics, topics
+    assert "no frame on /robot1/front/image after" in err, err
+    assert "ROS parameters are not read: ~rate;" in err, err
+
+
+def test_sigint_stops_a_node_started_in_the_background(ros, models):
+    """A shell's `diva ros ... &` starts it with SIGINT ignored, and Python then installs no
+    Ctrl-C handler: the node handles SIGINT itself (roslaunch stops nodes with it)."""
+    robot = _robot(ros, "--encoding", "mono8", "--seconds", "30")
+    node = _diva(
+        ros, "ros", "--model", str(models["spin"]), "--rate", "5",
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )  # fmt: skip
+    assert node.stdout.readline().startswith("{"), node.stderr.read()
+    node.send_signal(signal.SIGINT)
+    _, err = node.communicate(timeout=30)
+    heard = _heard(robot)
+    assert node.returncode == 0 and "diva ros: stopped by Ctrl-C (SIGINT)" in err, err
+    assert heard[-1] == {"linear": 0.0, "angular": 0.0}
+
+
+def test_a_second_signal_while_stopping_keeps_the_record(ros, models, tmp_path):
+    """Ctrl-C pressed twice: the second comes while the zeros go out, and is ignored, so
+    the decided frames are still written as a log folder."""
+    robot = _robot(ros, "--encoding", "mono8", "--seconds", "30")
+    record = tmp_path / "drive"
+    node = _diva(ros, "ros", "--model", str(models["spin"]), "--rate", "5", "--record", str(record))
+    for _ in range(3):
+        assert node.stdout.readline().startswith("{"), node.stderr.read()
+    node.send_signal(signal.SIGTERM)
+    time.sleep(0.05)  # the zeros take 150 ms or more
+    node.send_signal(signal.SIGTERM)
+    _, err = node.communicate(timeout=30)
+    _heard(robot)
+    assert node.returncode == 0, err
+    rows = (record / "steps.csv").read_text().splitlines()[1:] if (record / "meta.json").is_file() else []
+    assert len(rows) >= 3, err  # every decision made, recorded

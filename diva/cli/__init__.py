@@ -57,7 +57,7 @@ ROS_COMMANDS = ("ros", "sim-ros")
 
 
 def without_ros_arguments(argv: list[str]) -> list[str]:
-    """``argv`` without ROS's own arguments (``__name:=follower``, ``image:=/cam/image``) after
+    """``argv`` without ROS's own arguments (``__name:=follower``, ``camera/image_raw:=/cam/image``) after
     a ROS subcommand: roslaunch appends them, and rospy reads them from ``sys.argv`` itself
     (rospy.myargv's rule: any argument holding ``:=``)."""
     command = next((i for i, a in enumerate(argv) if not a.startswith("-")), None)

@@ -34,9 +34,12 @@ def add_parsers(sub) -> None:
     )
     p.add_argument("--model", required=True, type=path, help="a model from 'diva train'")
     p.add_argument(
-        "--image", default="/camera/image_raw", help="the sensor_msgs/Image or CompressedImage topic"
+        "--image",
+        default="camera/image_raw",
+        help="the sensor_msgs/Image or CompressedImage topic (a relative name is in the node's "
+        "namespace, __ns:=; remap it with camera/image_raw:=/your/topic)",
     )
-    p.add_argument("--cmd", default="/cmd_vel", help="the geometry_msgs/Twist topic")
+    p.add_argument("--cmd", default="cmd_vel", help="the geometry_msgs/Twist topic (relative, as --image)")
     p.add_argument(
         "--rate",
         type=rate,
@@ -47,6 +50,13 @@ def add_parsers(sub) -> None:
         type=positive(float),
         default=1.0,
         help="the oldest frame (s, at most 60) it acts on: past it, or with no frame yet, it stops the robot",
+    )
+    p.add_argument(
+        "--stamps",
+        choices=("header", "arrival"),
+        default="header",
+        help="a frame's age is judged by its header.stamp against ROS's clock (default; a frame "
+        "without a stamp, or stamped on another clock, by its arrival) or by its arrival",
     )
     p.add_argument(
         "--fit", choices=("crop", "pad"), default="crop", help="frames not 4:3 are cropped or padded"
@@ -98,10 +108,10 @@ def _add_sim_parser(sub, speeds) -> None:
         "--leader", choices=("braitenberg", "go_ahead"), default="braitenberg", help="the leader's policy"
     )
     add_layout(p)
-    p.add_argument("--image", default="/camera/image_raw", help="the camera topic it publishes")
-    p.add_argument("--cmd", default="/cmd_vel", help="the command topic it takes")
+    p.add_argument("--image", default="camera/image_raw", help="the camera topic it publishes")
+    p.add_argument("--cmd", default="cmd_vel", help="the command topic it takes")
     p.add_argument(
-        "--truth", default="/diva_sim/ground_truth", help="the ground-truth topic (evaluation only)"
+        "--truth", default="diva_sim/ground_truth", help="the ground-truth topic (evaluation only)"
     )
     p.add_argument(
         "--cmd-timeout",
@@ -125,18 +135,27 @@ def run_node(args) -> int:
     check_output(args.record, "--record", model_files(args.model))
     speeds = Speeds(args.linear, args.angular)
     control_rate = decision_rate(args.rate, args.model)
-    settings = NodeSettings(args.image, args.cmd, control_rate, args.timeout, args.fit, args.max_steps)
+    settings = NodeSettings(
+        args.image, args.cmd, control_rate, args.timeout, args.fit, args.max_steps, args.stamps
+    )
     blind = []
 
     def emit(decision) -> None:
         blind.append(decision.blind)
         print(json.dumps(decision.as_json()), flush=True)
 
-    def on_stall(seconds: float, frames: int) -> None:
-        if frames:
-            say = f"no new frame on {args.image} for {seconds:.1f} s: the robot is stopped"
+    def on_stall(stall) -> None:
+        topic = stall.topic  # as remapped
+        if stall.frames and stall.age_on_arrival > args.timeout:  # stale before it came
+            say = (
+                f"the latest frame on {topic} is {stall.seconds:.1f} s old by its header.stamp (it came "
+                f"{stall.age_on_arrival:.1f} s after it: a latched topic, a slow link, or clocks apart; "
+                "--stamps arrival judges by arrival): the robot is stopped"
+            )
+        elif stall.frames:
+            say = f"no new frame on {topic} for {stall.seconds:.1f} s: the robot is stopped"
         else:  # a wrong topic, or a camera that is not up: said once, not left to silence
-            say = f"no frame on {args.image} after {seconds:.1f} s (is the camera publishing there?)"
+            say = f"no frame on {topic} after {stall.seconds:.1f} s (is the camera publishing there?)"
             say += ": the robot is stopped"
         print(f"diva ros: {say}", file=sys.stderr, flush=True)
 

@@ -168,9 +168,9 @@ def run_live(
                 fitted = True
                 warn_fitted(f"frame {frames_read - 1}", note)
             action = controller.act(grey)
-            emit(Decision.of(controller, decided, now, action))
-            if writer is not None:
+            if writer is not None:  # recorded before it is said: a decision said is one kept
                 writer.append(grey, int(action), now)
+            emit(Decision.of(controller, decided, now, action))
             decided += 1
     finally:
         capture.release()

@@ -21,6 +21,7 @@ import signal
 import socket
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -44,10 +45,18 @@ ROS_INSTALL = (
 IMAGE_TYPES = ("sensor_msgs/Image", "sensor_msgs/CompressedImage")
 
 
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)  # kill, and a terminal or ssh session that hangs up
+# Ctrl-C (and roslaunch's stop, and a `kill -INT` of a node started with `&`, which Python leaves
+# ignored), kill, and a terminal or ssh session that hangs up
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 POLL_S = 0.05  # s: the longest sleep between checks of ROS's shutdown and the watchdog
 MIN_SLEEP_S = 0.001  # s: the shortest (a frame exactly as old as the timeout is still good)
 MAX_TIMEOUT_S = 60.0  # s: the longest --timeout (an infinite one would switch the watchdog off)
+# s: a header stamp this far from ROS's clock is on another clock (a simulation's stamps without a
+# /clock, a camera's time since boot): the frame's age is then taken from its arrival
+OTHER_CLOCK_S = 3600.0
+STAMP_AGES = ("header", "arrival")  # --stamps: how a frame's age is judged
+NODE_NAME = "diva_follower"  # not anonymous: a second node of this name shuts the first down
+CONNECT_WAIT_S = 1.0  # s: how long a zero command waits for the robot to connect
 
 
 class Stopped(Exception):
@@ -97,10 +106,15 @@ MASTER_TIMEOUT_S = 5.0
 
 
 def check_master(timeout: float = MASTER_TIMEOUT_S) -> str:
-    """The ROS master's URI, once it answers within ``timeout`` seconds; else a LogError."""
+    """The ROS master's URI, once it answers within ``timeout`` seconds; else a LogError.
+    The URI is the one rospy connects to: ``__master:=`` on the command line, else
+    ``ROS_MASTER_URI``, else localhost's."""
     import rosgraph
 
-    uri = os.environ.get("ROS_MASTER_URI", "http://localhost:11311")
+    try:
+        uri = rosgraph.get_master_uri()
+    except ValueError as exc:  # __master:= with no URI
+        raise LogError(str(exc)) from None
     previous = socket.getdefaulttimeout()
     socket.setdefaulttimeout(timeout)
     try:
@@ -118,13 +132,21 @@ def check_master(timeout: float = MASTER_TIMEOUT_S) -> str:
 
 class FrameInbox:
     """The latest frame of an image topic, filled by rospy's callback thread: the frame
-    (uint8 240 x 320), its number and when it came; an error stops the node."""
+    (uint8 240 x 320), its number, and when it was taken (``time.monotonic()`` s): its
+    arrival, less the age its ``header.stamp`` gives it then, against ``ros_time()`` (ROS's
+    clock, s), with ``stamps="header"``. A frame with no stamp (zero), a stamp on another
+    clock (over :data:`OTHER_CLOCK_S` apart, said once) or ``stamps="arrival"`` is taken
+    when it came. An error stops the node."""
 
-    def __init__(self, fit: str) -> None:
-        self.fit, self.lock = fit, threading.Lock()
+    def __init__(self, fit: str, stamps: str = "header", ros_time: Callable[[], float] = time.time) -> None:
+        if stamps not in STAMP_AGES:
+            raise ValueError(f"stamps must be one of {STAMP_AGES}, got {stamps!r}")
+        self.fit, self.stamps, self.ros_time, self.lock = fit, stamps, ros_time, threading.Lock()
         self.frame: np.ndarray | None = None
         self.count, self.received, self.error = 0, time.monotonic(), None
         self.fitted = False  # whether a frame had to be fitted (said once)
+        self.other_clock = False  # whether the stamps were found on another clock (said once)
+        self.age_on_arrival = 0.0  # s: how old the latest frame was when it came, by its stamp
 
     def callback(self, message: Any) -> None:
         try:
@@ -139,13 +161,32 @@ class FrameInbox:
             if note and not self.fitted:
                 self.fitted = True
                 warn_fitted(where, note)
+            age = self._age_on_arrival(decoded.header.stamp.to_sec())
         except Exception as exc:  # any bad message stops the node, as one line
             self.error = (
                 exc if isinstance(exc, (LogError, ValueError)) else LogError(f"{type(exc).__name__}: {exc}")
             )
             return
         with self.lock:
-            self.frame, self.count, self.received = frame, self.count + 1, time.monotonic()
+            self.frame, self.count, self.received = frame, self.count + 1, time.monotonic() - age
+            self.age_on_arrival = age
+
+    def _age_on_arrival(self, stamp: float) -> float:
+        """How old (s) a frame stamped ``stamp`` (s of ROS time; 0: none) is as it comes."""
+        if self.stamps == "arrival" or stamp <= 0:
+            return 0.0
+        age = self.ros_time() - stamp
+        if abs(age) > OTHER_CLOCK_S:  # a simulation's time, a camera's clock since boot
+            if not self.other_clock:
+                self.other_clock = True
+                warnings.warn(
+                    f"the image topic's header stamps are {abs(age):.0f} s "
+                    f"{'behind' if age > 0 else 'ahead of'} ROS's clock, so on another clock: each "
+                    "frame's age is taken from its arrival",
+                    stacklevel=2,
+                )
+            return 0.0
+        return max(age, 0.0)  # a stamp ahead of the clock (clocks a little apart): just taken
 
     def latest(self) -> tuple[np.ndarray | None, int, float]:
         with self.lock:
@@ -154,17 +195,20 @@ class FrameInbox:
 
 @dataclass(frozen=True)
 class NodeSettings:
-    """image, cmd: the topics; rate: decisions per second (Hz); timeout: the oldest frame
-    (s since it came) the robot acts on: past it, and before the first frame, the robot is
-    stopped, within ``timeout`` whatever the rate; fit: how frames of another shape become
-    4:3; max_steps: stop after this many decisions (None: until stopped)."""
+    """image, cmd: the topics (relative names resolve in the node's namespace, as ROS's
+    drivers name theirs); rate: decisions per second (Hz); timeout: the oldest frame (s since
+    it was taken, see ``stamps``) the robot acts on: past it, and before the first frame, the
+    robot is stopped, within ``timeout`` whatever the rate; fit: how frames of another shape
+    become 4:3; max_steps: stop after this many decisions (None: until stopped); stamps: a
+    frame's age is judged by its ``header.stamp`` ("header") or by its arrival ("arrival")."""
 
-    image: str = "/camera/image_raw"
-    cmd: str = "/cmd_vel"
+    image: str = "camera/image_raw"
+    cmd: str = "cmd_vel"
     rate: float = 2.0
     timeout: float = 1.0
     fit: str = "crop"
     max_steps: int | None = None
+    stamps: str = "header"
 
     def __post_init__(self) -> None:
         if not (finite_number(self.timeout) and 0 < self.timeout <= MAX_TIMEOUT_S):
@@ -175,6 +219,20 @@ class NodeSettings:
             raise ValueError(f"--rate must be a positive number of Hz, got {self.rate!r}")
         for name in ("image", "cmd"):
             _check_topic(name, getattr(self, name))
+        if self.stamps not in STAMP_AGES:
+            raise ValueError(f"--stamps must be one of {STAMP_AGES}, got {self.stamps!r}")
+
+
+@dataclass(frozen=True)
+class Stall:
+    """What the watchdog stopped the robot for: the latest frame's age (s; since the start
+    before the first), the frames come so far, the image ``topic`` as ROS resolved it, and
+    how old the latest frame already was when it came (s, by its header stamp)."""
+
+    seconds: float
+    frames: int
+    topic: str
+    age_on_arrival: float
 
 
 def _check_topic(option: str, name: str) -> None:
@@ -192,19 +250,21 @@ def run_node(
     settings: NodeSettings,
     emit: Callable[[Decision], None],
     record: str | os.PathLike | None = None,
-    on_stall: Callable[[float, int], None] | None = None,
+    on_stall: Callable[[Stall], None] | None = None,
 ) -> int:
     """Connect, command zero, build the controller (``load()``), then drive until stopped;
-    returns the number of decisions. Whatever ends it (Ctrl-C, SIGTERM or SIGHUP as
-    :class:`Stopped`, ``rosnode kill``, a model that cannot be loaded, a bad message,
-    max_steps), the last command is zero. ``on_stall(seconds, frames)`` is called once each
-    time the watchdog stops the robot: the age of the latest frame (or the time since the
-    start) and the number of frames come so far."""
+    returns the number of decisions. Whatever ends it (Ctrl-C, SIGINT, SIGTERM or SIGHUP as
+    :class:`Stopped`, ``rosnode kill``, a new node of the same name, a model that cannot be
+    loaded, a bad message, max_steps), the last command is zero; a second signal while it
+    stops is ignored, so the zeros go out and the ``record`` folder is written.
+    ``on_stall(stall)`` is called once each time the watchdog stops the robot
+    (:class:`Stall`)."""
     rospy = import_ros()
     from geometry_msgs.msg import Twist
 
     check_master()
-    rospy.init_node("diva_follower", anonymous=True, disable_signals=True)
+    rospy.init_node(NODE_NAME, disable_signals=True)  # __name:= gives another name
+    _warn_unread_parameters(rospy)
     publisher = rospy.Publisher(settings.cmd, Twist, queue_size=10)
     # rosnode kill: rospy runs its client shutdown hooks while publishing still works (the
     # loop's commands after them are dropped without a word); from then on the loop sends
@@ -216,11 +276,17 @@ def run_node(
         _zero_burst(publisher, Twist)
 
     rospy.on_shutdown(halt)
-    inbox = FrameInbox(settings.fit)
-    rospy.Subscriber(settings.image, rospy.AnyMsg, inbox.callback, queue_size=1, buff_size=2**24)
+    inbox = FrameInbox(settings.fit, settings.stamps, rospy.get_time)
+    camera = rospy.Subscriber(settings.image, rospy.AnyMsg, inbox.callback, queue_size=1, buff_size=2**24)
+
+    def stalled(seconds: float, frames: int) -> None:
+        if on_stall is not None:
+            on_stall(Stall(seconds, frames, camera.resolved_name, inbox.age_on_arrival))
+
     writer = None
     previous = {number: signal.signal(number, _raise_stopped) for number in STOP_SIGNALS}
     try:
+        _wait_for_robot(publisher)  # a zero sent before the robot connects is lost
         _publish(publisher, Twist, 0.0, 0.0)
         controller = load()
         writer = TrajectoryWriter(record) if record is not None else None
@@ -229,17 +295,36 @@ def run_node(
             if not halted.is_set():
                 _publish(publisher, Twist, linear, angular)
 
-        loop = DriveLoop(settings, inbox, send, on_stall, rospy.core.is_shutdown_requested)
+        loop = DriveLoop(settings, inbox, send, stalled, rospy.core.is_shutdown_requested)
         return loop.run(controller, speeds, emit, writer)
     finally:
-        _stop(publisher, Twist)
-        for number, handler in previous.items():
-            signal.signal(number, handler)
-        if writer is not None and writer.count:
-            writer.close({"source": "real", "recorded_by": "diva ros", "rate_hz": settings.rate})
-        elif writer is not None:
-            writer.abort()
-        rospy.signal_shutdown("diva ros stopped")
+        for number in STOP_SIGNALS:  # a second Ctrl-C would cut the zeros and the record short
+            signal.signal(number, signal.SIG_IGN)
+        try:
+            _stop(publisher, Twist)
+            if writer is not None and writer.count:
+                writer.close({"source": "real", "recorded_by": "diva ros", "rate_hz": settings.rate})
+            elif writer is not None:
+                writer.abort()
+            rospy.signal_shutdown("diva ros stopped")
+        finally:
+            for number, handler in previous.items():
+                signal.signal(number, handler)
+
+
+def _warn_unread_parameters(rospy: Any) -> None:
+    """Warn of the node's private ROS parameters (``_rate:=10``, a launch file's
+    ``<param>``): the node takes its settings from its options only."""
+    try:
+        mine = sorted(n for n in rospy.get_param_names() if n.startswith(rospy.get_name() + "/"))
+    except Exception:  # the master's parameter server out of reach: nothing to warn of
+        return
+    if mine:
+        names = ", ".join("~" + n.rsplit("/", 1)[1] for n in mine)
+        warnings.warn(
+            f"ROS parameters are not read: {names}; give the settings as options (diva ros --help)",
+            stacklevel=2,
+        )
 
 
 class DriveLoop:
@@ -281,9 +366,10 @@ class DriveLoop:
             seen = count
             action = controller.act(frame)
             self._send(*speeds.of(action))
-            emit(Decision.of(controller, decided, self.clock() - start, action))
-            if writer is not None:
-                writer.append(frame, int(action), self.clock() - start)
+            now = self.clock() - start
+            if writer is not None:  # recorded before it is said: a decision said is one kept
+                writer.append(frame, int(action), now)
+            emit(Decision.of(controller, decided, now, action))
             decided += 1
         return decided
 
@@ -295,7 +381,7 @@ class DriveLoop:
             if self.inbox.error is not None:
                 raise self.inbox.error
             if self.shut_down():
-                raise Stopped("ROS shut the node down (rosnode kill?)")
+                raise Stopped("ROS shut the node down (rosnode kill, or a new node of its name?)")
             now = self.clock()
             if now >= tick:
                 return
@@ -328,11 +414,17 @@ class DriveLoop:
 
 def _stop(publisher: Any, twist_type: Any) -> None:
     """A zero command, sent three times so that it is delivered before the node goes; a
-    robot that subscribed a moment ago (up to 1 s) is waited for."""
-    deadline = time.monotonic() + 1.0
+    robot that subscribed a moment ago is waited for."""
+    _wait_for_robot(publisher)
+    _zero_burst(publisher, twist_type)
+
+
+def _wait_for_robot(publisher: Any, wait: float = CONNECT_WAIT_S) -> None:
+    """Wait up to ``wait`` s for a subscriber of the command topic to connect (rospy drops
+    what is published before)."""
+    deadline = time.monotonic() + wait
     while publisher.get_num_connections() == 0 and time.monotonic() < deadline:
         time.sleep(0.02)
-    _zero_burst(publisher, twist_type)
 
 
 def _zero_burst(publisher: Any, twist_type: Any) -> None:
@@ -349,4 +441,5 @@ def _publish(publisher: Any, twist_type: Any, linear: float, angular: float) -> 
 
 
 def _raise_stopped(signum, frame) -> None:
-    raise Stopped(f"stopped by {signal.Signals(signum).name}")
+    name = signal.Signals(signum).name
+    raise Stopped(f"stopped by {'Ctrl-C (SIGINT)' if signum == signal.SIGINT else name}")

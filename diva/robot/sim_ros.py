@@ -64,9 +64,9 @@ class SimSettings:
     actions: str = "speed"
     leader: str = "braitenberg"
     layout: str | None = "lab"
-    image: str = "/camera/image_raw"
-    cmd: str = "/cmd_vel"
-    truth: str = "/diva_sim/ground_truth"
+    image: str = "camera/image_raw"
+    cmd: str = "cmd_vel"
+    truth: str = "diva_sim/ground_truth"
     cmd_timeout: float = 2.0
     wait: float = 60.0
 
