@@ -1480,7 +1480,21 @@ BUGS = [
             "            if writer is not None:\n"
             "                writer.append(frame, int(action), now)\n"
         ),
-        "tests/test_ros.py -k second_signal",
+        "tests/test_ros_loop.py -k recorded_first",
+    ),
+    (
+        "diva ros's --repeat-rate is ignored: one command per decision",
+        "diva/robot/ros_node.py",
+        "        if not rate or self.sent_at is None:\n            return math.inf\n",
+        "        if True:\n            return math.inf\n",
+        "tests/test_ros_loop.py -k repeat_rate_sends",
+    ),
+    (
+        "diva ros's --repeat-rate has no upper bound",
+        "diva/robot/ros_node.py",
+        "0 <= self.repeat_rate <= MAX_REPEAT_HZ",
+        "0 <= self.repeat_rate",
+        "tests/test_ros_loop.py -k out_of_range",
     ),
 ]
 

@@ -100,8 +100,23 @@ def models(tmp_path_factory):
     return out
 
 
+STARTED: list[subprocess.Popen] = []  # every process a test started, stopped after it
+
+
+@pytest.fixture(autouse=True)
+def _no_process_left():
+    """A test that fails half-way must not leave a node driving (or a robot listening) for
+    the next tests: whatever it started and left running is killed after it."""
+    yield
+    while STARTED:
+        process = STARTED.pop()
+        if process.poll() is None:
+            process.kill()
+            process.communicate(timeout=30)
+
+
 def _diva(env, *args, **kwargs) -> subprocess.Popen:
-    return subprocess.Popen(
+    process = subprocess.Popen(
         [sys.executable, "-m", "diva", *args],
         env=env,
         stdout=subprocess.PIPE,
@@ -109,6 +124,8 @@ def _diva(env, *args, **kwargs) -> subprocess.Popen:
         text=True,
         **kwargs,
     )
+    STARTED.append(process)
+    return process
 
 
 def _lines(text: str) -> list[dict]:
@@ -174,9 +191,10 @@ def test_a_camera_that_never_publishes_is_named_and_the_robot_held_at_zero(ros, 
     node = _diva(
         ros, "ros", "--model", str(models["spin"]), "--image", "/camera/image_rect", "--timeout", "0.5"
     )
-    time.sleep(4)
+    said = _lines_until(node.stderr, "no frame on", 30.0)  # however slowly the node starts
+    time.sleep(2)  # zeros every period (0.5 s) from then on
     node.send_signal(signal.SIGTERM)
-    _, err = node.communicate(timeout=30)
+    err = "".join(said) + node.communicate(timeout=30)[1]
     heard = _heard(robot)
     assert "no frame on /camera/image_rect after" in err and "is the camera publishing there?" in err, err
     assert err.count("no frame on") == 1  # said once, not once a period
@@ -213,6 +231,7 @@ def _robot(env, *args) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         text=True,
     )
+    STARTED.append(robot)
     assert json.loads(robot.stdout.readline()) == {"ready": True}
     return robot
 
@@ -330,19 +349,30 @@ def test_a_frame_is_as_old_as_its_header_stamp_says_unless_it_has_none_or_anothe
     ]
 
 
-def _read_lines(stream, seconds: float) -> list[str]:
-    """The lines a process writes to ``stream`` within ``seconds``."""
+def _lines_until(stream, text: str, seconds: float) -> list[str]:
+    """The lines a process writes to ``stream`` up to the first holding ``text`` (within
+    ``seconds``; all it wrote by then if none does)."""
+    return _read_lines(stream, seconds, stop_at=text)
+
+
+def _read_lines(stream, seconds: float, stop_at: str | None = None) -> list[str]:
+    """The lines a process writes to ``stream`` within ``seconds`` (or up to one holding
+    ``stop_at``), read from the pipe itself: nothing is left in the stream's own buffer, so a
+    later ``communicate()`` reads the rest."""
     import selectors
 
-    lines, selector = [], selectors.DefaultSelector()
+    chunks, selector = [], selectors.DefaultSelector()
     selector.register(stream, selectors.EVENT_READ)
     end = time.monotonic() + seconds
     while (left := end - time.monotonic()) > 0 and selector.select(left):
-        line = stream.readline()
-        if not line:
+        chunk = os.read(stream.fileno(), 1 << 16)
+        if not chunk:
             break
-        lines.append(line)
-    return lines
+        chunks.append(chunk)
+        if stop_at is not None and stop_at.encode() in b"".join(chunks):
+            break
+    selector.close()
+    return b"".join(chunks).decode().splitlines(keepends=True)
 
 
 @pytest.mark.parametrize("stamps", ["header", "arrival"])
@@ -352,9 +382,16 @@ def test_frames_older_by_their_stamps_than_the_timeout_are_never_decided_on(ros,
     says why; judged by arrival (--stamps arrival), it drives on them."""
     robot = _robot(ros, "--encoding", "mono8", "--stamp-age", "5", "--seconds", "8")
     node = _diva(ros, "ros", "--model", str(models["spin"]), "--rate", "5", "--stamps", stamps)
-    decisions = [line for line in _read_lines(node.stdout, 4.0) if line.startswith("{")]
+    if stamps == "header":  # stalled: then more frames and periods, none decided on
+        said = _lines_until(node.stderr, "the latest frame on", 30.0)
+        time.sleep(1)
+    else:  # driving
+        said = _lines_until(node.stdout, '"t": 4,', 30.0)
     node.send_signal(signal.SIGTERM)
-    _, err = node.communicate(timeout=30)
+    out, err = node.communicate(timeout=30)
+    lines = out.splitlines() + ([] if stamps == "header" else said)
+    err = ("".join(said) if stamps == "header" else "") + err
+    decisions = [line for line in lines if line.startswith("{")]
     heard = _heard(robot)
     if stamps == "header":
         assert decisions == [] and all(h == {"linear": 0.0, "angular": 0.0} for h in heard), err
@@ -372,7 +409,7 @@ def test_a_zero_reaches_a_robot_subscribed_before_the_node_starts(ros, models):
     before): heard at once, not only when a long --timeout has passed."""
     robot = _robot(ros)  # subscribed to the command topic; no camera
     node = _diva(ros, "ros", "--model", str(models["spin"]), "--timeout", "60")
-    heard = [json.loads(line) for line in _read_lines(robot.stdout, 6.0) if line.startswith("{")]
+    heard = [json.loads(line) for line in _lines_until(robot.stdout, "{", 10.0) if line.startswith("{")]
     node.send_signal(signal.SIGTERM)
     node.communicate(timeout=30)
     _heard(robot)
@@ -405,12 +442,12 @@ def test_topics_are_in_the_node_namespace_and_named_as_remapped(ros, models):
         elsewhere, "ros", "--model", str(models["spin"]), "--timeout", "0.5", "__ns:=robot1",
         "camera/image_raw:=front/image", "_rate:=10", f"__master:={ros['ROS_MASTER_URI']}",
     )  # fmt: skip
-    time.sleep(4)
+    said = _lines_until(node.stderr, "no frame on", 30.0)  # connected, subscribed, and stalled
     topics = subprocess.run(
         ["rostopic", "list"], env=ros, capture_output=True, text=True, timeout=30, check=True
     ).stdout.split()
     node.send_signal(signal.SIGTERM)
-    _, err = node.communicate(timeout=30)
+    err = "".join(said) + node.communicate(timeout=30)[1]
     assert node.returncode == 0, err
     assert "/robot1/front/image" in topics and "/robot1/cmd_vel" in topics, topics
     assert "no frame on /robot1/front/image after" in err, err

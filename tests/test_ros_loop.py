@@ -54,11 +54,11 @@ class Model:
         return Action.AHEAD
 
 
-def drive(rate: float, timeout: float, frames: list[float], until: float):
+def drive(rate: float, timeout: float, frames: list[float], until: float, repeat_rate: float = 0.0):
     """Run the loop until the clock passes ``until`` (ROS "shuts down" then): the commands
     sent as (time, command), the stalls reported as (age, frames), the frames decided on."""
     clock, model, sent, stalls = Clock(), Model(), [], []
-    settings = NodeSettings(rate=rate, timeout=timeout)
+    settings = NodeSettings(rate=rate, timeout=timeout, repeat_rate=repeat_rate)
     loop = DriveLoop(
         settings,
         Camera(clock, frames),
@@ -110,3 +110,54 @@ def test_each_new_frame_is_decided_once_and_commanded_once():
 def test_a_timeout_that_would_switch_the_watchdog_off_is_refused(timeout):
     with pytest.raises(ValueError, match=r"--timeout must be a number of seconds in \(0, 60\]"):
         NodeSettings(timeout=timeout)
+
+
+def test_a_repeat_rate_sends_the_command_again_between_decisions():
+    # camera at 1 Hz (0.1, 1.1, 2.1 s), decisions at 1 Hz (1, 2, 3 s), timeout 1.5 s, repeats at
+    # 4 Hz. Worked by hand: each decision's AHEAD at 1, 2 and 3 s, and again every 0.25 s in
+    # between (1.25, 1.5, 1.75, 2.25, ...); nothing before the first decision; frames decided once
+    sent, stalls, decided = drive(rate=1.0, timeout=1.5, frames=[0.1, 1.1, 2.1], until=3.01, repeat_rate=4.0)
+    assert [t for t, _ in sent] == pytest.approx([1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0])
+    assert [command for _, command in sent] == [AHEAD] * 9 and stalls == [] and decided == [1, 2, 3]
+
+
+def test_repeats_never_outlive_the_frame_they_were_decided_on():
+    # one frame at 0.1 s, decided on at 1 s; timeout 1.2 s: AHEAD at 1 and 1.25 s, then the frame
+    # grows too old at 1.3 s: from then on every command, repeated or of a period, is zero, and
+    # no gap between two commands is longer than a repeat's 0.25 s (and a poll)
+    sent, stalls, decided = drive(rate=1.0, timeout=1.2, frames=[0.1], until=2.51, repeat_rate=4.0)
+    times, commands = [t for t, _ in sent], [command for _, command in sent]
+    assert commands[:2] == [AHEAD, AHEAD] and times[:2] == pytest.approx([1.0, 1.25])
+    assert set(commands[2:]) == {ZERO} and 1.3 < times[2] <= 1.3 + POLL_S + 1e-9
+    assert max(np.diff(times)) <= 0.25 + POLL_S + 1e-9 and times[-1] > 2.25
+    assert decided == [1] and len(stalls) == 1
+
+
+@pytest.mark.parametrize("repeat_rate", [-1.0, float("inf"), float("nan"), 101.0])
+def test_a_repeat_rate_out_of_range_is_refused(repeat_rate):
+    with pytest.raises(ValueError, match=r"--repeat-rate must be a number of Hz in \[0, 100\]"):
+        NodeSettings(repeat_rate=repeat_rate)
+
+
+def test_a_decision_said_has_been_recorded_first():
+    """A signal that lands as a decision is said (``emit`` raises, as the signal's handler
+    would) finds that decision already in the record: a decision said is one kept."""
+    clock, appended = Clock(), []
+
+    class Writer:
+        def append(self, frame, action, time_s):
+            appended.append((int(frame[0, 0]), action, time_s))
+
+    def emit(decision):
+        raise Stopped("stopped by SIGTERM")
+
+    loop = DriveLoop(
+        NodeSettings(rate=1.0, timeout=1.5),
+        Camera(clock, [0.1]),
+        lambda *c: None,
+        clock=clock,
+        sleep=clock.sleep,
+    )
+    with pytest.raises(Stopped, match="SIGTERM"):
+        loop.run(Model(), SPEEDS, emit, Writer())
+    assert appended == [(1, int(Action.AHEAD), pytest.approx(1.0))]

@@ -61,6 +61,14 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "--fit", choices=("crop", "pad"), default="crop", help="frames not 4:3 are cropped or padded"
     )
+    p.add_argument(
+        "--repeat-rate",
+        type=non_negative(float),
+        default=0.0,
+        help="send the last command again at this rate (Hz, at most 100) between decisions, for a "
+        "base that stops when commands pause (diff_drive_controller's cmd_vel_timeout); default 0: "
+        "one command per decision, as diva sim-ros steps on",
+    )
     p.add_argument("--record", type=path, help="write the decided frames and actions as a log folder")
     p.add_argument("--max-steps", type=positive(int), help="stop after this many decisions")
     p.set_defaults(func=run_node)
@@ -136,7 +144,14 @@ def run_node(args) -> int:
     speeds = Speeds(args.linear, args.angular)
     control_rate = decision_rate(args.rate, args.model)
     settings = NodeSettings(
-        args.image, args.cmd, control_rate, args.timeout, args.fit, args.max_steps, args.stamps
+        args.image,
+        args.cmd,
+        control_rate,
+        args.timeout,
+        args.fit,
+        args.max_steps,
+        args.stamps,
+        args.repeat_rate,
     )
     blind = []
 

@@ -57,6 +57,7 @@ OTHER_CLOCK_S = 3600.0
 STAMP_AGES = ("header", "arrival")  # --stamps: how a frame's age is judged
 NODE_NAME = "diva_follower"  # not anonymous: a second node of this name shuts the first down
 CONNECT_WAIT_S = 1.0  # s: how long a zero command waits for the robot to connect
+MAX_REPEAT_HZ = 100.0  # Hz: the fastest --repeat-rate
 
 
 class Stopped(Exception):
@@ -200,7 +201,10 @@ class NodeSettings:
     it was taken, see ``stamps``) the robot acts on: past it, and before the first frame, the
     robot is stopped, within ``timeout`` whatever the rate; fit: how frames of another shape
     become 4:3; max_steps: stop after this many decisions (None: until stopped); stamps: a
-    frame's age is judged by its ``header.stamp`` ("header") or by its arrival ("arrival")."""
+    frame's age is judged by its ``header.stamp`` ("header") or by its arrival ("arrival");
+    repeat_rate: the last command is sent again at this rate (Hz) between decisions, for a
+    base that stops when its commands pause (0: one command per decision, as
+    teleop_twist_keyboard's ``repeat_rate``)."""
 
     image: str = "camera/image_raw"
     cmd: str = "cmd_vel"
@@ -209,6 +213,7 @@ class NodeSettings:
     fit: str = "crop"
     max_steps: int | None = None
     stamps: str = "header"
+    repeat_rate: float = 0.0
 
     def __post_init__(self) -> None:
         if not (finite_number(self.timeout) and 0 < self.timeout <= MAX_TIMEOUT_S):
@@ -221,6 +226,10 @@ class NodeSettings:
             _check_topic(name, getattr(self, name))
         if self.stamps not in STAMP_AGES:
             raise ValueError(f"--stamps must be one of {STAMP_AGES}, got {self.stamps!r}")
+        if not (finite_number(self.repeat_rate) and 0 <= self.repeat_rate <= MAX_REPEAT_HZ):
+            raise ValueError(
+                f"--repeat-rate must be a number of Hz in [0, {MAX_REPEAT_HZ:g}], got {self.repeat_rate!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -348,6 +357,7 @@ class DriveLoop:
         self.on_stall, self.shut_down, self.clock, self.sleep = on_stall, shut_down, clock, sleep
         self.stalled = False
         self.last = (0.0, 0.0)  # the last command sent
+        self.sent_at: float | None = None  # when it was sent (the clock's s); None: none yet
 
     def run(self, controller, speeds: Speeds, emit, writer=None) -> int:
         """Drive until max_steps decisions (forever without); returns the decisions made."""
@@ -392,7 +402,19 @@ class DriveLoop:
                 wake = tick
             else:
                 wake = min(tick, received + self.settings.timeout)
+            wake = min(wake, self._repeat(now, tick))
             self.sleep(min(max(wake - now, MIN_SLEEP_S), POLL_S, tick - now))
+
+    def _repeat(self, now: float, tick: float) -> float:
+        """Send the last command again if ``repeat_rate`` says it is due (the stale frame's
+        zero replaced it first) and the next period's, at ``tick``, is not; when the next
+        repeat is due (inf: never)."""
+        rate = self.settings.repeat_rate
+        if not rate or self.sent_at is None:
+            return math.inf
+        if now >= self.sent_at + 1.0 / rate - 1e-9 and tick - now > 1e-6:
+            self._send(*self.last)
+        return self.sent_at + 1.0 / rate
 
     def _too_old(self, count: int, received: float) -> bool:
         """Whether the latest frame (``count`` come so far, the latest at ``received``; the
@@ -409,7 +431,7 @@ class DriveLoop:
 
     def _send(self, linear: float, angular: float) -> None:
         self.command(linear, angular)
-        self.last = (linear, angular)
+        self.last, self.sent_at = (linear, angular), self.clock()
 
 
 def _stop(publisher: Any, twist_type: Any) -> None:
