@@ -1496,6 +1496,34 @@ BUGS = [
         "0 <= self.repeat_rate",
         "tests/test_ros_loop.py -k out_of_range",
     ),
+    (
+        "ROS's bayer_rggb8 is demosaiced as OpenCV's RGGB, one row off",
+        "diva/sources/ros_bags.py",
+        '"bayer_rggb8": (1, cv2.COLOR_BayerBG2BGR),',
+        '"bayer_rggb8": (1, cv2.COLOR_BayerRG2BGR),',
+        "tests/test_sources.py -k bayer",
+    ),
+    (
+        "ROS's yuv422 is read as YUYV, not UYVY",
+        "diva/sources/ros_bags.py",
+        '"yuv422": (2, cv2.COLOR_YUV2BGR_UYVY),',
+        '"yuv422": (2, cv2.COLOR_YUV2BGR_YUY2),',
+        "tests/test_sources.py -k yuv_422",
+    ),
+    (
+        "a mono16 image's byte order is taken to be little-endian",
+        "diva/sources/ros_bags.py",
+        'order = ">u2" if message.is_bigendian else "<u2"',
+        'order = "<u2"',
+        "tests/test_sources.py -k yuv_422",
+    ),
+    (
+        "a mono16 image keeps its low byte",
+        "diva/sources/ros_bags.py",
+        "[:, :, 0] >> 8).astype(np.uint8)",
+        "[:, :, 0] & 0xFF).astype(np.uint8)",
+        "tests/test_sources.py -k yuv_422",
+    ),
 ]
 
 

@@ -248,7 +248,7 @@ def test_an_image_of_another_encoding_is_an_error_and_a_zero_twist(ros, models):
     time.sleep(0.5)
     heard = _heard(robot)
     assert node.returncode == 2 and err.count("\n") == 1, err
-    assert "image encoding '16UC1' is not read (8-bit grey or colour:" in err, err
+    assert "image encoding '16UC1' is not read (grey, colour, Bayer or YUV 4:2:2:" in err, err
     assert heard and heard[-1] == {"linear": 0.0, "angular": 0.0}
 
 

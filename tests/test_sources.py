@@ -275,21 +275,81 @@ def test_bag_errors_name_the_file_and_the_topic(tmp_path, capsys):
     assert not (tmp_path / "m.npz").exists()
 
 
-def test_a_non_8_bit_encoding_is_refused(tmp_path, monkeypatch):
+def test_a_depth_encoding_is_refused(tmp_path, monkeypatch):
     from tests import bag_writer
 
     real = bag_writer.image_message
 
-    def mono16(ts, frame, stamp, encoding):
+    def depth(ts, frame, stamp, encoding):
         message = real(ts, frame, stamp, encoding)
-        message.encoding = "mono16"
+        message.encoding = "32FC1"
         return message
 
-    monkeypatch.setattr(bag_writer, "image_message", mono16)
+    monkeypatch.setattr(bag_writer, "image_message", depth)
     frames = [np.zeros((240, 320), np.uint8)] * 2
     bag = write_bag(tmp_path / "deep.bag", {"/depth": (frames, [BASE_NS, BASE_NS + STEP_NS])})
-    with pytest.raises(LogError, match=r"deep.bag topic /depth message 0: image encoding 'mono16'"):
+    with pytest.raises(
+        LogError, match=r"deep.bag topic /depth message 0: image encoding '32FC1' is not read"
+    ):
         ros_bags.read_bag(bag)
+
+
+def _raw(encoding: str, pixels: np.ndarray, bigendian: int = 0):
+    """A sensor_msgs/Image as the bag reader and the node see it: its fields, data as bytes."""
+    from types import SimpleNamespace
+
+    height, width = pixels.shape[:2]
+    step = pixels.nbytes // height
+    return SimpleNamespace(
+        encoding=encoding,
+        height=height,
+        width=width,
+        step=step,
+        is_bigendian=bigendian,
+        data=pixels.tobytes(),
+    )
+
+
+# a raw camera's 2 x 2 Bayer tile, by ROS's name: the colour of each of its four pixels
+BAYER_TILES = {
+    "bayer_rggb8": ("R", "G", "G", "B"),
+    "bayer_bggr8": ("B", "G", "G", "R"),
+    "bayer_gbrg8": ("G", "B", "R", "G"),
+    "bayer_grbg8": ("G", "R", "B", "G"),
+}
+
+
+@pytest.mark.parametrize("encoding", sorted(BAYER_TILES))
+@pytest.mark.parametrize("colour", [(30, 90, 200), (210, 40, 120)], ids=["reddish", "bluish"])
+def test_a_bayer_mosaic_is_read_in_its_colours(encoding, colour):
+    """A uniform colour (R, G, B) laid out as the sensor's mosaic, each pixel keeping its own
+    channel, is demosaiced back to that colour (BGR, as OpenCV holds it) away from the edges."""
+    red, green, blue = colour
+    value = {"R": red, "G": green, "B": blue}
+    tile = np.array([value[c] for c in BAYER_TILES[encoding]], np.uint8).reshape(2, 2)
+    mosaic = np.tile(tile, (8, 8))  # 16 x 16 pixels
+    image = ros_bags.image_of_message(_raw(encoding, mosaic), "sensor_msgs/msg/Image", "cam")
+    assert image.shape == (16, 16, 3)
+    np.testing.assert_array_equal(image[3:-3, 3:-3].reshape(-1, 3), [[blue, green, red]] * 100)
+
+
+def test_yuv_422_and_16_bit_grey_are_read_by_their_byte_order():
+    """ROS's yuv422 is UYVY (U Y0 V Y1), yuv422_yuy2 is YUYV; with no colour (U = V = 128)
+    a luma Y of video range is grey (Y - 16) * 255 / 219: 98 for Y = 100 and 235 for Y = 218.
+    mono16 keeps its high byte, read in the order is_bigendian says."""
+    uyvy = np.array([128, 100, 128, 218] * 8, np.uint8).reshape(2, 8, 2)  # 2 rows of 8 pixels
+    yuyv = np.array([100, 128, 218, 128] * 8, np.uint8).reshape(2, 8, 2)
+    for encoding, pixels in (("yuv422", uyvy), ("uyvy", uyvy), ("yuv422_yuy2", yuyv), ("yuyv", yuyv)):
+        image = ros_bags.image_of_message(_raw(encoding, pixels), "sensor_msgs/msg/Image", "cam")
+        grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        expected = np.tile([round(84 * 255 / 219), round(202 * 255 / 219)], (2, 4))
+        np.testing.assert_allclose(grey, expected, atol=1)
+    pairs = np.array([0x12, 0x34, 0xAB, 0xCD], np.uint8).reshape(1, 2, 2)  # two pixels of two bytes
+    little = ros_bags.image_of_message(_raw("mono16", pairs, 0), "sensor_msgs/msg/Image", "cam")
+    big = ros_bags.image_of_message(_raw("mono16", pairs, 1), "sensor_msgs/msg/Image", "cam")
+    np.testing.assert_array_equal(little, [[0x34, 0xCD]])  # 0x3412 and 0xCDAB
+    np.testing.assert_array_equal(big, [[0x12, 0xAB]])  # 0x1234 and 0xABCD
+    assert little.dtype == big.dtype == np.uint8
 
 
 def test_bags_without_rosbags_installed_say_which_extra(tmp_path, monkeypatch, recording):

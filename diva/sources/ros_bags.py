@@ -39,7 +39,9 @@ from diva.sources.trajectory import (
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 ROS2_STORAGE = (".db3", ".mcap")
 DEFAULT_GAP_S = 1.0
-# raw encodings of 8-bit images: channels, and the OpenCV conversion to BGR
+# raw encodings of 8-bit images: bytes a pixel, and the OpenCV conversion to BGR. A raw camera's
+# Bayer mosaic is named by its first two rows in ROS and by the second row's middle pair in
+# OpenCV, so ROS's RGGB is OpenCV's BG (as cv_bridge converts it); ROS's yuv422 is UYVY.
 _ENCODINGS = {
     "mono8": (1, None),
     "8UC1": (1, None),
@@ -49,6 +51,15 @@ _ENCODINGS = {
     "bgra8": (4, cv2.COLOR_BGRA2BGR),
     "8UC4": (4, cv2.COLOR_BGRA2BGR),
     "rgba8": (4, cv2.COLOR_RGBA2BGR),
+    "bayer_rggb8": (1, cv2.COLOR_BayerBG2BGR),
+    "bayer_bggr8": (1, cv2.COLOR_BayerRG2BGR),
+    "bayer_gbrg8": (1, cv2.COLOR_BayerGR2BGR),
+    "bayer_grbg8": (1, cv2.COLOR_BayerGB2BGR),
+    "yuv422": (2, cv2.COLOR_YUV2BGR_UYVY),
+    "uyvy": (2, cv2.COLOR_YUV2BGR_UYVY),
+    "yuv422_yuy2": (2, cv2.COLOR_YUV2BGR_YUY2),
+    "yuyv": (2, cv2.COLOR_YUV2BGR_YUY2),
+    "mono16": (2, None),  # 16-bit grey, kept to its high byte
 }
 
 
@@ -275,7 +286,9 @@ def image_of_message(message: Any, msgtype: str, where: str) -> np.ndarray:
     if message.encoding not in _ENCODINGS:
         known = ", ".join(_ENCODINGS)
         encoding = message.encoding
-        raise LogError(f"{where}: image encoding {encoding!r} is not read (8-bit grey or colour: {known})")
+        raise LogError(
+            f"{where}: image encoding {encoding!r} is not read (grey, colour, Bayer or YUV 4:2:2: {known})"
+        )
     channels, conversion = _ENCODINGS[message.encoding]
     height, width, step = int(message.height), int(message.width), int(message.step)
     if min(height, width) <= 0 or height * width > MAX_FRAME_PIXELS:
@@ -283,5 +296,8 @@ def image_of_message(message: Any, msgtype: str, where: str) -> np.ndarray:
     if step < width * channels or data.size < height * step:
         raise LogError(f"{where}: {data.size} bytes cannot hold {width}x{height} {message.encoding}")
     image = data[: height * step].reshape(height, step)[:, : width * channels].reshape(height, width, -1)
+    if message.encoding == "mono16":  # two bytes a pixel, in the order is_bigendian gives
+        order = ">u2" if message.is_bigendian else "<u2"
+        return (np.ascontiguousarray(image).view(order)[:, :, 0] >> 8).astype(np.uint8)
     image = image[:, :, 0] if channels == 1 else image
     return np.ascontiguousarray(image if conversion is None else cv2.cvtColor(image, conversion))
