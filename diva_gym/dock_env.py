@@ -7,7 +7,7 @@ from typing import Any
 
 from arena.actions import DEFAULT_ACTION_SET
 from arena.calibration import DEFAULT_LOST_AFTER
-from arena.config import ArenaConfig, CameraConfig, DriftConfig, RobotConfig
+from arena.config import MIN_START_DISTANCE, ArenaConfig, CameraConfig, DriftConfig, RobotConfig
 from arena.docking import (
     DOCK_BEARING,
     DOCK_DISTANCE,
@@ -123,7 +123,9 @@ class DiVADockEnv(ArenaEnv):
         start_bearing: float = START_BEARING,
         **unknown: Any,
     ) -> None:
-        config = ArenaConfig(layout=layout, delta_px=delta_px)
+        # the follow task's start distance is not docking's (start_distances are): set to the
+        # nearest, so that any camera range from there on can be given
+        config = ArenaConfig(layout=layout, delta_px=delta_px, start_distance=MIN_START_DISTANCE)
         overrides = {"camera": camera, "robot": robot, "drift": drift}
         self._setup(render_mode, actions, unknown, config, overrides)
         low, high = _distances(start_distances)

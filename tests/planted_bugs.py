@@ -1524,6 +1524,13 @@ BUGS = [
         "[:, :, 0] & 0xFF).astype(np.uint8)",
         "tests/test_sources.py -k yuv_422",
     ),
+    (
+        "a dock env checks the follow task's start distance against its camera's range",
+        "diva_gym/dock_env.py",
+        "ArenaConfig(layout=layout, delta_px=delta_px, start_distance=MIN_START_DISTANCE)",
+        "ArenaConfig(layout=layout, delta_px=delta_px)",
+        "tests/test_dock_env.py -k sees_less",
+    ),
 ]
 
 

@@ -247,3 +247,22 @@ def test_run_task_dock_reports_the_share_docked(tmp_path, capsys):
     ahead = ["-q", "run", "--task", "dock", "--controller", "go_ahead", "--episodes", "3", "--workers", "1"]
     assert main(ahead) == 0
     assert "docked in 3 of 3" not in capsys.readouterr().out  # GoAhead misses some
+
+
+def test_a_camera_that_sees_less_than_the_follow_start_still_docks_within_its_range():
+    """The follow task's start distance (0.8 m) is not docking's: a dock env with a 0.7 m
+    camera and starts within it is made, resets at those distances and can dock."""
+    env = gym.make("DiVADock-v0", camera={"max_range": 0.7}, start_distances=(0.5, 0.6), start_bearing=0.0)
+    distances = []
+    for seed in range(5):
+        _, info = env.reset(seed=seed)
+        distances.append(info["dock_distance"])
+    # placed 0.5 to 0.6 m centre to centre, dead ahead: the camera, at the front edge (0.1 m
+    # ahead of the robot's centre), is 0.4 to 0.5 m from the dock's centre
+    assert all(0.4 - 1e-6 <= d <= 0.5 + 1e-6 for d in distances), distances
+    terminated = False
+    for _ in range(20):  # 0.06 m a step straight at a dock dead ahead
+        _, reward, terminated, truncated, info = env.step(0)
+        if terminated or truncated:
+            break
+    assert terminated and info["docked"] and reward == 1.0
