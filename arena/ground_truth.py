@@ -44,7 +44,8 @@ def relative_bearing_distance(camera_pose, target) -> tuple[float, float]:
 
 
 class FollowTracker:
-    """The paper's score and the "track lost" rule, shared by the arena and the env.
+    """The follow score (the paper's following time, as episodes count it here) and the "track
+    lost" rule, shared by the arena and the env.
 
     ``update(visible)`` once per step. ``follow_steps`` counts steps with the
     leader visible; the track is ``lost`` once it has not been visible for

@@ -77,7 +77,7 @@ class DiVAFollowEnv(ArenaEnv):
     `info` holds, on every step: `visible` (bool), `leader_bearing` (rad, left
     positive), `leader_distance` (m, from the camera), `gt_action` (int: AHEAD within
     half a turn step of the axis, else the turn toward the leader) and `follow_steps`
-    (steps so far with the leader visible: at the end, the paper's score).
+    (steps so far with the leader visible: at the end, the episode's score).
 
     ## Arguments
 

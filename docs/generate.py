@@ -77,7 +77,7 @@ def follow_table() -> str:
 
     rows = []
     for name, label, actions in (
-        ("DiVA", "DiVA, the paper's pipeline", "paper"),
+        ("DiVA", "DiVA, the paper's pipeline (forward controller, 5 % margin)", "paper"),
         *((label, selected(a), a) for a, label in SELECTED_LABELS.items()),
         ("Iterative DiVA-sel", "Iterative DiVA-sel (§5: + its own runs)", shipped),
         (ORACLE_LABELS["paper"], "Oracle (privileged: reads the ground truth)", "paper"),

@@ -1531,6 +1531,20 @@ BUGS = [
         "ArenaConfig(layout=layout, delta_px=delta_px)",
         "tests/test_dock_env.py -k sees_less",
     ),
+    (
+        "RankSVM's default loss is the plain hinge, not the squared hinge its docs and C grid assume",
+        "diva/method/ranking.py",
+        '        loss: str = "squared_hinge",',
+        '        loss: str = "hinge",',
+        "tests/test_ranking.py -k small_C",
+    ),
+    (
+        "the margins benchmark weights the frames by T - 2t, not by the pairs they are in",
+        "benchmarks/paper_margins.py",
+        "(len(rows) - 1 - 2 * np.arange(len(rows))) @ rows",
+        "(len(rows) - 2 * np.arange(len(rows))) @ rows",
+        "tests/test_benchmarks.py -k paper_margins",
+    ),
 ]
 
 

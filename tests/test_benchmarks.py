@@ -774,3 +774,31 @@ def test_contact_quick(tmp_path):
     assert tau["handover_m"] == 0.35 and tau["near"]["frames"] + tau["far"]["frames"] > 0
     assert "Kendall tau of V against -|bearing|" in stdout
     assert "provenance" in data and "wrote runs/contact_quick.json" in stdout
+
+
+def test_paper_margins_counts_pairs_and_weights_frames_as_a_loop_over_pairs_does(tmp_path):
+    """The margins benchmark's two measures against a loop over every within-run pair: the
+    share of pairs whose value margin falls short of 1, and the summed pair differences."""
+    sys.path.insert(0, str(BENCH))
+    import paper_margins
+
+    rng = np.random.default_rng(8)
+    lengths = (6, 3, 5)
+    X = rng.poisson(1.5, size=(sum(lengths), 7)).astype(float)
+    groups = np.repeat([4, 1, 9], lengths)  # group ids in no order
+    w = rng.normal(0.0, 0.3, 7)
+    short = pairs = 0
+    summed = np.zeros(7)
+    for g in (4, 1, 9):
+        rows = X[groups == g]
+        for t in range(len(rows)):
+            for later in range(t + 1, len(rows)):
+                pairs += 1
+                short += (rows[t] - rows[later]) @ w < 1
+                summed += rows[t] - rows[later]
+    assert paper_margins.active_share(w, X, groups) == short / pairs
+    np.testing.assert_allclose(paper_margins.time_weighting(X, groups), summed)
+    stdout = quick_run("paper_margins.py", tmp_path)
+    report = json.loads((tmp_path / "runs" / "paper_margins_quick.json").read_text())
+    assert report["runs"] == 3 and report["frames"] == 48 and "provenance" in report
+    assert f"DiVA: {100 * report['active_share']['DiVA']:.2f} % of the within-run pairs" in stdout

@@ -394,3 +394,28 @@ def test_regression_value_scores_without_groups_as_one_trajectory():
     expected = np.mean((values[i] > values[j]) + 0.5 * (values[i] == values[j]))
     assert reg.score(X, y) == pytest.approx(expected, rel=1e-12)
     assert reg.score(X, y) != pytest.approx(reg.score(X, y, groups))  # groups still count when given
+
+
+@pytest.mark.parametrize("C", [1e-8, 1e-7])
+def test_at_a_small_C_every_pair_is_active_and_w_is_the_summed_pair_differences(C):
+    """Worked by hand: with every pair's hinge active, the squared hinge's optimum solves
+    w = 2 C sum_pairs (1 - <w, d>) d, d = s_t - s_t' (t earlier, so better), i.e.
+    w = 2 C sum_i sum_t (T_i - 1 - 2 t) s_t to first order in C: a fixed weighting of the
+    frames by their time (what docs/results.md says the paper's C makes of DiVA)."""
+    rng = np.random.default_rng(11)
+    lengths = (5, 4, 6)
+    X = rng.poisson(2.0, size=(sum(lengths), 12)).astype(float)
+    groups = np.repeat(np.arange(3), lengths)
+    y = -np.concatenate([np.arange(n) for n in lengths]).astype(float)
+    by_hand = np.zeros(12)
+    for g, n in enumerate(lengths):
+        rows = X[groups == g]
+        for t in range(n):
+            for later in range(t + 1, n):
+                by_hand += rows[t] - rows[later]
+    w = RankSVM(C=C, tol=1e-12).fit(X, y, groups).coef_
+    expected = 2 * C * by_hand
+    np.testing.assert_allclose(w, expected, rtol=1e-3, atol=1e-3 * np.abs(expected).max())
+    for g in range(len(lengths)):  # and every margin is far below 1
+        v = X[groups == g] @ w
+        assert np.all(np.abs(v[:, None] - v[None, :]) < 1e-2)

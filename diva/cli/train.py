@@ -85,7 +85,8 @@ def _add_paper_options(p) -> None:
     group.add_argument(
         "--paper",
         action="store_true",
-        help="the paper's pipeline instead: FAST threshold 20, C by leave-one-out tau, paper actions",
+        help="the paper's pipeline instead: FAST threshold 20, C by leave-one-out tau, paper actions, "
+        "the forward controller with a 5 %% margin (the paper's Eq. 4: diva run --mode delayed --margin 0)",
     )
     group.add_argument(
         "--method",

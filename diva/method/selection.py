@@ -59,7 +59,8 @@ from diva.method.transition import TransitionModel, grid_columns, shift, zoom
 DEFAULT_SCALE = 1.1
 # In the naive runs the leader drives on (at the follower's speed in the go-ahead runs):
 # relative to it, driving AHEAD keeps the view and STOP lets it recede (TransitionModel's
-# target="moving"). The paper's static world puts the same relative zoom on AHEAD instead.
+# target="moving"). A static world (this project's model, not the paper's) puts the same
+# relative zoom on AHEAD instead.
 DEFAULT_TARGET = "moving"
 SCALE_SEARCH = (1.0, 0.7, 0.5)  # the scale search tried for action sets without STOP
 SHIFT_STEPS = (1.0, 1.5, 2.0)  # displacements by this many turn steps, either way

@@ -11,11 +11,11 @@ Driving forward makes the view loom: ``zoom(grid, scale)`` moves every cell of a
 feature grid away from the image centre by ``scale`` (> 1), keeping the counts
 (a keypoint seen nearer is still one keypoint) and dropping what leaves the view.
 Standing still predicts the unchanged view, and a turn in place (a spin) the turn's shift
-without the looming. That is the paper's static world. Following a leader that drives on
-at the robot's own speed (as in the naive go-ahead runs, whose views keep the leader's
-size), the same relative motion is anchored the other way (``target="moving"``): driving
-on keeps the view, and standing still (or turning in place) sees it recede by the
-inverse zoom.
+without the looming. That is a static world (this project's model; the paper's AHEAD keeps
+the view). Following a leader that drives on at the robot's own speed (as in the naive
+go-ahead runs, whose views keep the leader's size), the same relative motion is anchored
+the other way (``target="moving"``): driving on keeps the view, and standing still (or turning
+in place) sees it recede by the inverse zoom.
 
 :class:`TransitionModel` puts these together per action. Each prediction is a
 linear map ``T_a`` of the flat grid, so ``V(T_a s) = <T_a^T w, s>``: the
