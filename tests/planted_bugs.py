@@ -135,7 +135,7 @@ BUGS = [
     (
         "the node forgets its zero Twist when it stops",
         "diva/robot/ros_node.py",
-        "        _stop(publisher, Twist)\n",
+        "        _stop(publisher, twist_type)\n",
         "        pass\n",
         "tests/test_ros.py",
     ),
@@ -1463,8 +1463,8 @@ BUGS = [
     (
         "a second signal while diva ros stops loses its record",
         "diva/robot/ros_node.py",
-        "            signal.signal(number, signal.SIG_IGN)\n",
-        "            pass\n",
+        "        signal.signal(number, signal.SIG_IGN)\n",
+        "        pass\n",
         "tests/test_ros.py -k second_signal",
     ),
     (

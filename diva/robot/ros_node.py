@@ -307,18 +307,25 @@ def run_node(
         loop = DriveLoop(settings, inbox, send, stalled, rospy.core.is_shutdown_requested)
         return loop.run(controller, speeds, emit, writer)
     finally:
-        for number in STOP_SIGNALS:  # a second Ctrl-C would cut the zeros and the record short
-            signal.signal(number, signal.SIG_IGN)
-        try:
-            _stop(publisher, Twist)
-            if writer is not None and writer.count:
-                writer.close({"source": "real", "recorded_by": "diva ros", "rate_hz": settings.rate})
-            elif writer is not None:
-                writer.abort()
-            rospy.signal_shutdown("diva ros stopped")
-        finally:
-            for number, handler in previous.items():
-                signal.signal(number, handler)
+        _wind_down(rospy, publisher, Twist, writer, settings.rate, previous)
+
+
+def _wind_down(rospy: Any, publisher: Any, twist_type: Any, writer, rate: float, previous: dict) -> None:
+    """The node's last acts: zeros to the robot, the record written (or dropped when it holds
+    no decision), rospy shut down and the signal handlers of before (``previous``) put back.
+    A second signal meanwhile is ignored: it would cut the zeros and the record short."""
+    for number in STOP_SIGNALS:
+        signal.signal(number, signal.SIG_IGN)
+    try:
+        _stop(publisher, twist_type)
+        if writer is not None and writer.count:
+            writer.close({"source": "real", "recorded_by": "diva ros", "rate_hz": rate})
+        elif writer is not None:
+            writer.abort()
+        rospy.signal_shutdown("diva ros stopped")
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def _warn_unread_parameters(rospy: Any) -> None:
