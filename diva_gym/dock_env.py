@@ -66,7 +66,7 @@ class DiVADockEnv(ArenaEnv):
     The dock is parked at a free spot of the layout, 1 to 2 m ahead of the robot
     (centre to centre, uniform), facing away from it; the robot is then turned in place,
     about its centre, by an angle uniform in [-20, 20] degrees. The camera sits ahead of
-    that centre, so the bearing it measures (`info["leader_bearing"]`) reaches a little
+    that centre, so the bearing it measures (`info["dock_bearing"]`) reaches a little
     more: up to about 22 degrees at 1 m. Both at rest. Poses and drift are drawn from the
     env's `np_random`.
 

@@ -1545,6 +1545,13 @@ BUGS = [
         "(len(rows) - 2 * np.arange(len(rows))) @ rows",
         "tests/test_benchmarks.py -k paper_margins",
     ),
+    (
+        "diva live says a run stopped by --max-steps ended with its stream",
+        "diva/cli/live.py",
+        '    ended = "--max-steps reached" if n == args.max_steps else "end of stream"\n',
+        '    ended = "end of stream"\n',
+        "tests/test_live.py -k max_steps_is_said",
+    ),
 ]
 
 

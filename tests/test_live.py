@@ -321,3 +321,15 @@ def test_a_video_named_with_digits_is_a_file_not_a_camera(
     write_video(tmp_path / "0.mkv", camera_frames[:40], 10.0).rename(tmp_path / "0")  # 4 s
     assert main(["-q", "live", "--model", str(model), "--source", "0"]) == 0
     assert len(capsys.readouterr().out.splitlines()) == 8
+
+
+def test_max_steps_is_said_as_the_reason_to_stop_not_the_end_of_the_stream(
+    model, camera_frames, tmp_path, capsys
+):
+    """A 30 s video stopped by --max-steps 5: five decisions, and the line says why it
+    stopped (an "end of stream" would read as a camera that died)."""
+    video = write_video(tmp_path / "run.mkv", camera_frames, 10.0)
+    assert main(["-q", "live", "--model", str(model), "--source", str(video), "--max-steps", "5"]) == 0
+    captured = capsys.readouterr()
+    assert len(captured.out.splitlines()) == 5
+    assert captured.err.splitlines()[-1] == f"diva live: {video}: --max-steps reached after 5 decisions"

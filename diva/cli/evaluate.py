@@ -42,7 +42,10 @@ def _add_arguments(p, name: str, default_out: str) -> None:
     p.add_argument("--steps", type=bounded(2, MAX_STEPS), default=128, help="frames of each run")
     p.add_argument("--episodes", type=bounded(1, MAX_EPISODES), default=100, help="evaluation episodes")
     p.add_argument(
-        "--sweep-episodes", type=bounded(0, MAX_EPISODES), default=50, help="episodes of each block size d"
+        "--sweep-episodes",
+        type=bounded(0, MAX_EPISODES),
+        default=50,
+        help="episodes of each block size d" + (" (with --sweeps)" if name == "demo" else ""),
     )
     if name == "demo":
         p.add_argument(

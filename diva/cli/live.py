@@ -8,6 +8,7 @@ from pathlib import Path
 from diva.cli.common import (
     CommandError,
     check_output,
+    counted,
     decision_rate,
     model_files,
     path,
@@ -93,8 +94,9 @@ def run(args) -> int:
     warn_blind(sum(blind), n)
     if n == 0:
         raise CommandError(f"{args.source}: no frame could be decoded: not a video, camera or stream")
+    ended = "--max-steps reached" if n == args.max_steps else "end of stream"
     print(
-        f"diva live: {args.source}: end of stream after {n} decisions{_recorded(args.record)}",
+        f"diva live: {args.source}: {ended} after {counted(n, 'decision')}{_recorded(args.record)}",
         file=sys.stderr,
     )
     return 0
