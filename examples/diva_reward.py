@@ -23,7 +23,7 @@ from diva.sources.read import read_trajectories
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--timesteps", type=int, default=20_000)
     parser.add_argument("--runs", type=int, default=11, help="naive runs of each protocol")
     parser.add_argument("--steps", type=int, default=128, help="frames of each naive run")

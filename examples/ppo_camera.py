@@ -15,7 +15,7 @@ from stable_baselines3.common.vec_env import VecFrameStack
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--timesteps", type=int, default=20_000)
     parser.add_argument("--episodes", type=int, default=10, help="evaluation episodes")
     args = parser.parse_args()

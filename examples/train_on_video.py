@@ -33,7 +33,7 @@ def record_video(path: Path, seconds: float, fps: float = 25.0) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--out", type=Path, default=Path("video-demo"))
     parser.add_argument("--seconds", type=float, default=30.0)
     args = parser.parse_args()
