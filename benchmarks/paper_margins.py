@@ -20,10 +20,12 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
+from sklearn.exceptions import ConvergenceWarning
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -68,7 +70,7 @@ def measure(trajs: list, config: ExperimentConfig) -> dict:
     (NOISY-DiVA's irrelevant frames as the paper experiment of ``config`` draws them)."""
     features = KeypointGrid("fast", 4, 20)
     noisy_seed, per_run = config.record_seed + 777, config.noisy_frames
-    X, _, groups = training_set(trajs, features)
+    X, y, groups = training_set(trajs, features)
     limit = time_weighting(X.astype(np.float64), groups)
     diva, reg = train(trajs, "diva", features), train(trajs, "reg", features)
     noisy_runs = add_noise(
@@ -76,8 +78,12 @@ def measure(trajs: list, config: ExperimentConfig) -> dict:
     )
     noisy = train(noisy_runs, "diva", features)
     Xn, _, gn = training_set(noisy_runs, features)
-    y = -np.concatenate([np.arange((groups == g).sum()) for g in np.unique(groups)])
-    hinge = RankSVM(C=diva.value, loss="hinge", max_iter=300).fit(sp.csr_matrix(X, dtype=float), y, groups)
+    with warnings.catch_warnings(record=True) as caught:  # the plain hinge's fit, to its end or not
+        warnings.simplefilter("always", ConvergenceWarning)
+        hinge = RankSVM(C=diva.value, loss="hinge", max_iter=300).fit(
+            sp.csr_matrix(X, dtype=float), y, groups
+        )
+    converged = not any(issubclass(w.category, ConvergenceWarning) for w in caught)
     w = {"DiVA": diva.model.weights, "NOISY-DiVA": noisy.model.weights, "REG-DiVA": reg.model.weights}
     return {
         "runs": len(trajs),
@@ -90,6 +96,7 @@ def measure(trajs: list, config: ExperimentConfig) -> dict:
         "cosine_with_time_weighting": {name: cosine(v, limit) for name, v in w.items()},
         "cosine_with_DiVA": {name: cosine(v, w["DiVA"]) for name, v in w.items() if name != "DiVA"},
         "cosine_DiVA_hinge": cosine(w["DiVA"], hinge.coef_),
+        "hinge_converged": converged,
     }
 
 
@@ -115,7 +122,8 @@ def main() -> None:
         print(f"cos({name}, the all-pairs time weighting) = {c:.3f}")
     for name, c in report["cosine_with_DiVA"].items():
         print(f"cos({name}, DiVA) = {c:.3f}")
-    print(f"cos(DiVA, the paper's exact hinge at the same C) = {report['cosine_DiVA_hinge']:.3f}")
+    ended = "converged" if report["hinge_converged"] else "stopped by max_iter"
+    print(f"cos(DiVA, the paper's exact hinge at the same C) = {report['cosine_DiVA_hinge']:.3f} ({ended})")
     write_report(out, report, run)
     print(f"wrote {out}")
 

@@ -119,7 +119,9 @@ class ArenaEnv(gym.Env):
                 'render_mode="human" needs pygame, which is not installed: pip install "diva-rl[render]"'
             ) from exc
 
-        if self._window is None or pygame.display.get_surface() is None:  # another env's close quit it
+        # pygame has one display a process: another env's close() quits it, and a third env may
+        # have opened a new one since, so this env draws on the display there is now
+        if self._window is None or pygame.display.get_surface() is not self._window:
             pygame.init()
             pygame.display.set_caption(self.env_id)
             self._window = pygame.display.set_mode((picture.shape[1], picture.shape[0]))

@@ -284,12 +284,13 @@ class ArenaVectorEnv(VectorEnv):
         """Every arena's action, checked before any arena steps: a bad one leaves them all
         as they were (and one for an arena about to be reset is refused too). Returns them
         as int64; any array the single env's ``Discrete`` space contains element by element
-        is taken (an object array of ints, as ``SyncVectorEnv`` takes it)."""
+        is taken, as ``SyncVectorEnv`` and the single env take it (an object array of ints,
+        NumPy's or Python's, a bool as the int it is)."""
         space = self.single_action_space
         if actions.dtype.kind in "iu" and (0 <= actions).all() and (actions < space.n).all():
             return actions.astype(np.int64, copy=False)
         for i, action in enumerate(actions.tolist()):
-            if isinstance(action, (bool, np.bool_)) or not space.contains(action):
+            if not space.contains(action):
                 raise ValueError(f"arena {i}: action {action!r} is not in {space} ({self._action_names})")
         return np.array([int(a) for a in actions.tolist()], dtype=np.int64)
 
@@ -373,8 +374,8 @@ class ArenaVectorEnv(VectorEnv):
 
     @property
     def np_random_seed(self) -> tuple[int, ...]:
-        """Each arena env's ``np_random_seed`` (the seed of its last seeded reset; -1 before
-        any), as ``SyncVectorEnv`` gives them."""
+        """Each arena env's ``np_random_seed`` (the seed of its last seeded reset), as
+        ``SyncVectorEnv`` gives them."""
         return self.get_attr("np_random_seed")
 
     @property

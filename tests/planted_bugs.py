@@ -1049,11 +1049,11 @@ BUGS = [
     (
         "after rosnode kill the loop runs on, its commands after the hook's zeros",
         "diva/robot/ros_node.py",
-        "loop = DriveLoop(settings, inbox, send, stalled, rospy.core.is_shutdown_requested)",
-        "loop = DriveLoop(settings, inbox, send, stalled, rospy.is_shutdown)",
+        "return ROS_SHUTDOWN if rospy.core.is_shutdown_requested() else None",
+        "return ROS_SHUTDOWN if rospy.is_shutdown() else None",
         "tests/test_ros.py -k killed",
         (
-            "            if not halted.is_set():\n                _publish(",
+            "            if not self.halted.is_set():\n                _publish(",
             "            if True:\n                _publish(",
         ),
     ),
@@ -1365,22 +1365,22 @@ BUGS = [
     (
         "an object array of actions is checked for Python ints only",
         "diva_gym/vector_env.py",
-        "            if isinstance(action, (bool, np.bool_)) or not space.contains(action):\n",
+        "            if not space.contains(action):\n",
         "            if type(action) is not int or not space.contains(action):\n",
         "tests/test_vector_env.py -k object_arrays",
     ),
     (
-        "a bool in an object array of actions is taken as an action",
+        "an object array's actions are not checked against the space",
         "diva_gym/vector_env.py",
-        "            if isinstance(action, (bool, np.bool_)) or not space.contains(action):\n",
         "            if not space.contains(action):\n",
+        "            if False:\n",
         "tests/test_vector_env.py -k object_arrays",
     ),
     (
-        "a human env draws on the display another env's close quit",
+        "a human env draws on a display another env quit, once a third has opened a new one",
         "diva_gym/arena_env.py",
+        " or pygame.display.get_surface() is not self._window:",
         " or pygame.display.get_surface() is None:",
-        ":",
         "tests/test_follow_env.py -k leaves_another",
     ),
     (
@@ -1393,7 +1393,7 @@ BUGS = [
     (
         "diva ros takes stamps on another clock (a simulation's) as ages",
         "diva/robot/ros_node.py",
-        "        if abs(age) > OTHER_CLOCK_S:",
+        "        if (stamp < EPOCH_CLOCK_S) != (now < EPOCH_CLOCK_S):",
         "        if False:",
         "tests/test_ros.py -k header_stamp",
     ),
@@ -1407,7 +1407,7 @@ BUGS = [
     (
         "a frame stale by its stamp is said to be a camera gone quiet",
         "diva/cli/ros.py",
-        "        if stall.frames and stall.age_on_arrival > args.timeout:",
+        "        if stall.frames and stall.age_on_arrival > args.timeout / 2:",
         "        if False:",
         "tests/test_ros.py -k older_by",
     ),
@@ -1461,10 +1461,10 @@ BUGS = [
         "tests/test_ros.py -k zero_reaches",
     ),
     (
-        "a second signal while diva ros stops loses its record",
+        "a stop signal raises wherever it lands: a second one, while diva ros stops, loses its record",
         "diva/robot/ros_node.py",
-        "        signal.signal(number, signal.SIG_IGN)\n",
-        "        pass\n",
+        '        self.reason = self.reason or f"stopped by {name}"',
+        '        raise Stopped(f"stopped by {name}")',
         "tests/test_ros.py -k second_signal",
     ),
     (
@@ -1551,6 +1551,27 @@ BUGS = [
         '    ended = "--max-steps reached" if n == args.max_steps else "end of stream"\n',
         '    ended = "end of stream"\n',
         "tests/test_live.py -k max_steps_is_said",
+    ),
+    (
+        "a stamp far from ROS's clock is taken to be on another clock, so an old latched frame is fresh",
+        "diva/robot/ros_node.py",
+        "        if (stamp < EPOCH_CLOCK_S) != (now < EPOCH_CLOCK_S):",
+        "        if abs(age) > 3600.0:",
+        "tests/test_ros.py -k header_stamp",
+    ),
+    (
+        "a repeat outlives the frame it was decided on, while a newer one waits",
+        "diva/robot/ros_node.py",
+        "            self._send(*((0.0, 0.0) if outlived else self.last))",
+        "            self._send(*self.last)",
+        "tests/test_ros_loop.py -k repeat_rate_sends",
+    ),
+    (
+        "a YUV 4:2:2 image of odd width reaches OpenCV, which raises its own traceback",
+        "diva/sources/ros_bags.py",
+        '    if channels == 2 and message.encoding != "mono16" and width % 2:',
+        "    if False:",
+        "tests/test_sources.py -k yuv_422",
     ),
 ]
 

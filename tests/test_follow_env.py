@@ -428,12 +428,14 @@ def test_closing_one_human_env_leaves_another_drawing(monkeypatch):
     pygame = pytest.importorskip("pygame")
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
-    kept, closed = (gym.make("DiVAFollow-v0", render_mode="human") for _ in range(2))
-    for env in (kept, closed):
+    kept, reopening, closed = (gym.make("DiVAFollow-v0", render_mode="human") for _ in range(3))
+    for env in (kept, reopening, closed):
         env.unwrapped.metadata = {**env.unwrapped.metadata, "render_fps": 1000}  # do not sleep in tests
         env.reset(seed=0)
     closed.close()
     assert pygame.display.get_surface() is None
-    kept.step(Action.AHEAD)  # was: pygame.error: display Surface quit
+    reopening.step(Action.AHEAD)  # was: pygame.error: display Surface quit
+    kept.step(Action.AHEAD)  # the display another env opened since its own was quit
     assert pygame.display.get_surface() is not None
     kept.close()
+    reopening.close()

@@ -326,7 +326,15 @@ def test_a_frame_is_as_old_as_its_header_stamp_says_unless_it_has_none_or_anothe
     from diva.robot.ros_node import FrameInbox
 
     now = 1_800_000_000.0  # s: ROS's clock, as the wall clock gives it
-    cases = [(now - 7.0, 7.0), (0.0, 0.0), (now + 0.4, 0.0), (5.0, 0.0), (4.5, 0.0), (now - 0.25, 0.25)]
+    cases = [
+        (now - 7.0, 7.0),
+        (0.0, 0.0),  # no stamp
+        (now + 0.4, 0.0),  # ahead of the clock
+        (5.0, 0.0),  # a simulation's time: another clock, said once
+        (4.5, 0.0),
+        (now - 0.25, 0.25),
+        (now - 7200.0, 7200.0),  # a latched frame of a camera gone two hours ago: that old
+    ]
     inbox = FrameInbox("crop", "header", ros_time=lambda: now)
     by_arrival = FrameInbox("crop", "arrival", ros_time=lambda: now)
     with warnings.catch_warnings(record=True) as caught:
@@ -342,6 +350,10 @@ def test_a_frame_is_as_old_as_its_header_stamp_says_unless_it_has_none_or_anothe
                 assert box.error is None
                 assert before - expected - 0.05 <= taken <= time.monotonic() - expected, (stamp, expected)
                 assert box.age_on_arrival == pytest.approx(expected, abs=1e-3)
+        simulated = FrameInbox("crop", "header", ros_time=lambda: 120.0)  # use_sim_time, a /clock
+        image.header.stamp = rospy.Time.from_sec(117.5)
+        simulated.callback(_message(image))
+        assert simulated.age_on_arrival == pytest.approx(2.5) and not simulated.other_clock
     said = [str(w.message) for w in caught]
     assert said == [
         "the image topic's header stamps are 1799999995 s behind ROS's clock, so on another clock: "
@@ -451,7 +463,7 @@ def test_topics_are_in_the_node_namespace_and_named_as_remapped(ros, models):
     assert node.returncode == 0, err
     assert "/robot1/front/image" in topics and "/robot1/cmd_vel" in topics, topics
     assert "no frame on /robot1/front/image after" in err, err
-    assert "ROS parameters are not read: ~rate;" in err, err
+    assert "ROS parameters are not read: ~rate (set on the command line" in err, err
 
 
 def test_sigint_stops_a_node_started_in_the_background(ros, models):

@@ -115,10 +115,14 @@ def test_a_timeout_that_would_switch_the_watchdog_off_is_refused(timeout):
 def test_a_repeat_rate_sends_the_command_again_between_decisions():
     # camera at 1 Hz (0.1, 1.1, 2.1 s), decisions at 1 Hz (1, 2, 3 s), timeout 1.5 s, repeats at
     # 4 Hz. Worked by hand: each decision's AHEAD at 1, 2 and 3 s, and again every 0.25 s in
-    # between (1.25, 1.5, 1.75, 2.25, ...); nothing before the first decision; frames decided once
+    # between while the frame it was decided on is 1.5 s old or less (1.25 and 1.5 s for the
+    # frame of 0.1 s); at 1.75 s that frame is 1.65 s old, so the repeat is a zero, though a
+    # newer frame (1.1 s) has come: it is decided on at the next period. Nothing before the
+    # first decision; each frame decided once
     sent, stalls, decided = drive(rate=1.0, timeout=1.5, frames=[0.1, 1.1, 2.1], until=3.01, repeat_rate=4.0)
     assert [t for t, _ in sent] == pytest.approx([1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0])
-    assert [command for _, command in sent] == [AHEAD] * 9 and stalls == [] and decided == [1, 2, 3]
+    assert [command for _, command in sent] == [AHEAD, AHEAD, AHEAD, ZERO] * 2 + [AHEAD]
+    assert stalls == [] and decided == [1, 2, 3]
 
 
 def test_repeats_never_outlive_the_frame_they_were_decided_on():

@@ -350,6 +350,9 @@ def test_yuv_422_and_16_bit_grey_are_read_by_their_byte_order():
     np.testing.assert_array_equal(little, [[0x34, 0xCD]])  # 0x3412 and 0xCDAB
     np.testing.assert_array_equal(big, [[0x12, 0xAB]])  # 0x1234 and 0xABCD
     assert little.dtype == big.dtype == np.uint8
+    odd = np.array([128, 100, 128, 218, 128, 100], np.uint8).reshape(1, 3, 2)  # 3 pixels: half a pair
+    with pytest.raises(LogError, match=r"^cam: a yuv422 image of odd width 3 \(its pixels come in pairs\)$"):
+        ros_bags.image_of_message(_raw("yuv422", odd), "sensor_msgs/msg/Image", "cam")
 
 
 def test_bags_without_rosbags_installed_say_which_extra(tmp_path, monkeypatch, recording):

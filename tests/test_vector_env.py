@@ -308,16 +308,20 @@ def test_metadata_and_seeds_are_what_sync_vector_env_and_dummy_vec_env_give(env_
 
 
 def test_object_arrays_of_actions_step_as_in_sync_vector_env():
-    """An object array of ints (Python's or NumPy's) is a valid batch of actions, as
-    SyncVectorEnv takes it; a bool or a number out of the space is still refused by name."""
+    """An object array of ints (Python's or NumPy's, or a bool, which is one) is a valid batch
+    of actions, as SyncVectorEnv takes it; a number out of the space is refused by name."""
     ours = gym.make_vec(diva_gym.ENV_ID, num_envs=2, max_episode_steps=LIMIT)
     sync = gym.make_vec(diva_gym.ENV_ID, num_envs=2, vectorization_mode="sync", max_episode_steps=LIMIT)
     ours.reset(seed=3)
     sync.reset(seed=3)
-    for actions in (np.array([0, 1], dtype=object), np.array([np.int64(2), np.int64(0)], dtype=object)):
+    for actions in (
+        np.array([0, 1], dtype=object),
+        np.array([np.int64(2), np.int64(0)], dtype=object),
+        np.array([0, True], dtype=object),
+    ):
         got, expected = ours.step(actions), sync.step(actions)
         assert np.array_equal(got[0], expected[0]) and np.array_equal(got[1], expected[1])
-    for bad, named in ((np.array([0, True], dtype=object), "True"), (np.array([0, 3], dtype=object), "3")):
+    for bad, named in ((np.array([0, 3], dtype=object), "3"), (np.array([0, 0.5], dtype=object), "0.5")):
         with pytest.raises(ValueError, match=rf"arena 1: action {named} is not in Discrete\(3\)"):
             ours.step(bad)
     ours.close()

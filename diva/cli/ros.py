@@ -161,14 +161,15 @@ def run_node(args) -> int:
 
     def on_stall(stall) -> None:
         topic = stall.topic  # as remapped
-        if stall.frames and stall.age_on_arrival > args.timeout:  # stale before it came
+        if stall.frames and stall.age_on_arrival > args.timeout / 2:  # half stale when it came
             say = (
                 f"the latest frame on {topic} is {stall.seconds:.1f} s old by its header.stamp (it came "
                 f"{stall.age_on_arrival:.1f} s after it: a latched topic, a slow link, or clocks apart; "
                 "--stamps arrival judges by arrival): the robot is stopped"
             )
         elif stall.frames:
-            say = f"no new frame on {topic} for {stall.seconds:.1f} s: the robot is stopped"
+            since = stall.seconds - stall.age_on_arrival  # since the latest frame came
+            say = f"no new frame on {topic} for {since:.1f} s: the robot is stopped"
         else:  # a wrong topic, or a camera that is not up: said once, not left to silence
             say = f"no frame on {topic} after {stall.seconds:.1f} s (is the camera publishing there?)"
             say += ": the robot is stopped"

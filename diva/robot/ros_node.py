@@ -51,9 +51,11 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 POLL_S = 0.05  # s: the longest sleep between checks of ROS's shutdown and the watchdog
 MIN_SLEEP_S = 0.001  # s: the shortest (a frame exactly as old as the timeout is still good)
 MAX_TIMEOUT_S = 60.0  # s: the longest --timeout (an infinite one would switch the watchdog off)
-# s: a header stamp this far from ROS's clock is on another clock (a simulation's stamps without a
-# /clock, a camera's time since boot): the frame's age is then taken from its arrival
-OTHER_CLOCK_S = 3600.0
+# s since 1970 (2001-09-09): a clock below it counts from another start than the epoch (a
+# simulation's time, a camera's time since boot, ROS's simulated clock before a /clock), so a
+# stamp and ROS's clock on either side of it are on two clocks, and the frame's age is taken
+# from its arrival; on the same side, however far apart, the stamp says the age
+EPOCH_CLOCK_S = 1e9
 STAMP_AGES = ("header", "arrival")  # --stamps: how a frame's age is judged
 NODE_NAME = "diva_follower"  # not anonymous: a second node of this name shuts the first down
 CONNECT_WAIT_S = 1.0  # s: how long a zero command waits for the robot to connect
@@ -61,8 +63,34 @@ MAX_REPEAT_HZ = 100.0  # Hz: the fastest --repeat-rate
 
 
 class Stopped(Exception):
-    """A signal (SIGTERM, SIGHUP) or ROS itself (``rosnode kill``) asked the node to stop;
-    the message says which."""
+    """A signal (SIGINT, SIGTERM, SIGHUP) or ROS itself (``rosnode kill``) asked the node to
+    stop; the message says which."""
+
+
+ROS_SHUTDOWN = "ROS shut the node down (rosnode kill, or a new node of its name?)"
+
+
+class StopSignals:
+    """:data:`STOP_SIGNALS` caught while the node runs (a context manager: the handlers of
+    before are put back on leaving). A signal only notes which it was; the loop stops at its
+    next check (within ``POLL_S``), so no command or record is ever cut half-way, and a
+    second signal while the node winds down changes nothing."""
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+        self.previous: dict = {}
+
+    def __enter__(self) -> StopSignals:
+        self.previous = {number: signal.signal(number, self._note) for number in STOP_SIGNALS}
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for number, handler in self.previous.items():
+            signal.signal(number, handler)
+
+    def _note(self, signum: int, frame) -> None:
+        name = "Ctrl-C (SIGINT)" if signum == signal.SIGINT else signal.Signals(signum).name
+        self.reason = self.reason or f"stopped by {name}"
 
 
 @dataclass(frozen=True)
@@ -136,8 +164,8 @@ class FrameInbox:
     (uint8 240 x 320), its number, and when it was taken (``time.monotonic()`` s): its
     arrival, less the age its ``header.stamp`` gives it then, against ``ros_time()`` (ROS's
     clock, s), with ``stamps="header"``. A frame with no stamp (zero), a stamp on another
-    clock (over :data:`OTHER_CLOCK_S` apart, said once) or ``stamps="arrival"`` is taken
-    when it came. An error stops the node."""
+    clock (one of the two counting from the epoch, the other not: :data:`EPOCH_CLOCK_S`, said
+    once) or ``stamps="arrival"`` is taken when it came. An error stops the node."""
 
     def __init__(self, fit: str, stamps: str = "header", ros_time: Callable[[], float] = time.time) -> None:
         if stamps not in STAMP_AGES:
@@ -176,8 +204,9 @@ class FrameInbox:
         """How old (s) a frame stamped ``stamp`` (s of ROS time; 0: none) is as it comes."""
         if self.stamps == "arrival" or stamp <= 0:
             return 0.0
-        age = self.ros_time() - stamp
-        if abs(age) > OTHER_CLOCK_S:  # a simulation's time, a camera's clock since boot
+        now = self.ros_time()
+        age = now - stamp
+        if (stamp < EPOCH_CLOCK_S) != (now < EPOCH_CLOCK_S):  # a simulation's time, a boot clock
             if not self.other_clock:
                 self.other_clock = True
                 warnings.warn(
@@ -275,16 +304,8 @@ def run_node(
     rospy.init_node(NODE_NAME, disable_signals=True)  # __name:= gives another name
     _warn_unread_parameters(rospy)
     publisher = rospy.Publisher(settings.cmd, Twist, queue_size=10)
-    # rosnode kill: rospy runs its client shutdown hooks while publishing still works (the
-    # loop's commands after them are dropped without a word); from then on the loop sends
-    # nothing, so the zeros are the last word
-    halted = threading.Event()
-
-    def halt() -> None:
-        halted.set()
-        _zero_burst(publisher, Twist)
-
-    rospy.on_shutdown(halt)
+    commands = Commands(publisher, Twist)
+    rospy.on_shutdown(commands.halt)
     inbox = FrameInbox(settings.fit, settings.stamps, rospy.get_time)
     camera = rospy.Subscriber(settings.image, rospy.AnyMsg, inbox.callback, queue_size=1, buff_size=2**24)
 
@@ -293,52 +314,72 @@ def run_node(
             on_stall(Stall(seconds, frames, camera.resolved_name, inbox.age_on_arrival))
 
     writer = None
-    previous = {number: signal.signal(number, _raise_stopped) for number in STOP_SIGNALS}
-    try:
-        _wait_for_robot(publisher)  # a zero sent before the robot connects is lost
-        _publish(publisher, Twist, 0.0, 0.0)
-        controller = load()
-        writer = TrajectoryWriter(record) if record is not None else None
+    with StopSignals() as stops:
+        try:
+            _wait_for_robot(publisher)  # a zero sent before the robot connects is lost
+            _publish(publisher, Twist, 0.0, 0.0)
+            controller = load()
+            writer = TrajectoryWriter(record) if record is not None else None
 
-        def send(linear: float, angular: float) -> None:
-            if not halted.is_set():
-                _publish(publisher, Twist, linear, angular)
+            def shut_down() -> str | None:
+                if stops.reason is not None:
+                    return stops.reason
+                return ROS_SHUTDOWN if rospy.core.is_shutdown_requested() else None
 
-        loop = DriveLoop(settings, inbox, send, stalled, rospy.core.is_shutdown_requested)
-        return loop.run(controller, speeds, emit, writer)
-    finally:
-        _wind_down(rospy, publisher, Twist, writer, settings.rate, previous)
+            loop = DriveLoop(settings, inbox, commands.send, stalled, shut_down)
+            return loop.run(controller, speeds, emit, writer)
+        finally:
+            _wind_down(rospy, publisher, Twist, writer, settings.rate)
 
 
-def _wind_down(rospy: Any, publisher: Any, twist_type: Any, writer, rate: float, previous: dict) -> None:
-    """The node's last acts: zeros to the robot, the record written (or dropped when it holds
-    no decision), rospy shut down and the signal handlers of before (``previous``) put back.
-    A second signal meanwhile is ignored: it would cut the zeros and the record short."""
-    for number in STOP_SIGNALS:
-        signal.signal(number, signal.SIG_IGN)
+class Commands:
+    """The loop's Twists to ``publisher`` until :meth:`halt`, rospy's shutdown hook (``rosnode
+    kill``: rospy runs it while publishing still works, and drops what comes after without a
+    word): from then on the loop sends nothing, so the hook's zeros are the last word."""
+
+    def __init__(self, publisher: Any, twist_type: Any) -> None:
+        self.publisher, self.twist_type = publisher, twist_type
+        self.halted, self.lock = threading.Event(), threading.Lock()
+
+    def send(self, linear: float, angular: float) -> None:
+        with self.lock:  # not between halt's flag and its zeros
+            if not self.halted.is_set():
+                _publish(self.publisher, self.twist_type, linear, angular)
+
+    def halt(self) -> None:
+        with self.lock:
+            self.halted.set()
+        _zero_burst(self.publisher, self.twist_type)
+
+
+def _wind_down(rospy: Any, publisher: Any, twist_type: Any, writer, rate: float) -> None:
+    """The node's last acts, each done whatever the one before raised: zeros to the robot,
+    the record written (or dropped when it holds no decision), rospy shut down."""
     try:
         _stop(publisher, twist_type)
-        if writer is not None and writer.count:
-            writer.close({"source": "real", "recorded_by": "diva ros", "rate_hz": rate})
-        elif writer is not None:
-            writer.abort()
-        rospy.signal_shutdown("diva ros stopped")
     finally:
-        for number, handler in previous.items():
-            signal.signal(number, handler)
+        try:
+            if writer is not None and writer.count:
+                writer.close({"source": "real", "recorded_by": "diva ros", "rate_hz": rate})
+            elif writer is not None:
+                writer.abort()
+        finally:
+            rospy.signal_shutdown("diva ros stopped")
 
 
 def _warn_unread_parameters(rospy: Any) -> None:
     """Warn of the node's private ROS parameters (``_rate:=10``, a launch file's
     ``<param>``): the node takes its settings from its options only."""
     try:
-        mine = sorted(n for n in rospy.get_param_names() if n.startswith(rospy.get_name() + "/"))
+        prefix = rospy.get_name() + "/"
+        mine = sorted(n for n in rospy.get_param_names() if n.startswith(prefix))
     except Exception:  # the master's parameter server out of reach: nothing to warn of
         return
     if mine:
-        names = ", ".join("~" + n.rsplit("/", 1)[1] for n in mine)
+        names = ", ".join("~" + n[len(prefix) :] for n in mine)
         warnings.warn(
-            f"ROS parameters are not read: {names}; give the settings as options (diva ros --help)",
+            f"ROS parameters are not read: {names} (set on the command line, by a launch file or by "
+            "an earlier run); give the settings as options (diva ros --help)",
             stacklevel=2,
         )
 
@@ -348,14 +389,16 @@ class DriveLoop:
     decides on the latest frame if a new one has come and sends its command, and sends zero
     while the latest frame is older than ``settings.timeout`` or none has come. Between
     periods it wakes when the latest frame grows too old, so the robot is stopped within the
-    timeout however slow the rate. One command per frame decided, never one repeated: the
-    simulated robot of ``diva sim-ros`` takes the first command after each frame as that
-    frame's.
+    timeout however slow the rate. One command per frame decided, repeated only at
+    ``settings.repeat_rate`` (default never: the simulated robot of ``diva sim-ros`` takes
+    the first command after each frame as that frame's), and a repeat never outlives the
+    frame decided on: once that frame is older than the timeout, the repeat is a zero.
 
     inbox: ``latest() -> (frame, count, received)`` and ``error`` (a :class:`FrameInbox`);
     command(linear m/s, angular rad/s); on_stall(seconds, frames): called once per stall;
-    shut_down() -> bool: ROS is shutting down (the loop raises :class:`Stopped`); clock and
-    sleep: ``time.monotonic`` and ``time.sleep`` (a test gives its own).
+    shut_down() -> a reason (str), True (ROS is shutting down) or a false value: the loop
+    then raises :class:`Stopped`; clock and sleep: ``time.monotonic`` and ``time.sleep`` (a
+    test gives its own).
     """
 
     def __init__(self, settings, inbox, command, on_stall=None, shut_down=lambda: False,
@@ -365,6 +408,7 @@ class DriveLoop:
         self.stalled = False
         self.last = (0.0, 0.0)  # the last command sent
         self.sent_at: float | None = None  # when it was sent (the clock's s); None: none yet
+        self.decided_on = -math.inf  # when the frame of the last decision was taken (the clock's s)
 
     def run(self, controller, speeds: Speeds, emit, writer=None) -> int:
         """Drive until max_steps decisions (forever without); returns the decisions made."""
@@ -380,7 +424,7 @@ class DriveLoop:
                 continue
             if count == seen:  # no new frame this period: the robot goes on with the last command
                 continue
-            seen = count
+            seen, self.decided_on = count, received
             action = controller.act(frame)
             self._send(*speeds.of(action))
             now = self.clock() - start
@@ -397,8 +441,9 @@ class DriveLoop:
         while True:
             if self.inbox.error is not None:
                 raise self.inbox.error
-            if self.shut_down():
-                raise Stopped("ROS shut the node down (rosnode kill, or a new node of its name?)")
+            reason = self.shut_down()
+            if reason:  # a signal's name, or True: ROS shuts down
+                raise Stopped(reason if isinstance(reason, str) else ROS_SHUTDOWN)
             now = self.clock()
             if now >= tick:
                 return
@@ -420,7 +465,8 @@ class DriveLoop:
         if not rate or self.sent_at is None:
             return math.inf
         if now >= self.sent_at + 1.0 / rate - 1e-9 and tick - now > 1e-6:
-            self._send(*self.last)
+            outlived = now - self.decided_on > self.settings.timeout  # its frame is too old now
+            self._send(*((0.0, 0.0) if outlived else self.last))
         return self.sent_at + 1.0 / rate
 
     def _too_old(self, count: int, received: float) -> bool:
@@ -467,8 +513,3 @@ def _publish(publisher: Any, twist_type: Any, linear: float, angular: float) -> 
     twist = twist_type()
     twist.linear.x, twist.angular.z = float(linear), float(angular)
     publisher.publish(twist)
-
-
-def _raise_stopped(signum, frame) -> None:
-    name = signal.Signals(signum).name
-    raise Stopped(f"stopped by {'Ctrl-C (SIGINT)' if signum == signal.SIGINT else name}")

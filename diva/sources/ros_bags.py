@@ -293,6 +293,8 @@ def image_of_message(message: Any, msgtype: str, where: str) -> np.ndarray:
     height, width, step = int(message.height), int(message.width), int(message.step)
     if min(height, width) <= 0 or height * width > MAX_FRAME_PIXELS:
         raise LogError(f"{where}: an image of {width}x{height} pixels (1 to {MAX_FRAME_PIXELS:,})")
+    if channels == 2 and message.encoding != "mono16" and width % 2:  # YUV 4:2:2: pixels in pairs
+        raise LogError(f"{where}: a {message.encoding} image of odd width {width} (its pixels come in pairs)")
     if step < width * channels or data.size < height * step:
         raise LogError(f"{where}: {data.size} bytes cannot hold {width}x{height} {message.encoding}")
     image = data[: height * step].reshape(height, step)[:, : width * channels].reshape(height, width, -1)
