@@ -113,8 +113,10 @@ class SB3VecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """The arenas are bare envs, but the vector env keeps their time limit: for
         ``TimeLimit`` (or a class it derives from) the answer is whether there is one, as
-        ``DummyVecEnv`` answers for ``gymnasium.make``'s envs; for any other wrapper
-        (``Monitor``: use ``VecMonitor``), False."""
+        ``DummyVecEnv`` answers for ``gymnasium.make``'s envs; for any other wrapper, False
+        (``Monitor``: use ``VecMonitor``; DummyVecEnv would also say True for
+        ``gymnasium.make``'s ``OrderEnforcing`` and ``PassiveEnvChecker``, which these
+        arenas do not have)."""
         limited = self.venv.max_episode_steps is not None and issubclass(
             gym.wrappers.TimeLimit, wrapper_class
         )

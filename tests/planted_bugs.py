@@ -135,7 +135,7 @@ BUGS = [
     (
         "the node forgets its zero Twist when it stops",
         "diva/robot/ros_node.py",
-        "        _stop(publisher, twist_type)\n",
+        "        _stop(publisher, twist_type, 0.0 if rospy.core.is_shutdown() else CONNECT_WAIT_S)\n",
         "        pass\n",
         "tests/test_ros.py",
     ),
@@ -1572,6 +1572,13 @@ BUGS = [
         '    if channels == 2 and message.encoding != "mono16" and width % 2:',
         "    if False:",
         "tests/test_sources.py -k yuv_422",
+    ),
+    (
+        "before the first /clock, ROS's clock of 0 makes an epoch stamp another clock's",
+        "diva/robot/ros_node.py",
+        "        if now == 0:  # use_sim_time before the first /clock: ROS's clock has not started\n",
+        "        if False:\n",
+        "tests/test_ros.py -k header_stamp",
     ),
 ]
 

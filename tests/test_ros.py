@@ -354,6 +354,10 @@ def test_a_frame_is_as_old_as_its_header_stamp_says_unless_it_has_none_or_anothe
         image.header.stamp = rospy.Time.from_sec(117.5)
         simulated.callback(_message(image))
         assert simulated.age_on_arrival == pytest.approx(2.5) and not simulated.other_clock
+        unstarted = FrameInbox("crop", "header", ros_time=lambda: 0.0)  # use_sim_time, no /clock yet
+        image.header.stamp = rospy.Time.from_sec(now - 7.0)
+        unstarted.callback(_message(image))
+        assert unstarted.age_on_arrival == 0.0 and not unstarted.other_clock  # taken as it came, unsaid
     said = [str(w.message) for w in caught]
     assert said == [
         "the image topic's header stamps are 1799999995 s behind ROS's clock, so on another clock: "

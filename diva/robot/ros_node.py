@@ -151,7 +151,8 @@ def check_master(timeout: float = MASTER_TIMEOUT_S) -> str:
         while not rosgraph.is_master_online(master_uri=uri):
             if time.monotonic() > deadline:
                 raise LogError(
-                    f"the ROS master at {uri} does not answer (ROS_MASTER_URI; is roscore running?)"
+                    f"the ROS master at {uri} does not answer "
+                    "(__master:= or ROS_MASTER_URI; is roscore running?)"
                 )
             time.sleep(0.2)
     finally:
@@ -205,6 +206,8 @@ class FrameInbox:
         if self.stamps == "arrival" or stamp <= 0:
             return 0.0
         now = self.ros_time()
+        if now == 0:  # use_sim_time before the first /clock: ROS's clock has not started
+            return 0.0
         age = now - stamp
         if (stamp < EPOCH_CLOCK_S) != (now < EPOCH_CLOCK_S):  # a simulation's time, a boot clock
             if not self.other_clock:
@@ -355,8 +358,8 @@ class Commands:
 def _wind_down(rospy: Any, publisher: Any, twist_type: Any, writer, rate: float) -> None:
     """The node's last acts, each done whatever the one before raised: zeros to the robot,
     the record written (or dropped when it holds no decision), rospy shut down."""
-    try:
-        _stop(publisher, twist_type)
+    try:  # after rospy's shutdown (rosnode kill) its hook has sent the zeros: no robot to wait for
+        _stop(publisher, twist_type, 0.0 if rospy.core.is_shutdown() else CONNECT_WAIT_S)
     finally:
         try:
             if writer is not None and writer.count:
@@ -487,10 +490,10 @@ class DriveLoop:
         self.last, self.sent_at = (linear, angular), self.clock()
 
 
-def _stop(publisher: Any, twist_type: Any) -> None:
+def _stop(publisher: Any, twist_type: Any, wait: float = CONNECT_WAIT_S) -> None:
     """A zero command, sent three times so that it is delivered before the node goes; a
-    robot that subscribed a moment ago is waited for."""
-    _wait_for_robot(publisher)
+    robot that subscribed a moment ago is waited for (up to ``wait`` s)."""
+    _wait_for_robot(publisher, wait)
     _zero_burst(publisher, twist_type)
 
 

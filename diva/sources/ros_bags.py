@@ -272,7 +272,7 @@ def _decode(
 
 
 def image_of_message(message: Any, msgtype: str, where: str) -> np.ndarray:
-    """The image of a ``sensor_msgs/Image`` (8-bit encodings) or ``CompressedImage``, as
+    """The image of a ``sensor_msgs/Image`` (the encodings of ``_ENCODINGS``) or ``CompressedImage``, as
     OpenCV holds it (grey or BGR), from a bag's message or a live ROS one: the fields and
     types of ``msgtype``, its ``data`` as bytes or a uint8 array."""
     raw = message.data
