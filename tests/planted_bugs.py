@@ -1580,6 +1580,13 @@ BUGS = [
         "        if False:\n",
         "tests/test_ros.py -k header_stamp",
     ),
+    (
+        "a --repeat-rate no faster than the decisions passes without a word",
+        "diva/robot/ros_node.py",
+        "        if 0 < self.repeat_rate <= self.rate:\n",
+        "        if False:\n",
+        "tests/test_ros_loop.py -k repeat_nothing",
+    ),
 ]
 
 

@@ -165,3 +165,8 @@ def test_a_decision_said_has_been_recorded_first():
     with pytest.raises(Stopped, match="SIGTERM"):
         loop.run(Model(), SPEEDS, emit, Writer())
     assert appended == [(1, int(Action.AHEAD), pytest.approx(1.0))]
+
+
+def test_a_repeat_rate_no_faster_than_the_decisions_is_said_to_repeat_nothing():
+    with pytest.warns(UserWarning, match=r"--repeat-rate 2 Hz is no faster than the decisions \(2 Hz\)"):
+        NodeSettings(rate=2.0, repeat_rate=2.0)

@@ -262,6 +262,12 @@ class NodeSettings:
             raise ValueError(
                 f"--repeat-rate must be a number of Hz in [0, {MAX_REPEAT_HZ:g}], got {self.repeat_rate!r}"
             )
+        if 0 < self.repeat_rate <= self.rate:
+            warnings.warn(
+                f"--repeat-rate {self.repeat_rate:g} Hz is no faster than the decisions ({self.rate:g} Hz): "
+                "it repeats nothing",
+                stacklevel=3,
+            )
 
 
 @dataclass(frozen=True)
