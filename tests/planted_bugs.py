@@ -133,11 +133,12 @@ BUGS = [
         "tests/test_robustness.py",
     ),
     (
-        "the node forgets its zero Twist when it stops",
+        "the node forgets its zero Twist when it stops (its own and rospy's shutdown hook's)",
         "diva/robot/ros_node.py",
         "        _stop(publisher, twist_type, 0.0 if rospy.core.is_shutdown() else CONNECT_WAIT_S)\n",
         "        pass\n",
-        "tests/test_ros.py",
+        "tests/test_ros.py -k killed",
+        ("        _zero_burst(self.publisher, self.twist_type)\n", "        pass\n"),
     ),
     (
         "a steps.csv that names a column twice is read (the last wins)",
