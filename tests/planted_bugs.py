@@ -1466,7 +1466,7 @@ BUGS = [
         "diva/robot/ros_node.py",
         '        self.reason = self.reason or f"stopped by {name}"',
         '        raise Stopped(f"stopped by {name}")',
-        "tests/test_ros.py -k second_signal",
+        "tests/test_ros_loop.py -k only_notes_itself",
     ),
     (
         "diva ros says a decision before it records it",
@@ -1587,6 +1587,13 @@ BUGS = [
         "        if 0 < self.repeat_rate <= self.rate:\n",
         "        if False:\n",
         "tests/test_ros_loop.py -k repeat_nothing",
+    ),
+    (
+        "a second stop signal renames the stop the first one asked for",
+        "diva/robot/ros_node.py",
+        '        self.reason = self.reason or f"stopped by {name}"',
+        '        self.reason = f"stopped by {name}"',
+        "tests/test_ros_loop.py -k only_notes_itself",
     ),
 ]
 

@@ -170,3 +170,21 @@ def test_a_decision_said_has_been_recorded_first():
 def test_a_repeat_rate_no_faster_than_the_decisions_is_said_to_repeat_nothing():
     with pytest.warns(UserWarning, match=r"--repeat-rate 2 Hz is no faster than the decisions \(2 Hz\)"):
         NodeSettings(rate=2.0, repeat_rate=2.0)
+
+
+def test_a_stop_signal_only_notes_itself_and_the_first_one_names_the_stop():
+    """SIGTERM, then SIGINT, delivered to this process inside StopSignals: neither raises
+    where it lands (a record or the zeros are never cut half-way), the first names the
+    stop, and the handlers of before are back on leaving."""
+    import signal
+
+    from diva.robot.ros_node import StopSignals
+
+    before = {number: signal.getsignal(number) for number in (signal.SIGTERM, signal.SIGINT)}
+    with StopSignals() as stops:
+        assert stops.reason is None
+        signal.raise_signal(signal.SIGTERM)
+        signal.raise_signal(signal.SIGINT)  # a second one, while the node winds down
+        reason = stops.reason
+    assert reason == "stopped by SIGTERM"
+    assert {number: signal.getsignal(number) for number in before} == before
