@@ -289,10 +289,11 @@ class ArenaVectorEnv(VectorEnv):
         space = self.single_action_space
         if actions.dtype.kind in "iu" and (0 <= actions).all() and (actions < space.n).all():
             return actions.astype(np.int64, copy=False)
-        for i, action in enumerate(actions.tolist()):
+        listed = actions.tolist()
+        for i, action in enumerate(listed):
             if not space.contains(action):
                 raise ValueError(f"arena {i}: action {action!r} is not in {space} ({self._action_names})")
-        return np.array([int(a) for a in actions.tolist()], dtype=np.int64)
+        return np.array([int(a) for a in listed], dtype=np.int64)
 
     def _step_entries(self, actions: np.ndarray) -> list[tuple[int, dict]]:
         """Step every arena of this process; the infos to batch as (arena, info) pairs, in

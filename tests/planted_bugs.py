@@ -1570,7 +1570,7 @@ BUGS = [
     (
         "a YUV 4:2:2 image of odd width reaches OpenCV, which raises its own traceback",
         "diva/sources/ros_bags.py",
-        '    if channels == 2 and message.encoding != "mono16" and width % 2:',
+        "    if message.encoding in _PIXEL_PAIRS and width % 2:",
         "    if False:",
         "tests/test_sources.py -k yuv_422",
     ),

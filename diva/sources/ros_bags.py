@@ -61,6 +61,7 @@ _ENCODINGS = {
     "yuyv": (2, cv2.COLOR_YUV2BGR_YUY2),
     "mono16": (2, None),  # 16-bit grey, kept to its high byte
 }
+_PIXEL_PAIRS = ("yuv422", "uyvy", "yuv422_yuy2", "yuyv")  # YUV 4:2:2: two pixels share U and V
 
 
 def is_bag(path: str | os.PathLike) -> bool:
@@ -293,7 +294,7 @@ def image_of_message(message: Any, msgtype: str, where: str) -> np.ndarray:
     height, width, step = int(message.height), int(message.width), int(message.step)
     if min(height, width) <= 0 or height * width > MAX_FRAME_PIXELS:
         raise LogError(f"{where}: an image of {width}x{height} pixels (1 to {MAX_FRAME_PIXELS:,})")
-    if channels == 2 and message.encoding != "mono16" and width % 2:  # YUV 4:2:2: pixels in pairs
+    if message.encoding in _PIXEL_PAIRS and width % 2:
         raise LogError(f"{where}: a {message.encoding} image of odd width {width} (its pixels come in pairs)")
     if step < width * channels or data.size < height * step:
         raise LogError(f"{where}: {data.size} bytes cannot hold {width}x{height} {message.encoding}")
