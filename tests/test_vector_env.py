@@ -649,3 +649,47 @@ def test_render_without_a_render_mode_warns_as_a_single_env_does():
     with pytest.warns(UserWarning, match="render_mode"):
         assert venv.render() is None
     venv.close()
+
+
+def _gymnasiums_batching(entries, num_envs):
+    """The vector info Gymnasium's own ``VectorEnv._add_info`` builds, arena after arena."""
+    env = gym.vector.VectorEnv()
+    env.num_envs = num_envs
+    batched = {}
+    for i, info in entries:
+        batched = env._add_info(batched, info, i)
+    return batched
+
+
+def test_scalar_infos_are_batched_as_gymnasium_batches_them():
+    """The fast batching gives Gymnasium's dict, key order, dtypes and masks included, on
+    seeded random infos: every arena or some, and Python bools, ints and floats; and it
+    hands back (None) what it does not batch the same way."""
+    from diva_gym.vector_env import batched_scalar_infos
+
+    rng = np.random.default_rng(3)
+    makers = (lambda: bool(rng.integers(2)), lambda: int(rng.integers(-5, 5)), lambda: float(rng.normal()))
+    for _ in range(200):
+        num_envs = int(rng.integers(1, 9))
+        kinds = rng.integers(0, 3, size=int(rng.integers(1, 6)))
+        keys = [f"k{j}" for j in rng.permutation(len(kinds))]
+        arenas = sorted(rng.choice(num_envs, size=int(rng.integers(1, num_envs + 1)), replace=False).tolist())
+        entries = [(i, {key: makers[kind]() for key, kind in zip(keys, kinds, strict=True)}) for i in arenas]
+        expected = _gymnasiums_batching(entries, num_envs)
+        got = batched_scalar_infos(entries, num_envs)
+        assert list(got) == list(expected)
+        for key, array in expected.items():
+            assert got[key].dtype == array.dtype and got[key].shape == array.shape, key
+            np.testing.assert_array_equal(got[key], array)
+    refused = [
+        [(0, {"a": 1}), (0, {"a": 2})],  # an arena twice (SameStep's final info, then its reset's)
+        [(0, {"a": 1}), (1, {"a": 1.5})],  # an int, then a float
+        [(0, {"a": 1, "b": 2}), (1, {"b": 2, "a": 1})],  # the keys in another order
+        [(0, {"a": 1}), (1, {"a": 1, "b": 2})],  # a key more
+        [(0, {"a": np.float64(1.0)})],  # a NumPy scalar
+        [(0, {"final_obs": 1.0})],
+        [(0, {"a": {"b": 1}})],
+    ]
+    for entries in refused:
+        assert batched_scalar_infos(entries, 2) is None, entries
+    assert batched_scalar_infos([], 3) == _gymnasiums_batching([], 3) == {}
