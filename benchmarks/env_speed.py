@@ -15,6 +15,8 @@ gives one ratio, and the figures printed are medians over the repeats.
 from __future__ import annotations
 
 import argparse
+import atexit
+import multiprocessing
 import statistics
 import time
 from collections.abc import Callable
@@ -81,6 +83,39 @@ def vector_envs(env_id: str, mode: str, num_envs: int = 8, seed: int = 0, **kwar
         for action in actions:
             envs.step(action)
         return num_envs * len(actions) / (time.perf_counter() - start)
+
+    return run
+
+
+def _single_env_process(connection, env_id: str, seed: int) -> None:
+    """A process that steps its own single env: told n, it takes n random steps and answers
+    with their steps per second; told 0, it stops."""
+    run = single_env(env_id, seed)
+    while (n := connection.recv()) > 0:
+        connection.send(run(n))
+
+
+def parallel_single_envs(env_id: str, processes: int, seed: int = 0) -> Callable[[int], float]:
+    """A timer for ``processes`` single envs, each in a process of its own, stepping at the
+    same time: ``run(n)`` has each take n random steps and returns their env steps per
+    second together (all the steps over the wall time until the last is done). Beside one
+    single env, it is what this host gives a second process that does the same work: the
+    most a vector env's worker processes can add. The processes stop at exit."""
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else None)
+    ends = []
+    for k in range(processes):
+        here, there = ctx.Pipe()
+        ctx.Process(target=_single_env_process, args=(there, env_id, seed + k), daemon=True).start()
+        ends.append(here)
+    atexit.register(lambda: [end.send(0) for end in ends])
+
+    def run(n: int) -> float:
+        start = time.perf_counter()
+        for end in ends:
+            end.send(n)
+        for end in ends:
+            end.recv()
+        return processes * n / (time.perf_counter() - start)
 
     return run
 
@@ -164,6 +199,13 @@ def main() -> None:
             args.steps,
             args.repeats,
         )
+        host = paired_rates(
+            parallel_single_envs("DiVAFollow-v0", WORKERS + 1),
+            single_env("DiVAFollow-v0"),
+            args.steps,
+            args.steps,
+            args.repeats,
+        )
         fastest = {"workers": WORKERS} if shared[0] >= native[0] else {}
         learners = ppo_learning(WORKERS), ppo_learning(0)
         ppo_steps = 2 * args.steps  # whole rollouts of 512 env steps: 3 by default, 1 in a smoke run
@@ -179,12 +221,13 @@ def main() -> None:
             car_steps,
             args.repeats,
         )
-    report_rates(args, (single, vector, native, shared, against_car, ppo), fastest.get("workers", 0), run)
+    rates = (single, vector, native, shared, against_car, ppo, host)
+    report_rates(args, rates, fastest.get("workers", 0), run)
 
 
 def report_rates(args, rates, fastest_workers: int, run) -> None:
     """Print the table and write the results file."""
-    single, vector, native, shared, against_car, ppo = rates
+    single, vector, native, shared, against_car, ppo, host = rates
     print(f"env steps per second, random actions, medians over {args.repeats} paired repeats")
     print(f"{'env':>16} {'single':>9} {'async x2':>9}")
     print(f"{'DiVAFollow-v0':>16} {single[0]:9.0f} {vector[0]:9.0f}")
@@ -204,6 +247,12 @@ def report_rates(args, rates, fastest_workers: int, run) -> None:
         f"single env ({against_car[1]:.1f} steps/s); targets >= {VECTOR_TARGET:.0f}x Sync and "
         f">= {VECTOR_CAR_TARGET:.0f}x CarRacing-v3"
     )
+    print(
+        f"this host: {WORKERS + 1} single envs in {WORKERS + 1} processes at once step {host[2]:.2f}x one "
+        f"({host[0]:.0f} against {host[1]:.0f}): the native vector env with workers={WORKERS} can reach "
+        f"at most about {host[2] * native[2]:.2f}x Sync here "
+        f"({host[2]:.2f} x its {native[2]:.2f}x in one process)"
+    )
     if ppo is not None:
         print(
             f"SB3 PPO learning on the native vector env x8, workers={WORKERS}: {ppo[0]:.0f} env steps/s, "
@@ -219,7 +268,7 @@ def report_rates(args, rates, fastest_workers: int, run) -> None:
 def result_rows(rates, fastest_workers: int) -> list[dict]:
     """The results file's rows: what, the rates (ours, baseline), the median ratio, each
     repeat's ratio and their quartiles (numpy's linear interpolation)."""
-    single, vector, native, shared, against_car, ppo = rates
+    single, vector, native, shared, against_car, ppo, host = rates
     named = [
         ("DiVAFollow-v0, one env", single, "CarRacing-v3", "steps/s"),
         ("DiVAFollow-v0, async x2", vector, "CarRacing-v3 async x2", "steps/s"),
@@ -241,6 +290,14 @@ def result_rows(rates, fastest_workers: int) -> list[dict]:
                 "env steps/s",
             )
         )
+    named.append(
+        (
+            f"DiVAFollow-v0, {WORKERS + 1} single envs in {WORKERS + 1} processes",
+            host,
+            "one single env",
+            "steps/s",
+        )
+    )
     return [
         {
             **speed_row(what, rate[0], rate[1], unit, baseline),

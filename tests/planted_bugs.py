@@ -1595,6 +1595,27 @@ BUGS = [
         '        self.reason = f"stopped by {name}"',
         "tests/test_ros_loop.py -k only_notes_itself",
     ),
+    (
+        "the fast info batching takes final_obs as a number, where Gymnasium keeps an object array",
+        "diva_gym/vector_env.py",
+        '    if "final_obs" in first or not all(kind in _SCALAR_TYPES for kind in types):',
+        "    if not all(kind in _SCALAR_TYPES for kind in types):",
+        "tests/test_vector_env.py -k scalar_infos",
+    ),
+    (
+        "the fast info batching batches an arena that comes twice, where Gymnasium keeps the later",
+        "diva_gym/vector_env.py",
+        "    if len(set(arenas)) != len(arenas):\n        return None\n",
+        "",
+        "tests/test_vector_env.py -k scalar_infos",
+    ),
+    (
+        "env_speed.py's host ceiling multiplies by the workers' ratio, not the one-process one",
+        "benchmarks/env_speed.py",
+        'f"at most about {host[2] * native[2]:.2f}x Sync here "',
+        'f"at most about {host[2] * shared[2]:.2f}x Sync here "',
+        "tests/test_benchmarks.py -k env_speed_prints",
+    ),
 ]
 
 

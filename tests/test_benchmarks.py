@@ -170,6 +170,23 @@ def test_env_speed_prints_paired_ratios(tmp_path):
     assert report["rows"][4]["what"] == faster["what"] and report["rows"][4]["baseline"].startswith(
         "CarRacing"
     )
+    # the host's own scaling: k single envs in k processes against one, and the ceiling it
+    # puts on the native vector env with workers, their product with the one-process ratio
+    processes = report["workers"] + 1
+    host = re.search(
+        rf"this host: {processes} single envs in {processes} processes at once step ([\d.]+)x one "
+        r"\((\d+) against (\d+)\).* at most about ([\d.]+)x Sync here \(([\d.]+) x its ([\d.]+)x",
+        out,
+    )
+    assert host, out
+    assert float(host[1]) == pytest.approx(float(host[2]) / float(host[3]), rel=0.02)
+    assert float(host[4]) == pytest.approx(float(host[5]) * float(host[6]), abs=0.02)  # of rounded factors
+    assert float(host[6]) == pytest.approx(report["rows"][2]["ratio"], abs=0.006)
+    row = report["rows"][-1]
+    assert row["what"] == f"DiVAFollow-v0, {processes} single envs in {processes} processes"
+    assert row["ratio"] == pytest.approx(float(host[1]), abs=0.006) and row["baseline"].startswith(
+        "one single env"
+    )
     for row in report["rows"]:  # each row keeps its repeats' ratios, the median their median
         assert len(row["repeat_ratios"]) == 1 and row["ratio"] == row["repeat_ratios"][0]
         assert row["ratio_quartiles"] == [row["ratio"], row["ratio"]]
@@ -683,8 +700,8 @@ def test_env_speed_keeps_each_repeats_ratio_and_their_quartiles():
     ours, baseline = iter([1.0, 10, 20, 30, 40]), iter([1.0, 5, 5, 10, 8])  # warm-ups first
     rate = paired_rates(lambda n: next(ours), lambda n: next(baseline), 100, 20, 4)
     assert rate == (25.0, 6.5, 3.5, [2.0, 4.0, 3.0, 5.0])
-    rows = result_rows((rate,) * 5 + (None,), 0)
-    assert len(rows) == 5
+    rows = result_rows((rate,) * 5 + (None, rate), 0)
+    assert len(rows) == 6
     for row in rows:
         assert row["ratio"] == 3.5 and row["repeat_ratios"] == [2.0, 4.0, 3.0, 5.0]
         assert row["ratio_quartiles"] == pytest.approx([2.75, 4.25])
