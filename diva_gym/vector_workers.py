@@ -12,9 +12,11 @@ on, a message through a pipe between two processes took 150-480 us (timed by han
 third of the time of stepping an arena, while a sequence number in shared memory is seen
 within 2 us by a process that is spinning on it. A worker waiting for the next request
 polls for ``SPIN_SECONDS`` (0.5 ms) before it sleeps: long enough to catch the next step
-of a loop that only steps, short enough to leave the core to a policy that runs between
-steps (``benchmarks/env_speed.py`` times both). The vector env, which has nothing else to
-do while its workers finish a step, polls for up to ``ANSWER_SPIN_SECONDS`` (50 ms).
+of a loop that only steps. When its last request came later than that (a policy ran
+between the steps, as SB3's does), it sleeps at once instead (:func:`request_spin`), and
+leaves the core to the policy (``benchmarks/env_speed.py`` times both). The vector env,
+which has nothing else to do while its workers finish a step, polls for up to
+``ANSWER_SPIN_SECONDS`` (50 ms).
 """
 
 from __future__ import annotations
@@ -371,6 +373,13 @@ def with_worker_traceback(error: BaseException) -> BaseException:
     return error
 
 
+def request_spin(last_wait: float) -> float:
+    """How long (s) a worker polls for its next request, given how long it waited for the
+    last one: ``SPIN_SECONDS`` if that one came within them, else 0 (it sleeps at once),
+    as an adaptive lock spins only while spinning has paid."""
+    return SPIN_SECONDS if last_wait <= SPIN_SECONDS else 0.0
+
+
 def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
     handlers = {
         "reset": lambda p: venv._reset_entries(list(p[0]), np.asarray(p[1]), p[2]),
@@ -380,11 +389,16 @@ def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
         "set_attr": lambda p: venv.set_attr(*p),
     }
     parent = multiprocessing.parent_process()
+    alive = None if parent is None else parent.is_alive
+    spin = SPIN_SECONDS
     while True:
+        asked = time.perf_counter()
         try:
-            number, command, payload = decode(requests.get(None if parent is None else parent.is_alive))
+            message = requests.get(alive, spin)
         except ConnectionError:  # the vector env's process is gone
             return
+        spin = request_spin(time.perf_counter() - asked)
+        number, command, payload = decode(message)
         if command == "close":
             return
         try:
@@ -397,4 +411,4 @@ def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
             return
 
 
-__all__ = ["ANSWER_SPIN_SECONDS", "Channel", "MESSAGE_BYTES", "SPIN_SECONDS", "WorkerShards"]
+__all__ = ["ANSWER_SPIN_SECONDS", "Channel", "MESSAGE_BYTES", "SPIN_SECONDS", "WorkerShards", "request_spin"]

@@ -1616,6 +1616,20 @@ BUGS = [
         'f"at most about {host[2] * shared[2]:.2f}x Sync here "',
         "tests/test_benchmarks.py -k env_speed_prints",
     ),
+    (
+        "a worker polls for its next request however late the last one came",
+        "diva_gym/vector_workers.py",
+        "    return SPIN_SECONDS if last_wait <= SPIN_SECONDS else 0.0",
+        "    return SPIN_SECONDS",
+        "tests/test_vector_env.py -k sleeps_at_once",
+    ),
+    (
+        "a worker keeps its first spin whatever its requests' waits",
+        "diva_gym/vector_workers.py",
+        "        spin = request_spin(time.perf_counter() - asked)\n",
+        "",
+        "tests/test_vector_env.py -k sleeps_at_once",
+    ),
 ]
 
 

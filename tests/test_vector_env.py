@@ -693,3 +693,37 @@ def test_scalar_infos_are_batched_as_gymnasium_batches_them():
     for entries in refused:
         assert batched_scalar_infos(entries, 2) is None, entries
     assert batched_scalar_infos([], 3) == _gymnasiums_batching([], 3) == {}
+
+
+def test_a_worker_sleeps_at_once_after_a_request_that_came_later_than_its_spin(monkeypatch):
+    """A worker polls SPIN_SECONDS for a request only while requests come within them: after
+    one that came later (a policy ran between the steps), it sleeps at once, and it polls
+    again after one that came soon. Fake channels and a fake clock: each request arrives
+    after the wait given."""
+    spin = vector_workers.SPIN_SECONDS
+    waits = [0.0001, 0.002, 0.0003, 0.01, 0.0]  # the last request is "close"
+    now = [0.0]
+    monkeypatch.setattr(vector_workers.time, "perf_counter", lambda: now[0])
+
+    class Requests:
+        spins: list[float] = []
+
+        def get(self, alive, spin):
+            self.spins.append(spin)
+            now[0] += waits[len(self.spins) - 1]
+            if len(self.spins) == len(waits):
+                return vector_workers.encode(0, "close", None)
+            return vector_workers.encode_request(len(self.spins), "render", None)
+
+    class Answers:
+        put = staticmethod(lambda message: answered.append(vector_workers.decode(message)))
+
+    class Venv:
+        render = staticmethod(lambda: ("picture",))
+
+    answered: list = []
+    requests = Requests()
+    vector_workers._answer_requests(Venv(), requests, Answers())
+    assert requests.spins == [spin, spin, 0.0, spin, 0.0]
+    assert answered == [(n, "ok", ("picture",)) for n in range(1, 5)]
+    assert vector_workers.request_spin(spin) == spin and vector_workers.request_spin(spin * 1.001) == 0.0
