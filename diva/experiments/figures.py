@@ -38,9 +38,9 @@ def fig3_histogram(
         ax.hist(steps, bins=bins, color="tab:blue" if "DiVA" in name else "tab:gray", edgecolor="white")
         ax.axvline(60, color="tab:red", lw=1, ls="--")
         ax.set_title(f"{name}\nmean {steps.mean():.0f}, >60: {100 * (steps > 60).mean():.0f}%", fontsize=8)
-        ax.set_xlabel("follow steps (in sight, until lost for 3 steps)")
+        ax.set_xlabel("follow steps")
     np.atleast_1d(axes)[0].set_ylabel("episodes")
-    fig.suptitle(f"{title} (dashed: 60 steps)", fontsize=10)
+    fig.suptitle(f"{title}\n(follow steps: in sight, until lost for 3 steps; dashed: 60)", fontsize=10)
     fig.tight_layout()
     save(fig, path)
     return path
