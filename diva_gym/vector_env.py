@@ -159,6 +159,7 @@ class ArenaVectorEnv(VectorEnv):
             context,
         )
         self._observations = self._shards.observations
+        self._rewards, self._terminations, self._truncations = self._shards.outcomes
 
     def _set_spaces(self) -> None:
         first = self.envs[0]
@@ -215,13 +216,18 @@ class ArenaVectorEnv(VectorEnv):
     def _render(self, i: int) -> np.ndarray:
         return self.envs[i].arena.render_frame()
 
-    def _attach(self, observations: np.ndarray, first_arena: int) -> None:
+    def _attach(self, observations: np.ndarray, outcomes: tuple[np.ndarray, ...], first_arena: int) -> None:
         """Make this env a share of a larger vector env's arenas, from its arena
-        ``first_arena`` on: it writes its observations into ``observations``, its part of the
-        shared buffer."""
+        ``first_arena`` on: it writes its observations into ``observations``, and its
+        rewards, terminations and truncations into ``outcomes``, its parts of the shared
+        buffers, where the whole vector env reads them."""
         if observations.shape != self._observations.shape or observations.dtype != np.uint8:
             raise ValueError(f"an observation buffer of {self._observations.shape} uint8 is needed")
+        own = (self._rewards, self._terminations, self._truncations)
+        if [(a.shape, a.dtype) for a in outcomes] != [(a.shape, a.dtype) for a in own]:
+            raise ValueError(f"outcome buffers of {[(a.shape, str(a.dtype)) for a in own]} are needed")
         self._observations = observations
+        self._rewards, self._terminations, self._truncations = outcomes
         self._first_arena = first_arena
 
     # -- the Gymnasium API ---------------------------------------------------------------------
@@ -271,7 +277,7 @@ class ArenaVectorEnv(VectorEnv):
         if self._shards is None:
             entries = self._step_entries(actions)
         else:
-            entries = self._shards.step(actions, self._rewards, self._terminations, self._truncations)
+            entries = self._shards.step(actions)  # the shares write the rewards and ends here
         return (
             self._output(),
             self._rewards.copy(),

@@ -4,8 +4,9 @@
 into k + 1 contiguous shares; the vector env's process steps the first share itself while
 each of k worker processes steps another. Every share is an in-process vector env of the
 same class (``workers=0``), so its arenas step exactly as they would in one process; the
-seeds, the actions and the order of the infos are the vector env's. The observations are
-written into one buffer in shared memory.
+seeds, the actions and the order of the infos are the vector env's. The observations, the
+rewards, the terminations and the truncations are written into buffers in shared memory;
+only the infos travel in the answers.
 
 Messages go through shared memory too (:class:`Channel`): on the 2-core VMs this was built
 on, a message through a pipe between two processes took 150-480 us (timed by hand), a
@@ -141,8 +142,9 @@ class WorkerShards:
     ``env_kwargs`` go to each share's ``vector_class(size, workers=0, copy=False,
     **env_kwargs)``; ``observation_shape`` is the whole vector env's (num_envs, h, w, 1);
     ``context`` a :mod:`multiprocessing` start method (default: the platform's).
-    ``observations`` is the shared uint8 buffer of that shape the shares write; ``local`` the
-    vector env of this process's share.
+    ``observations`` is the shared uint8 buffer of that shape the shares write, and
+    ``outcomes`` the shared rewards (float64), terminations and truncations (bool), each
+    (num_envs,); ``local`` the vector env of this process's share.
     """
 
     def __init__(
@@ -159,6 +161,11 @@ class WorkerShards:
         self.shares = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
         self._buffer = ctx.RawArray(ctypes.c_uint8, int(np.prod(observation_shape)))
         self.observations = np.frombuffer(self._buffer, dtype=np.uint8).reshape(observation_shape)
+        self._outcome_buffers = (
+            ctx.RawArray(ctypes.c_double, num_envs),
+            ctx.RawArray(ctypes.c_bool, 2 * num_envs),
+        )
+        self.outcomes = _outcome_arrays(self._outcome_buffers, num_envs)
         self._requests: list[Channel] = []
         self._answers: list[Channel] = []
         self._processes: list = []
@@ -176,6 +183,7 @@ class WorkerShards:
                         share,
                         env_kwargs,
                         self._buffer,
+                        self._outcome_buffers,
                         observation_shape,
                     ),
                     name=f"{vector_class.__name__}-worker-{len(self._processes) + 1}",
@@ -189,7 +197,8 @@ class WorkerShards:
                 self._answers.append(answers)
                 self._processes.append(process)
             self.local = vector_class(self.shares[0].stop, workers=0, copy=False, **env_kwargs)
-            self.local._attach(self.observations[self.shares[0]], 0)
+            first = self.shares[0]
+            self.local._attach(self.observations[first], tuple(a[first] for a in self.outcomes), 0)
             self._gather(None)  # each worker says it is ready, or why it is not
         except BaseException:
             self.close()
@@ -276,19 +285,16 @@ class WorkerShards:
         )
         return self._entries(answers)
 
-    def step(
-        self, actions: np.ndarray, rewards: np.ndarray, terminations: np.ndarray, truncations: np.ndarray
-    ) -> list[tuple[int, dict]]:
-        """Step every share with its part of ``actions``; their rewards, terminations and
-        truncations are written into the three arrays."""
+    def step(self, actions: np.ndarray) -> list[tuple[int, dict]]:
+        """Step every share with its part of ``actions`` (int64), sent as a list of ints, which
+        pickles in a fraction of an array's time; the shares write their rewards,
+        terminations and truncations into ``outcomes``."""
         answers = self._ask(
             "step",
-            [actions[s] for s in self.shares[1:]],
-            lambda: _stepped(self.local, actions[self.shares[0]]),
+            [actions[s].tolist() for s in self.shares[1:]],
+            lambda: self.local._step_entries(actions[self.shares[0]]),
         )
-        for share, (_, reward, terminated, truncated) in zip(self.shares, answers, strict=True):
-            rewards[share], terminations[share], truncations[share] = reward, terminated, truncated
-        return self._entries([entries for entries, *_ in answers])
+        return self._entries(answers)
 
     def render(self) -> tuple:
         answers = self._ask("render", [None] * len(self._processes), self.local.render)
@@ -334,14 +340,23 @@ class WorkerShards:
             self.local = None
 
 
-def _stepped(venv, actions: np.ndarray) -> tuple:
-    """A share's step: its (arena, info) pairs, rewards, terminations and truncations."""
-    entries = venv._step_entries(actions)
-    return entries, venv._rewards.copy(), venv._terminations.copy(), venv._truncations.copy()
+def _outcome_arrays(buffers: tuple, num_envs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rewards, terminations and truncations of ``num_envs`` arenas over the shared
+    buffers (num_envs doubles; 2 * num_envs bools)."""
+    rewards, ends = buffers
+    flags = np.frombuffer(ends, dtype=np.bool_)
+    return np.frombuffer(rewards, dtype=np.float64), flags[:num_envs], flags[num_envs:]
 
 
 def _work(
-    requests: Channel, answers: Channel, vector_class: type, share: slice, env_kwargs, buffer, shape
+    requests: Channel,
+    answers: Channel,
+    vector_class: type,
+    share: slice,
+    env_kwargs,
+    buffer,
+    outcome_buffers,
+    shape,
 ) -> None:
     """A worker: the arenas of ``share`` in a vector env of its own, answering the requests
     of :class:`WorkerShards` until it is told to close or the vector env's process is gone.
@@ -351,7 +366,8 @@ def _work(
     answers.keep_writer()
     try:
         venv = vector_class(share.stop - share.start, workers=0, copy=False, **env_kwargs)
-        venv._attach(np.frombuffer(buffer, dtype=np.uint8).reshape(shape)[share], share.start)
+        outcomes = tuple(a[share] for a in _outcome_arrays(outcome_buffers, shape[0]))
+        venv._attach(np.frombuffer(buffer, dtype=np.uint8).reshape(shape)[share], outcomes, share.start)
     except Exception as error:  # noqa: BLE001  (sent to the vector env, which raises it)
         answers.put(encode(0, "error", error))
         return
@@ -383,7 +399,7 @@ def request_spin(last_wait: float) -> float:
 def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
     handlers = {
         "reset": lambda p: venv._reset_entries(list(p[0]), np.asarray(p[1]), p[2]),
-        "step": lambda p: _stepped(venv, p),
+        "step": lambda p: venv._step_entries(np.array(p, dtype=np.int64)),
         "render": lambda p: venv.render(),
         "call": lambda p: venv.call_at(p[0], p[1], *p[2], **p[3]),
         "set_attr": lambda p: venv.set_attr(*p),

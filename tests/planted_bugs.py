@@ -474,15 +474,15 @@ BUGS = [
     (
         "the workers get the actions of the share before theirs",
         "diva_gym/vector_workers.py",
-        "[actions[s] for s in self.shares[1:]]",
-        "[actions[s] for s in self.shares[:-1]]",
+        "[actions[s].tolist() for s in self.shares[1:]]",
+        "[actions[s].tolist() for s in self.shares[:-1]]",
         "tests/test_vector_env.py -k four_vector_episodes",
     ),
     (
         "a worker's errors number its arenas from 0",
         "diva_gym/vector_workers.py",
-        "reshape(shape)[share], share.start)",
-        "reshape(shape)[share], 0)",
+        "reshape(shape)[share], outcomes, share.start)",
+        "reshape(shape)[share], outcomes, 0)",
         "tests/test_vector_env.py -k disabled_autoreset",
     ),
     (
@@ -1629,6 +1629,20 @@ BUGS = [
         "        spin = request_spin(time.perf_counter() - asked)\n",
         "",
         "tests/test_vector_env.py -k sleeps_at_once",
+    ),
+    (
+        "each worker writes its rewards and ends at the first arenas, not at its own",
+        "diva_gym/vector_workers.py",
+        "        outcomes = tuple(a[share] for a in _outcome_arrays(outcome_buffers, shape[0]))",
+        "        outcomes = tuple(a[: share.stop - share.start] for a in _outcome_arrays(outcome_buffers, shape[0]))",
+        "tests/test_vector_env.py -k workers_change_nothing",
+    ),
+    (
+        "a vector env with workers returns its own rewards and ends, not the ones its shares wrote",
+        "diva_gym/vector_env.py",
+        "        self._rewards, self._terminations, self._truncations = self._shards.outcomes\n",
+        "",
+        "tests/test_vector_env.py -k workers_change_nothing",
     ),
 ]
 
