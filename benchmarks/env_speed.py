@@ -4,7 +4,10 @@ As a single env and as ``gymnasium.make_vec(..., num_envs=2, vectorization_mode=
 beside CarRacing-v3 the same way; and the native vector env (``make_vec(...,
 num_envs=8)``, :mod:`diva_gym.vector_env`), in one process and with its arenas shared with
 one worker process per spare core (``workers=cores - 1``), beside ``SyncVectorEnv`` of the
-same 8 envs; and the faster of the two beside CarRacing-v3's single env. Random actions
+same 8 envs; and the faster of the two beside CarRacing-v3's single env; and, as the most
+those workers can add on this host, two single envs stepping in two processes at once
+beside one (their ratio times the native env's one-process ratio to Sync bounds the
+workers' ratio to Sync, up to the host's phases between the two pairs). Random actions
 (seeded). The two envs are timed in turns, repeat after repeat (which goes first
 alternates), so that both see the same state of this shared, noisy machine; each repeat
 gives one ratio, and the figures printed are medians over the repeats.
