@@ -1634,7 +1634,8 @@ BUGS = [
         "each worker writes its rewards and ends at the first arenas, not at its own",
         "diva_gym/vector_workers.py",
         "        outcomes = tuple(a[share] for a in _outcome_arrays(outcome_buffers, shape[0]))",
-        "        outcomes = tuple(a[: share.stop - share.start] for a in _outcome_arrays(outcome_buffers, shape[0]))",
+        "        outcomes = tuple(a[: share.stop - share.start] "
+        "for a in _outcome_arrays(outcome_buffers, shape[0]))",
         "tests/test_vector_env.py -k workers_change_nothing",
     ),
     (
