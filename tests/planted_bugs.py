@@ -1645,6 +1645,20 @@ BUGS = [
         "",
         "tests/test_vector_env.py -k workers_change_nothing",
     ),
+    (
+        "the package's follower script drops the options roslaunch gives it",
+        "ros/diva_ros/scripts/diva_follower",
+        'exec diva ros "$@"',
+        "exec diva ros",
+        "tests/test_ros.py -k roslaunch_runs",
+    ),
+    (
+        "follower.launch leaves the camera's topic unremapped",
+        "ros/diva_ros/launch/follower.launch",
+        '    <remap from="camera/image_raw" to="$(arg image)"/>\n',
+        "",
+        "tests/test_ros.py -k roslaunch_finds",
+    ),
 ]
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 from pathlib import Path
+from xml.etree import ElementTree
 
 import pytest
 
@@ -16,6 +17,9 @@ def test_one_version_for_the_distribution_and_its_packages():
     version = importlib.metadata.version(DISTRIBUTION)
     for name in PACKAGES:
         assert importlib.import_module(name).__version__ == version, name
+    # the ROS package that starts the nodes from roslaunch, and its license
+    package = ElementTree.parse(Path(__file__).parents[1] / "ros" / "diva_ros" / "package.xml").getroot()
+    assert package.findtext("version") == version and package.findtext("license") == "MIT"
 
 
 @pytest.mark.parametrize("name", PACKAGES)

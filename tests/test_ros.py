@@ -502,3 +502,69 @@ def test_a_second_signal_while_stopping_keeps_the_record(ros, models, tmp_path):
     assert node.returncode == 0, err
     rows = (record / "steps.csv").read_text().splitlines()[1:] if (record / "meta.json").is_file() else []
     assert len(rows) >= 3, err  # every decision made, recorded
+
+
+def _with_package(ros) -> dict:
+    """The ROS environment with this repository's ROS package on ROS_PACKAGE_PATH, and this
+    Python's scripts (the ``diva`` command the package's nodes run) first on the PATH."""
+    path = f"{Path(sys.executable).parent}{os.pathsep}{ros.get('PATH', '')}"
+    return {**ros, "ROS_PACKAGE_PATH": str(ROOT / "ros"), "PATH": path}
+
+
+def test_roslaunch_finds_the_package_and_gives_the_follower_its_options_and_remaps(ros, tmp_path):
+    env = _with_package(ros)
+    found = subprocess.run(
+        ["rospack", "find", "diva_ros"], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert found.stdout.strip() == str(ROOT / "ros" / "diva_ros"), found.stderr
+    model = str(tmp_path / "diva.npz")
+    args = [f"model:={model}", "image:=/front/image_raw", "cmd:=/base/cmd_vel", "options:=--rate 2"]
+    shown = subprocess.run(
+        ["roslaunch", "--args", "diva_follower", "diva_ros", "follower.launch", *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert shown.returncode == 0, shown.stderr
+    command = shown.stdout.split()
+    script = ROOT / "ros" / "diva_ros" / "scripts" / "diva_follower"
+    assert command[command.index(str(script)) :] == [
+        str(script),
+        *("--model", model, "--rate", "2"),
+        "camera/image_raw:=/front/image_raw",
+        "cmd_vel:=/base/cmd_vel",
+        "__name:=diva_follower",
+    ]
+    assert os.access(script, os.X_OK) and os.access(script.with_name("diva_sim"), os.X_OK)
+
+
+def test_roslaunch_runs_the_follower_in_the_lab_as_diva_run_does(ros, models, capsys):
+    """The package's follow_sim.launch: the lab's episodes over ROS give diva run's follow
+    steps, episode for episode; when the lab is done, roslaunch stops the follower, which
+    sends its zero."""
+    episodes = ["--episodes", "2", "--max-steps", "30", "--seed", "10000"]
+    launch = subprocess.Popen(
+        [
+            "roslaunch",
+            "diva_ros",
+            "follow_sim.launch",
+            f"model:={models['spin']}",
+            "episodes:=2",
+            "sim_options:=--max-steps 30 --seed 10000 --cmd-timeout 5",
+            "options:=--rate 50 --timeout 3",
+        ],
+        env=_with_package(ros),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    STARTED.append(launch)
+    out, _ = launch.communicate(timeout=300)
+    assert launch.returncode == 0, out
+    over_ros = [r["follow_steps"] for r in _lines(out) if "follow_steps" in r]
+    assert main(["-q", "run", "--model", str(models["spin"]), *episodes]) == 0
+    in_process = [int(v) for v in capsys.readouterr().out.splitlines()[-1].split(":")[1].split()]
+    assert over_ros == in_process and len(over_ros) == 2
+    assert "last command was zero" in out
