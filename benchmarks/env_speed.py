@@ -5,9 +5,10 @@ beside CarRacing-v3 the same way; and the native vector env (``make_vec(...,
 num_envs=8)``, :mod:`diva_gym.vector_env`), in one process and with its arenas shared with
 one worker process per spare core (``workers=cores - 1``), beside ``SyncVectorEnv`` of the
 same 8 envs; and the faster of the two beside CarRacing-v3's single env; and, as the most
-those workers can add on this host, two single envs stepping in two processes at once
-beside one (their ratio times the native env's one-process ratio to Sync bounds the
-workers' ratio to Sync, up to the host's phases between the two pairs). Random actions
+those workers can add on this host, as many single envs as the vector env has processes,
+stepping in processes of their own at once, beside one (their ratio times the native
+env's one-process ratio to Sync estimates the most the workers' ratio to Sync can be: the
+two pairs are timed at different moments of the host's phases). Random actions
 (seeded). The two envs are timed in turns, repeat after repeat (which goes first
 alternates), so that both see the same state of this shared, noisy machine; each repeat
 gives one ratio, and the figures printed are medians over the repeats.
@@ -45,15 +46,21 @@ def single_env(env_id: str, seed: int = 0) -> Callable[[int], float]:
     env.action_space.seed(seed)
 
     def run(n: int) -> float:
-        actions = [env.action_space.sample() for _ in range(n)]
-        start = time.perf_counter()
-        for action in actions:
-            _, _, terminated, truncated, _ = env.step(action)
-            if terminated or truncated:
-                env.reset()
-        return n / (time.perf_counter() - start)
+        start, end = _step_through(env, [env.action_space.sample() for _ in range(n)])
+        return n / (end - start)
 
     return run
+
+
+def _step_through(env, actions: list) -> tuple[float, float]:
+    """Step ``env`` through ``actions``, resetting it as episodes end; the ``perf_counter``
+    readings (s) at the first step and after the last."""
+    start = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    return start, time.perf_counter()
 
 
 def async_envs(env_id: str, seed: int = 0) -> Callable[[int], float]:
@@ -91,19 +98,29 @@ def vector_envs(env_id: str, mode: str, num_envs: int = 8, seed: int = 0, **kwar
 
 
 def _single_env_process(connection, env_id: str, seed: int) -> None:
-    """A process that steps its own single env: told n, it takes n random steps and answers
-    with their steps per second; told 0, it stops."""
-    run = single_env(env_id, seed)
+    """A process that steps its own single env: told n, it draws n random actions, steps
+    through them and answers with the ``perf_counter`` readings of :func:`_step_through`
+    (one clock for every process on Linux, macOS and Windows); told 0, it stops."""
+    env = gym.make(env_id)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
     while (n := connection.recv()) > 0:
-        connection.send(run(n))
+        connection.send(_step_through(env, [env.action_space.sample() for _ in range(n)]))
+
+
+def steps_together(spans: list[tuple[float, float]], steps: int) -> float:
+    """Steps per second of processes that each took ``steps`` steps within its (start, end)
+    span (s): all their steps over the time from the first start to the last end."""
+    return len(spans) * steps / (max(end for _, end in spans) - min(start for start, _ in spans))
 
 
 def parallel_single_envs(env_id: str, processes: int, seed: int = 0) -> Callable[[int], float]:
     """A timer for ``processes`` single envs, each in a process of its own, stepping at the
     same time: ``run(n)`` has each take n random steps and returns their env steps per
-    second together (all the steps over the wall time until the last is done). Beside one
-    single env, it is what this host gives a second process that does the same work: the
-    most a vector env's worker processes can add. The processes stop at exit."""
+    second together (:func:`steps_together`; as the single env's timer, each draws its
+    actions before its clock starts). Beside one single env, it estimates what this host
+    gives a second process that does the same work, which is about the most a vector env's
+    worker processes can add. The processes stop at exit."""
     ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else None)
     ends = []
     for k in range(processes):
@@ -113,12 +130,9 @@ def parallel_single_envs(env_id: str, processes: int, seed: int = 0) -> Callable
     atexit.register(lambda: [end.send(0) for end in ends])
 
     def run(n: int) -> float:
-        start = time.perf_counter()
         for end in ends:
             end.send(n)
-        for end in ends:
-            end.recv()
-        return processes * n / (time.perf_counter() - start)
+        return steps_together([end.recv() for end in ends], n)
 
     return run
 
@@ -252,9 +266,9 @@ def report_rates(args, rates, fastest_workers: int, run) -> None:
     )
     print(
         f"this host: {WORKERS + 1} single envs in {WORKERS + 1} processes at once step {host[2]:.2f}x one "
-        f"({host[0]:.0f} against {host[1]:.0f}): the native vector env with workers={WORKERS} can reach "
-        f"at most about {host[2] * native[2]:.2f}x Sync here "
-        f"({host[2]:.2f} x its {native[2]:.2f}x in one process)"
+        f"({host[0]:.0f} against {host[1]:.0f}): about the most the native vector env with "
+        f"workers={WORKERS} reaches here is {host[2] * native[2]:.2f}x Sync "
+        f"({host[2]:.2f} x its {native[2]:.2f}x in one process; an estimate, the pairs timed apart)"
     )
     if ppo is not None:
         print(

@@ -449,17 +449,20 @@ def batched_scalar_infos(entries: list[tuple[int, dict]], num_envs: int) -> dict
     ``bool``, ``int`` or ``float`` of the same type in every info, and no arena comes twice:
     then each key's array has that type, holds the values at their arenas and zeros
     elsewhere, and its mask ``"_key"`` is True where an arena gave it. ``None`` otherwise
-    (nested dicts, ``final_obs``, arrays, mixed types), for ``_add_info`` to batch.
+    (nested dicts, ``final_obs``, a key of a mask's name, arrays, mixed types), for
+    ``_add_info`` to batch.
 
-    One NumPy array per key instead of a Python loop over arenas and keys: a third of the
-    time for the follow env's five keys over 8 arenas."""
+    One NumPy array per key instead of a Python loop over arenas and keys: half the time
+    for the follow env's five keys over 8 arenas."""
     if not entries:
         return {}
     first = entries[0][1]
     keys = tuple(first)
     types = tuple(type(value) for value in first.values())
-    if "final_obs" in first or not all(kind in _SCALAR_TYPES for kind in types):
-        return None  # Gymnasium keeps final_obs in an object array, whatever it holds
+    if "final_obs" in first or any(key.startswith("_") for key in keys):
+        return None  # Gymnasium keeps final_obs in an object array; "_a" beside "a" is a's mask
+    if not all(kind in _SCALAR_TYPES for kind in types):
+        return None
     arenas = [i for i, _ in entries]
     if len(set(arenas)) != len(arenas):
         return None

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 SPIN_SECONDS = 0.0005  # how long a worker waiting for a request polls before it sleeps
+RETRY_EVERY = 16  # late requests in a row after which a worker that stopped polling polls again
 ANSWER_SPIN_SECONDS = 0.05  # how long the vector env waiting for its workers polls
 MESSAGE_BYTES = 1 << 20  # a message's room in shared memory; a longer one goes through a pipe
 
@@ -389,11 +390,16 @@ def with_worker_traceback(error: BaseException) -> BaseException:
     return error
 
 
-def request_spin(last_wait: float) -> float:
+def request_spin(last_wait: float, late_in_a_row: int) -> float:
     """How long (s) a worker polls for its next request, given how long it waited for the
-    last one: ``SPIN_SECONDS`` if that one came within them, else 0 (it sleeps at once),
-    as an adaptive lock spins only while spinning has paid."""
-    return SPIN_SECONDS if last_wait <= SPIN_SECONDS else 0.0
+    last one and how many requests in a row came later than ``SPIN_SECONDS``: those seconds
+    if the last one came within them, else 0 (it sleeps at once), as an adaptive lock spins
+    only while spinning pays. Every ``RETRY_EVERY`` late requests in a row it polls once
+    more: a wait counts the worker's own wake-up, which a loaded host can make longer than
+    the spin, and that must not keep a worker from polling for good."""
+    if last_wait <= SPIN_SECONDS or late_in_a_row % RETRY_EVERY == 0:
+        return SPIN_SECONDS
+    return 0.0
 
 
 def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
@@ -406,14 +412,16 @@ def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
     }
     parent = multiprocessing.parent_process()
     alive = None if parent is None else parent.is_alive
-    spin = SPIN_SECONDS
+    spin, late = SPIN_SECONDS, 0
     while True:
         asked = time.perf_counter()
         try:
             message = requests.get(alive, spin)
         except ConnectionError:  # the vector env's process is gone
             return
-        spin = request_spin(time.perf_counter() - asked)
+        waited = time.perf_counter() - asked
+        late = late + 1 if waited > SPIN_SECONDS else 0
+        spin = request_spin(waited, late)
         number, command, payload = decode(message)
         if command == "close":
             return
@@ -427,4 +435,12 @@ def _answer_requests(venv, requests: Channel, answers: Channel) -> None:
             return
 
 
-__all__ = ["ANSWER_SPIN_SECONDS", "Channel", "MESSAGE_BYTES", "SPIN_SECONDS", "WorkerShards", "request_spin"]
+__all__ = [
+    "ANSWER_SPIN_SECONDS",
+    "Channel",
+    "MESSAGE_BYTES",
+    "RETRY_EVERY",
+    "SPIN_SECONDS",
+    "WorkerShards",
+    "request_spin",
+]

@@ -1598,8 +1598,8 @@ BUGS = [
     (
         "the fast info batching takes final_obs as a number, where Gymnasium keeps an object array",
         "diva_gym/vector_env.py",
-        '    if "final_obs" in first or not all(kind in _SCALAR_TYPES for kind in types):',
-        "    if not all(kind in _SCALAR_TYPES for kind in types):",
+        '    if "final_obs" in first or any(key.startswith("_") for key in keys):',
+        '    if any(key.startswith("_") for key in keys):',
         "tests/test_vector_env.py -k scalar_infos",
     ),
     (
@@ -1612,21 +1612,21 @@ BUGS = [
     (
         "env_speed.py's host ceiling multiplies by the workers' ratio, not the one-process one",
         "benchmarks/env_speed.py",
-        'f"at most about {host[2] * native[2]:.2f}x Sync here "',
-        'f"at most about {host[2] * shared[2]:.2f}x Sync here "',
+        'f"workers={WORKERS} reaches here is {host[2] * native[2]:.2f}x Sync "',
+        'f"workers={WORKERS} reaches here is {host[2] * shared[2]:.2f}x Sync "',
         "tests/test_benchmarks.py -k env_speed_prints",
     ),
     (
         "a worker polls for its next request however late the last one came",
         "diva_gym/vector_workers.py",
-        "    return SPIN_SECONDS if last_wait <= SPIN_SECONDS else 0.0",
-        "    return SPIN_SECONDS",
+        "    if last_wait <= SPIN_SECONDS or late_in_a_row % RETRY_EVERY == 0:",
+        "    if True:",
         "tests/test_vector_env.py -k sleeps_at_once",
     ),
     (
         "a worker keeps its first spin whatever its requests' waits",
         "diva_gym/vector_workers.py",
-        "        spin = request_spin(time.perf_counter() - asked)\n",
+        "        spin = request_spin(waited, late)\n",
         "",
         "tests/test_vector_env.py -k sleeps_at_once",
     ),
@@ -1658,6 +1658,27 @@ BUGS = [
         '    <remap from="camera/image_raw" to="$(arg image)"/>\n',
         "",
         "tests/test_ros.py -k roslaunch_finds",
+    ),
+    (
+        "env_speed.py's processes stepping together are timed from the first end, not the first start",
+        "benchmarks/env_speed.py",
+        "(max(end for _, end in spans) - min(start for start, _ in spans))",
+        "(max(end for _, end in spans) - min(end for _, end in spans))",
+        "tests/test_benchmarks.py -k repeats_ratio",
+    ),
+    (
+        "the fast info batching batches a key of a mask's name, where Gymnasium overwrites one",
+        "diva_gym/vector_env.py",
+        '    if "final_obs" in first or any(key.startswith("_") for key in keys):',
+        '    if "final_obs" in first:',
+        "tests/test_vector_env.py -k scalar_infos",
+    ),
+    (
+        "a worker that stopped polling never polls again while requests stay late",
+        "diva_gym/vector_workers.py",
+        "    if last_wait <= SPIN_SECONDS or late_in_a_row % RETRY_EVERY == 0:",
+        "    if last_wait <= SPIN_SECONDS:",
+        "tests/test_vector_env.py -k sleeps_at_once",
     ),
 ]
 

@@ -175,7 +175,7 @@ def test_env_speed_prints_paired_ratios(tmp_path):
     processes = report["workers"] + 1
     host = re.search(
         rf"this host: {processes} single envs in {processes} processes at once step ([\d.]+)x one "
-        r"\((\d+) against (\d+)\).* at most about ([\d.]+)x Sync here \(([\d.]+) x its ([\d.]+)x",
+        r"\((\d+) against (\d+)\).* reaches here is ([\d.]+)x Sync \(([\d.]+) x its ([\d.]+)x",
         out,
     )
     assert host, out
@@ -694,12 +694,14 @@ def test_env_speed_keeps_each_repeats_ratio_and_their_quartiles():
     the order measured, their median 3.5, and quartiles 2.75 and 4.25 (linear)."""
     sys.path.insert(0, str(BENCH))
     try:
-        from env_speed import paired_rates, result_rows
+        from env_speed import paired_rates, result_rows, steps_together
     finally:
         sys.path.remove(str(BENCH))
     ours, baseline = iter([1.0, 10, 20, 30, 40]), iter([1.0, 5, 5, 10, 8])  # warm-ups first
     rate = paired_rates(lambda n: next(ours), lambda n: next(baseline), 100, 20, 4)
     assert rate == (25.0, 6.5, 3.5, [2.0, 4.0, 3.0, 5.0])
+    # hand-worked: processes of 10 steps each within 0-2 s and 1-4 s: 20 steps in 4 s
+    assert steps_together([(0.0, 2.0), (1.0, 4.0)], 10) == 5.0
     rows = result_rows((rate,) * 5 + (None, rate), 0)
     assert len(rows) == 6
     for row in rows:

@@ -478,3 +478,19 @@ def test_weights_of_the_wrong_length_and_a_wrong_grid_are_named_apart(tmp_path):
         ModelFileError, match=r"field 'grid_shape' is \(60, 80\), but the feature settings give \(15, 20\)"
     ):
         ValueModel.load(path)
+
+
+def test_a_missing_model_names_the_folder_a_relative_path_was_looked_for_in(tmp_path, monkeypatch):
+    """roslaunch runs its nodes in ROS_HOME, not where it was started: a relative model path
+    that is not there says where it was looked for."""
+    from diva.method.model_file import read_model_file
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ModelFileError) as relative:
+        read_model_file(Path("models/diva.npz"))
+    assert str(relative.value) == (
+        f"models/diva.npz: no such model file in {tmp_path} (a relative path is from the working folder)"
+    )
+    with pytest.raises(ModelFileError) as absolute:
+        read_model_file(tmp_path / "diva.npz")
+    assert str(absolute.value) == f"{tmp_path / 'diva.npz'}: no such model file"

@@ -689,31 +689,28 @@ def test_scalar_infos_are_batched_as_gymnasium_batches_them():
         [(0, {"a": np.float64(1.0)})],  # a NumPy scalar
         [(0, {"final_obs": 1.0})],
         [(0, {"a": {"b": 1}})],
+        [(0, {"a": 1, "_a": 0.5})],  # a key of the mask's name: Gymnasium overwrites one
+        [(0, {"_a": 0.5, "a": 1})],
     ]
     for entries in refused:
         assert batched_scalar_infos(entries, 2) is None, entries
     assert batched_scalar_infos([], 3) == _gymnasiums_batching([], 3) == {}
 
 
-def test_a_worker_sleeps_at_once_after_a_request_that_came_later_than_its_spin(monkeypatch):
-    """A worker polls SPIN_SECONDS for a request only while requests come within them: after
-    one that came later (a policy ran between the steps), it sleeps at once, and it polls
-    again after one that came soon. Fake channels and a fake clock: each request arrives
-    after the wait given."""
-    spin = vector_workers.SPIN_SECONDS
-    waits = [0.0001, 0.002, 0.0003, 0.01, 0.0]  # the last request is "close"
+def _spins_for(waits: list[float], monkeypatch) -> list[float]:
+    """How long a worker polls for each request when each arrives after the wait given
+    (the last is "close"): fake channels and a fake clock."""
     now = [0.0]
     monkeypatch.setattr(vector_workers.time, "perf_counter", lambda: now[0])
+    spins: list[float] = []
 
     class Requests:
-        spins: list[float] = []
-
         def get(self, alive, spin):
-            self.spins.append(spin)
-            now[0] += waits[len(self.spins) - 1]
-            if len(self.spins) == len(waits):
+            spins.append(spin)
+            now[0] += waits[len(spins) - 1]
+            if len(spins) == len(waits):
                 return vector_workers.encode(0, "close", None)
-            return vector_workers.encode_request(len(self.spins), "render", None)
+            return vector_workers.encode_request(len(spins), "render", None)
 
     class Answers:
         put = staticmethod(lambda message: answered.append(vector_workers.decode(message)))
@@ -722,8 +719,21 @@ def test_a_worker_sleeps_at_once_after_a_request_that_came_later_than_its_spin(m
         render = staticmethod(lambda: ("picture",))
 
     answered: list = []
-    requests = Requests()
-    vector_workers._answer_requests(Venv(), requests, Answers())
-    assert requests.spins == [spin, spin, 0.0, spin, 0.0]
-    assert answered == [(n, "ok", ("picture",)) for n in range(1, 5)]
-    assert vector_workers.request_spin(spin) == spin and vector_workers.request_spin(spin * 1.001) == 0.0
+    vector_workers._answer_requests(Venv(), Requests(), Answers())
+    assert answered == [(n, "ok", ("picture",)) for n in range(1, len(waits))]
+    return spins
+
+
+def test_a_worker_sleeps_at_once_after_a_request_that_came_later_than_its_spin(monkeypatch):
+    """A worker polls SPIN_SECONDS for a request only while requests come within them: after
+    one that came later (a policy ran between the steps), it sleeps at once, and it polls
+    again after one that came soon, or after RETRY_EVERY late ones in a row (its own
+    wake-up is in the wait: a slow one must not stop its polling for good)."""
+    spin, retry = vector_workers.SPIN_SECONDS, vector_workers.RETRY_EVERY
+    assert _spins_for([0.0001, 0.002, 0.0003, 0.01, 0.0], monkeypatch) == [spin, spin, 0.0, spin, 0.0]
+    late = _spins_for([0.01] * (retry + 2), monkeypatch)
+    assert late == [spin] + [0.0] * (retry - 1) + [spin, 0.0]
+    assert (
+        vector_workers.request_spin(spin, 0) == spin and vector_workers.request_spin(spin * 1.001, 1) == 0.0
+    )
+    assert vector_workers.request_spin(spin * 1.001, retry) == spin

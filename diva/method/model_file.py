@@ -83,7 +83,8 @@ def read_model_file(npz: Path, data: bytes | None = None) -> tuple[dict[str, Any
     file. Raises :class:`ModelFileError` naming the file and the field for anything else.
     """
     if data is None and not npz.is_file():
-        raise ModelFileError(f"{npz}: no such model file")
+        where = "" if npz.is_absolute() else f" in {Path.cwd()} (a relative path is from the working folder)"
+        raise ModelFileError(f"{npz}: no such model file{where}")
     if data is not None and not isinstance(data, (bytes, bytearray, memoryview)):
         raise TypeError(f"{npz}: data must be bytes, got {type(data).__name__}")
     try:
