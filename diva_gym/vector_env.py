@@ -70,7 +70,7 @@ class ArenaVectorEnv(VectorEnv):
     * ``workers``: worker processes, 0 to 1024 (at most ``num_envs - 1`` are started). The
       arenas are split into ``workers + 1`` contiguous shares: this process steps the first,
       each worker another. Default 0: every arena in this process. On 2 cores,
-      ``workers=1`` stepped 1.26 to 1.89 times as fast as ``SyncVectorEnv`` in the committed
+      ``workers=1`` stepped 1.26 to 1.72 times as fast as ``SyncVectorEnv`` in the committed
       runs of ``benchmarks/env_speed.py``, about what the host gave a second process (more
       cores were not measured); a worker waiting for the next step polls for 0.5 ms before
       it sleeps (at once when steps come slower), so more workers than cores slow each
