@@ -69,7 +69,7 @@ def measure(trajs: list, config: ExperimentConfig) -> dict:
     """Each model's chosen value, active share and cosines, on the go-ahead runs ``trajs``
     (NOISY-DiVA's irrelevant frames as the paper experiment of ``config`` draws them)."""
     features = KeypointGrid("fast", 4, 20)
-    noisy_seed, per_run = config.record_seed + 777, config.noisy_frames
+    noisy_seed, per_run = config.noisy_seed, config.noisy_frames
     X, y, groups = training_set(trajs, features)
     limit = time_weighting(X.astype(np.float64), groups)
     diva, reg = train(trajs, "diva", features), train(trajs, "reg", features)

@@ -100,6 +100,12 @@ class ExperimentConfig:
         if not isinstance(self.selection, SelectionGrid):
             raise ValueError("ExperimentConfig.selection must be a SelectionGrid")
 
+    @property
+    def noisy_seed(self) -> int:
+        """The seed of NOISY-DiVA's irrelevant frames: ``record_seed`` + 777, apart from the
+        naive runs' own seeds (``benchmarks/paper_margins.py`` draws the same frames)."""
+        return self.record_seed + 777
+
 
 PAPER_LABELS = {"diva": "DiVA", "noisy": "NOISY-DiVA", "reg": "REG-DiVA"}
 SELECTED_LABELS = {a: f"DiVA-sel ({a} actions)" for a in ACTION_SETS}
@@ -237,9 +243,7 @@ def _naive_logs(out: Path, config: ExperimentConfig, logs, quiet: bool) -> list:
 def _paper_models(trajs: list, config: ExperimentConfig, out: Path, quiet: bool):
     """DiVA, NOISY-DiVA and REG-DiVA by the paper's pipeline (C or alpha by leave-one-out tau)."""
     irrelevant = (
-        irrelevant_views(
-            config.noisy_frames * len(trajs), seed=config.record_seed + 777, layout=config.layout
-        )
+        irrelevant_views(config.noisy_frames * len(trajs), seed=config.noisy_seed, layout=config.layout)
         if config.noisy_frames
         else None
     )
