@@ -1680,6 +1680,13 @@ BUGS = [
         "    if last_wait <= SPIN_SECONDS:",
         "tests/test_vector_env.py -k sleeps_at_once",
     ),
+    (
+        "twin cameras write their scenes into one segment buffer",
+        "arena/camera.py",
+        "        twin._init_billboards()\n",
+        "",
+        "tests/test_arena.py -k twin_cameras",
+    ),
 ]
 
 

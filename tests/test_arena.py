@@ -726,6 +726,14 @@ def test_twin_cameras_render_in_threads_as_alone():
         for t in range(4):
             arena.step((t + seed) % 3)
     assert arenas[0].camera._atlas_columns is arenas[1].camera._atlas_columns
+
+    # what a render writes is each twin's own: whether threads overlap depends on the host
+    # (a busy second core serialises them), so the buffers are checked too
+    def written(camera):
+        return camera._columns, camera._scene_buf.start, camera._scene_buf.extent
+
+    for mine, other in zip(written(arenas[0].camera), written(arenas[1].camera), strict=True):
+        assert not np.shares_memory(mine, other)
     alone = [arena.render_frame(noise=False) for arena in arenas]
     assert not np.array_equal(alone[0], alone[1])
     mismatches = []
