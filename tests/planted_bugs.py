@@ -1687,6 +1687,13 @@ BUGS = [
         "",
         "tests/test_arena.py -k twin_cameras",
     ),
+    (
+        "a node's line goes out as print writes it, text and newline apart when unbuffered",
+        "diva/cli/common.py",
+        '    stream.write(text + "\\n")\n',
+        "    print(text, file=stream)\n",
+        "tests/test_cli.py -k one_write",
+    ),
 ]
 
 

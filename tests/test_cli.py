@@ -745,3 +745,31 @@ def test_train_uses_the_cores_this_process_may_run_on(monkeypatch):
     assert train.usable_cores() == 3
     monkeypatch.delattr(os, "sched_getaffinity")
     assert train.usable_cores() == 64
+
+
+def test_a_line_goes_out_in_one_write_even_unbuffered():
+    """Lines of nodes sharing roslaunch's screen must not join: write_line writes the text
+    and its newline at once, where print writes them apart on an unbuffered stream (as
+    ROS's environment, PYTHONUNBUFFERED, makes standard output)."""
+    import io
+
+    from diva.cli.common import write_line
+
+    class Raw(io.RawIOBase):
+        def __init__(self):
+            self.writes = []
+
+        def writable(self):
+            return True
+
+        def write(self, data):
+            self.writes.append(bytes(data))
+            return len(data)
+
+    raw = Raw()
+    unbuffered = io.TextIOWrapper(raw, encoding="utf-8", write_through=True)
+    print("{}", file=unbuffered, flush=True)  # the reference: print's two writes
+    assert raw.writes == [b"{}", b"\n"]
+    raw.writes.clear()
+    write_line('{"episode": 0}', unbuffered)
+    assert raw.writes == [b'{"episode": 0}\n']

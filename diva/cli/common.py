@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -81,6 +82,17 @@ class SubcommandAdder:
 # --------------------------------------------------------------------------------------------
 # argument types
 # --------------------------------------------------------------------------------------------
+def write_line(text: str, stream=None) -> None:
+    """``text`` and its newline to ``stream`` (standard output by default) in one write,
+    flushed. A ``print`` writes the text and the newline apart when Python's output is
+    unbuffered (``PYTHONUNBUFFERED``, which ROS's environment sets), so the lines of two
+    nodes sharing roslaunch's screen could join mid-line; one write of a line shorter than
+    the pipe's atomic size (4 KiB) never splits."""
+    stream = sys.stdout if stream is None else stream
+    stream.write(text + "\n")
+    stream.flush()
+
+
 def number(kind, positive: bool):
     """An argparse type: a finite number of ``kind`` that is positive, or else non-negative."""
 

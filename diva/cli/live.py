@@ -15,6 +15,7 @@ from diva.cli.common import (
     positive,
     rate,
     warn_blind,
+    write_line,
 )
 
 
@@ -68,7 +69,7 @@ def run(args) -> int:
 
     def emit(decision) -> None:
         blind.append(decision.blind)
-        print(json.dumps(decision.as_json()), flush=True)  # one line per decision, at once
+        write_line(json.dumps(decision.as_json()))  # one line per decision, at once
 
     meta = {"origin": args.source, "model": str(args.model)}
     try:

@@ -19,6 +19,7 @@ from diva.cli.common import (
     positive,
     rate,
     warn_blind,
+    write_line,
 )
 
 
@@ -157,7 +158,7 @@ def run_node(args) -> int:
 
     def emit(decision) -> None:
         blind.append(decision.blind)
-        print(json.dumps(decision.as_json()), flush=True)
+        write_line(json.dumps(decision.as_json()))
 
     def on_stall(stall) -> None:
         topic = stall.topic  # as remapped
@@ -173,21 +174,21 @@ def run_node(args) -> int:
         else:  # a wrong topic, or a camera that is not up: said once, not left to silence
             say = f"no frame on {topic} after {stall.seconds:.1f} s (is the camera publishing there?)"
             say += ": the robot is stopped"
-        print(f"diva ros: {say}", file=sys.stderr, flush=True)
+        write_line(f"diva ros: {say}", sys.stderr)
 
     try:
         n = drive(
             lambda: DivaController(ValueModel.load(args.model)), speeds, settings, emit, args.record, on_stall
         )
     except KeyboardInterrupt:
-        print("diva ros: stopped by Ctrl-C; the last command was zero", file=sys.stderr)
+        write_line("diva ros: stopped by Ctrl-C; the last command was zero", sys.stderr)
         return 0
     except Stopped as stop:
-        print(f"diva ros: {stop}; the last command was zero", file=sys.stderr)
+        write_line(f"diva ros: {stop}; the last command was zero", sys.stderr)
         return 0
     finally:
         warn_blind(sum(blind), len(blind))
-    print(f"diva ros: {n} decisions; the last command was zero", file=sys.stderr)
+    write_line(f"diva ros: {n} decisions; the last command was zero", sys.stderr)
     return 0
 
 
@@ -215,11 +216,11 @@ def run_sim(args) -> int:
     def emit(record: dict) -> None:
         if "follow_steps" in record:
             episodes.append(record["follow_steps"])
-        print(json.dumps(record), flush=True)
+        write_line(json.dumps(record))
 
     end = simulate(settings, Speeds(args.linear, args.angular), emit)
     if episodes:
-        print("follow steps:", " ".join(str(v) for v in episodes), flush=True)
+        write_line("follow steps: " + " ".join(str(v) for v in episodes))
     if len(episodes) < args.episodes:
         raise CommandError(f"{end['reason']} after {len(episodes)} of {args.episodes} episodes")
     return 0
