@@ -750,7 +750,7 @@ def test_train_uses_the_cores_this_process_may_run_on(monkeypatch):
 def test_a_line_goes_out_in_one_write_even_unbuffered():
     """Lines of nodes sharing roslaunch's screen must not join: write_line writes the text
     and its newline at once, where print writes them apart on an unbuffered stream (as
-    ROS's environment, PYTHONUNBUFFERED, makes standard output)."""
+    PYTHONUNBUFFERED=1 makes standard output)."""
     import io
 
     from diva.cli.common import write_line

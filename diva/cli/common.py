@@ -85,9 +85,9 @@ class SubcommandAdder:
 def write_line(text: str, stream=None) -> None:
     """``text`` and its newline to ``stream`` (standard output by default) in one write,
     flushed. A ``print`` writes the text and the newline apart when Python's output is
-    unbuffered (``PYTHONUNBUFFERED``, which ROS's environment sets), so the lines of two
-    nodes sharing roslaunch's screen could join mid-line; one write of a line shorter than
-    the pipe's atomic size (4 KiB) never splits."""
+    unbuffered (``PYTHONUNBUFFERED=1``, as in this project's CI machines' environment), so
+    the lines of two nodes sharing roslaunch's screen could join mid-line; one write of a
+    line shorter than the pipe's atomic size (4 KiB) never splits."""
     stream = sys.stdout if stream is None else stream
     stream.write(text + "\n")
     stream.flush()
