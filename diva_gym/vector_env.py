@@ -476,7 +476,7 @@ def batched_scalar_infos(entries: list[tuple[int, dict]], num_envs: int) -> dict
             column.append(value)
     batched: dict[str, Any] = {}
     every = arenas == list(range(num_envs))  # a step's infos: every arena, in order
-    mask = np.ones(num_envs, dtype=np.bool_) if every else np.zeros(num_envs, dtype=np.bool_)
+    mask = np.zeros(num_envs, dtype=np.bool_)
     mask[arenas] = True
     for key, kind, column in zip(keys, types, columns, strict=True):
         if every:

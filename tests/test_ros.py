@@ -132,6 +132,12 @@ def _lines(text: str) -> list[dict]:
     return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
 
 
+def _follow_steps_of_diva_run(model, episodes: list[str], capsys) -> list[int]:
+    """The follow steps ``diva run`` prints for ``model`` on ``episodes``, run in this process."""
+    assert main(["-q", "run", "--model", str(model), *episodes]) == 0
+    return [int(v) for v in capsys.readouterr().out.splitlines()[-1].split(":")[1].split()]
+
+
 def test_episodes_over_ros_equal_diva_run_episode_for_episode(ros, models, capsys):
     episodes = ["--episodes", "5", "--max-steps", "40", "--seed", "10000"]
     sim = _diva(ros, "sim-ros", *episodes, "--cmd-timeout", "5")  # the default robot takes every action
@@ -141,9 +147,7 @@ def test_episodes_over_ros_equal_diva_run_episode_for_episode(ros, models, capsy
     node_out, node_err = node.communicate(timeout=30)
     assert sim.returncode == 0, sim_err
     over_ros = [r["follow_steps"] for r in _lines(sim_out) if "follow_steps" in r]
-    assert main(["-q", "run", "--model", str(models["spin"]), *episodes]) == 0
-    in_process = [int(v) for v in capsys.readouterr().out.splitlines()[-1].split(":")[1].split()]
-    assert over_ros == in_process and len(over_ros) == 5
+    assert over_ros == _follow_steps_of_diva_run(models["spin"], episodes, capsys) and len(over_ros) == 5
     end = _lines(sim_out)[-1]
     received = {tuple(c) for c in end["received"]}
     assert received <= COMMANDS  # every Twist one of the six, within the speeds
@@ -564,7 +568,5 @@ def test_roslaunch_runs_the_follower_in_the_lab_as_diva_run_does(ros, models, ca
     out, _ = launch.communicate(timeout=300)
     assert launch.returncode == 0, out
     over_ros = [r["follow_steps"] for r in _lines(out) if "follow_steps" in r]
-    assert main(["-q", "run", "--model", str(models["spin"]), *episodes]) == 0
-    in_process = [int(v) for v in capsys.readouterr().out.splitlines()[-1].split(":")[1].split()]
-    assert over_ros == in_process and len(over_ros) == 2
+    assert over_ros == _follow_steps_of_diva_run(models["spin"], episodes, capsys) and len(over_ros) == 2
     assert "last command was zero" in out
