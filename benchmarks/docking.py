@@ -64,8 +64,11 @@ def diagnostic_specs(models: dict) -> list[PolicySpec]:
     ]
 
 
-def diva_rows(runs: int, steps: int, grid: SelectionGrid, episodes: int, workers: int) -> tuple[list, dict]:
-    """Record the naive runs, train the shipped pipeline, evaluate it beside the baselines."""
+def diva_rows(
+    runs: int, steps: int, grid: SelectionGrid, episodes: int, workers: int, eval_seed: int = EVAL_SEED
+) -> tuple[list, dict]:
+    """Record the naive runs, train the shipped pipeline, evaluate it beside the baselines on
+    the episodes seeded from ``eval_seed`` on."""
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         record_logs(tmp, runs, steps, seed=0, protocol="undock")
@@ -83,7 +86,7 @@ def diva_rows(runs: int, steps: int, grid: SelectionGrid, episodes: int, workers
     diagnostic = diagnostic_specs({a: m for a, m in shipped.models.items() if holds_stop(a)})
     specs += diagnostic
     results = evaluate_policies(
-        specs, episodes, EVAL_SEED, max_steps=MAX_STEPS, workers=workers, env_id=DOCK_ENV
+        specs, episodes, eval_seed, max_steps=MAX_STEPS, workers=workers, env_id=DOCK_ENV
     )
     rows = []
     for spec in specs:
@@ -233,6 +236,12 @@ def _parser() -> argparse.ArgumentParser:
         "--pipelines", nargs="+", choices=("features", "image"), default=["features", "image"]
     )
     parser.add_argument("--no-sb3", action="store_true", help="DiVA and the baselines only")
+    parser.add_argument(
+        "--eval-seed",
+        type=int,
+        default=EVAL_SEED,
+        help=f"the first episode's seed (default {EVAL_SEED}); another: docking_seed<N>, no SB3",
+    )
     add_sweep_arguments(parser)
     parser.add_argument("--out", type=Path, help="results folder (default: results/; --quick: runs/)")
     parser.add_argument(
@@ -251,6 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or (Path("runs") if args.quick else RESULTS)
     out.mkdir(parents=True, exist_ok=True)
     tag = "docking_quick" if args.quick else "docking"
+    if args.eval_seed != EVAL_SEED:  # held-out episodes: a results file of their own, SB3 not run
+        tag, args.no_sb3 = f"{tag}_seed{args.eval_seed}", True
     runs, steps = (3, 16) if args.quick else (11, 128)
     grid = SelectionGrid(thresholds=(120,), Cs=(1e-6,), folds=2) if args.quick else SelectionGrid()
     episodes = 4 if args.quick else args.episodes
@@ -258,10 +269,10 @@ def main(argv: list[str] | None = None) -> int:
         args.budgets, args.seeds, args.algos, args.pipelines = [256], [0], ["ppo"], ["features"]
     started = time.perf_counter()
     run = Provenance.start()
-    rows, chosen = diva_rows(runs, steps, grid, episodes, args.workers)
+    rows, chosen = diva_rows(runs, steps, grid, episodes, args.workers, args.eval_seed)
     report = {
         "episodes": episodes,
-        "eval_seed": EVAL_SEED,
+        "eval_seed": args.eval_seed,
         "max_steps": MAX_STEPS,
         "chosen": chosen,
         "rows": rows,

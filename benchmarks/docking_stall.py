@@ -124,7 +124,10 @@ def main() -> None:
         record_logs(tmp, runs_n, steps, seed=0, protocol="undock")
         runs = read_trajectories([tmp])
         given = {"threshold": 120, "C": 1e-6} if args.quick else {}
-        models = {a: train_pipeline(runs, TrainingRequest(a, **given)).model for a in ("speed", "spin")}
+        models = {
+            a: train_pipeline(runs, TrainingRequest(a, **given, parked=False)).model
+            for a in ("speed", "spin")
+        }  # the stall of a controller that may STOP anywhere, as before diva.method.parked
         model = models["speed"]
         found = stalls(model, episodes, 120)
         report = {

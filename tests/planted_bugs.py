@@ -1694,6 +1694,41 @@ BUGS = [
         "    print(text, file=stream)\n",
         "tests/test_cli.py -k one_write",
     ),
+    (
+        "a parked target's controller holds STOP back where its value is above stop_from",
+        "diva/method/controller.py",
+        "np.where(stop < self.stop_from, -np.inf, stop)",
+        "np.where(stop > self.stop_from, -np.inf, stop)",
+        "tests/test_parked.py",
+    ),
+    (
+        "a parked target's C stops rising once every run peaks within its first two frames",
+        "diva/method/parked.py",
+        "if all(peak == 0 for peak in value_peaks(model, X, lengths)):",
+        "if all(peak <= 1 for peak in value_peaks(model, X, lengths)):",
+        "tests/test_parked.py",
+    ),
+    (
+        "stop_from is the highest value of a run's first frame, not the lowest",
+        "diva/method/parked.py",
+        "stop_from=float(first_values.min())",
+        "stop_from=float(first_values.max())",
+        "tests/test_parked.py",
+    ),
+    (
+        "the target is parked when any run, not every one, was recorded for docking",
+        "diva/method/parked.py",
+        'all(getattr(run, "meta", {}).get("task") == DOCK_TASK for run in runs)',
+        'any(getattr(run, "meta", {}).get("task") == DOCK_TASK for run in runs)',
+        "tests/test_parked.py",
+    ),
+    (
+        "decide_views lets STOP through where decide holds it back",
+        "diva/method/controller.py",
+        "        values = self._without_early_stop(values)\n        ahead = values[:, 0]",
+        "        ahead = values[:, 0]",
+        "tests/test_parked.py",
+    ),
 ]
 
 

@@ -75,6 +75,12 @@ def _add_setting_options(p) -> None:
     group.add_argument(
         "--block", type=int, choices=BLOCKS, default=4, help="block size d of the feature grid (px)"
     )
+    group.add_argument(
+        "--parked",
+        action=argparse.BooleanOptionalAction,
+        help="the target is parked, as a dock: an action set with STOP waits only at the goal, where "
+        "the runs began (default: when every run was recorded for docking, diva record --task dock)",
+    )
 
 
 def _add_paper_options(p) -> None:
@@ -204,7 +210,9 @@ def _request(args):
     from diva.method.pipeline import TrainingRequest
 
     try:
-        return TrainingRequest(args.actions, args.threshold, args.C, args.wrap, args.scale_search, args.block)
+        return TrainingRequest(
+            args.actions, args.threshold, args.C, args.wrap, args.scale_search, args.block, args.parked
+        )
     except ValueError as exc:
         text = str(exc)
         raise CommandError(text.replace("scale_search: ", "--scale-search: ", 1)) from None

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 from diva.experiments.policies import PolicySpec
 from diva.experiments.recording import record_closed_loop
 from diva.method.model import ValueModel
-from diva.method.selection import PipelineSelection, SelectionGrid, fit_candidate, select_pipeline
+from diva.method.parked import fit_parked, parked_target
+from diva.method.selection import PipelineSelection, SelectionGrid, Settings, fit_candidate, select_pipeline
+from diva.method.settings import holds_stop
 from diva.sources.trajectory import Trajectory
 
 ITERATE_SEED = 30_000  # the closed-loop runs of iterative DiVA: seeds 30000, 30001, ...
@@ -40,14 +42,17 @@ def select_models(
     """Run the selection over every action set and fit each set's best candidate."""
     grid = grid or SelectionGrid()
     selection = select_pipeline(trajectories, "auto", grid, progress)
-    models = {
-        actions: (
-            selection.model
-            if actions == selection.actions
-            else fit_candidate(trajectories, selection.best_of(actions), actions, grid)
-        )
-        for actions in selection.candidates
-    }
+    parked = parked_target(trajectories)  # docking logs: the sets with STOP wait only at the goal
+    models = {}
+    for actions in selection.candidates:
+        best = selection.best_of(actions)
+        if parked and holds_stop(actions):
+            settings = Settings(actions, best.threshold, best.C, best.wrap, best.scales)
+            models[actions] = fit_parked(trajectories, settings, grid)[0]
+        elif actions == selection.actions:
+            models[actions] = selection.model
+        else:
+            models[actions] = fit_candidate(trajectories, best, actions, grid)
     return ShippedModels(selection, models)
 
 

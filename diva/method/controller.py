@@ -101,6 +101,9 @@ class DivaController:
         self.delta_px = self.settings.transition.delta_px
         self.mode = self.settings.mode
         self.margin = float(self.settings.margin)
+        self.stop_from = self.settings.stop_from
+        # where STOP sits in the candidate values, when stop_from can rule it out
+        self._stop_index = self.actions.index(Action.STOP) if self.stop_from is not None else None
         previous = self.actions if self.mode == "delayed" else (Action.AHEAD,)
         transition = self.settings.transition
         searched = [zoom_transpose(model.weight_grid, k) for k in self.settings.scales]
@@ -151,15 +154,28 @@ class DivaController:
             flat @ weights.reshape(-1, weights.shape[2]).T
         )  # (n_grids, actions * candidates)
         values = products.reshape(flat.shape[0], *weights.shape[:2]).max(axis=2) + self.model.intercept
+        values = self._without_early_stop(values)
         ahead = values[:, 0]
         best = 1 + np.argmax(values[:, 1:], axis=1)
         gain = values[np.arange(len(values)), best] - ahead
         better = gain > self.margin * np.abs(ahead - self.model.intercept)
         return np.where(better, np.asarray(self.actions)[best], int(Action.AHEAD))
 
+    def _without_early_stop(self, values: np.ndarray) -> np.ndarray:
+        """The candidate values (..., actions) with STOP's set to -inf wherever it is below
+        ``stop_from`` (a parked target, not yet reached); unchanged without ``stop_from``."""
+        if self._stop_index is None:
+            return values
+        values = np.array(values, dtype=np.float64)
+        stop = values[..., self._stop_index]
+        values[..., self._stop_index] = np.where(stop < self.stop_from, -np.inf, stop)
+        return values
+
     def decide(self, values: np.ndarray) -> Action:
         """The action for the candidate values, with the hysteresis margin (ties: AHEAD,
-        then the earlier action in the set)."""
+        then the earlier action in the set); with ``stop_from``, STOP only where its value
+        reaches it."""
+        values = self._without_early_stop(values)
         ahead = values[0]
         best = 1 + int(np.argmax(values[1:]))
         if values[best] - ahead > self.margin * abs(ahead - self.model.intercept):

@@ -18,13 +18,14 @@ Three routes, by what the request leaves open:
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from arena.actions import ACTION_SETS
 from diva.method.features import BLOCKS
 from diva.method.model import ValueModel
+from diva.method.parked import PARKED_CS, fit_parked, parked_target
 from diva.method.selection import (
     SCALE_SEARCH,
     PipelineSelection,
@@ -61,7 +62,9 @@ class TrainingRequest:
     actions: "auto" or an action set's name; threshold: the FAST threshold (1-255);
     C: RankSVM's C; wrap: the transition model's wrap; scale_search: value each candidate
     view at its best zoom (the paper's actions only); block: the feature grid's block size
-    d in pixels (never selected).
+    d in pixels (never selected); parked: whether the target is parked, as in docking
+    (:mod:`diva.method.parked`: an action set with STOP then waits only at the goal);
+    ``None``: when every run's meta says it was recorded for docking.
     """
 
     actions: str = "auto"
@@ -70,12 +73,15 @@ class TrainingRequest:
     wrap: bool | None = None
     scale_search: bool | None = None
     block: int = 4
+    parked: bool | None = None
 
     def __post_init__(self) -> None:
         if self.actions not in ("auto", *ACTION_SETS):
             raise ValueError(f"actions must be 'auto' or one of {tuple(ACTION_SETS)}, got {self.actions!r}")
         if self.block not in BLOCKS:
             raise ValueError(f"block must be one of {BLOCKS}, got {self.block!r}")
+        if not (self.parked is None or isinstance(self.parked, bool)):
+            raise ValueError(f"parked must be True, False or None, got {self.parked!r}")
         if self.actions != "auto" and self.scale_search and holds_stop(self.actions):
             raise ValueError(
                 f"scale_search: the {self.actions} actions hold STOP, whose view a zoom would equal AHEAD's"
@@ -186,7 +192,7 @@ class TrainedPipeline:
             f"controller that can STOP ({self.settings.actions} actions) stops where the value "
             "peaks, short of where the runs began. In the simulated docking task such models "
             "stall 0.9-1.7 m from the dock, and the paper's actions, which cannot stop, dock; "
-            "try --actions paper, or another --threshold"
+            "for a parked target such as a dock try --parked, else --actions paper or another --threshold"
         )
 
     def summary(self) -> str:
@@ -194,13 +200,25 @@ class TrainedPipeline:
         runs = f"{self.runs} trajector{'y' if self.runs == 1 else 'ies'}"
         if self.selection is None:
             return (
-                f"trained DiVA on {runs} with no selection ({self.not_selected}): {self.settings.describe()}"
+                f"trained DiVA on {runs} with no selection ({self.not_selected}): "
+                f"{self.settings.describe()}{self._parked()}"
             )
         best = self.selection.best
         return (
             f"trained DiVA on {runs}; chosen from the logs alone (held-out displacement "
             f"accuracy {best.accuracy:.3f}): actions={self.selection.actions}, FAST threshold="
-            f"{best.threshold}, C={best.C:g}, wrap={best.wrap}"
+            f"{best.threshold}, C={best.C:g}, wrap={best.wrap}{self._parked()}"
+        )
+
+    def _parked(self) -> str:
+        """What the summary adds for a model of a parked target: its C and where it stops."""
+        stop_from = self.model.controller.stop_from
+        if stop_from is None:
+            return ""
+        return (
+            f"; a parked target (docking): C={self.settings.C:g}, the smallest at which the value "
+            f"peaks at every run's first frame, and STOP only from V={stop_from:.4g}, the lowest "
+            "value of a first frame"
         )
 
 
@@ -217,15 +235,30 @@ def train_pipeline(
     if settings is None and len(runs) < 2:
         scales = request.scale_search
         settings = single_run_settings(request.actions, request.threshold, request.C, request.wrap, scales)
-        return _fitted(runs, settings, request.grid(), ONE_RUN)
-    if settings is not None:
-        return _fitted(runs, settings, request.grid(), ALL_GIVEN)
-    selection = select_pipeline(runs, request.actions, request.grid(), progress, workers)
-    best = selection.best
-    chosen = Settings(selection.actions, best.threshold, best.C, best.wrap, best.scales)
-    lengths = tuple(len(run) for run in runs)
-    blind, peaks = selection.blind_share, selection.peak_frames
-    return TrainedPipeline(selection.model, chosen, selection, None, len(runs), blind, peaks, lengths)
+        trained = _fitted(runs, settings, request.grid(), ONE_RUN)
+    elif settings is not None:
+        trained = _fitted(runs, settings, request.grid(), ALL_GIVEN)
+    else:
+        selection = select_pipeline(runs, request.actions, request.grid(), progress, workers)
+        best = selection.best
+        chosen = Settings(selection.actions, best.threshold, best.C, best.wrap, best.scales)
+        lengths = tuple(len(run) for run in runs)
+        blind, peaks = selection.blind_share, selection.peak_frames
+        trained = TrainedPipeline(selection.model, chosen, selection, None, len(runs), blind, peaks, lengths)
+    return _for_target(trained, runs, request)
+
+
+def _for_target(trained: TrainedPipeline, runs: list[Run], request: TrainingRequest) -> TrainedPipeline:
+    """``trained``, or for a parked target (``request.parked``, or the runs' meta when it is
+    None) and an action set with STOP, its settings refitted by :func:`fit_parked` (C raised
+    only when the request left it open)."""
+    parked = parked_target(runs) if request.parked is None else request.parked
+    if not (parked and holds_stop(trained.settings.actions)):
+        return trained
+    Cs = PARKED_CS if request.C is None else (trained.settings.C,)
+    model, settings, X = fit_parked(runs, trained.settings, request.grid(), Cs=Cs)
+    peaks = value_peaks(model, X, [len(run) for run in runs])
+    return replace(trained, model=model, settings=settings, peak_frames=peaks)
 
 
 def _fitted(runs: list[Run], settings: Settings, grid: SelectionGrid, why: str) -> TrainedPipeline:

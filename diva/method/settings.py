@@ -57,6 +57,12 @@ class ControllerSettings:
         Steps the controller looks ahead (1-3): an action's value is the best value of the
         view predicted after it and ``lookahead - 1`` more actions of the set (the
         transition model applied again; forward mode only). 1: the paper's greedy choice.
+    stop_from : float or None
+        With a parked target (docking): STOP is a candidate only where its value reaches
+        this, the value the logs' first frames (the goal) score; below it the controller
+        chooses among the other actions. With the one-step, static transition model STOP's
+        value is that of the current view. None (the default): STOP everywhere. Only with
+        an action set holding STOP.
     """
 
     actions: str = DEFAULT_ACTION_SET
@@ -65,6 +71,7 @@ class ControllerSettings:
     transition: TransitionModel = field(default_factory=TransitionModel)
     scales: tuple[float, ...] = (1.0,)
     lookahead: int = 1
+    stop_from: float | None = None
 
     def __post_init__(self) -> None:
         stop = holds_stop(self.actions)  # refuses an unknown set, naming it
@@ -91,6 +98,11 @@ class ControllerSettings:
             raise ValueError(
                 "lookahead: the delayed mode predicts one step only; look ahead in the forward mode"
             )
+        if self.stop_from is not None and not (stop and finite_number(self.stop_from)):
+            raise ValueError(
+                f"stop_from must be None or a finite number, with an action set holding STOP; got "
+                f"{self.stop_from!r} with the {self.actions} actions"
+            )
         if self.scales != (1.0,) and stop:
             raise ValueError(
                 "scales: a scale search would give AHEAD and STOP the same value; no search with STOP"
@@ -105,6 +117,8 @@ class ControllerSettings:
             "scales": [float(k) for k in self.scales],
             # a greedy controller's fields stay those of the files written before lookahead
             **({"lookahead": int(self.lookahead)} if self.lookahead != 1 else {}),
+            # the same for stop_from: only models of a parked target record it
+            **({"stop_from": float(self.stop_from)} if self.stop_from is not None else {}),
         }
 
     @classmethod
