@@ -188,8 +188,8 @@ def naive_protocols_table() -> str:
     return table(header, rows) + "\n" + provenance(n)
 
 
-def docking_table() -> str:
-    d = _load(BENCH / "docking.json")
+def docking_table(name: str = "docking.json") -> str:
+    d = _load(BENCH / name)
     rows = []
     for row in [r for r in d["rows"] if r["seed"] is None] + d.get("pooled", []):
         lo, hi = row["docked_share_ci"]
@@ -519,6 +519,7 @@ GENERATED: dict[str, Callable[[], str]] = {
     "selection_study.md": selection_study_table,
     "naive_protocols.md": naive_protocols_table,
     "docking.md": docking_table,
+    "docking_held_out.md": lambda: docking_table("docking_seed20000.json"),
     "sb3.md": sb3_table,
     "priming_paper.md": lambda: priming_table("paper"),
     "priming_speed.md": lambda: priming_table("speed"),

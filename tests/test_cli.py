@@ -610,6 +610,8 @@ def test_train_warns_when_the_value_peaks_past_the_start_of_the_runs(tmp_path):
     """Undocking runs begin at the goal, where FAST at threshold 120 finds few keypoints, so a
     linear value over their counts peaks later in the runs, and a model that can STOP stops
     there (the docking stall); following runs' values peak at their start: no warning."""
+    from diva.method.model import ValueModel
+
     given = ["--actions", "speed", "--threshold", "120", "--C", "1e-6", "--no-wrap", "--no-scale-search"]
     dock, follow = tmp_path / "dock", tmp_path / "follow"
     record = ["-q", "record", "--trajectories", "6", "--steps", "96"]
@@ -620,6 +622,17 @@ def test_train_warns_when_the_value_peaks_past_the_start_of_the_runs(tmp_path):
     with warnings.catch_warnings():
         warnings.filterwarnings("error", message="the value peaks")
         assert main(["-q", "train", str(follow), *given, "--out", str(tmp_path / "f.npz")]) == 0
+    # with C left open, docking logs give a parked target: C rises until the value peaks at
+    # every run's start, STOP waits for the docked view's value, and nothing warns
+    open_C = [a for a in given if a not in ("--C", "1e-6")]
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="the value peaks")
+        assert main(["-q", "train", str(dock), *open_C, "--out", str(tmp_path / "p.npz")]) == 0
+    parked = ValueModel.load(tmp_path / "p.npz")
+    assert parked.controller.stop_from is not None and parked.estimator.C > 1e-4
+    with pytest.warns(UserWarning, match="try --parked"):
+        assert main(["-q", "train", str(dock), *open_C, "--no-parked", "--out", str(tmp_path / "n.npz")]) == 0
+    assert ValueModel.load(tmp_path / "n.npz").controller.stop_from is None
 
 
 def test_every_option_has_help_and_the_help_ends_with_examples():
