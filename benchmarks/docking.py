@@ -2,15 +2,19 @@
 
 DiVA learns from 11 naive undocking runs of 128 steps (1,408 frames, no reward): the
 robots start docked, the dock drives away, the robot holds still (``diva record --task
-dock``). The shipped pipeline is the follow task's, unchanged: FAST counts, RankSVM,
-the transition model and every setting chosen from the logs alone. The SB3 agents
-(PPO, DQN) get the env's reward (1 for docking) on DiVA's FAST counts (``features``)
-or on 84 x 84 frames, 4 stacked (``image``), at 1,408 steps (DiVA's data) and 14,080.
-The models of the action sets with STOP run once more with a margin toward AHEAD set by
-evaluation (``DIAGNOSTIC_MARGIN``, marked ``set_by_evaluation``): a diagnostic of why they
-stall, not a shipped setting. Every controller runs the same 100 seeded episodes (seeds
-10000.., at most 200 steps); the table gives the share docked with a 95 % bootstrap interval
-and the steps it took.
+dock``). The shipped pipeline is the follow task's (FAST counts, RankSVM, the transition
+model and every setting chosen from the logs alone), with the settings of a parked
+target for the action sets with STOP (:mod:`diva.method.parked`: the static transition
+model, C raised until the value ranks every run's first frame first, STOP only where the
+view scores as a docked one). The SB3 agents (PPO, DQN) get the env's reward (1 for
+docking) on DiVA's FAST counts (``features``) or on 84 x 84 frames, 4 stacked
+(``image``), at 1,408 steps (DiVA's data) and 14,080. The models of the action sets with
+STOP run three times more, none of them shipped: with a margin toward AHEAD set by
+evaluation (``DIAGNOSTIC_MARGIN``, marked ``set_by_evaluation``), and two ablations of the
+parked target's settings (marked ``ablation``): STOP anywhere, and the criterion's C.
+Every controller runs the same 100 seeded episodes (seeds 10000.., or ``--eval-seed``; at
+most 200 steps); the table gives the share docked with a 95 % bootstrap interval and the
+steps it took.
 The SB3 runs go through ``benchmarks/_sweep.py`` (Ray tasks, ``--engine sequential``
 without Ray, ``--address`` for a cluster), resumed after a crash.
 
@@ -26,6 +30,7 @@ import json
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -42,17 +47,37 @@ from diva.experiments.protocol import DOCK_ENV, EVAL_SEED  # noqa: E402
 from diva.experiments.recording import record_logs  # noqa: E402
 from diva.experiments.shipped import select_models  # noqa: E402
 from diva.fileio import atomic_write, write_json  # noqa: E402
-from diva.method.selection import SelectionGrid  # noqa: E402
+from diva.method.model import ValueModel  # noqa: E402
+from diva.method.parked import fit_parked  # noqa: E402
+from diva.method.selection import SelectionGrid, Settings  # noqa: E402
 from diva.method.settings import holds_stop  # noqa: E402
 from diva.sources.read import read_trajectories  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MAX_STEPS = 200
-# A diagnostic, not the shipped pipeline: the action sets with STOP stall before the dock,
-# STOP's predicted view scoring a little above AHEAD's. These rows run
-# the same models with a hysteresis toward AHEAD, a margin set by evaluation on seeds 10000
-# on, not from the logs (the criterion on the logs prefers a margin near 0).
+# A diagnostic, not the shipped pipeline: before the parked target's settings the action
+# sets with STOP stalled before the dock, STOP's predicted view scoring a little above
+# AHEAD's, and a hysteresis toward AHEAD made them dock. These rows run the same models
+# with that margin, set by evaluation on seeds 10000 on, not from the logs (the criterion
+# on the logs prefers a margin near 0).
 DIAGNOSTIC_MARGIN = 1.0
+
+
+def ablation_specs(trajs: list, shipped, grid: SelectionGrid) -> dict[str, tuple[PolicySpec, object]]:
+    """For each action set with STOP, its parked model with STOP allowed anywhere, and the
+    parked settings fitted at the criterion's C: (spec, model) by name."""
+    out = {}
+    for actions, model in shipped.models.items():
+        if not holds_stop(actions):
+            continue
+        anywhere = ValueModel(model.features, model.estimator, replace(model.controller, stop_from=None))
+        best = shipped.selection.best_of(actions)
+        settings = Settings(actions, best.threshold, best.C, best.wrap, best.scales)
+        criterion_C = fit_parked(trajs, settings, grid, Cs=(best.C,))[0]
+        for name, m in (("STOP anywhere", anywhere), ("the criterion's C", criterion_C)):
+            spec = PolicySpec.from_model(f"DiVA ({actions} actions), {name}", m)
+            out[spec.name] = (spec, m)
+    return out
 
 
 def diagnostic_specs(models: dict) -> list[PolicySpec]:
@@ -77,40 +102,52 @@ def diva_rows(
     train_s = time.perf_counter() - started
     best = shipped.selection.best
     chosen = {"actions": shipped.shipped, "threshold": best.threshold, "C": best.C, "wrap": best.wrap}
-    specs = [PolicySpec.from_model(f"DiVA ({a} actions)", m) for a, m in shipped.models.items()]
+    models = {f"DiVA ({a} actions)": m for a, m in shipped.models.items()}
+    specs = [PolicySpec.from_model(name, m) for name, m in models.items()]
     specs += [
         PolicySpec("Oracle", "oracle"),
         PolicySpec("GoAhead", "go_ahead"),
         PolicySpec("Random", "random"),
     ]
     diagnostic = diagnostic_specs({a: m for a, m in shipped.models.items() if holds_stop(a)})
-    specs += diagnostic
+    models.update({d.name: shipped.models[d.actions] for d in diagnostic})
+    ablations = ablation_specs(trajs, shipped, grid)
+    models.update({name: m for name, (_, m) in ablations.items()})
+    specs += diagnostic + [spec for spec, _ in ablations.values()]
     results = evaluate_policies(
         specs, episodes, eval_seed, max_steps=MAX_STEPS, workers=workers, env_id=DOCK_ENV
     )
     rows = []
     for spec in specs:
-        is_diva = spec.kind == "diva"
-        by_evaluation = any(spec is d for d in diagnostic)
-        shipped_set = is_diva and spec.actions == shipped.shipped and not by_evaluation
-        rows.append(
+        row = {"method": spec.name, **summarise_docking(results[spec.name]), "train_s": 0.0}
+        if spec.kind == "diva":
+            row.update(_model_fields(spec, models[spec.name], runs * steps, train_s))
+        row.update(
             {
-                "method": spec.name + (" — shipped" if shipped_set else ""),
-                "margin": spec.controller["margin"] if is_diva else None,
-                "set_by_evaluation": by_evaluation,
-                "observation": "camera (FAST counts)"
-                if is_diva
-                else "ground truth"
-                if spec.kind == "oracle"
-                else "-",
-                "env_steps": runs * steps if is_diva else 0,
+                "set_by_evaluation": any(spec is d for d in diagnostic),
+                "ablation": spec.name in ablations,
+                "observation": {"diva": "camera (FAST counts)", "oracle": "ground truth"}.get(spec.kind, "-"),
                 "reward": False,
                 "seed": None,
-                **summarise_docking(results[spec.name]),
-                "train_s": train_s if is_diva else 0.0,
             }
         )
+        row.setdefault("margin", None)
+        row.setdefault("env_steps", 0)
+        if spec.name == f"DiVA ({shipped.shipped} actions)":
+            row["method"] += " — shipped"
+        rows.append(row)
     return rows, chosen
+
+
+def _model_fields(spec: PolicySpec, model, env_steps: int, train_s: float) -> dict:
+    """A DiVA row's fields of its model: margin, RankSVM's C, ``stop_from``, data and time."""
+    return {
+        "margin": spec.controller["margin"],
+        "C": float(model.estimator.C),
+        "stop_from": model.controller.stop_from,
+        "env_steps": env_steps,
+        "train_s": train_s,
+    }
 
 
 def sb3_runs(budgets, algos, pipelines, seeds, episodes) -> list[dict]:

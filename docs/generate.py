@@ -197,6 +197,8 @@ def docking_table(name: str = "docking.json") -> str:
         method = row["method"].replace("Oracle", "Oracle (privileged)")
         if row.get("set_by_evaluation"):
             method += " (set by evaluation, not shipped: a diagnostic)"
+        if row.get("ablation"):
+            method += " (an ablation, not shipped)"
         steps = f"{row['env_steps']:,}" if row["env_steps"] else "-"
         docked = f"{100 * row['docked_share']:.0f} % ({100 * lo:.0f}–{100 * hi:.0f})"
         rows.append([method, row["observation"], steps, "yes" if row["reward"] else "no", docked, to_dock])

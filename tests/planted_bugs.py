@@ -351,7 +351,7 @@ BUGS = [
     (
         "the docking benchmark's margin rows, set by evaluation, are not marked so",
         "benchmarks/docking.py",
-        '"set_by_evaluation": by_evaluation,',
+        '"set_by_evaluation": any(spec is d for d in diagnostic),',
         '"set_by_evaluation": False,',
         "tests/test_benchmarks.py -k docking_quick",
     ),
@@ -1728,6 +1728,27 @@ BUGS = [
         "        values = self._without_early_stop(values)\n        ahead = values[:, 0]",
         "        ahead = values[:, 0]",
         "tests/test_parked.py",
+    ),
+    (
+        "a parked target's model keeps the grid's moving target, where STOP's view recedes",
+        "diva/method/parked.py",
+        '    grid = replace(grid, target="static")  # a parked dock does not drive on: STOP keeps the view\n',
+        "",
+        "tests/test_parked.py",
+    ),
+    (
+        "a parked model's stop_from is accepted with a lookahead, where STOP's value is not the view's",
+        "diva/method/settings.py",
+        'if self.transition.target != "static" or self.lookahead != 1 or self.mode != "forward":',
+        'if self.transition.target != "static" or self.mode != "forward":',
+        "tests/test_parked.py",
+    ),
+    (
+        "the docking benchmark's ablation rows are not marked so",
+        "benchmarks/docking.py",
+        '"ablation": spec.name in ablations,',
+        '"ablation": False,',
+        "tests/test_benchmarks.py -k docking_quick",
     ),
 ]
 

@@ -290,6 +290,20 @@ def test_docking_quick(tmp_path):
     assert [r["margin"] for r in data["rows"][:8]] == [0.0, 0.0, 0.0, None, None, None, 1.0, 1.0]
     oracle = data["rows"][3]
     assert oracle["docked_share"] == 1.0 and oracle["episodes"] == 4 and len(oracle["docked"]) == 4
+    # the sets with STOP are parked (docking logs), and the two ablations of that are marked
+    rows = {row["method"].removesuffix(" — shipped"): row for row in data["rows"] if row["seed"] is None}
+    assert methods[8:12] == [
+        f"DiVA ({a} actions), {what}"
+        for a in ("speed", "spin")
+        for what in ("STOP anywhere", "the criterion's C")
+    ]
+    assert [r["ablation"] for r in data["rows"][:12]] == [False] * 8 + [True] * 4
+    assert rows["DiVA (paper actions)"]["stop_from"] is None
+    for a in ("speed", "spin"):
+        parked, anywhere = rows[f"DiVA ({a} actions)"], rows[f"DiVA ({a} actions), STOP anywhere"]
+        assert parked["stop_from"] is not None and anywhere["stop_from"] is None
+        assert anywhere["C"] == parked["C"] >= 1e-6
+        assert rows[f"DiVA ({a} actions), the criterion's C"]["C"] == 1e-6  # the quick grid's only C
     again = subprocess.run(  # --no-sb3 measures DiVA again and keeps the SB3 rows it replaces
         [sys.executable, str(BENCH / "docking.py"), "--quick", "--no-sb3"],
         capture_output=True,

@@ -29,8 +29,15 @@ def test_stop_from_is_validated_and_saved_only_when_set():
     for bad in (float("nan"), float("inf"), True, "0.1"):
         with pytest.raises(ValueError, match="stop_from"):
             replace(SPEED, stop_from=bad)
-    with pytest.raises(ValueError, match="stop_from"):  # the paper's actions never STOP
+    with pytest.raises(ValueError, match="hold no STOP"):  # the paper's actions never STOP
         ControllerSettings(margin=0.0, stop_from=0.25)
+    # STOP's value is the current view's only in a still scene, one step ahead, forward
+    moving = replace(SPEED.transition, target="moving")
+    for fields in ({"transition": moving}, {"lookahead": 2}):
+        with pytest.raises(ValueError, match="static transition model"):
+            replace(SPEED, stop_from=0.25, **fields)
+    with pytest.raises(ValueError, match="static transition model"):
+        ControllerSettings(actions="speed", mode="delayed", margin=0.0, stop_from=0.25)
 
 
 @pytest.mark.parametrize("settings", [SPEED, SPIN])
@@ -107,6 +114,13 @@ def test_fit_parked_takes_the_smallest_C_whose_value_peaks_at_every_first_frame(
     firsts = [model.values(r.frames[:1])[0] for r in runs]
     assert model.controller.stop_from == pytest.approx(min(firsts), rel=1e-9)
     assert model.controller.actions == "speed"
+    assert model.controller.transition.target == "static"  # the grid's is "moving": a parked dock is not
+    assert grid.target == "moving"
+    # at the goal the parked controller waits: every run's first frame gives STOP
+    firsts_grid = np.stack([model.features(r.frames[0]) for r in runs])
+    assert list(DivaController(model).decide_views(firsts_grid)) == [Action.STOP] * len(runs)
+    # C is only raised: from a larger selected C on, the first that peaks first is that one
+    assert fit_parked(runs, replace(settings, C=1e-1), grid)[1].C == 1e-1
     with pytest.raises(ValueError, match="never STOP"):
         fit_parked(runs, replace(settings, actions="paper", scales=(1.0,)), grid)
 
@@ -123,7 +137,29 @@ def test_the_pipeline_parks_for_docking_logs_only_and_keeps_a_given_C():
     forced = train_pipeline(following, TrainingRequest(**grid_fields, C=1e-7, parked=True))
     assert forced.settings.C == 1e-7 and forced.model.estimator.C == 1e-7  # a given C stands
     assert forced.model.controller.stop_from is not None
+    assert forced.peak_frames == (1, 1, 1, 1)  # at 1e-7 the value peaks at frame 1: said so
+    assert "peaks at the first frame of 0 of 4 runs only" in forced.summary()
     refused = train_pipeline(docking, TrainingRequest(**grid_fields, C=1e-7, parked=False))
     assert refused.model.controller.stop_from is None
     with pytest.raises(ValueError, match="parked"):
         TrainingRequest(parked=1)
+
+
+def test_select_models_parks_the_sets_with_stop_on_docking_logs(tmp_path):
+    from diva.experiments.recording import record_logs
+    from diva.experiments.shipped import select_models
+    from diva.sources.read import read_trajectories
+
+    record_logs(tmp_path, 3, 16, seed=0, protocol="undock")
+    runs = read_trajectories([tmp_path])
+    assert parked_target(runs)
+    shipped = select_models(runs, SelectionGrid(thresholds=(120,), Cs=(1e-6,), folds=2))
+    for actions, model in shipped.models.items():
+        parked = actions in ("speed", "spin")
+        assert (model.controller.stop_from is not None) == parked, actions
+        if parked:  # the model fit_parked makes from that set's best candidate
+            best = shipped.selection.best_of(actions)
+            settings = Settings(actions, best.threshold, best.C, best.wrap, best.scales)
+            expected = fit_parked(runs, settings, shipped.selection.grid)[0]
+            np.testing.assert_array_equal(model.weights, expected.weights)
+            assert model.controller == expected.controller

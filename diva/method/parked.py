@@ -3,19 +3,20 @@
 In the naive runs of docking (``diva record --task dock``) the robot starts docked and
 holds still while the dock drives away, so each run's first frame shows the goal. Once
 reached, a parked dock stays where it is: waiting changes nothing, and is right only at
-the goal. The follow task's value, fitted with the C the criterion chooses, peaks 0.5 to
-1.3 m from the dock in those runs (a linear value over keypoint counts does not rank the
-nearest views first), and a controller that may STOP anywhere stops there
-(``benchmarks/docking_stall.py``). For a parked target, two settings are therefore taken
-from the logs' time order alone instead:
+the goal. The follow task's models do not know this: their transition model lets the
+leader drive on (STOP's view recedes), their C is the criterion's, at which the value over
+keypoint counts peaks 0.5 to 1.3 m from the dock in those runs, and a controller that may
+STOP anywhere stops about there (``benchmarks/docking_stall.py``). For a parked target an
+action set with STOP therefore gets, from the logs' time order alone:
 
+* the static transition model (``target="static"``): STOP keeps the view, AHEAD looms;
 * C: the smallest of :data:`PARKED_CS`, from the selected one on, at which the value
   ranks every run's first frame above all its others (peaks at frame 0);
 * ``stop_from``: the lowest value of a run's first frame; the controller chooses STOP only
-  where STOP's value (with the static one-step transition model, the current view's)
-  reaches it (:class:`~diva.method.settings.ControllerSettings`).
+  where STOP's value, the current view's, reaches it
+  (:class:`~diva.method.settings.ControllerSettings`).
 
-Nothing else changes: the criterion's action set, FAST threshold and wrap stand.
+The criterion's action set, FAST threshold and wrap stand.
 """
 
 from __future__ import annotations
@@ -51,17 +52,18 @@ def fit_parked(
     data: tuple | None = None,
     Cs: tuple[float, ...] = PARKED_CS,
 ) -> tuple[ValueModel, Settings, np.ndarray]:
-    """The model of ``settings`` for a parked target, fitted on all ``runs``: C raised to the
-    first of ``Cs`` (from ``settings.C`` on) at which the value peaks at every
-    run's first frame (the largest when none does), and ``stop_from`` the lowest value of a
-    first frame. Returns the model, its settings (with that C) and its training features X
-    (N, n_features). ``data``: the runs' ``training_set`` for these features, when at hand.
-    An action set without STOP is refused (nothing to hold back)."""
+    """The model of ``settings`` for a parked target, fitted on all ``runs`` with the static
+    transition model: C raised to the first of ``Cs`` (from ``settings.C`` on) at which the
+    value peaks at every run's first frame (the largest when none does), and ``stop_from``
+    the lowest value of a first frame. Returns the model, its settings (with that C) and its
+    training features X (N, n_features). ``data``: the runs' ``training_set`` for these
+    features, when at hand. An action set without STOP is refused (nothing to hold back)."""
     if not holds_stop(settings.actions):
         raise ValueError(
             f"a parked target changes nothing for the {settings.actions} actions: they never STOP"
         )
     lengths = [len(run) for run in runs]
+    grid = replace(grid, target="static")  # a parked dock does not drive on: STOP keeps the view
     if data is None:  # the features do not depend on C: extracted once
         data = training_set(runs, KeypointGrid(grid.detector, grid.block, settings.threshold))
     tried = [C for C in sorted(Cs) if C >= settings.C] or [settings.C]

@@ -190,9 +190,21 @@ class TrainedPipeline:
             f"the value peaks at frame {median} of the logged runs (the median over "
             f"{len(self.peak_frames)}), not at their start, which the time order ranks first: a "
             f"controller that can STOP ({self.settings.actions} actions) stops where the value "
-            "peaks, short of where the runs began. In the simulated docking task such models "
-            "stall 0.9-1.7 m from the dock, and the paper's actions, which cannot stop, dock; "
-            "for a parked target such as a dock try --parked, else --actions paper or another --threshold"
+            "peaks, short of where the runs began. " + self._stop_advice()
+        )
+
+    def _stop_advice(self) -> str:
+        """What :meth:`stops_short` advises: for a parked model, a larger C; else what docked."""
+        if self._stop_from is not None:
+            return (
+                f"This model of a parked target waits only where the view scores as a docked one, yet "
+                f"at C={self.settings.C:g} its value ranks later views higher: leave --C open, or try "
+                "another --threshold"
+            )
+        return (
+            "In the simulated docking task such models stall 0.9-1.7 m from the dock, and the paper's "
+            "actions, which cannot stop, dock; for a parked target such as a dock try --parked, else "
+            "--actions paper or another --threshold"
         )
 
     def summary(self) -> str:
@@ -210,15 +222,25 @@ class TrainedPipeline:
             f"{best.threshold}, C={best.C:g}, wrap={best.wrap}{self._parked()}"
         )
 
+    @property
+    def _stop_from(self) -> float | None:
+        """The model's ``stop_from``: set for a parked target only."""
+        return getattr(getattr(self.model, "controller", None), "stop_from", None)
+
     def _parked(self) -> str:
         """What the summary adds for a model of a parked target: its C and where it stops."""
-        stop_from = self.model.controller.stop_from
+        stop_from = self._stop_from
         if stop_from is None:
             return ""
+        first, runs = sum(frame == 0 for frame in self.peak_frames), len(self.peak_frames)
+        peaks = (
+            "at which the value peaks at every run's first frame"
+            if first == runs
+            else f"at which the value peaks at the first frame of {first} of {runs} runs only"
+        )
         return (
-            f"; a parked target (docking): C={self.settings.C:g}, the smallest at which the value "
-            f"peaks at every run's first frame, and STOP only from V={stop_from:.4g}, the lowest "
-            "value of a first frame"
+            f"; then, for a parked target (docking): the static transition model, C={self.settings.C:g}, "
+            f"{peaks}, and STOP only from V={stop_from:.4g}, the lowest value of a first frame"
         )
 
 

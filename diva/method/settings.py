@@ -60,9 +60,10 @@ class ControllerSettings:
     stop_from : float or None
         With a parked target (docking): STOP is a candidate only where its value reaches
         this, the value the logs' first frames (the goal) score; below it the controller
-        chooses among the other actions. With the one-step, static transition model STOP's
-        value is that of the current view. None (the default): STOP everywhere. Only with
-        an action set holding STOP.
+        chooses among the other actions. Only with an action set holding STOP, the static
+        transition model, the forward mode and lookahead 1, where STOP's value is the
+        current view's. None
+        (the default): STOP everywhere.
     """
 
     actions: str = DEFAULT_ACTION_SET
@@ -98,14 +99,25 @@ class ControllerSettings:
             raise ValueError(
                 "lookahead: the delayed mode predicts one step only; look ahead in the forward mode"
             )
-        if self.stop_from is not None and not (stop and finite_number(self.stop_from)):
-            raise ValueError(
-                f"stop_from must be None or a finite number, with an action set holding STOP; got "
-                f"{self.stop_from!r} with the {self.actions} actions"
-            )
+        if self.stop_from is not None:
+            self._check_stop_from(stop)
         if self.scales != (1.0,) and stop:
             raise ValueError(
                 "scales: a scale search would give AHEAD and STOP the same value; no search with STOP"
+            )
+
+    def _check_stop_from(self, stop: bool) -> None:
+        """``stop_from`` is a finite number compared with STOP's one-step value in a still
+        scene, the current view's: a set with STOP, the static transition model, no lookahead."""
+        if not finite_number(self.stop_from):
+            raise ValueError(f"stop_from must be None or a finite number, got {self.stop_from!r}")
+        if not stop:
+            raise ValueError(f"stop_from: the {self.actions} actions hold no STOP to hold back")
+        if self.transition.target != "static" or self.lookahead != 1 or self.mode != "forward":
+            raise ValueError(
+                "stop_from compares STOP's value with the current view's: it needs the static transition "
+                f"model, the forward mode and lookahead 1, got target={self.transition.target!r}, "
+                f"mode={self.mode!r}, lookahead={self.lookahead!r}"
             )
 
     def params(self) -> dict[str, Any]:
