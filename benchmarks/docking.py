@@ -238,6 +238,8 @@ def plot(rows: list[dict], path: Path) -> None:
     colours = [
         "lightsteelblue"
         if r.get("set_by_evaluation")
+        else "thistle"
+        if r.get("ablation")
         else "tab:blue"
         if not r["reward"] and r["env_steps"]
         else "tab:orange"
@@ -256,7 +258,10 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.set_yticks(y, labels, fontsize=8)
     ax.set_xlim(0, 105)
     ax.set_xlabel("episodes docked (%), with 95 % CIs")
-    title = "DiVADock-v0 (blue: DiVA, no reward; light: a margin set by evaluation; orange: SB3)"
+    title = (
+        "DiVADock-v0 (blue: DiVA, no reward; light: a margin set by evaluation;\n"
+        "mauve: ablations of the parked target's settings; orange: SB3)"
+    )
     ax.set_title(title, fontsize=9, loc="right")
     fig.tight_layout()
     save(fig, path)
