@@ -606,7 +606,7 @@ def test_train_warns_when_the_model_is_blind(tmp_path, capsys):
     assert any("every weight of the model is zero" in m for m in messages)
 
 
-def test_train_warns_when_the_value_peaks_past_the_start_of_the_runs(tmp_path):
+def test_train_warns_when_the_value_peaks_past_the_start_of_the_runs(tmp_path, capsys):
     """Undocking runs begin at the goal, where FAST at threshold 120 finds few keypoints, so a
     linear value over their counts peaks later in the runs, and a model that can STOP stops
     there (the docking stall); following runs' values peak at their start: no warning."""
@@ -635,6 +635,10 @@ def test_train_warns_when_the_value_peaks_past_the_start_of_the_runs(tmp_path):
     with pytest.warns(UserWarning, match="try --parked"):
         assert main(["-q", "train", str(dock), *open_C, "--no-parked", "--out", str(tmp_path / "n.npz")]) == 0
     assert ValueModel.load(tmp_path / "n.npz").controller.stop_from is None
+    capsys.readouterr()
+    paper = ["--actions", "paper", "--threshold", "120", "--no-wrap", "--no-scale-search", "--parked"]
+    assert main(["train", str(dock), *paper, "--out", str(tmp_path / "a.npz")]) == 0
+    assert "--parked changes nothing for the paper actions: they never STOP" in capsys.readouterr().err
 
 
 def test_every_option_has_help_and_the_help_ends_with_examples():

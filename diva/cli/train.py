@@ -195,6 +195,11 @@ def train_selected(args, trajs) -> int:
         )
     saved = trained.model.save(out, notes={**trained.notes(), **notes})
     print(f"{trained.summary()}; saved {saved} and {saved.with_suffix('.json')}")
+    if request.parked and trained.model.controller.stop_from is None and not quiet:
+        print(
+            f"--parked changes nothing for the {trained.settings.actions} actions: they never STOP",
+            file=sys.stderr,
+        )
     if trained.selection is not None and not quiet:
         _explain(trained.selection.best.accuracy, trained.selection.actions)
     for advice in (trained.more_runs(), trained.short_runs()):
