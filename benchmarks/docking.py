@@ -9,9 +9,10 @@ model, C raised until the value ranks every run's first frame first, STOP only w
 view scores as a docked one). The SB3 agents (PPO, DQN) get the env's reward (1 for
 docking) on DiVA's FAST counts (``features``) or on 84 x 84 frames, 4 stacked
 (``image``), at 1,408 steps (DiVA's data) and 14,080. The models of the action sets with
-STOP run three times more, none of them shipped: with a margin toward AHEAD set by
-evaluation (``DIAGNOSTIC_MARGIN``, marked ``set_by_evaluation``), and two ablations of the
-parked target's settings (marked ``ablation``): STOP anywhere, and the criterion's C.
+STOP run four times more, none of them shipped: with a margin toward AHEAD set by
+evaluation (``DIAGNOSTIC_MARGIN``, marked ``set_by_evaluation``), and three ablations of
+the parked target's settings (marked ``ablation``): STOP anywhere, STOP never, and the
+criterion's C.
 Every controller runs the same 100 seeded episodes (seeds 10000.., or ``--eval-seed``; at
 most 200 steps); the table gives the share docked with a 95 % bootstrap interval and the
 steps it took.
@@ -61,20 +62,29 @@ MAX_STEPS = 200
 # with that margin, set by evaluation on seeds 10000 on, not from the logs (the criterion
 # on the logs prefers a margin near 0).
 DIAGNOSTIC_MARGIN = 1.0
+NAME_WIDTH = 42  # the table's first column: the longest row name, an ablation's, fits
+# "STOP never a candidate": a stop_from no value reaches
+NEVER = float(np.finfo(np.float64).max)
 
 
 def ablation_specs(trajs: list, shipped, grid: SelectionGrid) -> dict[str, tuple[PolicySpec, object]]:
-    """For each action set with STOP, its parked model with STOP allowed anywhere, and the
-    parked settings fitted at the criterion's C: (spec, model) by name."""
+    """For each action set with STOP, its parked model with STOP allowed anywhere and with
+    STOP never a candidate, and the parked settings fitted at the criterion's C: (spec,
+    model) by name."""
     out = {}
     for actions, model in shipped.models.items():
         if not holds_stop(actions):
             continue
         anywhere = ValueModel(model.features, model.estimator, replace(model.controller, stop_from=None))
+        never = ValueModel(model.features, model.estimator, replace(model.controller, stop_from=NEVER))
         best = shipped.selection.best_of(actions)
         settings = Settings(actions, best.threshold, best.C, best.wrap, best.scales)
         criterion_C = fit_parked(trajs, settings, grid, Cs=(best.C,))[0]
-        for name, m in (("STOP anywhere", anywhere), ("the criterion's C", criterion_C)):
+        for name, m in (
+            ("STOP anywhere", anywhere),
+            ("STOP never", never),
+            ("the criterion's C", criterion_C),
+        ):
             spec = PolicySpec.from_model(f"DiVA ({actions} actions), {name}", m)
             out[spec.name] = (spec, m)
     return out
@@ -177,7 +187,7 @@ def line(row: dict) -> str:
     steps = row["steps_to_dock_mean"]
     seed = "" if row["seed"] is None else f" seed {row['seed']}"
     return (
-        f"{row['method'] + seed:<34} {row['observation']:<22} {row['env_steps']:>7} "
+        f"{row['method'] + seed:<{NAME_WIDTH}} {row['observation']:<22} {row['env_steps']:>7} "
         f"{100 * row['docked_share']:>6.0f}% [{100 * lo:3.0f}, {100 * hi:3.0f}] "
         f"{'-' if steps is None else f'{steps:.1f}':>7}"
     )
@@ -319,7 +329,8 @@ def main(argv: list[str] | None = None) -> int:
         "chosen": chosen,
         "rows": rows,
     }
-    print(f"{'controller':<34} {'observation':<22} {'steps':>7} {'docked [95% CI]':>17} {'to dock':>7}")
+    header = f"{'controller':<{NAME_WIDTH}} {'observation':<22} {'steps':>7}"
+    print(f"{header} {'docked [95% CI]':>17} {'to dock':>7}")
     for row in rows:
         print(line(row), flush=True)
     if not args.no_sb3:

@@ -292,17 +292,16 @@ def test_docking_quick(tmp_path):
     assert oracle["docked_share"] == 1.0 and oracle["episodes"] == 4 and len(oracle["docked"]) == 4
     # the sets with STOP are parked (docking logs), and the two ablations of that are marked
     rows = {row["method"].removesuffix(" — shipped"): row for row in data["rows"] if row["seed"] is None}
-    assert methods[8:12] == [
-        f"DiVA ({a} actions), {what}"
-        for a in ("speed", "spin")
-        for what in ("STOP anywhere", "the criterion's C")
-    ]
-    assert [r["ablation"] for r in data["rows"][:12]] == [False] * 8 + [True] * 4
+    ablations = ("STOP anywhere", "STOP never", "the criterion's C")
+    assert methods[8:14] == [f"DiVA ({a} actions), {what}" for a in ("speed", "spin") for what in ablations]
+    assert [r["ablation"] for r in data["rows"][:14]] == [False] * 8 + [True] * 6
     assert rows["DiVA (paper actions)"]["stop_from"] is None
     for a in ("speed", "spin"):
         parked, anywhere = rows[f"DiVA ({a} actions)"], rows[f"DiVA ({a} actions), STOP anywhere"]
         assert parked["stop_from"] is not None and anywhere["stop_from"] is None
         assert anywhere["C"] == parked["C"] >= 1e-6
+        never = rows[f"DiVA ({a} actions), STOP never"]
+        assert never["C"] == parked["C"] and never["stop_from"] == np.finfo(np.float64).max
         assert rows[f"DiVA ({a} actions), the criterion's C"]["C"] == 1e-6  # the quick grid's only C
     again = subprocess.run(  # --no-sb3 measures DiVA again and keeps the SB3 rows it replaces
         [sys.executable, str(BENCH / "docking.py"), "--quick", "--no-sb3"],

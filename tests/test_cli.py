@@ -618,7 +618,7 @@ def test_train_warns_when_the_value_peaks_past_the_start_of_the_runs(tmp_path, c
     assert main([*record, "--task", "dock", "--out", str(dock)]) == 0
     assert main([*record, "--out", str(follow)]) == 0
     # a given C stands, also for a parked target: the value peaks late, and C is what to change
-    late = "the value peaks at frame [1-9][0-9]* of the logged runs.*leave --C open"
+    late = "the value peaks at frame [1-9][0-9]* of the logged runs.*a larger --C"
     with pytest.warns(UserWarning, match=late):
         assert main(["-q", "train", str(dock), *given, "--out", str(tmp_path / "d.npz")]) == 0
     with warnings.catch_warnings():

@@ -5,9 +5,10 @@ holds still while the dock drives away, so each run's first frame shows the goal
 reached, a parked dock stays where it is: waiting changes nothing, and is right only at
 the goal. The follow task's models do not know this: their transition model lets the
 leader drive on (STOP's view recedes), their C is the criterion's, at which the value over
-keypoint counts peaks 0.5 to 1.3 m from the dock in those runs, and a controller that may
-STOP anywhere stops about there (``benchmarks/docking_stall.py``). For a parked target an
-action set with STOP therefore gets, from the logs' time order alone:
+keypoint counts peaks at frames 18 to 43 of those runs, not at the docked first one, and a
+controller that may STOP anywhere stops short of the dock (``benchmarks/docking_stall.py``).
+For a parked target an action set with STOP therefore gets, from the logs' time order
+alone:
 
 * the static transition model (``target="static"``): STOP keeps the view, AHEAD looms;
 * C: the smallest of :data:`PARKED_CS`, from the selected one on, at which the value

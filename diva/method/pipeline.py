@@ -198,8 +198,8 @@ class TrainedPipeline:
         if self._stop_from is not None:
             return (
                 f"This model of a parked target waits only where the view scores as a docked one, yet "
-                f"at C={self.settings.C:g} its value ranks later views higher: leave --C open, or try "
-                "another --threshold"
+                f"at C={self.settings.C:g} its value ranks later views higher: a larger --C (up to 1, "
+                "or leave it open), or another --threshold"
             )
         return (
             "In the simulated docking task such models stall 0.9-1.7 m from the dock, and the paper's "
