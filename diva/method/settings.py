@@ -62,8 +62,7 @@ class ControllerSettings:
         this, the value the logs' first frames (the goal) score; below it the controller
         chooses among the other actions. Only with an action set holding STOP, the static
         transition model, the forward mode and lookahead 1, where STOP's value is the
-        current view's. None
-        (the default): STOP everywhere.
+        current view's. None (the default): STOP everywhere.
     """
 
     actions: str = DEFAULT_ACTION_SET
