@@ -50,7 +50,7 @@ from diva.experiments.shipped import select_models  # noqa: E402
 from diva.fileio import atomic_write, write_json  # noqa: E402
 from diva.method.model import ValueModel  # noqa: E402
 from diva.method.parked import fit_parked  # noqa: E402
-from diva.method.selection import SelectionGrid, Settings  # noqa: E402
+from diva.method.selection import SelectionGrid  # noqa: E402
 from diva.method.settings import holds_stop  # noqa: E402
 from diva.sources.read import read_trajectories  # noqa: E402
 
@@ -78,8 +78,7 @@ def ablation_specs(trajs: list, shipped, grid: SelectionGrid) -> dict[str, tuple
         anywhere = ValueModel(model.features, model.estimator, replace(model.controller, stop_from=None))
         never = ValueModel(model.features, model.estimator, replace(model.controller, stop_from=NEVER))
         best = shipped.selection.best_of(actions)
-        settings = Settings(actions, best.threshold, best.C, best.wrap, best.scales)
-        criterion_C = fit_parked(trajs, settings, grid, Cs=(best.C,))[0]
+        criterion_C = fit_parked(trajs, best.settings(actions), grid, Cs=(best.C,))[0]
         for name, m in (
             ("STOP anywhere", anywhere),
             ("STOP never", never),

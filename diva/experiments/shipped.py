@@ -16,7 +16,7 @@ from diva.experiments.policies import PolicySpec
 from diva.experiments.recording import record_closed_loop
 from diva.method.model import ValueModel
 from diva.method.parked import fit_parked, parked_target
-from diva.method.selection import PipelineSelection, SelectionGrid, Settings, fit_candidate, select_pipeline
+from diva.method.selection import PipelineSelection, SelectionGrid, fit_candidate, select_pipeline
 from diva.method.settings import holds_stop
 from diva.sources.trajectory import Trajectory
 
@@ -47,8 +47,7 @@ def select_models(
     for actions in selection.candidates:
         best = selection.best_of(actions)
         if parked and holds_stop(actions):
-            settings = Settings(actions, best.threshold, best.C, best.wrap, best.scales)
-            models[actions] = fit_parked(trajectories, settings, grid)[0]
+            models[actions] = fit_parked(trajectories, best.settings(actions), grid)[0]
         elif actions == selection.actions:
             models[actions] = selection.model
         else:

@@ -263,7 +263,7 @@ def train_pipeline(
     else:
         selection = select_pipeline(runs, request.actions, request.grid(), progress, workers)
         best = selection.best
-        chosen = Settings(selection.actions, best.threshold, best.C, best.wrap, best.scales)
+        chosen = best.settings(selection.actions)
         lengths = tuple(len(run) for run in runs)
         blind, peaks = selection.blind_share, selection.peak_frames
         trained = TrainedPipeline(selection.model, chosen, selection, None, len(runs), blind, peaks, lengths)

@@ -146,6 +146,10 @@ class Candidate:
     def key(self) -> tuple:
         return (self.threshold, self.C, self.wrap, self.scales)
 
+    def settings(self, actions: str) -> Settings:
+        """This candidate's settings for the action set ``actions``."""
+        return Settings(actions, self.threshold, self.C, self.wrap, self.scales)
+
     def as_dict(self) -> dict:
         return {
             "threshold": self.threshold,
@@ -327,7 +331,7 @@ def select_pipeline(
     }
     chosen = max(at_value, key=lambda name: at_value[name].accuracy) if actions == "auto" else actions
     best = at_value[chosen]
-    settings = Settings(chosen, best.threshold, best.C, best.wrap, best.scales)
+    settings = best.settings(chosen)
     model, X = fit_settings(trajectories, settings, grid, (data[best.threshold], y, groups))
     peaks = value_peaks(model, X, [len(t) for t in trajectories])
     return PipelineSelection(chosen, grid, scored, best, model, keypointless_share(X), peaks)
@@ -420,7 +424,7 @@ def fit_candidate(
 ) -> ValueModel:
     """The model of ``candidate`` for ``actions``, fitted on all ``trajectories``; ``data``
     is their ``training_set`` for the candidate's features when already at hand."""
-    settings = Settings(actions, candidate.threshold, candidate.C, candidate.wrap, candidate.scales)
+    settings = candidate.settings(actions)
     return fit_settings(trajectories, settings, grid, data)[0]
 
 
